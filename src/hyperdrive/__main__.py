@@ -1,0 +1,5 @@
+"""``python -m hyperdrive`` runs the command line."""
+
+from hyperdrive.cli import main
+
+main()

@@ -1,0 +1,65 @@
+"""Command line: ``hyperdrive COMMAND ...``.
+
+The CLI is thin: each command parses its options, calls the library and prints. User errors
+(:class:`~hyperdrive.HyperdriveError`, unreadable files) print one line on stderr and exit with
+code 2, never a traceback. Each concern registers its commands from its own module.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+import click
+import typer
+
+from hyperdrive.errors import HyperdriveError
+
+app = typer.Typer(
+    name="hyperdrive",
+    help="Field calibration of hyperspectral cameras and terrain inference (HYPER DRIVE).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+#: exit code for user errors (bad input, bad files, bad options)
+EXIT_USER_ERROR = 2
+
+
+def _register_commands() -> None:
+    # imported here so that `import hyperdrive.cli` stays cheap for helpers that reuse `app`
+    from hyperdrive.cli import calibration, data, demo, simulate, terrain
+
+    for module in (calibration, simulate, data, terrain, demo):
+        module.register(app)
+
+
+def run(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI with ``argv`` (default: ``sys.argv[1:]``) and return the exit code."""
+    _register_commands()
+    try:
+        result = app(args=list(argv) if argv is not None else None, standalone_mode=False)
+    except HyperdriveError as exc:
+        print(f"hyperdrive: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except OSError as exc:
+        print(f"hyperdrive: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return EXIT_USER_ERROR
+    except click.exceptions.Abort:
+        print("hyperdrive: aborted", file=sys.stderr)
+        return 130
+    except click.exceptions.Exit as exc:
+        return int(exc.exit_code)
+    except click.ClickException as exc:
+        print(f"hyperdrive: error: {exc.format_message()}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("hyperdrive: interrupted", file=sys.stderr)
+        return 130
+    return int(result) if isinstance(result, int) else 0
+
+
+def main() -> None:
+    """Console-script entry point."""
+    sys.exit(run())

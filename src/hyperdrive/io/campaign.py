@@ -1,0 +1,437 @@
+"""Calibration campaign store: one camera and one spectrometer looking at white references.
+
+A campaign is the paper's set *P* of synchronized samples. It is an :class:`xarray.Dataset` kept in
+zarr with exactly these names (the schema every tool of hyperdrive reads and writes):
+
+================================  ===============================================  ==========
+variable                          dims                                             units
+================================  ===============================================  ==========
+``camera_counts``                 (sample, row, col, band)                         counts (uint16)
+``spectrometer_counts``           (sample, spectral_pixel)                         counts
+``camera_integration_time_ms``    (sample,)                                        ms
+``spectrometer_integration_time_ms`` (sample,)                                     ms
+``camera_dark_counts``            (camera_dark_sample, row, col, band)             counts
+``spectrometer_dark_counts``      (spectrometer_dark_sample, spectral_pixel)       counts
+coord ``time``                    (sample,)                                        datetime64[ns] UTC
+coord ``band_wavelength_nm``      (band,)                                          nm
+coord ``spectrometer_wavelength_nm`` (spectral_pixel,)                             nm
+================================  ===============================================  ==========
+
+attrs: ``camera``, ``spectrometer`` (names), ``camera_saturation_count``,
+``spectrometer_saturation_count`` [counts].
+
+Optional simulation ground truth (written by :mod:`hyperdrive.simulation`) lets evaluation compare
+predictions with the noise-free white reference:
+
+* ``truth_band_signal (sample, band)`` — noise-free signal of a unit-gain pixel [counts]
+* ``truth_pixel_gain (row, col, band)`` — vignetting × response non-uniformity [unitless]
+* ``truth_dark_offset (row, col, band)`` — expected dark counts at unit dark scale [counts]
+* ``truth_dark_scale (sample,)`` — dark growth with temperature and integration time [unitless]
+
+so that the expected white in counts is
+``truth_pixel_gain * truth_band_signal[s] + truth_dark_offset * truth_dark_scale[s]``
+(:func:`expected_white_counts`). Any other ``truth_*`` variable is kept and ignored.
+
+Campaigns can be ~10 GB: :func:`open_campaign` never loads the counts; use
+:meth:`Campaign.sample_blocks` or :meth:`Campaign.pixel_tiles` to stream them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from numpy.typing import ArrayLike, NDArray
+
+from hyperdrive.errors import CampaignError, InputError
+
+__all__ = [
+    "OPTIONAL_TRUTH_VARIABLES",
+    "REQUIRED_ATTRS",
+    "REQUIRED_VARIABLES",
+    "Campaign",
+    "CampaignWriter",
+    "expected_white_counts",
+    "open_campaign",
+]
+
+#: Required data variables and their dims.
+REQUIRED_VARIABLES: dict[str, tuple[str, ...]] = {
+    "camera_counts": ("sample", "row", "col", "band"),
+    "spectrometer_counts": ("sample", "spectral_pixel"),
+    "camera_integration_time_ms": ("sample",),
+    "spectrometer_integration_time_ms": ("sample",),
+    "camera_dark_counts": ("camera_dark_sample", "row", "col", "band"),
+    "spectrometer_dark_counts": ("spectrometer_dark_sample", "spectral_pixel"),
+}
+REQUIRED_COORDS: dict[str, tuple[str, ...]] = {
+    "time": ("sample",),
+    "band_wavelength_nm": ("band",),
+    "spectrometer_wavelength_nm": ("spectral_pixel",),
+}
+REQUIRED_ATTRS = ("camera", "spectrometer", "camera_saturation_count", "spectrometer_saturation_count")
+OPTIONAL_TRUTH_VARIABLES: dict[str, tuple[str, ...]] = {
+    "truth_band_signal": ("sample", "band"),
+    "truth_pixel_gain": ("row", "col", "band"),
+    "truth_dark_offset": ("row", "col", "band"),
+    "truth_dark_scale": ("sample",),
+}
+_SAMPLE_VARS = (
+    "camera_counts",
+    "spectrometer_counts",
+    "camera_integration_time_ms",
+    "spectrometer_integration_time_ms",
+)
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A validated, lazily opened campaign store.
+
+    Attributes
+    ----------
+    path : Path
+        Location of the zarr store.
+    dataset : xarray.Dataset
+        The lazily loaded dataset (nothing read until indexed).
+    """
+
+    path: Path
+    dataset: xr.Dataset
+
+    @property
+    def n_samples(self) -> int:
+        """Number of synchronized samples."""
+        return int(self.dataset.sizes["sample"])
+
+    @property
+    def cube_shape(self) -> tuple[int, int, int]:
+        """(rows, cols, bands) of every camera cube."""
+        s = self.dataset.sizes
+        return int(s["row"]), int(s["col"]), int(s["band"])
+
+    @property
+    def camera(self) -> str:
+        """Camera name (attr ``camera``)."""
+        return str(self.dataset.attrs["camera"])
+
+    @property
+    def spectrometer(self) -> str:
+        """Spectrometer name (attr ``spectrometer``)."""
+        return str(self.dataset.attrs["spectrometer"])
+
+    @property
+    def camera_saturation_count(self) -> float:
+        """Camera saturation count D_I [counts]."""
+        return float(self.dataset.attrs["camera_saturation_count"])
+
+    @property
+    def spectrometer_saturation_count(self) -> float:
+        """Spectrometer saturation count D_S [counts]."""
+        return float(self.dataset.attrs["spectrometer_saturation_count"])
+
+    @property
+    def band_wavelength_nm(self) -> NDArray[np.float64]:
+        """Camera band centres [nm]."""
+        return np.asarray(self.dataset["band_wavelength_nm"].values, dtype=np.float64)
+
+    @property
+    def spectrometer_wavelength_nm(self) -> NDArray[np.float64]:
+        """Spectrometer pixel centres [nm]."""
+        return np.asarray(self.dataset["spectrometer_wavelength_nm"].values, dtype=np.float64)
+
+    @property
+    def time_ns(self) -> NDArray[np.int64]:
+        """Sample timestamps [ns since the Unix epoch, UTC]."""
+        return np.asarray(self.dataset["time"].values).astype("datetime64[ns]").astype(np.int64)
+
+    @property
+    def has_truth(self) -> bool:
+        """True when the simulation ground truth needed by :func:`expected_white_counts` is present."""
+        return all(name in self.dataset for name in OPTIONAL_TRUTH_VARIABLES)
+
+    def load_small(self, name: str) -> NDArray[np.generic]:
+        """Load a (small) variable fully, e.g. integration times or spectrometer counts."""
+        return np.asarray(self.dataset[name].values)
+
+    def sample_blocks(self, block: int = 32) -> Iterator[tuple[slice, NDArray[np.uint16]]]:
+        """Yield ``(sample_slice, camera_counts[sample_slice])`` blocks in sample order.
+
+        Memory is bounded by ``block × rows × cols × bands`` counts.
+        """
+        if block < 1:
+            raise InputError(f"block must be ≥ 1, got {block}")
+        var = self.dataset["camera_counts"]
+        for start in range(0, self.n_samples, block):
+            sl = slice(start, min(start + block, self.n_samples))
+            yield sl, np.asarray(var.isel(sample=sl).values)
+
+    def pixel_tiles(
+        self, tile_rows: int = 64, tile_cols: int = 64
+    ) -> Iterator[tuple[slice, slice, NDArray[np.uint16]]]:
+        """Yield ``(row_slice, col_slice, camera_counts[:, rows, cols, :])`` tiles.
+
+        Each tile holds every sample of its pixels, ``(sample, tile_rows, tile_cols, band)``.
+        """
+        if tile_rows < 1 or tile_cols < 1:
+            raise InputError(f"tile size must be ≥ 1, got {tile_rows}×{tile_cols}")
+        rows, cols, _ = self.cube_shape
+        var = self.dataset["camera_counts"]
+        for r0 in range(0, rows, tile_rows):
+            for c0 in range(0, cols, tile_cols):
+                rs, cs = slice(r0, min(r0 + tile_rows, rows)), slice(c0, min(c0 + tile_cols, cols))
+                yield rs, cs, np.asarray(var.isel(row=rs, col=cs).values)
+
+
+def expected_white_counts(
+    campaign: Campaign, samples: ArrayLike | slice, *, rows: slice = slice(None), cols: slice = slice(None)
+) -> NDArray[np.float32]:
+    """Noise-free expected camera counts of the white target (simulated campaigns only).
+
+    Parameters
+    ----------
+    campaign : Campaign
+        A campaign with the ``truth_*`` variables (see module docstring).
+    samples : slice or array of int
+        Which samples.
+    rows, cols : slice
+        Pixel window.
+
+    Returns
+    -------
+    (n, rows, cols, band) ndarray of float32
+        Expected counts including dark, before noise, quantization and clipping [counts].
+    """
+    if not campaign.has_truth:
+        raise CampaignError(
+            f"{campaign.path}: no simulation ground truth (truth_* variables); only simulated campaigns have it"
+        )
+    ds = campaign.dataset
+    sel = samples if isinstance(samples, slice) else np.asarray(samples)
+    signal = np.asarray(ds["truth_band_signal"].isel(sample=sel).values, dtype=np.float32)
+    scale = np.asarray(ds["truth_dark_scale"].isel(sample=sel).values, dtype=np.float32)
+    gain = np.asarray(ds["truth_pixel_gain"].isel(row=rows, col=cols).values, dtype=np.float32)
+    dark = np.asarray(ds["truth_dark_offset"].isel(row=rows, col=cols).values, dtype=np.float32)
+    return gain[None] * signal[:, None, None, :] + dark[None] * scale[:, None, None, None]
+
+
+def _validate(ds: xr.Dataset, where: str) -> None:
+    problems: list[str] = []
+    for name, dims in {**REQUIRED_VARIABLES, **REQUIRED_COORDS}.items():
+        if name not in ds.variables:
+            problems.append(f"missing variable {name!r} {dims}")
+        elif tuple(ds[name].dims) != dims:
+            problems.append(f"{name!r} has dims {tuple(ds[name].dims)}, expected {dims}")
+    for name, dims in OPTIONAL_TRUTH_VARIABLES.items():
+        if name in ds.variables and tuple(ds[name].dims) != dims:
+            problems.append(f"{name!r} has dims {tuple(ds[name].dims)}, expected {dims}")
+    for attr in REQUIRED_ATTRS:
+        if attr not in ds.attrs:
+            problems.append(f"missing attribute {attr!r}")
+    if not problems:
+        if ds.sizes["sample"] < 1:
+            problems.append("no samples")
+        if ds.sizes["camera_dark_sample"] < 1 or ds.sizes["spectrometer_dark_sample"] < 1:
+            problems.append("no dark captures (camera_dark_sample and spectrometer_dark_sample must be ≥ 1)")
+        if not np.issubdtype(ds["time"].dtype, np.datetime64):
+            problems.append(f"'time' has dtype {ds['time'].dtype}, expected datetime64[ns]")
+        for attr in ("camera_saturation_count", "spectrometer_saturation_count"):
+            try:
+                ok = float(ds.attrs[attr]) > 0
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                problems.append(f"attribute {attr!r} must be a positive number, got {ds.attrs[attr]!r}")
+        for name in ("camera_integration_time_ms", "spectrometer_integration_time_ms"):
+            t = np.asarray(ds[name].values, dtype=np.float64)
+            if not np.all(np.isfinite(t) & (t > 0)):
+                problems.append(f"{name!r} must be finite and > 0 ms everywhere")
+        for name in ("band_wavelength_nm", "spectrometer_wavelength_nm"):
+            w = np.asarray(ds[name].values, dtype=np.float64)
+            if not (np.all(np.isfinite(w)) and np.all(np.diff(w) > 0)):
+                problems.append(f"{name!r} must be finite and strictly increasing [nm]")
+    if problems:
+        raise CampaignError(f"{where}: not a valid campaign store: " + "; ".join(problems))
+
+
+def _open_zarr(p: Path) -> xr.Dataset:
+    # Stores are written unconsolidated (consolidation is not part of zarr format 3).
+    return xr.open_zarr(p, chunks=None, consolidated=False)
+
+
+def open_campaign(path: str | Path) -> Campaign:
+    """Open and validate a campaign store without loading its counts.
+
+    Parameters
+    ----------
+    path : str or Path
+        A zarr store written by :class:`CampaignWriter` (or any tool following the schema).
+
+    Raises
+    ------
+    CampaignError
+        Missing or inconsistent variables, dims or attributes; the message lists every problem.
+
+    Examples
+    --------
+    >>> c = open_campaign("campaign.zarr")  # doctest: +SKIP
+    >>> c.n_samples, c.cube_shape  # doctest: +SKIP
+    """
+    p = Path(path)
+    if not p.exists():
+        raise CampaignError(f"{p}: no such campaign store; create one with 'hyperdrive simulate campaign'")
+    try:
+        ds = _open_zarr(p)
+    except Exception as exc:  # zarr raises many unrelated types for a damaged store
+        raise CampaignError(f"{p}: cannot open as zarr ({type(exc).__name__}: {exc})") from None
+    _validate(ds, str(p))
+    return Campaign(p, ds)
+
+
+class CampaignWriter:
+    """Stream samples into a new campaign store (bounded memory).
+
+    Parameters
+    ----------
+    path : str or Path
+        Zarr store to create (must not exist unless ``overwrite``).
+    camera_dark_counts : (n_dark, rows, cols, bands) array [counts]
+    spectrometer_dark_counts : (n_dark, n_pixels) array [counts]
+    band_wavelength_nm : (bands,) array [nm]
+    spectrometer_wavelength_nm : (n_pixels,) array [nm]
+    attrs : dict
+        Must hold ``camera``, ``spectrometer``, ``camera_saturation_count`` and
+        ``spectrometer_saturation_count``; may hold anything JSON-serialisable.
+    static_truth : dict of name → array, optional
+        ``truth_pixel_gain`` and ``truth_dark_offset`` (row, col, band).
+    sample_chunk : int
+        Samples per zarr chunk along ``sample``.
+
+    Use :meth:`append` for each block of samples, then :meth:`close` (or a ``with`` block).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        camera_dark_counts: ArrayLike,
+        spectrometer_dark_counts: ArrayLike,
+        band_wavelength_nm: ArrayLike,
+        spectrometer_wavelength_nm: ArrayLike,
+        attrs: dict[str, object],
+        static_truth: dict[str, ArrayLike] | None = None,
+        sample_chunk: int = 16,
+        overwrite: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise CampaignError(
+                f"{self.path}: already exists; pass overwrite=True (CLI: --overwrite) or choose another path"
+            )
+        missing = [a for a in REQUIRED_ATTRS if a not in attrs]
+        if missing:
+            raise InputError(f"campaign attrs lack {missing}")
+        cam_dark = np.asarray(camera_dark_counts)
+        spec_dark = np.asarray(spectrometer_dark_counts)
+        if cam_dark.ndim != 4 or spec_dark.ndim != 2:
+            raise InputError(
+                f"dark counts must be (n, row, col, band) and (n, spectral_pixel), got {cam_dark.shape} and {spec_dark.shape}"
+            )
+        self._shape = cam_dark.shape[1:]
+        self._n_pixels = spec_dark.shape[1]
+        self._chunk = int(sample_chunk)
+        self._n = 0
+        self._static: dict[str, ArrayLike] = dict(static_truth or {})
+        self._base = xr.Dataset(
+            {
+                "camera_dark_counts": (("camera_dark_sample", "row", "col", "band"), cam_dark),
+                "spectrometer_dark_counts": (("spectrometer_dark_sample", "spectral_pixel"), spec_dark),
+                **{k: (OPTIONAL_TRUTH_VARIABLES[k], np.asarray(v, dtype=np.float32)) for k, v in self._static.items()},
+            },
+            coords={
+                "band_wavelength_nm": ("band", np.asarray(band_wavelength_nm, dtype=np.float64)),
+                "spectrometer_wavelength_nm": (
+                    "spectral_pixel",
+                    np.asarray(spectrometer_wavelength_nm, dtype=np.float64),
+                ),
+            },
+            attrs=dict(attrs),
+        )
+
+    def __enter__(self) -> CampaignWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def append(
+        self,
+        *,
+        camera_counts: ArrayLike,
+        spectrometer_counts: ArrayLike,
+        camera_integration_time_ms: ArrayLike,
+        spectrometer_integration_time_ms: ArrayLike,
+        time_ns: ArrayLike,
+        truth: dict[str, ArrayLike] | None = None,
+    ) -> None:
+        """Append a block of samples.
+
+        Parameters
+        ----------
+        camera_counts : (n, rows, cols, bands) array of uint16 [counts]
+        spectrometer_counts : (n, n_pixels) array [counts]
+        camera_integration_time_ms, spectrometer_integration_time_ms : (n,) arrays [ms]
+        time_ns : (n,) int array [ns since epoch, UTC]
+        truth : dict, optional
+            Per-sample truth: ``truth_band_signal (n, band)`` and ``truth_dark_scale (n,)``.
+        """
+        cam = np.asarray(camera_counts)
+        spec = np.asarray(spectrometer_counts, dtype=np.float32)
+        if cam.ndim != 4 or cam.shape[1:] != self._shape:
+            raise InputError(f"camera_counts must be (n, {', '.join(map(str, self._shape))}), got {cam.shape}")
+        n = cam.shape[0]
+        if spec.shape != (n, self._n_pixels):
+            raise InputError(f"spectrometer_counts must be ({n}, {self._n_pixels}), got {spec.shape}")
+        data: dict[str, tuple[tuple[str, ...], NDArray[np.generic]]] = {
+            "camera_counts": (REQUIRED_VARIABLES["camera_counts"], cam.astype(np.uint16, copy=False)),
+            "spectrometer_counts": (REQUIRED_VARIABLES["spectrometer_counts"], spec),
+            "camera_integration_time_ms": (
+                ("sample",),
+                np.broadcast_to(np.asarray(camera_integration_time_ms, dtype=np.float64), (n,)).copy(),
+            ),
+            "spectrometer_integration_time_ms": (
+                ("sample",),
+                np.broadcast_to(np.asarray(spectrometer_integration_time_ms, dtype=np.float64), (n,)).copy(),
+            ),
+        }
+        for k, v in (truth or {}).items():
+            dims = OPTIONAL_TRUTH_VARIABLES.get(k, ("sample", *tuple(f"{k}_dim{i}" for i in range(np.ndim(v) - 1))))
+            data[k] = (dims, np.asarray(v, dtype=np.float32))
+        times = np.asarray(time_ns, dtype=np.int64).astype("datetime64[ns]")
+        # appending rewrites the group attributes, so every block carries them
+        block = xr.Dataset(data, coords={"time": ("sample", times)}, attrs=dict(self._base.attrs))
+        if self._n == 0:
+            ds = xr.merge([self._base, block], combine_attrs="override")
+            ds.attrs = dict(self._base.attrs)
+            encoding = {
+                "camera_counts": {"chunks": (self._chunk, *self._tile_chunks())},
+                "spectrometer_counts": {"chunks": (self._chunk * 16, self._n_pixels)},
+                "time": {"units": "nanoseconds since 1970-01-01", "dtype": "int64"},
+            }
+            ds.to_zarr(self.path, mode="w", encoding=encoding, consolidated=False)
+        else:
+            block.to_zarr(self.path, append_dim="sample", consolidated=False)
+        self._n += n
+
+    def _tile_chunks(self) -> tuple[int, int, int]:
+        rows, cols, bands = self._shape
+        return min(rows, 64), min(cols, 128), bands
+
+    def close(self) -> None:
+        """Finish the store and check it opens as a valid campaign."""
+        if self._n == 0:
+            raise CampaignError(f"{self.path}: no samples were appended; a campaign needs at least one")
+        open_campaign(self.path)

@@ -1,0 +1,1 @@
+"""hyperdrive.simulation"""
