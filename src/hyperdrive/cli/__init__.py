@@ -10,7 +10,6 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-import click
 import typer
 
 from hyperdrive.errors import HyperdriveError
@@ -44,19 +43,23 @@ def run(argv: Sequence[str] | None = None) -> int:
         print(f"hyperdrive: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
     except OSError as exc:
-        print(f"hyperdrive: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"hyperdrive: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except click.exceptions.Abort:
-        print("hyperdrive: aborted", file=sys.stderr)
-        return 130
-    except click.exceptions.Exit as exc:
-        return int(exc.exit_code)
-    except click.ClickException as exc:
-        print(f"hyperdrive: error: {exc.format_message()}", file=sys.stderr)
-        return EXIT_USER_ERROR
-    except KeyboardInterrupt:
+    except (typer.Abort, KeyboardInterrupt):
         print("hyperdrive: interrupted", file=sys.stderr)
         return 130
+    except typer.Exit as exc:
+        return int(exc.exit_code)
+    except Exception as exc:
+        # click's own exceptions (typer may vendor click, so match by shape, not by class)
+        if type(exc).__name__ == "NoArgsIsHelpError" and hasattr(exc, "show"):
+            exc.show()
+            return 0
+        if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
+            print(f"hyperdrive: error: {exc.format_message()}", file=sys.stderr)
+            return EXIT_USER_ERROR
+        raise
     return int(result) if isinstance(result, int) else 0
 
 
