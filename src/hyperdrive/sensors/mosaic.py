@@ -1,0 +1,277 @@
+"""Snapshot-mosaic raw frames ↔ hyperspectral cubes (demosaicing by decimation).
+
+A snapshot-mosaic sensor repeats a ``pattern_rows × pattern_cols`` grid of Fabry–Pérot filters over
+its filter area. Demosaicing by decimation takes, inside every whole mosaic cell of the filter area
+(counted from the filter-area offset), the pixel at the band's mosaic position, so one cell becomes
+one cube pixel. Band index *k* sits at mosaic position ``(k // pattern_cols, k % pattern_cols)``.
+
+The cube keeps the selected bands only, sorted by centre wavelength (``camera.selected_bands``), and
+drops ``border`` mosaic cells at each edge: with the default ``border=1`` the VNIR cube is
+215×407×24 and the SWIR cube 168×211×9, the shapes of the published HYPER DRIVE dataset.
+
+Spectral correction
+-------------------
+``correction="hsi_reflectance"`` or ``"hsi_irradiance"`` replaces the selected bands by the
+vendor's virtual bands: virtual band *v* = Σₖ ``matrix[v, k]`` · (pixel at mosaic position *k*),
+where *k* runs over **all** ``pattern_rows·pattern_cols`` positions in vendor band-index order,
+unselected bands included (25 for the VNIR camera, 9 for the SWIR camera). The cube's band order is
+then the order of the virtual bands in the XML (ascending wavelength for both cameras).
+
+The gather uses one precomputed flat index map per (camera, border), so a full VNIR frame
+demosaics in a few milliseconds.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Literal, overload
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+
+from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.sensors.camera import CameraModel
+
+__all__ = ["CORRECTIONS", "demosaic", "mosaic", "mosaic_grid_cube"]
+
+#: spectral corrections understood by :func:`demosaic` (names of the vendor correction matrices)
+CORRECTIONS: tuple[str, ...] = ("hsi_reflectance", "hsi_irradiance")
+
+_Geometry = tuple[int, int, int, int, int, int, int, int]
+
+
+def _geometry(camera: CameraModel) -> _Geometry:
+    return (
+        camera.sensor_rows,
+        camera.sensor_cols,
+        camera.filter_offset_row,
+        camera.filter_offset_col,
+        camera.mosaic_grid_shape[0],
+        camera.mosaic_grid_shape[1],
+        camera.pattern_rows,
+        camera.pattern_cols,
+    )
+
+
+@lru_cache(maxsize=32)
+def _index_map(geometry: _Geometry, positions: tuple[int, ...], border: int) -> NDArray[np.intp]:
+    """Flat sensor index of every (cube row, cube col, position) sample, C-order."""
+    _, sensor_cols, r0, c0, grid_rows, grid_cols, pr, pc = geometry
+    pos = np.asarray(positions, dtype=np.intp)
+    rows = (np.arange(border, grid_rows - border, dtype=np.intp) * pr + r0)[:, None, None] + (pos // pc)[None, None, :]
+    cols = (np.arange(border, grid_cols - border, dtype=np.intp) * pc + c0)[None, :, None] + (pos % pc)[None, None, :]
+    index = rows * sensor_cols + cols
+    index.setflags(write=False)
+    return index
+
+
+def _check_frame(frame: ArrayLike, camera: CameraModel) -> NDArray[np.floating | np.integer]:
+    arr = np.asarray(frame)
+    if arr.ndim != 2 or arr.shape != (camera.sensor_rows, camera.sensor_cols):
+        raise InputError(
+            f"raw frame has shape {arr.shape}, but camera {camera.name!r} needs "
+            f"({camera.sensor_rows}, {camera.sensor_cols}) (rows, cols); pass a full sensor frame"
+        )
+    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(f"raw frame dtype {arr.dtype} is not numeric; pass uint16 or float32 counts")
+    if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+        raise InputError("raw frame holds NaN or inf; raw counts must be finite")
+    return arr
+
+
+def _positions(camera: CameraModel, correction: str | None) -> tuple[tuple[int, ...], NDArray[np.float64] | None]:
+    if correction is None:
+        return tuple(int(k) for k in camera.band_indices), None
+    if correction not in camera.correction_matrices:
+        raise ConfigurationError(
+            f"camera {camera.name!r} has no correction {correction!r}; "
+            f"choose one of {sorted(camera.correction_matrices)} or None"
+        )
+    return tuple(range(camera.n_mosaic)), camera.correction_matrices[correction].matrix
+
+
+@overload
+def demosaic(
+    frame: ArrayLike,
+    camera: CameraModel,
+    *,
+    border: int = ...,
+    median: bool = ...,
+    correction: str | None = ...,
+    saturation_value: float | None = ...,
+    return_mask: Literal[False] = ...,
+) -> NDArray[np.float32]: ...
+
+
+@overload
+def demosaic(
+    frame: ArrayLike,
+    camera: CameraModel,
+    *,
+    border: int = ...,
+    median: bool = ...,
+    correction: str | None = ...,
+    saturation_value: float | None = ...,
+    return_mask: Literal[True],
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]: ...
+
+
+def demosaic(
+    frame: ArrayLike,
+    camera: CameraModel,
+    *,
+    border: int = 1,
+    median: bool = False,
+    correction: str | None = None,
+    saturation_value: float | None = None,
+    return_mask: bool = False,
+) -> NDArray[np.float32] | tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """Turn a raw snapshot-mosaic frame into a ``(row, col, band)`` cube by decimation.
+
+    Parameters
+    ----------
+    frame : (sensor_rows, sensor_cols) array_like
+        Raw sensor frame (uint16 or float32) [counts].
+    camera : CameraModel
+        The camera that recorded the frame (``load_camera("vnir")`` / ``"swir"``).
+    border : int
+        Mosaic cells dropped at each edge; 1 matches the published dataset (215×407 / 168×211).
+    median : bool
+        Apply a 3×3 median per band on the decimated grid (before cropping, so interior cells see
+        true neighbours; edges repeat the nearest cell).
+    correction : {None, "hsi_reflectance", "hsi_irradiance"}
+        Vendor spectral correction; coefficient *k* multiplies mosaic position *k* (vendor band
+        index *k*, all positions incl. unselected bands) — see the module docstring.
+    saturation_value : float, optional
+        Raw count at or above which a pixel counts as saturated [counts]; default
+        ``camera.saturation_count`` (``2**bit_depth - 1``). Pass the raw-frame header's
+        ``saturation_value`` when you have it.
+    return_mask : bool
+        Also return the saturation mask.
+
+    Returns
+    -------
+    cube : (rows, cols, bands) float32 ndarray
+        Counts per band [counts]; bands in ``camera.selected_bands`` order (ascending wavelength),
+        or in virtual-band order with a correction.
+    mask : (rows, cols, bands) bool ndarray
+        Only with ``return_mask``: True where the cube value depends on a saturated raw pixel
+        (any position with a non-zero coefficient under a correction; any cell of the 3×3
+        window under ``median``).
+
+    Raises
+    ------
+    InputError
+        Frame shape differs from the sensor, non-numeric dtype, NaN/inf, or a bad ``border``.
+    ConfigurationError
+        Unknown correction name.
+
+    Examples
+    --------
+    >>> from hyperdrive.sensors.camera import load_camera
+    >>> cam = load_camera("swir")
+    >>> demosaic(np.zeros((512, 640), np.uint16), cam).shape
+    (168, 211, 9)
+    """
+    arr = _check_frame(frame, camera)
+    grid_rows, grid_cols = camera.mosaic_grid_shape
+    if not isinstance(border, int | np.integer) or border < 0 or 2 * border >= min(grid_rows, grid_cols):
+        raise InputError(
+            f"border={border!r} must be an integer ≥ 0 smaller than half the mosaic grid {grid_rows}×{grid_cols}"
+        )
+    positions, matrix = _positions(camera, correction)
+    # the median needs the neighbours of the border cells: decimate the whole grid, crop afterwards
+    gather_border = 0 if median else int(border)
+    index = _index_map(_geometry(camera), positions, gather_border)
+    flat = arr.reshape(-1)
+    cube = np.take(flat, index)
+    if cube.dtype != np.float32:
+        cube = cube.astype(np.float32)
+    mask: NDArray[np.bool_] | None = None
+    if return_mask:
+        sat = float(camera.saturation_count if saturation_value is None else saturation_value)
+        mask = np.take(flat >= sat, index)
+    if matrix is not None:
+        rows, cols, _ = cube.shape
+        cube = (cube.reshape(-1, cube.shape[-1]) @ matrix.T.astype(np.float32)).reshape(rows, cols, -1)
+        if mask is not None:
+            used = (matrix != 0).T.astype(np.uint8)
+            mask = (mask.reshape(-1, mask.shape[-1]).astype(np.uint8) @ used).reshape(rows, cols, -1) > 0
+    if median:
+        cube = ndimage.median_filter(cube, size=(3, 3, 1), mode="nearest")
+        if mask is not None:
+            mask = ndimage.maximum_filter(mask, size=(3, 3, 1), mode="nearest")
+        if border:
+            crop = (slice(border, -border), slice(border, -border))
+            cube = np.ascontiguousarray(cube[crop])
+            mask = None if mask is None else np.ascontiguousarray(mask[crop])
+    if return_mask:
+        assert mask is not None
+        return cube, mask
+    return cube
+
+
+def mosaic_grid_cube(frame: ArrayLike, camera: CameraModel, *, border: int = 0) -> NDArray[np.float32]:
+    """Decimate a raw frame into every mosaic position, vendor band-index order.
+
+    Parameters
+    ----------
+    frame : (sensor_rows, sensor_cols) array_like
+        Raw sensor frame [counts].
+    camera : CameraModel
+    border : int
+        Mosaic cells dropped at each edge (0 keeps the whole grid).
+
+    Returns
+    -------
+    (grid_rows - 2·border, grid_cols - 2·border, pattern_rows·pattern_cols) float32 ndarray
+        Position *k* along the last axis is vendor band index *k* [counts].
+    """
+    arr = _check_frame(frame, camera)
+    index = _index_map(_geometry(camera), tuple(range(camera.n_mosaic)), int(border))
+    return np.take(arr.reshape(-1), index).astype(np.float32, copy=False)
+
+
+def mosaic(
+    cube_full: ArrayLike,
+    camera: CameraModel,
+    *,
+    fill_value: float = 0.0,
+    dtype: type[np.generic] | np.dtype[np.generic] = np.float32,
+) -> NDArray[np.generic]:
+    """Build a raw sensor frame from a per-position cube (the inverse of decimation).
+
+    Parameters
+    ----------
+    cube_full : (grid_rows, grid_cols, pattern_rows·pattern_cols) array_like
+        Value of every mosaic position of every whole mosaic cell (``camera.mosaic_grid_shape``),
+        vendor band-index order along the last axis (position *k* = band index *k*) [counts].
+    camera : CameraModel
+    fill_value : float
+        Value of sensor pixels outside the whole mosaic cells of the filter area [counts].
+    dtype : numpy dtype
+        Output dtype (``np.uint16`` for integer counts; values are rounded and clipped).
+
+    Returns
+    -------
+    (sensor_rows, sensor_cols) ndarray
+        Raw frame; ``demosaic(mosaic(c, cam), cam, border=0)`` equals ``c[..., cam.band_indices]``.
+    """
+    cube = np.asarray(cube_full)
+    grid_rows, grid_cols = camera.mosaic_grid_shape
+    expected = (grid_rows, grid_cols, camera.n_mosaic)
+    if cube.shape != expected:
+        raise InputError(
+            f"per-position cube has shape {cube.shape}, expected {expected} (grid rows, grid cols, mosaic positions)"
+        )
+    if not np.all(np.isfinite(cube)):
+        raise InputError("per-position cube holds NaN or inf")
+    out_dtype = np.dtype(dtype)
+    frame = np.full((camera.sensor_rows, camera.sensor_cols), fill_value, dtype=np.float64)
+    index = _index_map(_geometry(camera), tuple(range(camera.n_mosaic)), 0)
+    frame.reshape(-1)[index.reshape(-1)] = cube.reshape(-1)
+    if np.issubdtype(out_dtype, np.integer):
+        info = np.iinfo(out_dtype)  # type: ignore[type-var]
+        frame = np.clip(np.rint(frame), info.min, info.max)
+    return frame.astype(out_dtype)
