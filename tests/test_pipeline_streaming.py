@@ -1,0 +1,305 @@
+"""Tests of hyperdrive.pipeline.streaming (Calibrator) with small synthetic white models."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from conftest import FLOAT32_ATOL
+from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.pipeline.streaming import (
+    Calibrator,
+    normalized_difference_nearest,
+    otsu_mask,
+)
+
+MS = 1_000_000  # ns per ms
+
+
+@dataclass
+class FakeWhite:
+    """White = gain(r, c, b) · mean(spectrum / t) + dark; features = spectrum / t."""
+
+    gain: np.ndarray
+    dark: np.ndarray
+    saturation: float
+    base_ms: float
+    wavelength_nm: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.preprocessing = SimpleNamespace(
+            camera_saturation_count=self.saturation,
+            camera_base_integration_time_ms=self.base_ms,
+            camera_dark_norm=self.dark,
+            features=lambda counts, t: np.asarray(counts) / t,
+            band_wavelength_nm=self.wavelength_nm,
+        )
+        self.calls = 0
+
+    def predict(self, counts: np.ndarray, t: float) -> np.ndarray:
+        self.calls += 1
+        level = float(np.mean(counts) / t) / 1000.0
+        return (self.gain * level + self.dark).astype(np.float32)
+
+
+def _model(rng: np.random.Generator, shape: tuple[int, int, int], wl: np.ndarray) -> FakeWhite:
+    gain = rng.uniform(0.5, 0.8, shape).astype(np.float32)
+    dark = rng.uniform(0.01, 0.02, shape).astype(np.float32)
+    return FakeWhite(gain, dark, 1023.0, 10.0, wl)
+
+
+VNIR_WL = np.linspace(670, 950, 6)
+SWIR_WL = np.linspace(1120, 1660, 4)
+
+
+def _frame(model: FakeWhite, refl: np.ndarray, spectrum_level: float, t_ms: float) -> np.ndarray:
+    """Raw counts whose exact reflectance is ``refl`` under ``spectrum_level`` (inverse of eq. 13)."""
+    white = model.gain * (spectrum_level / 1000.0) + model.dark
+    norm = model.dark + refl * (white - model.dark) * (t_ms / model.base_ms)
+    return (norm * model.saturation).astype(np.float32)
+
+
+def test_reflectance_recovered_exactly_and_white_reused(rng: np.random.Generator) -> None:
+    m = _model(rng, (4, 5, 6), VNIR_WL)
+    cal = Calibrator(m, indices=("ndvi",))
+    refl = rng.uniform(0.1, 0.9, (4, 5, 6)).astype(np.float32)
+    spec = np.full(16, 500.0)
+    out = []
+    for k in range(5):
+        cal.push_spectrum("vis-nir", spec * (1 + 1e-4 * k), k * 100 * MS, 0.5)
+        cal.push_frame("vnir", _frame(m, refl, 1000.0, 12.0), k * 100 * MS, 12.0)
+        out.extend(cal.poll())
+    out.extend(cal.flush())
+    assert len(out) == 5
+    for r in out:
+        np.testing.assert_allclose(r.reflectance["vnir"], refl, atol=1e-4)
+        assert r.skew_ns["vnir"] == 0
+        assert r.reflectance["vnir"].dtype == np.float32
+    # the spectrum changed by 1e-4 relative: well inside the default tolerance → one prediction
+    assert [r.white_regenerated["vnir"] for r in out] == [True, False, False, False, False]
+    assert m.calls == 1
+    assert cal.stats.white_regenerations == 1
+    assert "exposure" in out[0].__dataclass_fields__
+    assert "vnir" in out[0].exposure
+    assert "vnir/ndvi" in out[0].maps
+    assert "vnir/vegetation" in out[0].maps
+
+
+def test_white_regenerated_when_spectrum_changes(rng: np.random.Generator) -> None:
+    m = _model(rng, (3, 3, 6), VNIR_WL)
+    cal = Calibrator(m, spectrum_tolerance=0.05, indices=())
+    refl = np.full((3, 3, 6), 0.5, np.float32)
+    levels = [1000.0, 1010.0, 1200.0, 1200.0]  # +1 % (reuse), +20 % (regenerate), same (reuse)
+    out = []
+    for k, lv in enumerate(levels):
+        cal.push_spectrum("vis-nir", np.full(8, lv / 2), k * MS, 0.5)
+        cal.push_frame("vnir", _frame(m, refl, lv, 10.0), k * MS, 10.0)
+        out.extend(cal.poll())
+    out.extend(cal.flush())
+    assert [r.white_regenerated["vnir"] for r in out] == [True, False, True, False]
+    # the reused white (1 % off) biases the reflectance by ≈ 1 %; the fresh one is exact
+    np.testing.assert_allclose(out[2].reflectance["vnir"], refl, atol=1e-4)
+    assert abs(float(np.nanmean(out[1].reflectance["vnir"])) - 0.5 * 1.01) < 0.01
+
+
+def test_reflectance_saturated_and_invalid_are_nan(rng: np.random.Generator) -> None:
+    m = _model(rng, (2, 2, 6), VNIR_WL)
+    m.gain[0, 0, 0] = 0.0  # white == dark → invalid denominator
+    cal = Calibrator(m, indices=())
+    raw = _frame(m, np.full((2, 2, 6), 0.5, np.float32), 1000.0, 10.0)
+    raw[1, 1, 2] = 1023.0  # saturated
+    cal.push_spectrum("vis-nir", np.full(4, 500.0), 0, 0.5)
+    cal.push_frame("vnir", raw, 0, 10.0)
+    (r,) = list(cal.flush())
+    cube = r.reflectance["vnir"]
+    assert np.isnan(cube[0, 0, 0])
+    assert np.isnan(cube[1, 1, 2])
+    assert np.isfinite(cube).sum() == cube.size - 2
+    assert not np.isinf(cube).any()
+
+
+def test_frames_before_spectra_any_order_and_nearest_spectrum(rng: np.random.Generator) -> None:
+    m = _model(rng, (2, 3, 6), VNIR_WL)
+    cal = Calibrator(m, indices=(), max_skew_ns=50 * MS)
+    refl = np.full((2, 3, 6), 0.4, np.float32)
+    cal.push_frame("vnir", _frame(m, refl, 1000.0, 10.0), 100 * MS, 10.0)
+    assert list(cal.poll()) == []  # no spectrum yet: the frame waits
+    assert cal.stats.pending == 1
+    cal.push_spectrum("vis-nir", np.full(4, 500.0), 130 * MS, 0.5)
+    cal.push_spectrum("vis-nir", np.full(4, 500.0), 90 * MS, 0.5)  # out of order, nearer
+    (r,) = list(cal.poll())
+    assert r.spectrum_timestamp_ns["vnir"] == 90 * MS
+    assert r.skew_ns["vnir"] == 10 * MS
+
+
+def test_frame_without_spectrum_within_skew_is_dropped_and_counted(rng: np.random.Generator) -> None:
+    m = _model(rng, (2, 2, 6), VNIR_WL)
+    cal = Calibrator(m, indices=(), max_skew_ns=10 * MS)
+    raw = _frame(m, np.full((2, 2, 6), 0.4, np.float32), 1000.0, 10.0)
+    cal.push_spectrum("vis-nir", np.full(4, 500.0), 0, 0.5)
+    cal.push_frame("vnir", raw, 500 * MS, 10.0)  # 500 ms after the only spectrum
+    cal.push_spectrum("vis-nir", np.full(4, 500.0), 1000 * MS, 0.5)
+    assert list(cal.poll()) == []
+    s = cal.stats
+    assert s.dropped_no_spectrum == 1
+    assert s.calibrated == 0
+    assert s.balanced
+
+
+def test_bounded_queue_drops_oldest(rng: np.random.Generator) -> None:
+    m = _model(rng, (2, 2, 6), VNIR_WL)
+    cal = Calibrator(m, indices=(), max_queue=3)
+    raw = _frame(m, np.full((2, 2, 6), 0.4, np.float32), 1000.0, 10.0)
+    for k in range(5):  # no spectrum yet: all wait, two oldest dropped
+        cal.push_frame("vnir", raw, k * MS, 10.0)
+    assert cal.stats.dropped_queue == 2
+    assert cal.stats.pending == 3
+    cal.push_spectrum("vis-nir", np.full(4, 500.0), 10 * MS, 0.5)
+    out = list(cal.flush())
+    assert [r.timestamp_ns for r in out] == [2 * MS, 3 * MS, 4 * MS]
+    assert cal.stats.balanced
+    assert cal.stats.pending == 0
+
+
+def _toy_registrar(vnir: np.ndarray, swir: np.ndarray) -> SimpleNamespace:
+    """Stack the overlapping top-left corners (stands in for the homography warp)."""
+    r, c = min(vnir.shape[0], swir.shape[0]), min(vnir.shape[1], swir.shape[1])
+    cube = np.concatenate([vnir[:r, :c], swir[:r, :c]], axis=2)
+    return SimpleNamespace(cube=cube, wavelength_nm=np.concatenate([VNIR_WL, SWIR_WL]))
+
+
+def test_vnir_swir_pairs_registered_with_maps(rng: np.random.Generator) -> None:
+    mv, ms = _model(rng, (4, 5, 6), VNIR_WL), _model(rng, (3, 4, 4), SWIR_WL)
+    cal = Calibrator(mv, ms, registrar=_toy_registrar, max_skew_ns=20 * MS)
+    rv = rng.uniform(0.2, 0.8, (4, 5, 6)).astype(np.float32)
+    rs = rng.uniform(0.2, 0.8, (3, 4, 4)).astype(np.float32)
+    out = []
+    for k in range(4):
+        t = k * 100 * MS
+        cal.push_spectrum("vis-nir", np.full(8, 500.0), t, 0.5)
+        cal.push_spectrum("nir", np.full(8, 500.0), t + MS, 50.0)
+        cal.push_frame("swir", _frame(ms, rs, 1000.0 / 50 * 50, 5.0), t + 3 * MS, 5.0)
+        cal.push_frame("vnir", _frame(mv, rv, 1000.0, 10.0), t, 10.0)
+        out.extend(cal.poll())
+    out.extend(cal.flush())
+    assert len(out) == 4
+    for r in out:
+        assert r.cameras == ("vnir", "swir")
+        assert r.camera_skew_ns == 3 * MS
+        assert r.registered is not None
+        assert r.registered.shape == (3, 4, 10)
+        assert set(r.maps) == {"ndvi", "vegetation", "smc"}
+        expected = normalized_difference_nearest(r.registered, r.registered_wavelength_nm, 1300.0, 1119.0)
+        np.testing.assert_array_equal(r.maps["smc"], expected)
+    s = cal.stats
+    assert s.calibrated == 8
+    assert s.results == 4
+    assert s.balanced
+
+
+def test_single_frame_emitted_when_partner_missing(rng: np.random.Generator) -> None:
+    mv, ms = _model(rng, (4, 5, 6), VNIR_WL), _model(rng, (3, 4, 4), SWIR_WL)
+    cal = Calibrator(mv, ms, registrar=_toy_registrar, max_skew_ns=20 * MS)
+    cal.push_spectrum("vis-nir", np.full(8, 500.0), 0, 0.5)
+    cal.push_spectrum("vis-nir", np.full(8, 500.0), 200 * MS, 0.5)
+    cal.push_frame("vnir", _frame(mv, np.full((4, 5, 6), 0.5, np.float32), 1000.0, 10.0), 0, 10.0)
+    out = list(cal.flush())
+    assert len(out) == 1
+    assert out[0].cameras == ("vnir",)
+    assert out[0].registered is None
+
+
+def test_soak_accounting_invariant_and_bounded_memory(rng: np.random.Generator) -> None:
+    """300 frames with random gaps, reordering and bursts: every frame accounted for, queue bounded."""
+    mv, ms = _model(rng, (4, 4, 6), VNIR_WL), _model(rng, (3, 3, 4), SWIR_WL)
+    cal = Calibrator(mv, ms, registrar=_toy_registrar, max_queue=5, max_skew_ns=60 * MS, max_spectra=16)
+    rv, rs = np.full((4, 4, 6), 0.5, np.float32), np.full((3, 3, 4), 0.5, np.float32)
+    raw_v, raw_s = _frame(mv, rv, 1000.0, 10.0), _frame(ms, rs, 1000.0, 10.0)
+    n_results = 0
+    pushed = 0
+    for k in range(150):
+        t = k * 100 * MS
+        if rng.random() > 0.1:
+            cal.push_spectrum("vis-nir", np.full(8, 500.0 + rng.normal()), t + int(rng.integers(-5, 5)) * MS, 0.5)
+        if rng.random() > 0.1:
+            cal.push_spectrum("nir", np.full(8, 500.0), t + int(rng.integers(-5, 5)) * MS, 50.0)
+        cal.push_frame("vnir", raw_v, t, 10.0)
+        cal.push_frame("swir", raw_s, t + 2 * MS, 10.0)
+        pushed += 2
+        if rng.random() > 0.3:  # sometimes the consumer stalls
+            n_results += len(list(cal.poll()))
+        s = cal.stats
+        assert s.balanced
+        assert s.received == pushed
+        assert len(cal._queue) <= 5
+        assert all(len(b) <= 16 for b in cal._spectra.values())
+    n_results += len(list(cal.flush()))
+    s = cal.stats
+    assert s.pending == 0
+    assert s.balanced
+    assert s.received == 300 == s.calibrated + s.dropped_queue + s.dropped_no_spectrum
+    assert s.results == n_results
+    assert s.calibrated > 0
+
+
+def test_results_generator_feeds_events(rng: np.random.Generator) -> None:
+    m = _model(rng, (2, 2, 6), VNIR_WL)
+    cal = Calibrator(m, indices=())
+    raw = _frame(m, np.full((2, 2, 6), 0.3, np.float32), 1000.0, 10.0)
+    events = [("spectrum", ("vis-nir", np.full(4, 500.0), 0, 0.5)), ("frame", ("vnir", raw, 0, 10.0))]
+    out = list(cal.results(iter(events)))
+    assert len(out) == 1
+    np.testing.assert_allclose(out[0].reflectance["vnir"], 0.3, atol=1e-4)
+
+
+def test_normalized_difference_and_otsu_reference() -> None:
+    cube = np.zeros((2, 2, 3), np.float32)
+    cube[..., 0] = [[0.1, 0.2], [0.0, 0.4]]  # 661-ish
+    cube[..., 2] = [[0.5, 0.2], [0.0, 0.1]]  # 901-ish
+    wl = np.array([660.0, 780.0, 900.0])
+    nd = normalized_difference_nearest(cube, wl, 901.0, 661.0)
+    np.testing.assert_allclose(nd[0], [0.4 / 0.6, 0.0], atol=FLOAT32_ATOL)
+    assert np.isnan(nd[1, 0])
+    np.testing.assert_allclose(nd[1, 1], -0.3 / 0.5, atol=FLOAT32_ATOL)
+    from skimage.filters import threshold_otsu
+
+    v = np.array([[0.1, 0.15, 0.8], [0.85, np.nan, 0.9]], np.float32)
+    mask = otsu_mask(v)
+    thr = threshold_otsu(v[np.isfinite(v)])
+    np.testing.assert_array_equal(mask, np.nan_to_num(v, nan=-1) > thr)
+    assert not otsu_mask(np.full((2, 2), 0.5, np.float32)).any()
+
+
+def test_errors(rng: np.random.Generator) -> None:
+    m = _model(rng, (2, 2, 6), VNIR_WL)
+    with pytest.raises(ConfigurationError, match="at least one white model"):
+        Calibrator()
+    with pytest.raises(ConfigurationError, match="unknown terrain indices"):
+        Calibrator(m, indices=("nope",))
+    with pytest.raises(InputError, match="spectrum_tolerance"):
+        Calibrator(m, spectrum_tolerance=-1)
+    with pytest.raises(InputError, match="max_queue"):
+        Calibrator(m, max_queue=0)
+    with pytest.raises(InputError, match="max_skew_ns"):
+        Calibrator(m, max_skew_ns=-1)
+    cal = Calibrator(m)
+    with pytest.raises(ConfigurationError, match="no white model for camera 'swir'"):
+        cal.push_frame("swir", np.zeros((2, 2, 6)), 0, 1.0)
+    with pytest.raises(InputError, match="has shape"):
+        cal.push_frame("vnir", np.zeros((2, 3, 6)), 0, 1.0)
+    with pytest.raises(InputError, match="NaN"):
+        cal.push_frame("vnir", np.full((2, 2, 6), np.nan), 0, 1.0)
+    with pytest.raises(InputError, match="integration time"):
+        cal.push_frame("vnir", np.zeros((2, 2, 6)), 0, 0.0)
+    with pytest.raises(InputError, match="timestamp must be an integer"):
+        cal.push_frame("vnir", np.zeros((2, 2, 6)), 1.5, 1.0)  # type: ignore[arg-type]
+    with pytest.raises(ConfigurationError, match="not paired"):
+        cal.push_spectrum("nir", np.ones(4), 0, 1.0)
+    with pytest.raises(InputError, match="finite 1-D"):
+        cal.push_spectrum("vis-nir", np.array([1.0, np.nan]), 0, 1.0)
+    with pytest.raises(InputError, match="integration time must be a number"):
+        cal.push_spectrum("vis-nir", np.ones(4), 0, "fast")  # type: ignore[arg-type]
+    assert cal.stats.received == 0  # rejected frames are not counted as received
