@@ -1,0 +1,224 @@
+"""The streamed (x, y) view of a campaign from which every white-reference model is fitted.
+
+* x — features of each sample's spectrum, ``Preprocessing.features`` (eqs. 8–9, 12), shared by all
+  pixels of the sample: (n, n_bands) float32.
+* y — the camera cube normalized and scaled to the base camera integration time,
+  ``camera_counts / D_I · (t_base,I / t_I)`` (eqs. 8, 12), *including* dark (the white term of
+  eq. 19 contains the dark): (n, rows, cols, bands) float32.
+
+Subsets come from :mod:`~hyperdrive.calibration.split`; the training subset is augmented
+(:mod:`~hyperdrive.calibration.augment`) unless ``augmented=False`` is asked for. Nothing holds more
+than one block or one pixel tile of cubes: campaigns are ~10 GB.
+
+Blocks are read in store order with fixed boundaries (``block`` samples of the *campaign*, whatever
+the subset), so two passes with the same ``block`` over different pixel windows see the same samples
+in the same groups — which is what makes tile-wise fits equal to whole-image fits.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hyperdrive.calibration.augment import AugmentConfig, AugmentPlan, plan_augmentation
+from hyperdrive.calibration.models.base import Preprocessing
+from hyperdrive.calibration.split import SUBSETS, SplitIndices, split_samples
+from hyperdrive.errors import InputError
+from hyperdrive.io.campaign import Campaign
+
+__all__ = ["TrainingData"]
+
+
+class TrainingData:
+    """Streamed training / validation / test data of one campaign.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        An opened campaign store.
+    preprocessing : Preprocessing
+        Usually ``Preprocessing.from_campaign(campaign)``; a model's own preprocessing when
+        evaluating it on another campaign.
+    split : str or SplitIndices
+        ``"random"`` (80/10/10), ``"by-day"``, ``"none"``, or explicit indices.
+    augment : AugmentConfig or bool
+        Augmentation of the training subset (True → paper defaults, False → none).
+    seed : int
+        Seeds the split (``seed``) and the augmentation (``seed + 1``).
+
+    Examples
+    --------
+    >>> data = TrainingData(campaign, Preprocessing.from_campaign(campaign))  # doctest: +SKIP
+    >>> for x, y in data.sample_blocks("train", block=32):  # doctest: +SKIP
+    ...     pass
+    """
+
+    def __init__(
+        self,
+        campaign: Campaign,
+        preprocessing: Preprocessing,
+        *,
+        split: str | SplitIndices = "random",
+        augment: AugmentConfig | bool = True,
+        seed: int = 0,
+    ) -> None:
+        if campaign.cube_shape != preprocessing.cube_shape:
+            raise InputError(
+                f"campaign cubes are {campaign.cube_shape} but the preprocessing expects {preprocessing.cube_shape}; "
+                "use a model trained for this camera"
+            )
+        if campaign.dataset.sizes["spectral_pixel"] != preprocessing.n_pixels:
+            raise InputError(
+                f"campaign spectra have {campaign.dataset.sizes['spectral_pixel']} pixels, "
+                f"the preprocessing expects {preprocessing.n_pixels}"
+            )
+        self.campaign = campaign
+        self.preprocessing = preprocessing
+        self.seed = int(seed)
+        n = campaign.n_samples
+        self.split = (
+            split if isinstance(split, SplitIndices) else split_samples(campaign.time_ns, kind=split, seed=seed)
+        )
+        for name in SUBSETS:
+            idx = self.split.subset(name)
+            if idx.size and (idx.min() < 0 or idx.max() >= n):
+                raise InputError(f"{name} indices fall outside the campaign's {n} samples; is this the right campaign?")
+        if isinstance(augment, bool):
+            augment = AugmentConfig(enabled=augment)
+        self.augment = augment
+        spec = campaign.load_small("spectrometer_counts")
+        t_spec = campaign.load_small("spectrometer_integration_time_ms")
+        self._x = preprocessing.features(spec, t_spec)
+        t_cam = np.asarray(campaign.load_small("camera_integration_time_ms"), dtype=np.float64)
+        self._y_scale = (preprocessing.camera_base_integration_time_ms / t_cam).astype(np.float32)
+        self._plan: AugmentPlan = plan_augmentation(
+            self.split.train.size, preprocessing.n_bands, config=augment, seed=self.seed + 1
+        )
+
+    # -- bookkeeping --------------------------------------------------------------------------------
+    def _check(self, subset: str) -> None:
+        if subset not in SUBSETS:
+            raise InputError(f"unknown subset {subset!r}; choose one of {', '.join(SUBSETS)}")
+
+    def _is_augmented(self, subset: str, augmented: bool) -> bool:
+        return subset == "train" and augmented and self.augment.enabled
+
+    def indices(self, subset: str) -> NDArray[np.int64]:
+        """Campaign sample indices of ``subset`` (sorted, before replication)."""
+        self._check(subset)
+        return self.split.subset(subset)
+
+    def n_samples(self, subset: str, *, augmented: bool = True) -> int:
+        """Rows that :meth:`features` / :meth:`sample_blocks` yield for ``subset``."""
+        n = self.indices(subset).size
+        return n * self._plan.replicas if self._is_augmented(subset, augmented) else n
+
+    @property
+    def cube_shape(self) -> tuple[int, int, int]:
+        """(rows, cols, bands)."""
+        return self.preprocessing.cube_shape
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able record of split and augmentation (stored in the model config)."""
+        return {"split": self.split.to_dict(), "augment": self.augment.to_dict(), "seed": self.seed}
+
+    # -- data ---------------------------------------------------------------------------------------
+    def features(self, subset: str, *, augmented: bool = True) -> NDArray[np.float32]:
+        """Features of ``subset``: (n, n_bands) float32 (augmented rows for ``"train"``)."""
+        idx = self.indices(subset)
+        x = self._x[idx]
+        if self._is_augmented(subset, augmented):
+            rows = np.arange(self._plan.source.size)
+            return self._plan.apply_input(x[self._plan.source], rows)
+        return x.copy()
+
+    def _targets(self, counts: NDArray[Any], sample_idx: NDArray[np.int64]) -> NDArray[np.float32]:
+        y = counts.astype(np.float32) / np.float32(self.preprocessing.camera_saturation_count)
+        y *= self._y_scale[sample_idx][:, None, None, None]
+        return y
+
+    def _select(
+        self, subset: str, augmented: bool, lo: int, hi: int
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64] | None]:
+        """Subset samples in [lo, hi): (campaign indices, local rows to take, augmented rows or None)."""
+        idx = self.indices(subset)
+        a, b = np.searchsorted(idx, [lo, hi])
+        chosen = idx[a:b]
+        if not self._is_augmented(subset, augmented):
+            return chosen, chosen - lo, None
+        r = self._plan.replicas
+        aug_rows = np.arange(a * r, b * r, dtype=np.int64)
+        return chosen, chosen[self._plan.source[aug_rows] - a] - lo, aug_rows
+
+    def sample_blocks(
+        self,
+        subset: str,
+        block: int = 32,
+        *,
+        augmented: bool = True,
+        rows: slice = slice(None),
+        cols: slice = slice(None),
+    ) -> Iterator[tuple[NDArray[np.float32], NDArray[np.float32]]]:
+        """Stream ``(x (n, n_bands), y (n, rows, cols, bands))`` blocks of ``subset`` in sample order.
+
+        Parameters
+        ----------
+        subset : str
+            ``"train"``, ``"val"`` or ``"test"``.
+        block : int
+            Campaign samples read per step (block boundaries do not depend on the subset or window).
+        augmented : bool
+            Apply the training augmentation (only affects ``"train"``).
+        rows, cols : slice
+            Pixel window (default: the whole cube).
+        """
+        self._check(subset)
+        if block < 1:
+            raise InputError(f"block must be ≥ 1, got {block}")
+        var = self.campaign.dataset["camera_counts"]
+        n = self.campaign.n_samples
+        for lo in range(0, n, block):
+            hi = min(lo + block, n)
+            chosen, local, aug_rows = self._select(subset, augmented, lo, hi)
+            if chosen.size == 0:
+                continue
+            counts = np.asarray(var.isel(sample=slice(lo, hi), row=rows, col=cols).values)
+            sample_idx = chosen if aug_rows is None else local + lo
+            y = self._targets(counts[local], sample_idx)
+            x = self._x[sample_idx]
+            if aug_rows is not None:
+                x = self._plan.apply_input(x, aug_rows)
+                y = self._plan.apply_output(y, aug_rows)
+            yield x, y
+
+    def pixel_tiles(
+        self, subset: str, tile_rows: int = 64, tile_cols: int = 64, *, augmented: bool = True
+    ) -> Iterator[tuple[slice, slice, NDArray[np.float32], NDArray[np.float32]]]:
+        """Stream ``(row_slice, col_slice, x (n, n_bands), y (n, tile_rows, tile_cols, bands))`` tiles.
+
+        Every tile holds all samples of ``subset`` for its pixels (memory ∝ n × tile × bands).
+        """
+        self._check(subset)
+        if tile_rows < 1 or tile_cols < 1:
+            raise InputError(f"tile size must be ≥ 1, got {tile_rows}×{tile_cols}")
+        idx = self.indices(subset)
+        if idx.size == 0:
+            return
+        x = self.features(subset, augmented=augmented)
+        aug = self._is_augmented(subset, augmented)
+        src = idx[self._plan.source] if aug else idx
+        all_rows = np.arange(src.size)
+        var = self.campaign.dataset["camera_counts"]
+        n_rows, n_cols, _ = self.cube_shape
+        for r0 in range(0, n_rows, tile_rows):
+            for c0 in range(0, n_cols, tile_cols):
+                rs, cs = slice(r0, min(r0 + tile_rows, n_rows)), slice(c0, min(c0 + tile_cols, n_cols))
+                counts = np.asarray(var.isel(sample=idx, row=rs, col=cs).values)
+                pos = np.searchsorted(idx, src)
+                y = self._targets(counts[pos], src)
+                if aug:
+                    y = self._plan.apply_output(y, all_rows)
+                yield rs, cs, x, y
