@@ -1,0 +1,499 @@
+"""Procedural ground scenes for simulated field drives, and the camera geometry that samples them.
+
+A scene is a set of material regions on the ground, defined as functions of continuous *native*
+RGB pixel coordinates (x = col, y = row of the 2464×2052 Alvium image, pixel centres at integers).
+Because a scene can be evaluated anywhere — also outside the RGB frame, where part of the VNIR
+footprint lies — every camera samples the same ground: the RGB image at its pixel centres, the
+VNIR and SWIR cubes through the shipped cube → RGB homographies, so that registration with the
+real homographies recovers aligned data.
+
+Binning
+-------
+A simulation preset with binning *b* shrinks every image by *b* (RGB included). A binned pixel
+``i`` covers native pixels ``b·i … b·i + b − 1``, so its centre sits at native coordinate
+``b·i + (b − 1)/2``. With ``S_b = [[b, 0, (b−1)/2], [0, b, (b−1)/2], [0, 0, 1]]`` the homography
+between binned grids is ``H_b = S_b⁻¹ · H · S_b`` (:func:`binned_homography`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cache
+from importlib import resources
+from typing import NamedTuple, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hyperdrive.errors import ConfigurationError, InputError
+
+__all__ = [
+    "HOMOGRAPHY_FILES",
+    "MATERIAL_IDS",
+    "MATERIAL_NAMES",
+    "MAX_MOISTURE_PCT",
+    "MOIST_MATERIALS",
+    "PALETTE",
+    "RGB_NATIVE_SHAPE",
+    "DriveScene",
+    "Ellipse",
+    "NoiseField",
+    "RotatedRect",
+    "Scene",
+    "SceneSample",
+    "apply_homography",
+    "binned_homography",
+    "common_area",
+    "load_homography",
+    "make_drive_scene",
+]
+
+#: Material names in label-id order (id = position + 1; 0 is never used in a scene).
+MATERIAL_NAMES: tuple[str, ...] = (
+    "spectralon",
+    "checker_grey_1",
+    "checker_grey_2",
+    "checker_grey_3",
+    "checker_grey_4",
+    "checker_grey_5",
+    "checker_grey_6",
+    "vegetation_healthy",
+    "vegetation_stressed",
+    "vegetation_dry",
+    "soil",
+    "sand",
+    "asphalt",
+    "concrete",
+    "water",
+)
+#: Material name → label id (int16 label maps).
+MATERIAL_IDS: dict[str, int] = {name: i + 1 for i, name in enumerate(MATERIAL_NAMES)}
+#: Materials whose reflectance depends on moisture.
+MOIST_MATERIALS: tuple[str, ...] = ("soil", "sand")
+#: Wettest soil moisture of the paper's testbed [%].
+MAX_MOISTURE_PCT = 48.1
+#: Colour (R, G, B) of each material in the ``SEGMENTATIONS_RAW`` images; far apart so JPEG keeps them apart.
+PALETTE: dict[str, tuple[int, int, int]] = {
+    "spectralon": (255, 255, 255),
+    "checker_grey_1": (255, 0, 255),
+    "checker_grey_2": (200, 0, 100),
+    "checker_grey_3": (128, 0, 255),
+    "checker_grey_4": (0, 0, 128),
+    "checker_grey_5": (128, 128, 255),
+    "checker_grey_6": (64, 0, 64),
+    "vegetation_healthy": (0, 200, 0),
+    "vegetation_stressed": (160, 220, 0),
+    "vegetation_dry": (200, 160, 0),
+    "soil": (128, 64, 0),
+    "sand": (255, 220, 128),
+    "asphalt": (64, 64, 64),
+    "concrete": (160, 160, 160),
+    "water": (0, 128, 255),
+}
+#: Native RGB (Alvium) image size, (rows, cols) [pixels].
+RGB_NATIVE_SHAPE: tuple[int, int] = (2052, 2464)
+#: Camera name → shipped cube → RGB homography file.
+HOMOGRAPHY_FILES: dict[str, str] = {"vnir": "ximea_to_rgb_homography.txt", "swir": "imec_to_rgb_homography.txt"}
+#: Native cube size (rows, cols) of each camera (HYPER DRIVE dataset, one mosaic cell less at each border).
+_NATIVE_CUBE_SHAPE: dict[str, tuple[int, int]] = {"vnir": (215, 407), "swir": (168, 211)}
+
+_Array = NDArray[np.float64]
+
+
+@cache
+def _homography(camera: str) -> _Array:
+    text = resources.files("hyperdrive.data.hyper_drive").joinpath(HOMOGRAPHY_FILES[camera]).read_text()
+    return np.loadtxt(text.splitlines(), dtype=np.float64).reshape(3, 3)
+
+
+def load_homography(camera: str) -> _Array:
+    """Shipped homography mapping native cube pixels of ``camera`` to native RGB pixels.
+
+    Parameters
+    ----------
+    camera : str
+        ``"vnir"`` (XIMEA, ``ximea_to_rgb_homography.txt``) or ``"swir"`` (IMEC).
+
+    Returns
+    -------
+    (3, 3) ndarray
+        Acts on homogeneous (x, y, 1) = (col, row, 1) [pixels].
+
+    Examples
+    --------
+    >>> load_homography("vnir").shape
+    (3, 3)
+    """
+    if camera not in HOMOGRAPHY_FILES:
+        raise ConfigurationError(f"no homography for camera {camera!r}; choose one of {sorted(HOMOGRAPHY_FILES)}")
+    return _homography(camera).copy()
+
+
+def _binning_matrix(binning: int) -> _Array:
+    half = (binning - 1) / 2.0
+    return np.array([[binning, 0.0, half], [0.0, binning, half], [0.0, 0.0, 1.0]])
+
+
+def binned_homography(homography: _Array, binning: int) -> _Array:
+    """Homography between binned grids: ``H_b = S_b⁻¹ · H · S_b`` (see module docstring).
+
+    Parameters
+    ----------
+    homography : (3, 3) ndarray
+        Native cube → native RGB mapping on (x, y) = (col, row) [pixels].
+    binning : int
+        Binning factor of both the cube and the RGB image (≥ 1).
+
+    Returns
+    -------
+    (3, 3) ndarray
+        Binned cube pixel → binned RGB pixel, normalised so that ``H_b[2, 2] = 1``.
+
+    Examples
+    --------
+    >>> h = load_homography("swir")
+    >>> bool(np.allclose(binned_homography(h, 1), h / h[2, 2]))
+    True
+    """
+    h = np.asarray(homography, dtype=np.float64)
+    if h.shape != (3, 3) or not np.all(np.isfinite(h)):
+        raise InputError(f"homography must be a finite 3×3 array, got shape {h.shape}")
+    if int(binning) != binning or binning < 1:
+        raise InputError(f"binning must be a positive integer, got {binning!r}")
+    s = _binning_matrix(int(binning))
+    hb = np.linalg.solve(s, h @ s)
+    return np.asarray(hb / hb[2, 2])
+
+
+def apply_homography(homography: _Array, x: _Array, y: _Array) -> tuple[_Array, _Array]:
+    """Map points (x, y) = (col, row) [pixels] through a 3×3 homography; returns (x', y')."""
+    h = homography
+    w = h[2, 0] * x + h[2, 1] * y + h[2, 2]
+    return (h[0, 0] * x + h[0, 1] * y + h[0, 2]) / w, (h[1, 0] * x + h[1, 1] * y + h[1, 2]) / w
+
+
+def common_area(margin: float = 40.0) -> tuple[float, float, float, float]:
+    """Axis-aligned box inside the RGB frame that both cube footprints cover.
+
+    Returns ``(x0, y0, x1, y1)`` in native RGB pixels, shrunk by ``margin`` [pixels]: scene
+    targets placed inside it appear in all three images.
+    """
+    x0, y0, x1, y1 = 0.0, 0.0, float(RGB_NATIVE_SHAPE[1] - 1), float(RGB_NATIVE_SHAPE[0] - 1)
+    for camera, (rows, cols) in _NATIVE_CUBE_SHAPE.items():
+        cx = np.array([0.0, cols - 1, 0.0, cols - 1])
+        cy = np.array([0.0, 0.0, rows - 1, rows - 1])
+        px, py = apply_homography(_homography(camera), cx, cy)
+        x0, x1 = max(x0, px[0], px[2]), min(x1, px[1], px[3])
+        y0, y1 = max(y0, py[0], py[1]), min(y1, py[2], py[3])
+    return x0 + margin, y0 + margin, x1 - margin, y1 - margin
+
+
+@dataclass(frozen=True)
+class NoiseField:
+    """Smooth random field: a sum of plane waves, evaluable at any point, unit variance.
+
+    Attributes
+    ----------
+    kx, ky : (n,) ndarray
+        Wave vectors [rad / pixel].
+    phase : (n,) ndarray
+        Phases [rad].
+    """
+
+    kx: _Array = field(repr=False)
+    ky: _Array = field(repr=False)
+    phase: _Array = field(repr=False)
+
+    @classmethod
+    def random(cls, rng: np.random.Generator, *, wavelength_px: tuple[float, float], n_terms: int = 6) -> NoiseField:
+        """Draw a field whose waves have wavelengths in ``wavelength_px`` [native RGB pixels]."""
+        wavelength = rng.uniform(*wavelength_px, size=n_terms)
+        angle = rng.uniform(0.0, np.pi, size=n_terms)
+        k = 2.0 * np.pi / wavelength
+        return cls(k * np.cos(angle), k * np.sin(angle), rng.uniform(0.0, 2.0 * np.pi, size=n_terms))
+
+    def __call__(self, x: _Array, y: _Array) -> _Array:
+        out = np.zeros(np.broadcast(x, y).shape)
+        for kx, ky, ph in zip(self.kx, self.ky, self.phase, strict=True):
+            out += np.sin(kx * x + ky * y + ph)
+        return np.asarray(out * np.sqrt(2.0 / max(len(self.kx), 1)))
+
+
+@dataclass(frozen=True)
+class RotatedRect:
+    """A rectangle of half-sizes ``half_w`` × ``half_h`` [pixels] around (cx, cy), rotated by ``angle_deg``."""
+
+    cx: float
+    cy: float
+    half_w: float
+    half_h: float
+    angle_deg: float = 0.0
+
+    def local(self, x: _Array, y: _Array) -> tuple[_Array, _Array]:
+        """Coordinates in the rectangle's frame, in units of its half-sizes (inside: both in [-1, 1])."""
+        a = np.deg2rad(self.angle_deg)
+        dx, dy = x - self.cx, y - self.cy
+        u = (np.cos(a) * dx + np.sin(a) * dy) / self.half_w
+        v = (-np.sin(a) * dx + np.cos(a) * dy) / self.half_h
+        return u, v
+
+    def contains(self, x: _Array, y: _Array) -> NDArray[np.bool_]:
+        u, v = self.local(x, y)
+        return np.asarray((np.abs(u) <= 1.0) & (np.abs(v) <= 1.0))
+
+    @property
+    def radius(self) -> float:
+        """Radius of the circumscribed circle [pixels]."""
+        return float(np.hypot(self.half_w, self.half_h))
+
+
+@dataclass(frozen=True)
+class Ellipse:
+    """An ellipse with a wavy outline (``wobble``: relative amplitude of a 3-lobed ripple)."""
+
+    cx: float
+    cy: float
+    rx: float
+    ry: float
+    angle_deg: float = 0.0
+    wobble: float = 0.0
+    wobble_phase: float = 0.0
+
+    def contains(self, x: _Array, y: _Array) -> NDArray[np.bool_]:
+        a = np.deg2rad(self.angle_deg)
+        dx, dy = x - self.cx, y - self.cy
+        u = (np.cos(a) * dx + np.sin(a) * dy) / self.rx
+        v = (-np.sin(a) * dx + np.cos(a) * dy) / self.ry
+        r = 1.0 + self.wobble * np.sin(3.0 * np.arctan2(v, u) + self.wobble_phase)
+        return np.asarray(u * u + v * v <= r * r)
+
+
+class SceneSample(NamedTuple):
+    """What the ground looks like at a set of points (all arrays share the points' shape).
+
+    Attributes
+    ----------
+    label : int16 ndarray
+        Material id (:data:`MATERIAL_IDS`).
+    moisture_pct : float32 ndarray
+        Volumetric moisture of soil and sand [%]; NaN for other materials.
+    tilt_deg : float32 ndarray
+        Angle between the surface normal and the vertical [degrees].
+    aspect_deg : float32 ndarray
+        Direction the surface faces, clockwise from image up [degrees].
+    shadow : bool ndarray
+        True where the direct beam is blocked (diffuse light only).
+    sky_view : float32 ndarray
+        Fraction of the sky hemisphere seen [0–1].
+    """
+
+    label: NDArray[np.int16]
+    moisture_pct: NDArray[np.float32]
+    tilt_deg: NDArray[np.float32]
+    aspect_deg: NDArray[np.float32]
+    shadow: NDArray[np.bool_]
+    sky_view: NDArray[np.float32]
+
+
+class Scene(Protocol):
+    """Anything that can say what the ground is at native RGB pixel coordinates."""
+
+    #: azimuth of image up [degrees clockwise from north]; sets where the sun appears
+    heading_deg: float
+
+    def sample(self, x: _Array, y: _Array) -> SceneSample:
+        """Evaluate the scene at points (x, y) = (col, row) [native RGB pixels]."""
+        ...
+
+
+def _finish(
+    label: NDArray[np.int16],
+    moisture: _Array,
+    tilt: _Array,
+    aspect: _Array,
+    shadow: NDArray[np.bool_],
+    occluded_sky: float = 0.25,
+) -> SceneSample:
+    moist = np.isin(label, [MATERIAL_IDS[m] for m in MOIST_MATERIALS])
+    sky_view = 0.5 * (1.0 + np.cos(np.deg2rad(tilt))) * np.where(shadow, 1.0 - occluded_sky, 1.0)
+    return SceneSample(
+        label=label.astype(np.int16),
+        moisture_pct=np.where(moist, np.clip(moisture, 0.0, MAX_MOISTURE_PCT), np.nan).astype(np.float32),
+        tilt_deg=tilt.astype(np.float32),
+        aspect_deg=np.mod(aspect, 360.0).astype(np.float32),
+        shadow=shadow,
+        sky_view=sky_view.astype(np.float32),
+    )
+
+
+@dataclass(frozen=True)
+class DriveScene:
+    """One field-drive frame: terrain (vegetation, soil, sand), a road, a puddle, shadows and targets.
+
+    Terrain classes come from smooth :class:`NoiseField` thresholds; road, water and the two
+    calibration targets (Spectralon tile, colour-checker grey row of six patches, ``checker_grey_1``
+    = white end) are drawn on top in that order. Targets lie flat-ish with one common tilt; shadows
+    never touch them.
+    """
+
+    heading_deg: float
+    vegetation: NoiseField
+    vegetation_kind: NoiseField
+    sand: NoiseField
+    moisture: NoiseField
+    slope_x: NoiseField
+    slope_y: NoiseField
+    moisture_mean_pct: float
+    slope_std: float
+    spectralon: RotatedRect
+    checker: RotatedRect
+    target_tilt_deg: float
+    target_aspect_deg: float
+    road: RotatedRect | None = None
+    road_material: str = "asphalt"
+    water: Ellipse | None = None
+    shadows: tuple[Ellipse, ...] = ()
+
+    def sample(self, x: _Array, y: _Array) -> SceneSample:
+        """Evaluate the scene at points (x, y) = (col, row) [native RGB pixels]; see :class:`SceneSample`."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        veg = self.vegetation(x, y) > 0.2
+        kind = self.vegetation_kind(x, y)
+        veg_name = np.where(kind > 0.4, 1, np.where(kind > -0.6, 2, 3))  # healthy, stressed, dry
+        label = np.where(self.sand(x, y) > 0.3, MATERIAL_IDS["sand"], MATERIAL_IDS["soil"])
+        label = np.where(veg, MATERIAL_IDS["vegetation_healthy"] - 1 + veg_name, label)
+        moisture = self.moisture_mean_pct + 0.35 * self.moisture_mean_pct * self.moisture(x, y)
+        sx, sy = self.slope_std * self.slope_x(x, y), self.slope_std * self.slope_y(x, y)
+        tilt = np.rad2deg(np.arctan(np.hypot(sx, sy)))
+        aspect = np.rad2deg(np.arctan2(sx, -sy))
+        flat = np.zeros_like(x, dtype=bool)
+        if self.water is not None:
+            wet = self.water.contains(x, y)
+            near = Ellipse(self.water.cx, self.water.cy, self.water.rx * 1.6, self.water.ry * 1.6, self.water.angle_deg)
+            moisture = np.where(near.contains(x, y), np.maximum(moisture, 0.8 * MAX_MOISTURE_PCT), moisture)
+        if self.road is not None:
+            on_road = self.road.contains(x, y)
+            label = np.where(on_road, MATERIAL_IDS[self.road_material], label)
+            flat |= on_road
+        if self.water is not None:
+            label = np.where(wet, MATERIAL_IDS["water"], label)
+            flat |= wet
+        tilt = np.where(flat, 0.0, tilt)
+        in_checker = self.checker.contains(x, y)
+        u, _ = self.checker.local(x, y)
+        patch = np.clip(np.floor((u + 1.0) * 3.0), 0, 5).astype(np.int16)
+        label = np.where(in_checker, MATERIAL_IDS["checker_grey_1"] + patch, label)
+        on_tile = self.spectralon.contains(x, y)
+        label = np.where(on_tile, MATERIAL_IDS["spectralon"], label)
+        target = in_checker | on_tile
+        tilt = np.where(target, self.target_tilt_deg, tilt)
+        aspect = np.where(target, self.target_aspect_deg, aspect)
+        shadow = np.zeros_like(x, dtype=bool)
+        for blob in self.shadows:
+            shadow |= blob.contains(x, y)
+        return _finish(label.astype(np.int16), moisture, tilt, aspect, shadow & ~target)
+
+
+def _targets(rng: np.random.Generator, area: tuple[float, float, float, float]) -> tuple[RotatedRect, RotatedRect]:
+    """Place the checker grey row (6 × 220 px patches) and the 240 px Spectralon tile inside ``area``."""
+    x0, y0, x1, y1 = area
+    checker_hw, checker_hh, tile_h = 660.0, 110.0, 120.0
+    gap = rng.uniform(30.0, 60.0)
+    stack = 2 * checker_hh + gap + 2 * tile_h
+    top = rng.uniform(y0 + 10.0, max(y0 + 10.0, y1 - 10.0 - stack))
+    cx = rng.uniform(x0 + checker_hw + 15.0, max(x0 + checker_hw + 15.0, x1 - checker_hw - 15.0))
+    angle = rng.uniform(-4.0, 4.0)
+    tile_first = bool(rng.integers(2))
+    checker_cy = top + (2 * tile_h + gap if tile_first else 0.0) + checker_hh
+    tile_cy = top + (0.0 if tile_first else 2 * checker_hh + gap) + tile_h
+    tile_cx = rng.uniform(x0 + tile_h + 15.0, max(x0 + tile_h + 15.0, x1 - tile_h - 15.0))
+    checker = RotatedRect(cx, checker_cy, checker_hw, checker_hh, angle)
+    tile = RotatedRect(tile_cx, tile_cy, tile_h, tile_h, angle + rng.uniform(-3.0, 3.0))
+    return tile, checker
+
+
+def make_drive_scene(rng: np.random.Generator, *, heading_deg: float | None = None) -> DriveScene:
+    """Draw a random field-drive scene.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of every random choice (same state → same scene).
+    heading_deg : float, optional
+        Azimuth of image up [degrees clockwise from north]; drawn uniformly when omitted.
+
+    Returns
+    -------
+    DriveScene
+        Terrain features are large (wavelengths ≥ 1200 native px) so that even the coarse
+        ``tiny`` preset keeps most cube pixels pure; the targets lie inside :func:`common_area`.
+
+    Examples
+    --------
+    >>> scene = make_drive_scene(np.random.default_rng(0))
+    >>> s = scene.sample(np.array([scene.spectralon.cx]), np.array([scene.spectralon.cy]))
+    >>> MATERIAL_NAMES[int(s.label[0]) - 1]
+    'spectralon'
+    """
+    area = common_area()
+    tile, checker = _targets(rng, area)
+    big = (1400.0, 3200.0)
+    heading = float(rng.uniform(0.0, 360.0)) if heading_deg is None else float(heading_deg)
+    road = None
+    if rng.random() < 0.7:
+        angle = rng.uniform(-60.0, 60.0) + (90.0 if rng.random() < 0.5 else 0.0)
+        road = RotatedRect(
+            rng.uniform(0.0, RGB_NATIVE_SHAPE[1]),
+            rng.uniform(0.0, RGB_NATIVE_SHAPE[0]),
+            5000.0,
+            rng.uniform(120, 260),
+            angle,
+        )
+    water = None
+    if rng.random() < 0.5:
+        water = Ellipse(
+            rng.uniform(0.0, RGB_NATIVE_SHAPE[1]),
+            rng.uniform(0.0, RGB_NATIVE_SHAPE[0]),
+            rng.uniform(150.0, 300.0),
+            rng.uniform(100.0, 200.0),
+            rng.uniform(0.0, 180.0),
+            wobble=rng.uniform(0.0, 0.15),
+            wobble_phase=rng.uniform(0.0, 2 * np.pi),
+        )
+    shadows: list[Ellipse] = []
+    keep_out = [(t.cx, t.cy, t.radius + 30.0) for t in (tile, checker)]
+    for _ in range(int(rng.integers(1, 4))):
+        for _attempt in range(20):
+            blob = Ellipse(
+                rng.uniform(-200.0, RGB_NATIVE_SHAPE[1] + 200.0),
+                rng.uniform(-200.0, RGB_NATIVE_SHAPE[0] + 200.0),
+                rng.uniform(150.0, 450.0),
+                rng.uniform(100.0, 300.0),
+                rng.uniform(0.0, 180.0),
+                wobble=rng.uniform(0.0, 0.2),
+                wobble_phase=rng.uniform(0.0, 2 * np.pi),
+            )
+            reach = max(blob.rx, blob.ry) * (1.0 + blob.wobble)
+            if all(np.hypot(blob.cx - cx, blob.cy - cy) > reach + r for cx, cy, r in keep_out):
+                shadows.append(blob)
+                break
+    return DriveScene(
+        heading_deg=heading,
+        vegetation=NoiseField.random(rng, wavelength_px=big),
+        vegetation_kind=NoiseField.random(rng, wavelength_px=big),
+        sand=NoiseField.random(rng, wavelength_px=big),
+        moisture=NoiseField.random(rng, wavelength_px=(600.0, 2000.0)),
+        slope_x=NoiseField.random(rng, wavelength_px=(300.0, 1200.0)),
+        slope_y=NoiseField.random(rng, wavelength_px=(300.0, 1200.0)),
+        moisture_mean_pct=float(rng.uniform(5.0, 30.0)),
+        slope_std=float(rng.uniform(0.03, 0.12)),
+        spectralon=tile,
+        checker=checker,
+        target_tilt_deg=float(rng.uniform(0.0, 6.0)),
+        target_aspect_deg=float(rng.uniform(0.0, 360.0)),
+        road=road,
+        road_material="asphalt" if rng.random() < 0.6 else "concrete",
+        water=water,
+        shadows=tuple(shadows),
+    )
