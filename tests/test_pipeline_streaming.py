@@ -302,4 +302,7 @@ def test_errors(rng: np.random.Generator) -> None:
         cal.push_spectrum("vis-nir", np.array([1.0, np.nan]), 0, 1.0)
     with pytest.raises(InputError, match="integration time must be a number"):
         cal.push_spectrum("vis-nir", np.ones(4), 0, "fast")  # type: ignore[arg-type]
+    cal._n_pixels["vis-nir"] = 4
+    with pytest.raises(InputError, match="the model expects 4"):
+        cal.push_spectrum("vis-nir", np.ones(5), 0, 1.0)
     assert cal.stats.received == 0  # rejected frames are not counted as received

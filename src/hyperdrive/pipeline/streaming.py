@@ -242,7 +242,12 @@ class _WhiteState:
             ref = float(np.linalg.norm(self.features))
             if float(np.linalg.norm(f - self.features)) <= tolerance * max(ref, 1e-12):
                 return False
-        white = np.asarray(self.model.predict(counts, t_ms), dtype=np.float32)
+        from_features = getattr(self.model, "predict_features", None)
+        if callable(from_features) and hasattr(self.model.preprocessing, "features"):
+            # features are already computed: skip predict()'s second pass over the spectrum
+            white = np.asarray(from_features(f.astype(np.float32)[None, :])[0], dtype=np.float32)
+        else:
+            white = np.asarray(self.model.predict(counts, t_ms), dtype=np.float32)
         if white.ndim != 3 or (self.dark.ndim == 3 and white.shape != self.dark.shape):
             raise InputError(
                 f"{self.camera}: white model returned shape {white.shape}, expected the camera cube {self.dark.shape}"
@@ -328,6 +333,7 @@ class Calibrator:
             raise InputError(f"max_skew_ns must be ≥ 0, got {max_skew_ns}")
         self._white = {cam: _WhiteState(m, cam) for cam, m in models.items()}
         self._spectrometer = {cam: PAIRINGS[cam] for cam in models}
+        self._n_pixels = {PAIRINGS[cam]: getattr(m.preprocessing, "n_pixels", None) for cam, m in models.items()}
         self._registrar = registrar
         self._pairing = registrar is not None and len(models) == 2
         self.spectrum_tolerance = float(spectrum_tolerance)
@@ -419,6 +425,11 @@ class Calibrator:
         c = np.asarray(counts, dtype=np.float64)
         if c.ndim != 1 or c.size == 0 or not np.isfinite(c).all():
             raise InputError(f"{spectrometer} spectrum at {timestamp_ns} ns must be a finite 1-D array, got {c.shape}")
+        expected = self._n_pixels[spectrometer]
+        if expected is not None and c.size != expected:
+            raise InputError(
+                f"{spectrometer} spectrum at {timestamp_ns} ns has {c.size} pixels, the model expects {expected}"
+            )
         t = _check_time(integration_time_ms, f"{spectrometer} spectrum at {timestamp_ns} ns")
         ts = _check_timestamp(timestamp_ns)
         with self._lock:
