@@ -1,0 +1,280 @@
+"""ROS 1 and ROS 2 bags (sqlite3 or MCAP) through :mod:`rosbags` — no ROS install.
+
+:class:`BagReader` reads ``hyper_drive/DataCube``, ``hyper_drive/MultipleDataCubes`` and
+``spectrometer_drivers/Spectra`` messages with their header stamps (→ ns); cubes come lazily in
+time order, spectra (small) as a list. :class:`BagWriter` writes messages to a new bag and
+:func:`write_cube_bag` writes reflectance cubes back as ``DataCube`` messages.
+
+Unknown message types: a topic that the :class:`~hyperdrive.io.pairing.TopicHints` name as a
+camera or spectrometer topic but that carries another type raises :class:`BagError`; other topics
+of unknown types (TF, diagnostics, ...) are ignored and listed in ``BagReader.ignored_topics``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces import Connection
+from rosbags.rosbag1 import Writer as Writer1
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Writer2
+
+from hyperdrive.errors import ConfigurationError
+from hyperdrive.io.errors import BagError
+from hyperdrive.io.messages import (
+    DATACUBE,
+    IMAGE,
+    MULTIPLE_DATACUBES,
+    SPECTRA,
+    cube_from_message,
+    cube_message,
+    spectrum_from_message,
+    stamp_ns,
+    typestore,
+)
+from hyperdrive.io.pairing import TopicHints, classify_cube, classify_spectrum
+
+__all__ = ["BAG_FORMATS", "BagCube", "BagReader", "BagSpectrum", "BagWriter", "write_cube_bag"]
+
+#: bag format name → (ROS flavour, rosbag2 storage plugin or None for ROS 1)
+BAG_FORMATS: dict[str, tuple[Literal["ros1", "ros2"], StoragePlugin | None]] = {
+    "ros1": ("ros1", None),
+    "ros2-sqlite3": ("ros2", StoragePlugin.SQLITE3),
+    "ros2-mcap": ("ros2", StoragePlugin.MCAP),
+}
+_KNOWN = {DATACUBE, MULTIPLE_DATACUBES, SPECTRA, IMAGE}
+
+
+@dataclass(frozen=True, eq=False)
+class BagCube:
+    """One camera cube from a bag.
+
+    Attributes
+    ----------
+    topic : str
+    timestamp_ns : int
+        Header stamp [ns since epoch].
+    camera : str or None
+        ``"vnir"``/``"swir"`` by content (then topic hint), None when unknown.
+    cube : (rows, cols, bands) float32 ndarray
+        [counts] as recorded.
+    wavelength_nm : (bands,) float64 ndarray
+        ``central_wavelengths`` [nm] (may be empty).
+    index : int
+        Position of the cube among the bag's cubes (time order).
+    """
+
+    topic: str
+    timestamp_ns: int
+    camera: str | None
+    cube: NDArray[np.float32]
+    wavelength_nm: NDArray[np.float64]
+    index: int
+
+
+@dataclass(frozen=True, eq=False)
+class BagSpectrum:
+    """One spectrometer reading: counts [counts], wavelengths [nm], integration time [ms], stamp [ns]."""
+
+    topic: str
+    timestamp_ns: int
+    kind: str | None
+    counts: NDArray[np.float64]
+    wavelength_nm: NDArray[np.float64]
+    integration_time_ms: float
+
+
+class BagReader:
+    """Read cubes and spectra from a ROS 1 ``.bag`` or a ROS 2 bag folder (sqlite3 / MCAP).
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.bag`` file or ROS 2 bag directory.
+    hints : TopicHints, optional
+        Topic-name hints (default: the robot's topics).
+
+    Examples
+    --------
+    >>> with BagReader("drive.bag") as bag:  # doctest: +SKIP
+    ...     spectra = bag.spectra()
+    ...     for cube in bag.cubes():
+    ...         ...
+    """
+
+    def __init__(self, path: str | Path, *, hints: TopicHints | None = None) -> None:
+        self.path = Path(path)
+        self.hints = hints or TopicHints()
+        self._reader: AnyReader | None = None
+        self.ignored_topics: dict[str, str] = {}
+
+    def __enter__(self) -> BagReader:
+        self.open()
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Open the bag and check its message types."""
+        if not self.path.exists():
+            raise BagError(f"{self.path}: no such bag (pass a ROS 1 .bag file or a ROS 2 bag folder)")
+        flavour: Literal["ros1", "ros2"] = "ros1" if self.path.is_file() and self.path.suffix == ".bag" else "ros2"
+        try:
+            reader = AnyReader([self.path], default_typestore=typestore(flavour))
+            reader.open()
+        except (AnyReaderError, OSError, ValueError, KeyError) as exc:
+            raise BagError(f"{self.path}: cannot open bag ({exc})") from None
+        self._reader = reader
+        usable = []
+        for conn in reader.connections:
+            if conn.msgtype in _KNOWN:
+                usable.append(conn)
+            elif self.hints.is_hinted(conn.topic):
+                self.close()
+                raise BagError(
+                    f"{self.path}: topic {conn.topic} carries unknown message type {conn.msgtype}; expected "
+                    f"{DATACUBE}, {MULTIPLE_DATACUBES} or {SPECTRA} (or pass other topic hints)"
+                )
+            else:
+                self.ignored_topics[conn.topic] = conn.msgtype
+        if not any(c.msgtype in {DATACUBE, MULTIPLE_DATACUBES, SPECTRA} for c in usable):
+            found = sorted({c.msgtype for c in reader.connections})
+            self.close()
+            raise BagError(
+                f"{self.path}: bag holds no {DATACUBE}, {MULTIPLE_DATACUBES} or {SPECTRA} messages (types found: {found})"
+            )
+
+    def close(self) -> None:
+        """Close the bag."""
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+    @property
+    def reader(self) -> AnyReader:
+        if self._reader is None:
+            raise BagError(f"{self.path}: bag is not open; use `with BagReader(path) as bag:`")
+        return self._reader
+
+    def _messages(self, types: set[str]) -> Iterator[tuple[Connection, int, Any]]:
+        conns = [c for c in self.reader.connections if c.msgtype in types]
+        if not conns:
+            return
+        for conn, time_ns, raw in self.reader.messages(connections=conns):
+            try:
+                msg = self.reader.deserialize(raw, conn.msgtype)
+            except Exception as exc:  # rosbags raises assorted low-level errors on corrupt data
+                raise BagError(
+                    f"{self.path}: cannot decode {conn.msgtype} on {conn.topic} at {time_ns} ns ({exc})"
+                ) from None
+            yield conn, time_ns, msg
+
+    def spectra(self) -> list[BagSpectrum]:
+        """Every ``Spectra`` message, time order."""
+        out = []
+        for conn, _, msg in self._messages({SPECTRA}):
+            counts, wl, t_ms = spectrum_from_message(msg)
+            kind = classify_spectrum(counts.size, wl, topic=conn.topic, hints=self.hints)
+            out.append(BagSpectrum(conn.topic, stamp_ns(msg.header), kind, counts, wl, t_ms))
+        out.sort(key=lambda s: s.timestamp_ns)
+        return out
+
+    def cubes(self) -> Iterator[BagCube]:
+        """Camera cubes one at a time (``MultipleDataCubes`` are unpacked), in bag time order."""
+        index = 0
+        for conn, time_ns, msg in self._messages({DATACUBE, MULTIPLE_DATACUBES}):
+            parts = msg.cubes if conn.msgtype == MULTIPLE_DATACUBES else [msg]
+            for part in parts:
+                where = f"{self.path}: {conn.topic} at {time_ns} ns"
+                cube, wl = cube_from_message(part, where=where)
+                camera = classify_cube(cube.shape[2], wl, topic=conn.topic, hints=self.hints)
+                yield BagCube(conn.topic, stamp_ns(part.header), camera, cube, wl, index)
+                index += 1
+
+    def count_cubes(self) -> int:
+        """Number of camera cubes (a ``MultipleDataCubes`` message counts as one per cube it holds)."""
+        total = 0
+        for conn in self.reader.connections:
+            if conn.msgtype == DATACUBE:
+                total += conn.msgcount
+        if any(c.msgtype == MULTIPLE_DATACUBES for c in self.reader.connections):
+            total += sum(len(msg.cubes) for _, _, msg in self._messages({MULTIPLE_DATACUBES}))
+        return total
+
+
+class BagWriter:
+    """Write messages to a new bag.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.bag`` file (``"ros1"``) or ROS 2 bag folder (must not exist yet).
+    format : {"ros1", "ros2-sqlite3", "ros2-mcap"}
+    """
+
+    def __init__(self, path: str | Path, *, format: str = "ros1") -> None:
+        if format not in BAG_FORMATS:
+            raise ConfigurationError(f"unknown bag format {format!r}; choose one of {sorted(BAG_FORMATS)}")
+        self.path = Path(path)
+        self.flavour, plugin = BAG_FORMATS[format]
+        self.store = typestore(self.flavour)
+        if self.path.exists():
+            raise BagError(f"{self.path}: already exists; bags are written to a new path")
+        self._writer: Any = (
+            Writer1(self.path) if plugin is None else Writer2(self.path, version=9, storage_plugin=plugin)
+        )
+        self._connections: dict[str, Any] = {}
+
+    def __enter__(self) -> BagWriter:
+        self._writer.open()
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self._writer.close()
+
+    def write(self, topic: str, msg: Any, timestamp_ns: int) -> None:
+        """Append ``msg`` on ``topic`` at bag time ``timestamp_ns`` [ns]."""
+        msgtype = msg.__msgtype__
+        conn = self._connections.get(topic)
+        if conn is None:
+            conn = self._writer.add_connection(topic, msgtype, typestore=self.store)
+            self._connections[topic] = conn
+        if self.flavour == "ros1":
+            data = self.store.serialize_ros1(msg, msgtype)
+        else:
+            data = self.store.serialize_cdr(msg, msgtype)
+        self._writer.write(conn, int(timestamp_ns), data)
+
+
+def write_cube_bag(
+    path: str | Path,
+    cubes: Iterable[tuple[str, int, NDArray[np.floating], NDArray[np.floating], NDArray[np.floating] | None]],
+    *,
+    format: str = "ros1",
+) -> Path:
+    """Write reflectance cubes as ``DataCube`` messages to a new bag.
+
+    Parameters
+    ----------
+    path : str or Path
+    cubes : iterable of (topic, timestamp_ns, cube, wavelength_nm, fwhm_nm)
+        ``cube`` is (rows, cols, bands) [reflectance]; stamps [ns]; wavelengths/FWHM [nm].
+    format : {"ros1", "ros2-sqlite3", "ros2-mcap"}
+    """
+    with BagWriter(path, format=format) as writer:
+        for topic, t_ns, cube, wl, fwhm in cubes:
+            msg = cube_message(cube, timestamp_ns=t_ns, wavelength_nm=wl, fwhm_nm=fwhm, flavour=writer.flavour)
+            writer.write(topic, msg, t_ns)
+    return Path(path)

@@ -1,0 +1,150 @@
+"""Tests of hyperdrive.io.rosbag / messages: ROS 1 and ROS 2 (sqlite3, MCAP) round trips."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hyperdrive.errors import ConfigurationError
+from hyperdrive.io.errors import BagError
+from hyperdrive.io.messages import MULTIPLE_DATACUBES, cube_message, spectrum_message, typestore
+from hyperdrive.io.rosbag import BAG_FORMATS, BagReader, BagWriter, write_cube_bag
+from hyperdrive.sensors.camera import load_camera
+from hyperdrive.sensors.spectrometer import load_spectrometer
+
+T0 = 1_675_897_710_763_760_123
+
+
+def _bag_path(tmp_path, fmt):
+    return tmp_path / ("drive.bag" if fmt == "ros1" else "drive")
+
+
+def _write_drive(path, fmt, rng, *, n=3):
+    flavour = BAG_FORMATS[fmt][0]
+    vnir, swir = load_camera("vnir"), load_camera("swir")
+    visnir, nir = load_spectrometer("vis-nir"), load_spectrometer("nir")
+    cubes, spectra = [], []
+    with BagWriter(path, format=fmt) as w:
+        for i in range(n):
+            t = T0 + i * 100_000_000
+            cv = rng.uniform(0, 1023, (5, 7, 24)).astype(np.float32)
+            cs = rng.uniform(0, 8191, (4, 3, 9)).astype(np.float32)
+            w.write(
+                "/ximea/cube_data",
+                cube_message(cv, timestamp_ns=t, wavelength_nm=vnir.wavelength_nm, flavour=flavour),
+                t,
+            )
+            w.write(
+                "/imec/cube_data",
+                cube_message(cs, timestamp_ns=t + 7, wavelength_nm=swir.wavelength_nm, flavour=flavour),
+                t + 7,
+            )
+            s = rng.uniform(0, 60000, 256).astype(np.float32)
+            w.write(
+                "/ibsen_vnir/spectral_data",
+                spectrum_message(
+                    s, timestamp_ns=t + 3, wavelength_nm=visnir.wavelength_nm, integration_time_ms=0.5, flavour=flavour
+                ),
+                t + 3,
+            )
+            s2 = rng.uniform(0, 60000, 128).astype(np.float32)
+            w.write(
+                "/ibsen_nir/spectral_data",
+                spectrum_message(
+                    s2, timestamp_ns=t + 4, wavelength_nm=nir.wavelength_nm, integration_time_ms=50.0, flavour=flavour
+                ),
+                t + 4,
+            )
+            cubes += [(t, "vnir", cv), (t + 7, "swir", cs)]
+            spectra += [(t + 3, "vis-nir", s, 0.5), (t + 4, "nir", s2, 50.0)]
+    return cubes, spectra
+
+
+@pytest.mark.parametrize("fmt", sorted(BAG_FORMATS))
+def test_round_trip_identical(tmp_path, rng, fmt):
+    path = _bag_path(tmp_path, fmt)
+    cubes, spectra = _write_drive(path, fmt, rng)
+    with BagReader(path) as bag:
+        got_spectra = bag.spectra()
+        got_cubes = list(bag.cubes())
+        assert bag.count_cubes() == len(cubes)
+    assert [(s.timestamp_ns, s.kind) for s in got_spectra] == [(t, k) for t, k, _, _ in spectra]
+    for got, (_, _, counts, t_ms) in zip(got_spectra, spectra, strict=True):
+        np.testing.assert_array_equal(got.counts, counts)
+        assert got.integration_time_ms == t_ms
+    assert [(c.timestamp_ns, c.camera) for c in got_cubes] == [(t, k) for t, k, _ in cubes]
+    for got, (_, _, cube) in zip(got_cubes, cubes, strict=True):
+        assert got.cube.dtype == np.float32
+        np.testing.assert_array_equal(got.cube, cube)  # width holds rows
+    assert [c.index for c in got_cubes] == list(range(len(cubes)))
+
+
+def test_multiple_datacubes_and_write_back(tmp_path, rng):
+    store = typestore("ros2")
+    vnir = load_camera("vnir")
+    cv = rng.uniform(0, 1, (3, 4, 24)).astype(np.float32)
+    cs = rng.uniform(0, 1, (2, 2, 9)).astype(np.float32)
+    image = store.types["sensor_msgs/msg/Image"](
+        header=cube_message(cv, timestamp_ns=T0, wavelength_nm=vnir.wavelength_nm).header,
+        height=1,
+        width=1,
+        encoding="mono8",
+        is_bigendian=0,
+        step=1,
+        data=np.zeros(1, np.uint8),
+    )
+    multi = store.types[MULTIPLE_DATACUBES](
+        cubes=[
+            cube_message(cv, timestamp_ns=T0, wavelength_nm=[]),
+            cube_message(cs, timestamp_ns=T0 + 1, wavelength_nm=[]),
+        ],
+        im=image,
+    )
+    path = tmp_path / "multi"
+    with BagWriter(path, format="ros2-mcap") as w:
+        w.write("/hyper_drive/cubes", multi, T0)
+    with BagReader(path) as bag:
+        got = list(bag.cubes())
+        assert bag.count_cubes() == 2
+    assert [g.camera for g in got] == ["vnir", "swir"]  # by band count, no wavelengths in the message
+    np.testing.assert_array_equal(got[1].cube, cs)
+    out = write_cube_bag(tmp_path / "refl.bag", [("/ximea/reflectance", T0, cv, vnir.wavelength_nm, vnir.fwhm_nm)])
+    with BagReader(out) as bag:
+        (back,) = list(bag.cubes())
+    np.testing.assert_array_equal(back.cube, cv)
+    assert back.timestamp_ns == T0
+    np.testing.assert_allclose(back.wavelength_nm, vnir.wavelength_nm.astype(np.float32))
+
+
+def test_unknown_message_type_on_device_topic(tmp_path):
+    store = typestore("ros1")
+    path = tmp_path / "bad.bag"
+    with BagWriter(path, format="ros1") as w:
+        w.write("/ximea/cube_data", store.types["std_msgs/msg/String"](data="hello"), T0)
+    with pytest.raises(
+        BagError, match=r"bad\.bag: topic /ximea/cube_data carries unknown message type std_msgs/msg/String"
+    ):
+        BagReader(path).open()
+
+
+def test_bag_without_device_messages(tmp_path):
+    store = typestore("ros2")
+    path = tmp_path / "other"
+    with BagWriter(path, format="ros2-sqlite3") as w:
+        w.write("/chatter", store.types["std_msgs/msg/String"](data="x"), T0)
+    with pytest.raises(BagError, match=r"other: bag holds no .*types found: \['std_msgs/msg/String'\]"):
+        BagReader(path).open()
+
+
+def test_reader_errors(tmp_path):
+    with pytest.raises(BagError, match=r"missing\.bag: no such bag"):
+        BagReader(tmp_path / "missing.bag").open()
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"not a bag at all")
+    with pytest.raises(BagError, match=r"junk\.bag: cannot open bag"):
+        BagReader(junk).open()
+    with pytest.raises(ConfigurationError, match="unknown bag format"):
+        BagWriter(tmp_path / "x", format="ros3")
+    (tmp_path / "exists.bag").write_bytes(b"")
+    with pytest.raises(BagError, match="already exists"):
+        BagWriter(tmp_path / "exists.bag")
