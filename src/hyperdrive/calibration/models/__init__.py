@@ -1,1 +1,87 @@
-"""hyperdrive.calibration.models"""
+"""White-reference models f(S, r, c): training, loading and the registry.
+
+>>> model = train_white_model("campaign.zarr", "mlr", split="random", seed=0)  # doctest: +SKIP
+>>> model.save("vnir_mlr.npz")  # doctest: +SKIP
+>>> white = load_white_model("vnir_mlr.npz").predict(spectrum_counts, 0.5)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from hyperdrive.calibration.augment import AugmentConfig
+from hyperdrive.calibration.models.base import Preprocessing, WhiteModel
+from hyperdrive.calibration.models.fileformat import load_white_model
+from hyperdrive.calibration.models.registry import WHITE_MODELS
+from hyperdrive.errors import ConfigurationError
+from hyperdrive.io.campaign import Campaign, open_campaign
+
+__all__ = ["WHITE_MODELS", "Preprocessing", "WhiteModel", "load_white_model", "train_white_model"]
+
+#: devices accepted by ``train_white_model(device=...)``
+DEVICES = ("cpu", "cuda")
+
+
+def train_white_model(
+    campaign_or_path: Campaign | str | Path,
+    method: str,
+    *,
+    split: str = "random",
+    augment: bool | AugmentConfig = True,
+    seed: int = 0,
+    device: str = "cpu",
+    show_progress: bool = True,
+    **config: Any,
+) -> WhiteModel:
+    """Train a white-reference model on a campaign.
+
+    Parameters
+    ----------
+    campaign_or_path : Campaign, str or Path
+        An opened campaign or the path of its zarr store.
+    method : str
+        Registry name: ``"mlr"``, ``"mlp"`` or ``"lowrank"``.
+    split : str
+        ``"random"`` (80/10/10), ``"by-day"`` or ``"none"`` (:mod:`~hyperdrive.calibration.split`).
+    augment : bool or AugmentConfig
+        Paper augmentation of the training subset (:mod:`~hyperdrive.calibration.augment`).
+    seed : int
+        Seeds split, augmentation and model initialisation; same seed → identical model.
+    device : str
+        ``"cpu"`` or ``"cuda"`` (used by ``mlp``).
+    show_progress : bool
+        Progress bars on stderr.
+    **config
+        Method options (e.g. ``block``, ``max_rank``), stored in the model's config.
+
+    Returns
+    -------
+    WhiteModel
+        Its ``config`` records method, options, split (kind, seed and the train/val/test indices,
+        so evaluation can recover the held-out samples), augmentation and seed; ``metrics`` holds the
+        training numbers, ``train_seconds`` included.
+    """
+    from hyperdrive.calibration.training import TrainingData
+
+    if device not in DEVICES:
+        raise ConfigurationError(f"unknown device {device!r}; choose one of {', '.join(DEVICES)}")
+    cls = WHITE_MODELS[method]
+    campaign = campaign_or_path if isinstance(campaign_or_path, Campaign) else open_campaign(campaign_or_path)
+    start = time.perf_counter()
+    preprocessing = Preprocessing.from_campaign(campaign)
+    data = TrainingData(campaign, preprocessing, split=split, augment=augment, seed=seed)
+    full_config = {
+        **config,
+        "method": method,
+        "device": device,
+        "seed": int(seed),
+        "campaign": str(campaign.path),
+        "n_campaign_samples": campaign.n_samples,
+        **data.describe(),
+    }
+    model = cls.fit(data, config=full_config, show_progress=show_progress)
+    model.config = {**full_config, **model.config}
+    model.metrics["train_seconds"] = time.perf_counter() - start
+    return model
