@@ -186,3 +186,20 @@ def test_register_errors() -> None:
         register(v, v, (20, 20), (h, h), rgb=np.zeros((5, 5)), vnir_wavelength_nm=[700], swir_wavelength_nm=[1200])
     with pytest.raises(InputError, match="rows, cols"):
         register(np.ones(5), v, (20, 20), (h, h))
+
+
+def test_layouts_agree(rng: np.random.Generator) -> None:
+    h_v = np.array([[3.0, 0.05, 4.0], [0.0, 3.0, 2.0], [0.0, 0.0, 1.0]])
+    h_s = np.array([[4.0, 0.0, 1.0], [0.02, 4.0, 0.0], [0.0, 0.0, 1.0]])
+    v = rng.random((30, 40, 3)).astype(np.float32)
+    s = rng.random((25, 30, 2)).astype(np.float32)
+    s[3, 4, 1] = np.nan
+    kw = {"vnir_wavelength_nm": [700, 1250, 900], "swir_wavelength_nm": [1200, 800]}
+    bsq = register(v, s, (90, 120), (h_v, h_s), **kw)
+    bip = register(v, s, (90, 120), (h_v, h_s), layout="bip", **kw)
+    assert bip.cube.flags.c_contiguous
+    assert bsq.cube[..., 0].flags.c_contiguous
+    np.testing.assert_array_equal(bsq.cube, bip.cube)
+    np.testing.assert_array_equal(bsq.wavelength_nm, [700, 800, 900, 1200, 1250])
+    with pytest.raises(ConfigurationError, match="unknown layout"):
+        register(v, s, (90, 120), (h_v, h_s), layout="bil", **kw)

@@ -48,6 +48,11 @@ _MAX_CHANNELS = 512
 
 Box = tuple[int, int, int, int]
 
+#: memory layouts of the registered cube; both are (rows, cols, bands) arrays. "bsq" backs it with
+#: contiguous band planes (``cube[..., k]`` is contiguous, which makes band indices ~3× faster);
+#: "bip" is a C-contiguous band-interleaved array
+_LAYOUTS = ("bsq", "bip")
+
 
 def _rect_histogram_stack(mask: NDArray[np.bool_]) -> tuple[int, Box]:
     # the classic O(rows·cols) algorithm: per row, the largest rectangle under the column-height histogram
@@ -231,6 +236,9 @@ class Registrar:
         Band wavelengths [nm]; default: the shipped cameras' ``load_camera(...).wavelength_nm``.
     fixed_point : bool
         Use OpenCV's fixed-point maps (1/32 px, ~2–3× faster) instead of float maps.
+    layout : {"bsq", "bip"}
+        Memory layout of ``.cube`` (always indexed (rows, cols, bands)): ``"bsq"`` (default) is a view of
+        contiguous band planes, so band slices for indices are contiguous; ``"bip"`` is C-contiguous.
 
     Examples
     --------
@@ -250,8 +258,12 @@ class Registrar:
         vnir_wavelength_nm: ArrayLike | None = None,
         swir_wavelength_nm: ArrayLike | None = None,
         fixed_point: bool = True,
+        layout: str = "bsq",
     ) -> None:
         self._flag = _flag(interpolation)
+        if layout not in _LAYOUTS:
+            raise ConfigurationError(f"unknown layout {layout!r}; use one of {sorted(_LAYOUTS)}")
+        self.layout = layout
         self.interpolation = interpolation
         self.vnir_shape = _shape2(tuple(vnir_shape), "vnir_shape")
         self.swir_shape = _shape2(tuple(swir_shape), "swir_shape")
@@ -272,6 +284,10 @@ class Registrar:
         order = np.argsort(wl, kind="stable")
         self._order: NDArray[np.intp] | None = None if np.array_equal(order, np.arange(wl.size)) else order
         self.wavelength_nm: NDArray[np.float64] = wl[order]
+        # position of each camera's band k in the sorted output
+        dest = np.empty(wl.size, dtype=np.intp)
+        dest[order] = np.arange(wl.size)
+        self._dest = (dest[: self._n_vnir], dest[self._n_vnir :])
 
         mask = valid_area(self.h_vnir, self.vnir_shape, self.rgb_shape, interpolation=interpolation)
         mask &= valid_area(self.h_swir, self.swir_shape, self.rgb_shape, interpolation=interpolation)
@@ -326,6 +342,22 @@ class Registrar:
         out[weight < 0.5] = np.nan
         return out.astype(np.float32, copy=False)
 
+    def _warp_planes(self, v: NDArray[np.float32], s: NDArray[np.float32]) -> NDArray[np.float32]:
+        rows, cols, bands = self.output_shape
+        planes = np.empty((bands, rows, cols), dtype=np.float32)
+        for which, cube in enumerate((v, s)):
+            dest = self._dest[which]
+            if self._flag != cv2.INTER_NEAREST and not np.isfinite(cube).all():
+                warped = self._warp(cube, which)
+                for k, d in enumerate(dest):
+                    planes[d] = warped[..., k]
+                continue
+            m1, m2 = self._maps[which]
+            src = np.ascontiguousarray(np.moveaxis(cube, 2, 0))  # small: native cube size
+            for k, d in enumerate(dest):
+                cv2.remap(src[k], m1, m2, self._flag, dst=planes[d], borderMode=cv2.BORDER_REPLICATE)
+        return np.moveaxis(planes, 0, 2)
+
     def _check(self, cube: ArrayLike, shape: tuple[int, int], n_bands: int, name: str) -> NDArray[np.float32]:
         a = np.asarray(cube)
         if a.ndim == 2:
@@ -360,9 +392,12 @@ class Registrar:
         """
         v = self._check(vnir_cube, self.vnir_shape, self._n_vnir, "VNIR")
         s = self._check(swir_cube, self.swir_shape, self._n_swir, "SWIR")
-        cube = np.concatenate([self._warp(v, 0), self._warp(s, 1)], axis=2)
-        if self._order is not None:
-            cube = np.ascontiguousarray(cube[..., self._order])
+        if self.layout == "bip":
+            cube = np.concatenate([self._warp(v, 0), self._warp(s, 1)], axis=2)
+            if self._order is not None:
+                cube = np.ascontiguousarray(cube[..., self._order])
+        else:
+            cube = self._warp_planes(v, s)
         r0, r1, c0, c1 = self.box
         crop = None
         if rgb is not None:
@@ -383,6 +418,7 @@ def register(
     interpolation: str = "linear",
     vnir_wavelength_nm: ArrayLike | None = None,
     swir_wavelength_nm: ArrayLike | None = None,
+    layout: str = "bsq",
 ) -> RegistrationResult:
     """Warp a VNIR and a SWIR cube into the RGB frame and crop to their largest common rectangle.
 
@@ -406,6 +442,8 @@ def register(
         Resampling kernel.
     vnir_wavelength_nm, swir_wavelength_nm : array_like, optional
         Band wavelengths [nm]; default: the shipped cameras'.
+    layout : {"bsq", "bip"}
+        Memory layout of ``.cube`` (see :class:`Registrar`).
 
     Returns
     -------
@@ -431,5 +469,6 @@ def register(
         interpolation=interpolation,
         vnir_wavelength_nm=vnir_wavelength_nm,
         swir_wavelength_nm=swir_wavelength_nm,
+        layout=layout,
     )
     return reg(v, s, rgb=rgb)
