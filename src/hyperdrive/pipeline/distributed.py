@@ -1,0 +1,293 @@
+"""Campaign-scale jobs on Dask (``dask.distributed``): per-tile MLR fits and per-frame calibration.
+
+Two partitionings:
+
+* **by pixel tile** — :func:`fit_mlr_distributed`: every task streams the campaign's samples for
+  one pixel tile, accumulates the MLR sufficient statistics (``XᵀX``, ``XᵀY``) and solves them
+  (:func:`hyperdrive.calibration.models.mlr.mlr_sufficient_statistics`, ``solve_mlr``); the
+  driver assembles the tiles with ``MLRWhiteModel.from_tiles``. The statistics of a tile are the
+  columns of the whole-image statistics, so the model is *identical* to the single-process fit.
+* **by frame** — :func:`calibrate_store_distributed`: frames (samples) of recorded stores are
+  split into chunks; each task loads the model file, predicts the white per frame and writes its
+  reflectance into its own region of a zarr array. Output equals the single-process run byte for
+  byte (the white is predicted per frame: no state crosses a chunk boundary).
+
+Where the work runs: ``scheduler="tcp://host:8786"`` connects to an existing cluster (the lab's),
+``workers=N`` starts a ``LocalCluster(processes=True, n_workers=N, threads_per_worker=1)`` for the
+call and closes it afterwards; neither runs everything in this process (the reference path).
+Workers need hyperdrive installed and read access to the same paths (a shared filesystem).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hyperdrive.errors import ConfigurationError, InputError
+
+__all__ = [
+    "calibrate_store",
+    "calibrate_store_distributed",
+    "dask_client",
+    "fit_mlr_distributed",
+    "map_tasks",
+    "pixel_tiles",
+]
+
+#: default pixel-tile size of the distributed MLR fit [pixels]
+DEFAULT_TILE = 64
+#: default frames per calibration task [frames]
+DEFAULT_FRAME_CHUNK = 16
+_FRAME_VARS = ("camera_counts", "spectrometer_counts", "camera_integration_time_ms", "spectrometer_integration_time_ms")
+
+
+@contextlib.contextmanager
+def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """A ``distributed.Client`` for ``scheduler`` or a fresh local cluster of ``workers`` processes.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Start ``LocalCluster(processes=True, n_workers=workers, threads_per_worker=1)``; it is
+        closed when the block ends.
+    scheduler : str, optional
+        Address of a running scheduler, e.g. ``"tcp://10.0.0.5:8786"`` (not closed on exit).
+
+    Yields
+    ------
+    distributed.Client, or None when neither is given (run in this process).
+    """
+    if workers is not None and scheduler is not None:
+        raise ConfigurationError("give either workers=N (local cluster) or scheduler=ADDRESS, not both")
+    if workers is None and scheduler is None:
+        yield None
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise ConfigurationError(
+                f"cannot reach the Dask scheduler at {scheduler!r} ({exc}); start one with 'dask scheduler' "
+                "or use --workers N for a local cluster"
+            ) from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    assert workers is not None
+    if workers < 1:
+        raise InputError(f"workers must be ≥ 1, got {workers}")
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def map_tasks(fn: Callable[..., Any], args: Sequence[tuple[Any, ...]], *, client: Any = None) -> list[Any]:
+    """Run ``fn(*a)`` for every ``a`` in ``args`` on ``client`` (or here), results in input order."""
+    if client is None:
+        return [fn(*a) for a in args]
+    futures = [client.submit(fn, *a, pure=False) for a in args]
+    return list(client.gather(futures))
+
+
+def pixel_tiles(shape: tuple[int, int], tile_rows: int, tile_cols: int) -> list[tuple[slice, slice]]:
+    """Row-major (row_slice, col_slice) tiles covering a (rows, cols) image exactly once."""
+    if tile_rows < 1 or tile_cols < 1:
+        raise InputError(f"tile size must be ≥ 1, got {tile_rows}×{tile_cols}")
+    rows, cols = shape
+    return [
+        (slice(r, min(r + tile_rows, rows)), slice(c, min(c + tile_cols, cols)))
+        for r in range(0, rows, tile_rows)
+        for c in range(0, cols, tile_cols)
+    ]
+
+
+def _mlr_tile(
+    path: str, split: str, augment: bool, seed: int, block: int, rows: slice, cols: slice
+) -> tuple[slice, slice, NDArray[np.float64], bool, int]:
+    from hyperdrive.calibration.models.base import Preprocessing
+    from hyperdrive.calibration.models.mlr import mlr_sufficient_statistics, solve_mlr
+    from hyperdrive.calibration.training import TrainingData
+    from hyperdrive.io.campaign import open_campaign
+
+    campaign = open_campaign(path)
+    data = TrainingData(campaign, Preprocessing.from_campaign(campaign), split=split, augment=augment, seed=seed)
+    stats = mlr_sufficient_statistics(data, "train", rows=rows, cols=cols, block=block)
+    weights, deficient = solve_mlr(stats.xtx, stats.xty)
+    return rows, cols, weights, bool(deficient), stats.n
+
+
+def fit_mlr_distributed(
+    campaign: str | Path,
+    *,
+    split: str = "random",
+    augment: bool = True,
+    seed: int = 0,
+    block: int | None = None,
+    tile_rows: int = DEFAULT_TILE,
+    tile_cols: int = DEFAULT_TILE,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    client: Any = None,
+    out: str | Path | None = None,
+) -> Any:
+    """Fit the per-pixel MLR white model tile by tile on Dask; identical to the single-process fit.
+
+    Parameters
+    ----------
+    campaign : str or Path
+        Campaign store (readable by every worker).
+    split, augment, seed :
+        As for ``train_white_model(..., "mlr")``.
+    block : int, optional
+        Samples per streamed block (default: the MLR module's; must match a fit it is compared to).
+    tile_rows, tile_cols : int
+        Pixel tile of one task [pixels].
+    workers, scheduler :
+        See :func:`dask_client`; ``client`` passes an existing client instead.
+    out : str or Path, optional
+        Save the model there (the models' own file format).
+
+    Returns
+    -------
+    MLRWhiteModel
+    """
+    from hyperdrive.calibration.models.base import Preprocessing
+    from hyperdrive.calibration.models.mlr import DEFAULT_BLOCK, MLRWhiteModel
+    from hyperdrive.io.campaign import open_campaign
+
+    c = open_campaign(campaign)
+    pre = Preprocessing.from_campaign(c)
+    blk = int(DEFAULT_BLOCK if block is None else block)
+    rows, cols, _ = c.cube_shape
+    args = [
+        (str(c.path), split, augment, seed, blk, rs, cs) for rs, cs in pixel_tiles((rows, cols), tile_rows, tile_cols)
+    ]
+    with contextlib.ExitStack() as stack:
+        if client is None:
+            client = stack.enter_context(dask_client(workers=workers, scheduler=scheduler))
+        results = map_tasks(_mlr_tile, args, client=client)
+    metrics = {
+        "n_train_rows": results[0][4],
+        "rank_deficient": any(r[3] for r in results),
+        "tiles": len(results),
+    }
+    config = {
+        "block": blk,
+        "split": split,
+        "augment": augment,
+        "seed": seed,
+        "distributed_tiles": [tile_rows, tile_cols],
+    }
+    model = MLRWhiteModel.from_tiles(pre, [(r[0], r[1], r[2]) for r in results], config=config, metrics=metrics)
+    if out is not None:
+        model.save(out)
+    return model
+
+
+def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: int) -> int:
+    import xarray as xr
+
+    from hyperdrive.calibration.models import load_white_model
+    from hyperdrive.pipeline.streaming import _WhiteState
+
+    model = load_white_model(model_path)
+    ds = xr.open_zarr(store, chunks=None, consolidated=False)
+    sl = slice(start, stop)
+    counts = np.asarray(ds["camera_counts"].isel(sample=sl).values)
+    spectra = np.asarray(ds["spectrometer_counts"].isel(sample=sl).values, dtype=np.float64)
+    t_cam = np.asarray(ds["camera_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
+    t_spec = np.asarray(ds["spectrometer_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
+    state = _WhiteState(model, str(getattr(model.preprocessing, "camera", "camera")))
+    refl = np.empty(counts.shape, dtype=np.float32)
+    for k in range(counts.shape[0]):
+        state.update(spectra[k], float(t_spec[k]), 0.0)
+        refl[k] = state.reflectance(counts[k], float(t_cam[k]))
+    import zarr
+
+    zarr.open_array(out, mode="r+")[start:stop] = refl
+    return stop - start
+
+
+def calibrate_store(model: str | Path, store: str | Path, out: str | Path, *, chunk: int = DEFAULT_FRAME_CHUNK) -> Path:
+    """Single-process reference of :func:`calibrate_store_distributed`."""
+    return calibrate_store_distributed(model, store, out, chunk=chunk)
+
+
+def calibrate_store_distributed(
+    model: str | Path,
+    store: str | Path,
+    out: str | Path,
+    *,
+    chunk: int = DEFAULT_FRAME_CHUNK,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    client: Any = None,
+) -> Path:
+    """Reflectance (eq. 13) of every frame of a recorded store, partitioned by frame, into zarr.
+
+    Parameters
+    ----------
+    model : str or Path
+        White-model file (``WhiteModel.save``) for the store's camera.
+    store : str or Path
+        Zarr store with ``camera_counts (sample, row, col, band)``, ``spectrometer_counts (sample,
+        spectral_pixel)``, ``camera_integration_time_ms`` and ``spectrometer_integration_time_ms``
+        ``(sample,)`` — the campaign layout (a campaign store qualifies).
+    out : str or Path
+        Zarr array to create: ``(sample, row, col, band)`` float32 reflectance, NaN where invalid;
+        chunked by ``chunk`` frames so that tasks never share a chunk.
+    chunk : int
+        Frames per task [frames].
+    workers, scheduler, client :
+        See :func:`dask_client`.
+
+    Returns
+    -------
+    Path
+        ``out``.
+    """
+    import xarray as xr
+    import zarr
+
+    if chunk < 1:
+        raise InputError(f"chunk must be ≥ 1 frame, got {chunk}")
+    store_p, out_p = Path(store), Path(out)
+    try:
+        ds = xr.open_zarr(store_p, chunks=None, consolidated=False)
+    except Exception as exc:  # zarr raises many types for a missing or damaged store
+        raise InputError(f"{store_p}: cannot open as a zarr store ({type(exc).__name__}: {exc})") from None
+    missing = [v for v in _FRAME_VARS if v not in ds]
+    if missing:
+        raise InputError(f"{store_p}: lacks {missing}; expected the campaign layout (see hyperdrive.io.campaign)")
+    n, rows, cols, bands = ds["camera_counts"].shape
+    if out_p.exists():
+        raise InputError(f"{out_p}: already exists; remove it or choose another output")
+    zarr.open_array(out_p, mode="w", shape=(n, rows, cols, bands), chunks=(chunk, rows, cols, bands), dtype="f4")
+    args = [(str(model), str(store_p), str(out_p), s, min(s + chunk, n)) for s in range(0, n, chunk)]
+    with contextlib.ExitStack() as stack:
+        if client is None:
+            client = stack.enter_context(dask_client(workers=workers, scheduler=scheduler))
+        done = sum(map_tasks(_calibrate_chunk, args, client=client))
+    if done != n:
+        raise InputError(f"{out_p}: {done} of {n} frames were written")
+    return out_p

@@ -1,0 +1,116 @@
+"""Tests of hyperdrive.pipeline.distributed on a 2-worker local Dask cluster (tiny campaign)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.io.campaign import CampaignWriter
+from hyperdrive.pipeline.distributed import (
+    calibrate_store,
+    calibrate_store_distributed,
+    dask_client,
+    fit_mlr_distributed,
+    map_tasks,
+    pixel_tiles,
+)
+
+
+SHAPE = (7, 10, 4)  # rows, cols, bands: tiles of 4×4 leave ragged edges
+
+
+def _campaign(path: Path, rng: np.random.Generator, n: int = 30) -> Path:
+    _rows, _cols, _bands = SHAPE
+    wl = np.array([680.0, 750.0, 820.0, 900.0])
+    spec_wl = np.linspace(600, 1000, 20)
+    gain = rng.uniform(0.5, 1.0, SHAPE)
+    level = rng.uniform(0.2, 0.6, (n, 1))
+    spectra = 60000 * level * rng.uniform(0.8, 1.0, (1, 20)) + rng.normal(0, 50, (n, 20))
+    band_signal = 600 * level * np.array([[0.9, 1.0, 1.1, 0.8]])
+    cubes = gain[None] * band_signal[:, None, None, :] + 20 + rng.normal(0, 3, (n, *SHAPE))
+    with CampaignWriter(
+        path,
+        camera_dark_counts=np.full((2, *SHAPE), 20, np.uint16) + rng.integers(0, 3, (2, *SHAPE)).astype(np.uint16),
+        spectrometer_dark_counts=np.full((2, 20), 100.0),
+        band_wavelength_nm=wl,
+        spectrometer_wavelength_nm=spec_wl,
+        attrs={
+            "camera": "vnir",
+            "spectrometer": "vis-nir",
+            "camera_saturation_count": 1023,
+            "spectrometer_saturation_count": 65535,
+        },
+    ) as w:
+        w.append(
+            camera_counts=np.clip(cubes, 0, 1023).astype(np.uint16),
+            spectrometer_counts=np.clip(spectra, 0, 65535),
+            camera_integration_time_ms=np.full(n, 10.0),
+            spectrometer_integration_time_ms=np.full(n, 0.5),
+            time_ns=1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 60_000_000_000,
+        )
+    return path
+
+
+@pytest.fixture(scope="module")
+def client():
+    """One 2-process local cluster for the module, closed at the end."""
+    with dask_client(workers=2) as c:
+        yield c
+
+
+def test_pixel_tiles_cover_once() -> None:
+    tiles = pixel_tiles((7, 10), 4, 4)
+    cover = np.zeros((7, 10), int)
+    for rs, cs in tiles:
+        cover[rs, cs] += 1
+    assert (cover == 1).all()
+    assert len(tiles) == 6
+    with pytest.raises(InputError, match="tile size"):
+        pixel_tiles((7, 10), 0, 4)
+
+
+def test_mlr_fit_on_two_workers_identical_to_single_process(client, tmp_path: Path, rng) -> None:
+    from hyperdrive.calibration.models import train_white_model
+
+    path = _campaign(tmp_path / "c.zarr", rng)
+    single = train_white_model(path, "mlr", seed=3, show_progress=False)
+    dist = fit_mlr_distributed(path, seed=3, tile_rows=4, tile_cols=4, client=client, out=tmp_path / "m.npz")
+    np.testing.assert_array_equal(dist.to_arrays()["weights"], single.to_arrays()["weights"])
+    spec = np.full(20, 30000.0)
+    np.testing.assert_array_equal(dist.predict(spec, 0.5), single.predict(spec, 0.5))
+    assert (tmp_path / "m.npz").exists()
+
+
+def test_calibrate_store_by_frame_identical(client, tmp_path: Path, rng) -> None:
+    from hyperdrive.calibration.models import train_white_model
+
+    path = _campaign(tmp_path / "c.zarr", rng, n=20)
+    model = train_white_model(path, "mlr", split="none", augment=False, show_progress=False)
+    model_path = tmp_path / "m.npz"
+    model.save(model_path)
+    ref = calibrate_store(model_path, path, tmp_path / "ref.zarr", chunk=20)
+    out = calibrate_store_distributed(model_path, path, tmp_path / "d.zarr", chunk=6, client=client)
+    import zarr
+
+    a, b = zarr.open_array(ref, mode="r")[:], zarr.open_array(out, mode="r")[:]
+    assert a.shape == (20, *SHAPE)
+    np.testing.assert_array_equal(a, b)
+    # the white target seen by the camera is the white reference: reflectance ≈ 1
+    assert abs(float(np.nanmedian(a)) - 1.0) < 0.05
+
+
+def test_map_tasks_in_process_and_errors(tmp_path: Path) -> None:
+    assert map_tasks(pow, [(2, 3), (3, 2)]) == [8, 9]
+    with pytest.raises(ConfigurationError, match="not both"), dask_client(workers=1, scheduler="tcp://x:1"):
+        pass
+    with pytest.raises(InputError, match="workers must be"), dask_client(workers=0):
+        pass
+    with dask_client() as c:
+        assert c is None
+    with pytest.raises(InputError, match="cannot open as a zarr store"):
+        calibrate_store_distributed("m.npz", tmp_path / "missing.zarr", tmp_path / "o.zarr")
+    with pytest.raises(InputError, match="chunk must be"):
+        calibrate_store_distributed("m.npz", tmp_path / "missing.zarr", tmp_path / "o.zarr", chunk=0)
