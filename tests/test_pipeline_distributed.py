@@ -18,7 +18,6 @@ from hyperdrive.pipeline.distributed import (
     pixel_tiles,
 )
 
-
 SHAPE = (7, 10, 4)  # rows, cols, bands: tiles of 4×4 leave ragged edges
 
 
