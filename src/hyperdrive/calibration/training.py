@@ -194,6 +194,29 @@ class TrainingData:
                 y = self._plan.apply_output(y, aug_rows)
             yield x, y
 
+    def indexed_blocks(
+        self, subset: str, block: int = 32
+    ) -> Iterator[tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]]:
+        """Stream ``(sample_indices, x, y)`` of ``subset`` without augmentation (for evaluation)."""
+        self._check(subset)
+        if block < 1:
+            raise InputError(f"block must be ≥ 1, got {block}")
+        var = self.campaign.dataset["camera_counts"]
+        n = self.campaign.n_samples
+        idx = self.indices(subset)
+        for lo in range(0, n, block):
+            hi = min(lo + block, n)
+            a, b = np.searchsorted(idx, [lo, hi])
+            chosen = idx[a:b]
+            if chosen.size == 0:
+                continue
+            counts = np.asarray(var.isel(sample=slice(lo, hi)).values)[chosen - lo]
+            yield chosen, self._x[chosen], self._targets(counts, chosen)
+
+    def target_scale(self, sample_indices: NDArray[np.int64]) -> NDArray[np.float32]:
+        """``t_base,I / t_I`` of the given samples (eq. 12)."""
+        return self._y_scale[sample_indices]
+
     def pixel_tiles(
         self, subset: str, tile_rows: int = 64, tile_cols: int = 64, *, augmented: bool = True
     ) -> Iterator[tuple[slice, slice, NDArray[np.float32], NDArray[np.float32]]]:

@@ -1,9 +1,104 @@
-"""Commands of this concern (filled in by its owner)."""
+"""``hyperdrive train`` and ``hyperdrive evaluate``: white-reference models (paper Sec. IV, Table III)."""
 
 from __future__ import annotations
 
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
+
+from hyperdrive.errors import ConfigurationError
+
+#: CLI choices (checked here so the message lists them)
+METHODS = ("mlr", "mlp", "lowrank")
+SPLIT_KINDS = ("random", "by-day", "none")
+DEVICES = ("cpu", "cuda")
+
+
+def _choice(value: str, allowed: tuple[str, ...], option: str) -> str:
+    if value not in allowed:
+        raise ConfigurationError(f"{option} {value!r} is not one of {', '.join(allowed)}")
+    return value
+
+
+def train(
+    campaign: Annotated[Path, typer.Argument(help="Campaign zarr store.")],
+    method: Annotated[str, typer.Option("--method", help="mlr, mlp or lowrank.")] = "mlr",
+    out: Annotated[Path, typer.Option("--out", help="Model file to write (.npz).")] = Path("white_model.npz"),
+    split: Annotated[str, typer.Option("--split", help="random (80/10/10), by-day or none.")] = "random",
+    no_augment: Annotated[bool, typer.Option("--no-augment", help="Turn the paper's augmentation off.")] = False,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of split, augmentation and init.")] = 0,
+    device: Annotated[str, typer.Option("--device", help="cpu or cuda (mlp only).")] = "cpu",
+) -> None:
+    """Train a white-reference model on a campaign and save it."""
+    from hyperdrive.calibration.models import train_white_model
+
+    _choice(method, METHODS, "--method")
+    _choice(split, SPLIT_KINDS, "--split")
+    _choice(device, DEVICES, "--device")
+    model = train_white_model(
+        campaign, method, split=split, augment=not no_augment, seed=seed, device=device, show_progress=True
+    )
+    path = model.save(out)
+    rows, cols, bands = model.cube_shape
+    n_train = model.metrics.get("n_train_rows", "?")
+    typer.echo(
+        f"trained {method} on {campaign} ({rows}×{cols}×{bands}, {n_train} training rows, split {split}) "
+        f"in {model.metrics.get('train_seconds', 0.0):.1f} s → {path} ({model.size_bytes_per_pixel():.0f} B/pixel)"
+    )
+
+
+def _fmt(value: Any, digits: str = ".3g") -> str:
+    return "—" if value is None else format(float(value), digits)
+
+
+def evaluate(
+    campaign: Annotated[Path, typer.Argument(help="Campaign zarr store.")],
+    model: Annotated[Path, typer.Argument(help="Model file from 'hyperdrive train'.")],
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the numbers as JSON.")] = None,
+    subset: Annotated[str, typer.Option("--subset", help="test (held out), val, train or all.")] = "test",
+) -> None:
+    """Table III of a model: MSE, MAE, SAM (mean and σ over pixels), size per pixel, inference time."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from hyperdrive._util import atomic_path
+    from hyperdrive.calibration.evaluate import SUBSETS, evaluate_white_model
+    from hyperdrive.calibration.models import load_white_model
+    from hyperdrive.io.campaign import open_campaign
+
+    _choice(subset, SUBSETS, "--subset")
+    white_model = load_white_model(model)
+    result = evaluate_white_model(white_model, open_campaign(campaign), subset=subset)
+    table = Table(
+        title=f"{result.kind} · {result.camera}/{result.spectrometer} · {subset} ({result.n_samples} samples)"
+    )
+    for col in ("target", "MSE", "σ(MSE)", "MAE", "σ(MAE)", "SAM [rad]", "σ(SAM)", "size/pixel [B]", "inference [ms]"):
+        table.add_column(col, justify="right")
+    rows = [("recorded", result.noisy)] + ([("noise-free", result.truth)] if result.truth is not None else [])
+    for label, s in rows:
+        d = s.to_dict()
+        table.add_row(
+            label,
+            _fmt(d["mse"]),
+            _fmt(d["mse_std"]),
+            _fmt(d["mae"]),
+            _fmt(d["mae_std"]),
+            _fmt(d["sam"], ".4f"),
+            _fmt(d["sam_std"], ".4f"),
+            f"{result.size_bytes_per_pixel:.0f}",
+            f"{1e3 * result.inference_seconds:.2f}",
+        )
+    Console(file=sys.stdout, width=160).print(table)
+    if json_out is not None:
+        with atomic_path(json_out) as tmp:
+            tmp.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        typer.echo(f"wrote {json_out}")
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app``."""
+    """Add ``train`` and ``evaluate`` to ``app``."""
+    app.command("train")(train)
+    app.command("evaluate")(evaluate)
