@@ -2,9 +2,32 @@
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
-simulate_app = typer.Typer(help="Physics-based simulated data: campaigns, field drives, soil testbed.", no_args_is_help=True)
+simulate_app = typer.Typer(
+    help="Physics-based simulated data: campaigns, field drives, soil testbed.", no_args_is_help=True
+)
+
+
+@simulate_app.command("campaign")
+def campaign(
+    out: Annotated[Path, typer.Argument(help="Zarr store to write.")],
+    camera: Annotated[str, typer.Option(help="Camera: vnir or swir (spectrometer paired automatically).")] = "vnir",
+    preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper.")] = "demo",
+    seed: Annotated[int, typer.Option(help="Seed of times, clouds and noise (same seed → identical store).")] = 0,
+    unit_seed: Annotated[int, typer.Option("--unit-seed", help="Camera/spectrometer unit (fixed patterns).")] = 0,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing store.")] = False,
+) -> None:
+    """Simulate a calibration campaign (camera + spectrometer on white references) with ground truth."""
+    from hyperdrive.simulation.campaign import campaign_summary, simulate_campaign
+
+    start = time.perf_counter()
+    path = simulate_campaign(out, camera=camera, preset=preset, seed=seed, unit_seed=unit_seed, overwrite=overwrite)
+    typer.echo(campaign_summary(path, time.perf_counter() - start))
 
 
 def register(app: typer.Typer) -> None:

@@ -1,0 +1,344 @@
+"""Simulated calibration campaigns: the paper's set *P* of synchronized camera/spectrometer samples.
+
+One camera unit images a Spectralon white target while its paired spectrometer (``PAIRINGS``)
+reads a second Spectralon tile through a fibre, every few minutes from early morning to early
+evening over three days of different weather (paper Sec. III-C, Table I). The two targets do not
+see the same light: the camera's target is tilted towards the south and sees part of the sky,
+the spectrometer's tile lies flat under its ferrule, which hides more of the sky, so the direct
+and diffuse shares differ and the spectrometer → camera mapping is not a single linear scale.
+
+The store follows :mod:`hyperdrive.io.campaign` and carries the ground truth
+(``truth_band_signal``, ``truth_pixel_gain``, ``truth_dark_offset``, ``truth_dark_scale``, plus
+``truth_camera_temperature_c`` and ``truth_cloud_optical_depth``) so that
+:func:`~hyperdrive.io.campaign.expected_white_counts` reconstructs the noise-free white of every
+sample. Samples are generated and appended in blocks: memory does not grow with the sample count.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hyperdrive._util import progress
+from hyperdrive.errors import CampaignError, ConfigurationError
+from hyperdrive.io.campaign import CampaignWriter
+from hyperdrive.sensors.camera import BUILTIN_CAMERAS, load_camera
+from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
+from hyperdrive.simulation import sun
+from hyperdrive.simulation.materials import material_reflectance
+from hyperdrive.simulation.presets import Preset, get_preset
+from hyperdrive.simulation.sensors import REFERENCE_INTEGRATION_TIME_MS, CameraSimulator, SpectrometerSimulator
+
+__all__ = ["CAMERA_TARGET", "SIMULATOR_VERSION", "SPECTROMETER_TILE", "Plane", "simulate_campaign"]
+
+#: Version of the simulation physics, recorded in every store (bump when outputs change).
+SIMULATOR_VERSION = "1.0"
+
+
+@dataclass(frozen=True)
+class Plane:
+    """Orientation and sky view of a white target.
+
+    Attributes
+    ----------
+    tilt_deg : float
+        Tilt from horizontal [deg].
+    azimuth_deg : float
+        Facing direction, clockwise from north [deg].
+    sky_view : float
+        Visible fraction of the (tilted) sky dome [0–1].
+    ground_albedo : float
+        Albedo of the ground the target sees [0–1].
+    """
+
+    tilt_deg: float
+    azimuth_deg: float
+    sky_view: float
+    ground_albedo: float = 0.0
+
+
+#: camera white target: tilted 10° to the south, most of the sky visible
+CAMERA_TARGET = Plane(tilt_deg=10.0, azimuth_deg=180.0, sky_view=0.9, ground_albedo=0.2)
+#: spectrometer tile: flat under the fibre ferrule (4 cm above), which hides part of the sky
+SPECTROMETER_TILE = Plane(tilt_deg=0.0, azimuth_deg=0.0, sky_view=0.55)
+
+
+def _rng(seed: int, *parts: str | int) -> np.random.Generator:
+    words = [int(seed) & 0xFFFFFFFF] + [zlib.crc32(p.encode()) if isinstance(p, str) else int(p) for p in parts]
+    return np.random.default_rng(words)
+
+
+def _sample_hours(preset: Preset, n: int, rng: np.random.Generator) -> NDArray[np.float64]:
+    base = np.linspace(preset.start_hour, preset.end_hour, n)
+    step = (preset.end_hour - preset.start_hour) / max(n - 1, 1)
+    jitter = rng.uniform(-0.3, 0.3, size=n) * step
+    jitter[[0, -1]] = 0.0
+    return np.sort(base + jitter)
+
+
+def _temperature_c(hours: NDArray[np.float64], warmth: float, rng: np.random.Generator) -> NDArray[np.float64]:
+    """Camera housing temperature through the day [°C]: warms with the sun, small random wander."""
+    daylight = np.clip(np.sin(np.pi * (hours - 5.0) / 15.0), 0.0, None)
+    return np.asarray(22.0 + warmth * daylight + rng.normal(0.0, 0.3, size=hours.shape))
+
+
+@dataclass(frozen=True)
+class _DayPlan:
+    time_ns: NDArray[np.int64]
+    band_signal: NDArray[np.float64]  # (n, bands)
+    spectrometer_counts: NDArray[np.float32]  # (n, pixels)
+    temperature_c: NDArray[np.float64]
+    cloud: NDArray[np.float64]
+    dark_time_ns: int
+    dark_temperature_c: float
+
+
+_WARMTH_C = {"clear": 12.0, "hazy": 9.0, "wet": 4.0}
+
+
+def _plan_day(
+    day_key: str,
+    n: int,
+    preset: Preset,
+    cam: CameraSimulator,
+    spec: SpectrometerSimulator,
+    *,
+    seed: int,
+    site: sun.Site,
+    camera_time_ms: float,
+    spectrometer_time_ms: float,
+) -> _DayPlan:
+    day = sun.DAYS[day_key]
+    rng = _rng(seed, "campaign-day", day_key)
+    hours = _sample_hours(preset, n, rng)
+    times = day.time_ns(hours, site=site)
+    clouds = sun.CloudProcess.from_weather(day.weather, seed=zlib.crc32(f"{seed}:{day_key}".encode()))
+    spectrum = sun.solar_spectrum(times, site=site, weather=day.weather, cloud=clouds)
+    white = material_reflectance("spectralon")
+    tgt, tile = CAMERA_TARGET, SPECTROMETER_TILE
+    e_cam = sun.irradiance_on_plane(
+        spectrum,
+        tilt_deg=tgt.tilt_deg,
+        azimuth_deg=tgt.azimuth_deg,
+        sky_view=tgt.sky_view,
+        ground_albedo=tgt.ground_albedo,
+    )
+    e_spec = sun.irradiance_on_plane(
+        spectrum,
+        tilt_deg=tile.tilt_deg,
+        azimuth_deg=tile.azimuth_deg,
+        sky_view=tile.sky_view,
+        ground_albedo=tile.ground_albedo,
+    )
+    temperature = _temperature_c(hours, _WARMTH_C.get(day_key, 8.0), rng)
+    band_signal = cam.band_signal(e_cam, white, camera_time_ms)
+    spec_rng = _rng(seed, "campaign-spectrometer", day_key)
+    readings = np.stack(
+        [
+            spec.measure(e_spec[i], spectrometer_time_ms, rng=spec_rng, reflectance=white, temperature_c=temperature[i])
+            for i in range(n)
+        ]
+    )
+    dark_hour = preset.start_hour - 0.25
+    return _DayPlan(
+        times,
+        band_signal,
+        readings,
+        temperature,
+        np.asarray(spectrum.cloud_optical_depth),
+        int(day.time_ns(dark_hour, site=site)),
+        float(_temperature_c(np.array([dark_hour]), 0.0, rng)[0]),
+    )
+
+
+def _split(n: int, parts: int) -> list[int]:
+    return [n // parts + (1 if i < n % parts else 0) for i in range(parts)]
+
+
+def simulate_campaign(
+    out: str | Path,
+    *,
+    camera: str = "vnir",
+    preset: str = "tiny",
+    seed: int = 0,
+    unit_seed: int = 0,
+    overwrite: bool = False,
+    show_progress: bool = True,
+    site: sun.Site = sun.BOSTON,
+) -> Path:
+    """Write a simulated calibration campaign store.
+
+    Parameters
+    ----------
+    out : str or Path
+        Zarr store to create.
+    camera : {"vnir", "swir"}
+        Camera; the spectrometer follows ``PAIRINGS`` (``vis-nir`` / ``nir``).
+    preset : {"tiny", "demo", "paper"}
+        Size (:data:`~hyperdrive.simulation.presets.PRESETS`).
+    seed : int
+        Seeds sample times, clouds, temperatures and every noise draw: same seed → byte-identical store.
+    unit_seed : int
+        Identity of the camera and spectrometer units (fixed-pattern maps; share it with drives).
+    overwrite : bool
+        Replace an existing store.
+    show_progress : bool
+        Progress bar on stderr.
+    site : Site
+        Location of the campaign.
+
+    Returns
+    -------
+    Path
+        The store, valid for :func:`~hyperdrive.io.campaign.open_campaign`.
+
+    Examples
+    --------
+    >>> simulate_campaign("tiny.zarr", camera="swir", preset="tiny", show_progress=False)  # doctest: +SKIP
+    """
+    if camera not in BUILTIN_CAMERAS or camera not in PAIRINGS:
+        raise ConfigurationError(f"unknown camera {camera!r}; choose one of {sorted(PAIRINGS)}")
+    p = get_preset(preset)
+    target = Path(out)
+    if target.exists() and not overwrite:
+        raise CampaignError(f"{target}: already exists; pass overwrite=True (CLI: --overwrite) or choose another path")
+    cam_model = load_camera(camera)
+    spec_model = load_spectrometer(PAIRINGS[camera])
+    cam = CameraSimulator(cam_model, binning=p.binning, unit_seed=unit_seed)
+    spec = SpectrometerSimulator(spec_model, unit_seed=unit_seed)
+    t_cam = REFERENCE_INTEGRATION_TIME_MS[camera]
+    t_spec = spec_model.default_integration_time_ms
+    plans = [
+        _plan_day(key, n, p, cam, spec, seed=seed, site=site, camera_time_ms=t_cam, spectrometer_time_ms=t_spec)
+        for key, n in zip(p.days, _split(p.n_samples, len(p.days)), strict=True)
+        if n > 0
+    ]
+    dark_rng = _rng(seed, "campaign-dark")
+    cam_dark = np.stack(
+        [
+            cam.dark_frame(t_cam, temperature_c=d.dark_temperature_c, rng=dark_rng)
+            for d in plans
+            for _ in range(p.n_dark)
+        ]
+    )
+    spec_dark = np.stack(
+        [spec.dark(t_spec, rng=dark_rng, temperature_c=d.dark_temperature_c) for d in plans for _ in range(p.n_dark)]
+    )
+    attrs: dict[str, object] = {
+        "camera": camera,
+        "spectrometer": spec_model.name,
+        "camera_saturation_count": int(cam_model.saturation_count),
+        "spectrometer_saturation_count": int(spec_model.saturation_count),
+        "simulated": True,
+        "simulator_version": SIMULATOR_VERSION,
+        "preset": p.name,
+        "seed": int(seed),
+        "unit_seed": int(unit_seed),
+        "binning": int(p.binning),
+        "days": list(p.days),
+        "site": site.name,
+        "site_latitude_deg": site.latitude_deg,
+        "site_longitude_deg": site.longitude_deg,
+        "site_altitude_m": site.altitude_m,
+        "camera_target_tilt_deg": CAMERA_TARGET.tilt_deg,
+        "camera_target_sky_view": CAMERA_TARGET.sky_view,
+        "spectrometer_tile_tilt_deg": SPECTROMETER_TILE.tilt_deg,
+        "spectrometer_tile_sky_view": SPECTROMETER_TILE.sky_view,
+        "camera_dark_time_ns": [d.dark_time_ns for d in plans for _ in range(p.n_dark)],
+    }
+    tmp = target.with_name(f".{target.name}.partial-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    noise_rng = _rng(seed, "campaign-camera-noise")
+    try:
+        writer = CampaignWriter(
+            tmp,
+            camera_dark_counts=cam_dark,
+            spectrometer_dark_counts=spec_dark,
+            band_wavelength_nm=cam_model.wavelength_nm,
+            spectrometer_wavelength_nm=spec_model.wavelength_nm,
+            attrs=attrs,
+            static_truth={"truth_pixel_gain": cam.pixel_gain, "truth_dark_offset": cam.dark_offset},
+            sample_chunk=p.block,
+        )
+        _stream(writer, plans, cam, p, t_cam, t_spec, noise_rng, show_progress)
+        writer.close()
+        if target.exists():
+            shutil.rmtree(target) if target.is_dir() else target.unlink()
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return target
+
+
+def _stream(
+    writer: CampaignWriter,
+    plans: list[_DayPlan],
+    cam: CameraSimulator,
+    p: Preset,
+    t_cam: float,
+    t_spec: float,
+    rng: np.random.Generator,
+    show_progress: bool,
+) -> None:
+    rows, cols, bands = cam.shape
+    frames = np.empty((p.block, rows, cols, bands), dtype=np.uint16)
+    buf: dict[str, list[object]] = {k: [] for k in ("spec", "time", "signal", "scale", "temp", "cloud")}
+
+    def flush(n: int) -> None:
+        if n == 0:
+            return
+        writer.append(
+            camera_counts=frames[:n],
+            spectrometer_counts=np.stack(buf["spec"]),  # type: ignore[arg-type]
+            camera_integration_time_ms=np.full(n, t_cam),
+            spectrometer_integration_time_ms=np.full(n, t_spec),
+            time_ns=np.asarray(buf["time"], dtype=np.int64),
+            truth={
+                "truth_band_signal": np.stack(buf["signal"]),  # type: ignore[arg-type]
+                "truth_dark_scale": np.asarray(buf["scale"], dtype=np.float64),
+                "truth_camera_temperature_c": np.asarray(buf["temp"], dtype=np.float64),
+                "truth_cloud_optical_depth": np.asarray(buf["cloud"], dtype=np.float64),
+            },
+        )
+        for v in buf.values():
+            v.clear()
+
+    items = [(d, i) for d in plans for i in range(d.time_ns.size)]
+    k = 0
+    for plan, i in progress(
+        items, total=len(items), description=f"simulating {cam.camera.name} campaign", enabled=show_progress
+    ):
+        signal = plan.band_signal[i].astype(np.float32)
+        temp = float(plan.temperature_c[i])
+        frames[k] = cam.expose(signal, t_cam, temperature_c=temp, rng=rng)
+        buf["spec"].append(plan.spectrometer_counts[i])
+        buf["time"].append(int(plan.time_ns[i]))
+        buf["signal"].append(signal)
+        buf["scale"].append(float(cam.dark_scale(t_cam, temp)))
+        buf["temp"].append(temp)
+        buf["cloud"].append(float(plan.cloud[i]))
+        k += 1
+        if k == p.block:
+            flush(k)
+            k = 0
+    flush(k)
+
+
+def campaign_summary(path: str | Path, seconds: float) -> str:
+    """One line describing a written store (for the CLI)."""
+    from hyperdrive.io.campaign import open_campaign
+
+    c = open_campaign(path)
+    rows, cols, bands = c.cube_shape
+    return (
+        f"wrote {c.path}: {c.n_samples} samples of {rows}×{cols}×{bands} ({c.camera} + {c.spectrometer}) "
+        f"in {seconds:.1f} s"
+    )
