@@ -9,6 +9,7 @@ count no camera has).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +21,7 @@ from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 
 __all__ = [
     "CAMERAS",
+    "CameraItem",
     "Pairing",
     "TopicHints",
     "classify_cube",
@@ -182,3 +184,47 @@ def pair_nearest(camera_time_ns: ArrayLike, spectrum_time_ns: ArrayLike, *, max_
         index[ok] = order[best[ok]]
         skew[ok] = best_skew[ok]
     return Pairing(index=index, skew_ns=skew, n_dropped=int(np.count_nonzero(index < 0)))
+
+
+@dataclass(frozen=True, eq=False)
+class CameraItem:
+    """One camera frame with its paired spectrum, ready to calibrate (arrays load on demand).
+
+    Attributes
+    ----------
+    frame : str
+        Frame name (``<bag>_<index>``).
+    camera : str
+        ``"vnir"`` or ``"swir"``.
+    timestamp_ns : int or None
+        Camera time [ns since epoch].
+    load_cube : callable
+        () → (rows, cols, bands) float32 cube [counts]; raises ``FrameError`` on a bad cube.
+    load_spectrum : callable
+        () → (n_pixels,) raw spectrum of the paired spectrometer [counts].
+    spectrum_source : str
+        Where the spectrum comes from (file or topic).
+    spectrum_timestamp_ns : int or None
+        Spectrum time [ns].
+    skew_ns : int or None
+        |camera − spectrum| time [ns].
+    spectrometer_integration_time_ms, camera_integration_time_ms : float or None
+        As recorded [ms]; None when the input does not say.
+    fwhm_nm : (bands,) ndarray or None
+        Band widths [nm] where known.
+    dropped_reason : str or None
+        Set when no spectrum lies within the maximum skew: the frame is dropped, not calibrated.
+    """
+
+    frame: str
+    camera: str
+    timestamp_ns: int | None
+    load_cube: Callable[[], NDArray[np.float32]]
+    load_spectrum: Callable[[], NDArray[np.float64]]
+    spectrum_source: str = ""
+    spectrum_timestamp_ns: int | None = None
+    skew_ns: int | None = None
+    spectrometer_integration_time_ms: float | None = None
+    camera_integration_time_ms: float | None = None
+    fwhm_nm: NDArray[np.float64] | None = None
+    dropped_reason: str | None = None

@@ -12,7 +12,7 @@ of unknown types (TF, diagnostics, ...) are ignored and listed in ``BagReader.ig
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -27,7 +27,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 
 from hyperdrive.errors import ConfigurationError
-from hyperdrive.io.errors import BagError
+from hyperdrive.io.errors import BagError, FrameError
 from hyperdrive.io.messages import (
     DATACUBE,
     IMAGE,
@@ -39,9 +39,11 @@ from hyperdrive.io.messages import (
     stamp_ns,
     typestore,
 )
-from hyperdrive.io.pairing import TopicHints, classify_cube, classify_spectrum
+from hyperdrive.io.pairing import CameraItem, TopicHints, classify_cube, classify_spectrum, pair_nearest, split_combined
+from hyperdrive.sensors.camera import load_camera
+from hyperdrive.sensors.spectrometer import PAIRINGS
 
-__all__ = ["BAG_FORMATS", "BagCube", "BagReader", "BagSpectrum", "BagWriter", "write_cube_bag"]
+__all__ = ["BAG_FORMATS", "BagCube", "BagReader", "BagSpectrum", "BagWriter", "bag_camera_items", "write_cube_bag"]
 
 #: bag format name → (ROS flavour, rosbag2 storage plugin or None for ROS 1)
 BAG_FORMATS: dict[str, tuple[Literal["ros1", "ros2"], StoragePlugin | None]] = {
@@ -278,3 +280,78 @@ def write_cube_bag(
             msg = cube_message(cube, timestamp_ns=t_ns, wavelength_nm=wl, fwhm_nm=fwhm, flavour=writer.flavour)
             writer.write(topic, msg, t_ns)
     return Path(path)
+
+
+def _constant(value: NDArray[np.float64]) -> Callable[[], NDArray[np.float64]]:
+    return lambda: value
+
+
+def _timelines(spectra: list[BagSpectrum]) -> dict[str, list[tuple[BagSpectrum, NDArray[np.float64]]]]:
+    """Spectrometer → readings in time order; a combined reading feeds both spectrometers."""
+    lines: dict[str, list[tuple[BagSpectrum, NDArray[np.float64]]]] = {"vis-nir": [], "nir": []}
+    for s in spectra:
+        if s.kind == "combined":
+            for kind, part in split_combined(s.counts).items():
+                lines[kind].append((s, part))
+        elif s.kind in lines:
+            lines[s.kind].append((s, s.counts))
+    return lines
+
+
+def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0) -> Iterator[CameraItem]:
+    """Camera cubes of an open bag, each paired with its spectrometer's reading nearest in time.
+
+    Frame names are ``<bag stem>_<n:04d>``, ``n`` counting the camera's cubes. Cubes with no
+    reading within ``max_skew_s`` [s] come with ``dropped_reason`` set; a cube whose camera cannot
+    be told from content or topic raises nothing here — it is yielded with camera ``"unknown"``
+    and fails in calibration with a message naming the topic.
+    """
+    lines = _timelines(bag.spectra())
+    times = {k: np.array([s.timestamp_ns for s, _ in v], dtype=np.int64) for k, v in lines.items()}
+    counters: dict[str, int] = {}
+    stem = bag.path.name.removesuffix(".bag")
+    for cube in bag.cubes():
+        camera = cube.camera or "unknown"
+        n = counters.get(camera, 0)
+        counters[camera] = n + 1
+        name = f"{stem}_{n:04d}"
+        data = cube.cube
+
+        def load(data: NDArray[np.float32] = data, cube: BagCube = cube) -> NDArray[np.float32]:
+            if cube.camera is None:
+                raise FrameError(
+                    f"{bag.path}: cube #{cube.index} on {cube.topic} ({data.shape[-1]} bands) matches no camera; "
+                    "pass topic hints"
+                )
+            return data
+
+        if cube.camera is None:
+            yield CameraItem(name, camera, cube.timestamp_ns, load, lambda: np.zeros(0), spectrum_source=cube.topic)
+            continue
+        spectrometer = PAIRINGS[camera]
+        pairing = pair_nearest([cube.timestamp_ns], times[spectrometer], max_skew_s=max_skew_s)
+        j = int(pairing.index[0])
+        if j < 0:
+            yield CameraItem(
+                name,
+                camera,
+                cube.timestamp_ns,
+                load,
+                lambda: np.zeros(0),
+                dropped_reason=f"no {spectrometer} spectrum within {max_skew_s} s of {cube.timestamp_ns} ns",
+            )
+            continue
+        reading, counts = lines[spectrometer][j]
+        yield CameraItem(
+            frame=name,
+            camera=camera,
+            timestamp_ns=cube.timestamp_ns,
+            load_cube=load,
+            load_spectrum=_constant(counts),
+            spectrum_source=f"{bag.path}:{reading.topic}",
+            spectrum_timestamp_ns=reading.timestamp_ns,
+            skew_ns=int(pairing.skew_ns[0]),
+            spectrometer_integration_time_ms=reading.integration_time_ms if reading.integration_time_ms > 0 else None,
+            camera_integration_time_ms=None,
+            fwhm_nm=load_camera(camera).fwhm_nm,
+        )

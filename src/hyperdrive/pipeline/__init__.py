@@ -1,1 +1,31 @@
-"""hyperdrive.pipeline"""
+"""Calibration pipelines: batch runs over recorded data (:mod:`.batch`) and streaming (:mod:`.streaming`).
+
+Names load lazily so that ``import hyperdrive.pipeline`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: public name → submodule that defines it
+_LAZY: dict[str, str] = {
+    "Calibrator": "hyperdrive.pipeline.streaming",
+    "calibrate_run": "hyperdrive.pipeline.batch",
+    "RunSummary": "hyperdrive.pipeline.batch",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'hyperdrive.pipeline' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -1,0 +1,285 @@
+"""Tests of hyperdrive.pipeline.batch: the `calibrate` engine on datasets, bags and single cubes."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.io.envi import load_cube_envi
+from hyperdrive.io.messages import cube_message, spectrum_message
+from hyperdrive.io.npzio import load_cube_npz
+from hyperdrive.io.rosbag import BagWriter
+from hyperdrive.pipeline.batch import MANIFEST_NAME, calibrate_run, detect_source
+from hyperdrive.sensors.camera import load_camera
+
+SHAPES = {"vnir": (4, 5, 24), "swir": (3, 3, 9)}
+SATURATION = {"vnir": 1023.0, "swir": 8191.0}
+T0 = 1_690_000_000_000_000_000
+REFL_ATOL = 1e-4
+
+
+class FakeModel:
+    """White = dark + (mean spectrum / 40000) · gain(band): known, so reflectance is recoverable exactly."""
+
+    def __init__(self, camera):
+        cam = load_camera(camera)
+        self.cube_shape = SHAPES[camera]
+        self.preprocessing = SimpleNamespace(
+            camera=camera,
+            spectrometer="vis-nir" if camera == "vnir" else "nir",
+            band_wavelength_nm=cam.wavelength_nm,
+            n_pixels=256 if camera == "vnir" else 128,
+            camera_saturation_count=SATURATION[camera],
+            camera_base_integration_time_ms=1.0,
+            spectrometer_base_integration_time_ms=0.5 if camera == "vnir" else 50.0,
+            camera_dark_norm=np.full(SHAPES[camera], 0.01, np.float32),
+        )
+        self.calls = 0
+
+    def predict(self, counts, t_ms):
+        self.calls += 1
+        gain = np.linspace(0.5, 0.9, self.cube_shape[2], dtype=np.float32)
+        level = np.float32(np.mean(counts) / 40000.0 * (0.5 / t_ms if self.cube_shape[2] == 24 else 50.0 / t_ms))
+        return self.preprocessing.camera_dark_norm + level * gain
+
+    def to_arrays(self):
+        return {"dark": self.preprocessing.camera_dark_norm}
+
+
+def reference_reflectance(
+    raw, dark, white, *, saturation_count, integration_time_ms, base_integration_time_ms, return_mask=False
+):
+    """Eq. 19 written out plainly (independent of the library)."""
+    scale = base_integration_time_ms / integration_time_ms
+    num = (raw / saturation_count - dark / saturation_count) * scale
+    den = white - dark / saturation_count
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(den > 0, num / den, np.nan).astype(np.float32)
+    mask = np.where(raw >= saturation_count, 1, 0).astype(np.uint8) | np.where(den > 0, 0, 2).astype(np.uint8)
+    out[mask > 0] = np.nan
+    return (out, mask) if return_mask else out
+
+
+def _raw_for(model, refl, spectrum, t_spec, t_cam=1.0):
+    """Counts that reflectance ``refl`` produces under the fake model's white at camera time ``t_cam``."""
+    d = model.preprocessing.camera_saturation_count
+    dark = model.preprocessing.camera_dark_norm
+    white = model.predict(spectrum, t_spec)
+    model.calls -= 1
+    base = model.preprocessing.camera_base_integration_time_ms
+    return ((refl * (white - dark) * (t_cam / base) + dark) * d).astype(np.float32)
+
+
+def _dataset(tmp_path, rng, models, *, n=4):
+    root = tmp_path / "drive"
+    truth = {}
+    for folder in ("VNIR_RAW", "SWIR_RAW", "SOLAR_SPECTRA", "METADATA"):
+        (root / folder).mkdir(parents=True)
+    for i in range(n):
+        name = f"bagA_{i}"
+        spectra = rng.uniform(20000, 40000, 384).astype(np.float32)
+        meta = {
+            "timestamp_ns": T0 + i * 10**9,
+            "spectrometer_timestamp_ns": T0 + i * 10**9 + 1000,
+            "vnir_integration_time_ms": 0.5,
+            "swir_integration_time_ms": 1.0,
+            "vis_nir_integration_time_ms": 0.5,
+            "nir_integration_time_ms": 50.0,
+            "vnir_shape": list(SHAPES["vnir"]),
+            "swir_shape": list(SHAPES["swir"]),
+        }
+        for cam, sl, t_spec in (("vnir", slice(0, 256), 0.5), ("swir", slice(256, 384), 50.0)):
+            refl = rng.uniform(0.05, 0.95, SHAPES[cam]).astype(np.float32)
+            truth[(name, cam)] = refl
+            t_cam = meta[f"{cam}_integration_time_ms"]
+            raw = _raw_for(models[cam], refl, spectra[sl].astype(np.float64), t_spec, t_cam)
+            np.save(root / f"{cam.upper()}_RAW" / f"{name}.npy", raw.reshape(-1))  # flat, as published
+        np.save(root / "SOLAR_SPECTRA" / f"{name}.npy", spectra)
+        (root / "METADATA" / f"{name}.json").write_text(json.dumps(meta))
+    return root, truth
+
+
+@pytest.fixture
+def models():
+    return {"vnir": FakeModel("vnir"), "swir": FakeModel("swir")}
+
+
+def _run(path, out, models, **kw):
+    return calibrate_run(
+        path,
+        out_dir=out,
+        vnir_model=models["vnir"],
+        swir_model=models["swir"],
+        reflectance_fn=reference_reflectance,
+        **kw,
+    )
+
+
+def test_dataset_run_recovers_reflectance_and_reports_bad_frames(tmp_path, rng, models):
+    root, truth = _dataset(tmp_path, rng, models)
+    bad = np.load(root / "SOLAR_SPECTRA" / "bagA_1.npy")
+    bad[5] = np.nan
+    np.save(root / "SOLAR_SPECTRA" / "bagA_1.npy", bad)  # NaN spectrum: both cameras of frame 1 fail
+    np.save(root / "VNIR_RAW" / "bagA_2.npy", np.zeros((4, 5, 25), np.float32))  # 25 bands
+    meta = json.loads((root / "METADATA" / "bagA_3.json").read_text())
+    meta["spectrometer_timestamp_ns"] = meta["timestamp_ns"] + 5 * 10**9
+    (root / "METADATA" / "bagA_3.json").write_text(json.dumps(meta))  # 5 s skew: dropped
+    out = tmp_path / "out"
+    summary = _run(root, out, models)
+    assert (summary.done, summary.failed, summary.dropped, summary.skipped) == (3, 3, 2, 0)
+    for name, cam in [("bagA_0", "vnir"), ("bagA_0", "swir"), ("bagA_2", "swir")]:
+        rec = load_cube_npz(out / f"{cam.upper()}_REFLECTANCE" / f"{name}.npz")
+        np.testing.assert_allclose(rec.cube, truth[(name, cam)], atol=REFL_ATOL)
+        assert rec.units == "reflectance"
+        assert rec.metadata["frame"] == name
+    manifest = json.loads((out / MANIFEST_NAME).read_text())
+    frames = manifest["frames"]
+    assert frames["bagA_0"]["cameras"]["vnir"]["status"] == "done"
+    assert frames["bagA_0"]["cameras"]["vnir"]["skew_s"] == pytest.approx(1e-6)
+    assert frames["bagA_0"]["cameras"]["vnir"]["camera_integration_time_ms"] == 0.5
+    assert "NaN" in frames["bagA_1"]["cameras"]["vnir"]["error"]
+    assert "bagA_1" in frames["bagA_1"]["cameras"]["swir"]["error"]
+    err = frames["bagA_2"]["cameras"]["vnir"]["error"]
+    assert "bagA_2.npy" in err
+    assert "25 bands" in err
+    assert frames["bagA_3"]["cameras"]["swir"]["status"] == "dropped"
+    assert manifest["summary"]["done"] == 3
+    assert str(summary).startswith("8 camera frames: 3 done")
+
+
+def test_rerun_skips_verified_and_redoes_tampered(tmp_path, rng, models):
+    root, _ = _dataset(tmp_path, rng, models, n=2)
+    out = tmp_path / "out"
+    first = _run(root, out, models)
+    assert first.done == 4
+    second = _run(root, out, models)
+    assert (second.done, second.skipped) == (0, 4)
+    target = out / "SWIR_REFLECTANCE" / "bagA_1.npz"
+    data = bytearray(target.read_bytes())
+    data[200] ^= 0xFF
+    target.write_bytes(bytes(data))
+    third = _run(root, out, models)
+    assert (third.done, third.skipped) == (1, 3)
+    # different options → different config: everything redone
+    fourth = _run(root, out, models, max_skew_s=2.0)
+    assert fourth.done == 4
+    assert not list(out.rglob(".*.npz"))  # no temporary files left behind
+
+
+def test_white_reused_while_spectrum_unchanged(tmp_path, rng, models):
+    root, _ = _dataset(tmp_path, rng, models, n=3)
+    same = np.load(root / "SOLAR_SPECTRA" / "bagA_0.npy")
+    for i in (1, 2):
+        np.save(root / "SOLAR_SPECTRA" / f"bagA_{i}.npy", same.astype(np.float64) * (1 + 1e-8 * i))
+    summary = _run(root, tmp_path / "out", models, spectrum_tolerance=1e-6)
+    assert summary.done == 6
+    assert summary.whites_predicted == 2  # one per camera
+    summary = _run(root, tmp_path / "out2", models, spectrum_tolerance=0.0)
+    assert summary.whites_predicted == 6
+
+
+def test_envi_output(tmp_path, rng, models):
+    root, truth = _dataset(tmp_path, rng, models, n=1)
+    out = tmp_path / "out"
+    assert _run(root, out, models, format="envi").done == 2
+    rec = load_cube_envi(out / "VNIR_REFLECTANCE" / "bagA_0.hdr")
+    np.testing.assert_allclose(rec.cube, truth[("bagA_0", "vnir")], atol=REFL_ATOL)
+    np.testing.assert_allclose(rec.wavelength_nm, load_camera("vnir").wavelength_nm)
+    assert rec.mask is not None
+
+
+def test_bag_run_pairs_and_records_assumption(tmp_path, rng, models):
+    path = tmp_path / "drive.bag"
+    truth = []
+    with BagWriter(path, format="ros1") as w:
+        for i in range(3):
+            t = T0 + i * 100_000_000
+            spec = rng.uniform(20000, 40000, 256)
+            w.write(
+                "/ibsen_vnir/spectral_data",
+                spectrum_message(
+                    spec,
+                    timestamp_ns=t + 5,
+                    wavelength_nm=np.linspace(500, 1100, 256),
+                    integration_time_ms=0.5,
+                    flavour="ros1",
+                ),
+                t + 5,
+            )
+            refl = rng.uniform(0.1, 0.9, SHAPES["vnir"]).astype(np.float32)
+            raw = _raw_for(models["vnir"], refl, spec.astype(np.float32).astype(np.float64), 0.5)
+            w.write(
+                "/ximea/cube_data",
+                cube_message(raw, timestamp_ns=t, wavelength_nm=load_camera("vnir").wavelength_nm, flavour="ros1"),
+                t,
+            )
+            truth.append(refl)
+        # a cube 10 s after the last spectrum: dropped
+        w.write(
+            "/ximea/cube_data",
+            cube_message(raw, timestamp_ns=T0 + 10**10, wavelength_nm=[], flavour="ros1"),
+            T0 + 10**10,
+        )
+    out = tmp_path / "out"
+    summary = calibrate_run(path, out_dir=out, vnir_model=models["vnir"], reflectance_fn=reference_reflectance)
+    assert (summary.done, summary.dropped) == (3, 1)
+    for i, refl in enumerate(truth):
+        rec = load_cube_npz(out / "VNIR_REFLECTANCE" / f"drive_{i:04d}.npz")
+        np.testing.assert_allclose(rec.cube, refl, atol=REFL_ATOL)
+    manifest = json.loads((out / MANIFEST_NAME).read_text())
+    assert any("vnir camera integration time not recorded: model base 1.0 ms" in a for a in manifest["assumptions"])
+    assert manifest["frames"]["drive_0000"]["cameras"]["vnir"]["skew_s"] == pytest.approx(5e-9)
+
+
+def test_single_cube_and_spectrum(tmp_path, rng, models):
+    spec = rng.uniform(20000, 40000, 384)
+    refl = rng.uniform(0.1, 0.9, SHAPES["swir"]).astype(np.float32)
+    raw = _raw_for(models["swir"], refl, spec[256:], 50.0)
+    np.save(tmp_path / "cube.npy", raw.reshape(-1))
+    np.save(tmp_path / "spec.npy", spec)
+    out = tmp_path / "out"
+    summary = calibrate_run(
+        None,
+        out_dir=out,
+        swir_model=models["swir"],
+        cube=tmp_path / "cube.npy",
+        spectrum=tmp_path / "spec.npy",
+        reflectance_fn=reference_reflectance,
+    )
+    assert summary.done == 1
+    np.testing.assert_allclose(load_cube_npz(out / "SWIR_REFLECTANCE" / "cube.npz").cube, refl, atol=REFL_ATOL)
+
+
+def test_missing_model_for_camera_fails_frames(tmp_path, rng, models):
+    root, _ = _dataset(tmp_path, rng, models, n=1)
+    summary = calibrate_run(
+        root, out_dir=tmp_path / "o", vnir_model=models["vnir"], reflectance_fn=reference_reflectance
+    )
+    assert (summary.done, summary.failed) == (1, 1)
+    assert "no --swir-model" in summary.warnings[0]
+
+
+def test_errors(tmp_path, models):
+    with pytest.raises(ConfigurationError, match="no white model"):
+        calibrate_run(tmp_path, out_dir=tmp_path / "o")
+    with pytest.raises(ConfigurationError, match="unknown output format 'tiff'"):
+        calibrate_run(tmp_path, out_dir=tmp_path / "o", vnir_model=models["vnir"], format="tiff")
+    with pytest.raises(InputError, match="not a dataset folder"):
+        detect_source(tmp_path)
+    with pytest.raises(ConfigurationError, match="needs both --cube"):
+        detect_source(None, cube="x.npy")
+    with pytest.raises(ConfigurationError, match="no input"):
+        detect_source(None)
+    with pytest.raises(InputError, match="spectrum_tolerance"):
+        calibrate_run(tmp_path, out_dir=tmp_path / "o", vnir_model=models["vnir"], spectrum_tolerance=-1)
+
+
+_HAVE_E2E = all(
+    importlib.util.find_spec(m) is not None
+    for m in ("hyperdrive.simulation.drive", "hyperdrive.calibration.models", "hyperdrive.calibration.reflectance")
+)
