@@ -2,8 +2,60 @@
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+
+def run_drive(
+    out: Annotated[Path, typer.Argument(help="Dataset folder to write (HYPER DRIVE labeled layout).")],
+    frames: Annotated[int, typer.Option("--frames", help="Number of labeled frames.")] = 10,
+    preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper (binning 8, 4, 1).")] = "demo",
+    seed: Annotated[int, typer.Option(help="Seed of scenes, clouds and noise (same seed → identical files).")] = 0,
+    unit_seed: Annotated[int, typer.Option("--unit-seed", help="Camera/spectrometer unit (use the campaign's).")] = 0,
+    day: Annotated[str, typer.Option(help="Weather of a built-in day: clear, hazy or wet.")] = "clear",
+    interval: Annotated[float, typer.Option("--interval", help="Seconds between frames.")] = 60.0,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Write into a non-empty folder.")] = False,
+) -> None:
+    """Simulate a field drive: VNIR/SWIR cubes, RGB, labels, spectrometer readings and ground truth."""
+    from hyperdrive.simulation.drive import simulate_drive
+
+    start = time.perf_counter()
+    path = simulate_drive(
+        out,
+        frames=frames,
+        preset=preset,
+        seed=seed,
+        unit_seed=unit_seed,
+        day=day,
+        frame_interval_s=interval,
+        overwrite=overwrite,
+    )
+    typer.echo(f"wrote {frames} drive frames ({preset}, seed {seed}) to {path} in {time.perf_counter() - start:.1f} s")
+
+
+def run_testbed(
+    out: Annotated[Path, typer.Argument(help="Dataset folder to write (drive layout plus TESTBED/).")],
+    preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper (binning 8, 4, 1).")] = "demo",
+    seed: Annotated[int, typer.Option(help="Seed of poses, probe readings, clouds and noise.")] = 0,
+    unit_seed: Annotated[int, typer.Option("--unit-seed", help="Camera/spectrometer unit (use the campaign's).")] = 0,
+    captures: Annotated[int, typer.Option("--captures", help="Images of the bed (paper: 3).")] = 3,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Write into a non-empty folder.")] = False,
+) -> None:
+    """Simulate the soil-moisture testbed: 3×3 sand boxes from dry (box 9) to 48.1 % (box 1), probes, masks."""
+    from hyperdrive.simulation.testbed import simulate_testbed
+
+    start = time.perf_counter()
+    path = simulate_testbed(out, preset=preset, seed=seed, unit_seed=unit_seed, captures=captures, overwrite=overwrite)
+    typer.echo(
+        f"wrote {captures} testbed captures of 9 boxes (0–48.1 % moisture, {preset}, seed {seed}) to {path} "
+        f"in {time.perf_counter() - start:.1f} s"
+    )
 
 
 def add_commands(group: typer.Typer) -> None:
     """Add the scene commands to the ``simulate`` group."""
+    group.command("drive")(run_drive)
+    group.command("testbed")(run_testbed)

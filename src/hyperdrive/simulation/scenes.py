@@ -44,6 +44,7 @@ __all__ = [
     "apply_homography",
     "binned_homography",
     "common_area",
+    "finish_sample",
     "load_homography",
     "make_drive_scene",
 ]
@@ -298,15 +299,17 @@ class SceneSample(NamedTuple):
 class Scene(Protocol):
     """Anything that can say what the ground is at native RGB pixel coordinates."""
 
-    #: azimuth of image up [degrees clockwise from north]; sets where the sun appears
-    heading_deg: float
+    @property
+    def heading_deg(self) -> float:
+        """Azimuth of image up [degrees clockwise from north]; sets where the sun appears."""
+        ...
 
     def sample(self, x: _Array, y: _Array) -> SceneSample:
         """Evaluate the scene at points (x, y) = (col, row) [native RGB pixels]."""
         ...
 
 
-def _finish(
+def finish_sample(
     label: NDArray[np.int16],
     moisture: _Array,
     tilt: _Array,
@@ -314,6 +317,11 @@ def _finish(
     shadow: NDArray[np.bool_],
     occluded_sky: float = 0.25,
 ) -> SceneSample:
+    """Assemble a :class:`SceneSample`: NaN moisture off soil/sand, sky view from tilt and shadow.
+
+    ``sky_view = (1 + cos tilt)/2 · (1 − occluded_sky if shadowed)``: the occluder that casts a
+    shadow also hides part of the sky.
+    """
     moist = np.isin(label, [MATERIAL_IDS[m] for m in MOIST_MATERIALS])
     sky_view = 0.5 * (1.0 + np.cos(np.deg2rad(tilt))) * np.where(shadow, 1.0 - occluded_sky, 1.0)
     return SceneSample(
@@ -392,7 +400,7 @@ class DriveScene:
         shadow = np.zeros_like(x, dtype=bool)
         for blob in self.shadows:
             shadow |= blob.contains(x, y)
-        return _finish(label.astype(np.int16), moisture, tilt, aspect, shadow & ~target)
+        return finish_sample(label.astype(np.int16), moisture, tilt, aspect, shadow & ~target)
 
 
 def _targets(rng: np.random.Generator, area: tuple[float, float, float, float]) -> tuple[RotatedRect, RotatedRect]:
@@ -413,7 +421,9 @@ def _targets(rng: np.random.Generator, area: tuple[float, float, float, float]) 
     return tile, checker
 
 
-def make_drive_scene(rng: np.random.Generator, *, heading_deg: float | None = None) -> DriveScene:
+def make_drive_scene(
+    rng: np.random.Generator, *, heading_deg: float | None = None, feature_scale: float = 1.0
+) -> DriveScene:
     """Draw a random field-drive scene.
 
     Parameters
@@ -422,6 +432,9 @@ def make_drive_scene(rng: np.random.Generator, *, heading_deg: float | None = No
         Source of every random choice (same state → same scene).
     heading_deg : float, optional
         Azimuth of image up [degrees clockwise from north]; drawn uniformly when omitted.
+    feature_scale : float
+        Multiplies the size of terrain features (≥ 1): coarse binnings use larger ones so that
+        most of their big pixels stay pure (``simulate_drive`` passes ``max(1, binning / 4)``).
 
     Returns
     -------
@@ -436,9 +449,11 @@ def make_drive_scene(rng: np.random.Generator, *, heading_deg: float | None = No
     >>> MATERIAL_NAMES[int(s.label[0]) - 1]
     'spectralon'
     """
+    if not (np.isfinite(feature_scale) and feature_scale >= 1.0):
+        raise InputError(f"feature_scale must be finite and ≥ 1, got {feature_scale}")
     area = common_area()
     tile, checker = _targets(rng, area)
-    big = (1400.0, 3200.0)
+    big = (1400.0 * feature_scale, 3200.0 * feature_scale)
     heading = float(rng.uniform(0.0, 360.0)) if heading_deg is None else float(heading_deg)
     road = None
     if rng.random() < 0.7:
@@ -483,7 +498,7 @@ def make_drive_scene(rng: np.random.Generator, *, heading_deg: float | None = No
         vegetation=NoiseField.random(rng, wavelength_px=big),
         vegetation_kind=NoiseField.random(rng, wavelength_px=big),
         sand=NoiseField.random(rng, wavelength_px=big),
-        moisture=NoiseField.random(rng, wavelength_px=(600.0, 2000.0)),
+        moisture=NoiseField.random(rng, wavelength_px=(600.0 * feature_scale, 2000.0 * feature_scale)),
         slope_x=NoiseField.random(rng, wavelength_px=(300.0, 1200.0)),
         slope_y=NoiseField.random(rng, wavelength_px=(300.0, 1200.0)),
         moisture_mean_pct=float(rng.uniform(5.0, 30.0)),
