@@ -1,0 +1,85 @@
+"""Tests of hyperdrive.terrain.segmentation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from skimage.filters import threshold_multiotsu, threshold_otsu
+
+from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.terrain.segmentation import iou, multi_otsu_thresholds, otsu_threshold, vegetation_iou, vegetation_mask
+
+WL = np.array([669.6, 780.0, 899.4])
+
+
+def test_otsu_matches_skimage(rng: np.random.Generator) -> None:
+    for trial in range(5):
+        values = np.r_[rng.normal(0.1, 0.05, 3000 + trial * 100), rng.normal(0.7, 0.1, 2000)].astype(np.float32)
+        ref = threshold_otsu(values.astype(np.float64))
+        width = (values.max() - values.min()) / 256
+        assert abs(otsu_threshold(values) - ref) <= width
+    with_nan = values.copy()
+    with_nan[::7] = np.nan
+    ref = threshold_otsu(with_nan[np.isfinite(with_nan)].astype(np.float64))
+    assert abs(otsu_threshold(with_nan.reshape(-1, 50)) - ref) <= width
+
+
+def test_otsu_degenerate_and_errors() -> None:
+    assert otsu_threshold(np.full(10, 0.3)) == pytest.approx(0.3)
+    assert otsu_threshold([0.0, 1.0]) == pytest.approx(threshold_otsu(np.array([0.0, 1.0])), abs=1 / 256)
+    with pytest.raises(InputError, match="no finite values"):
+        otsu_threshold(np.full(4, np.nan))
+    with pytest.raises(InputError, match="inf"):
+        otsu_threshold([0.0, np.inf, 1.0])
+    with pytest.raises(InputError, match="nbins"):
+        otsu_threshold([0.0, 1.0], nbins=1)
+
+
+def test_multi_otsu(rng: np.random.Generator) -> None:
+    v = np.r_[rng.normal(0, 0.05, 500), rng.normal(0.5, 0.05, 500), rng.normal(1, 0.05, 500)]
+    v[:5] = np.nan
+    t = multi_otsu_thresholds(v, classes=3)
+    np.testing.assert_allclose(t, threshold_multiotsu(v[np.isfinite(v)], classes=3))
+    with pytest.raises(InputError, match="classes"):
+        multi_otsu_thresholds(v, classes=1)
+
+
+def _scene(rng: np.random.Generator, gain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    truth = np.zeros((40, 50), bool)
+    truth[5:25, 10:40] = True
+    refl = np.empty((40, 50, 3))
+    refl[..., 0] = np.where(truth, 0.05, 0.25)  # red: vegetation dark
+    refl[..., 1] = 0.3
+    refl[..., 2] = np.where(truth, 0.5, 0.3)  # NIR: vegetation bright
+    refl *= 1 + 0.05 * rng.standard_normal(refl.shape)
+    return refl * gain, truth
+
+
+def test_vegetation_mask_on_calibrated_and_uncalibrated(rng: np.random.Generator) -> None:
+    refl, truth = _scene(rng, np.ones(3))
+    score, seg = vegetation_iou(refl, WL, truth)
+    assert score > 0.95
+    assert seg.threshold == seg.thresholds[-1]
+    # counts with a strongly wavelength-dependent gain: NDVI is biased but Otsu still splits two classes
+    counts, _ = _scene(rng, np.array([3000.0, 2000.0, 600.0]))
+    score_raw, seg_raw = vegetation_iou(counts, WL, truth)
+    assert seg_raw.ndvi.mean() < seg.ndvi.mean()
+    assert 0 <= score_raw <= 1
+    multi = vegetation_mask(refl, WL, method="multi-otsu", classes=2)
+    assert iou(multi.mask, truth) > 0.95
+    refl[0, 0] = np.nan
+    assert not vegetation_mask(refl, WL).mask[0, 0]
+    with pytest.raises(ConfigurationError, match="unknown threshold method"):
+        vegetation_mask(refl, WL, method="kmeans")
+
+
+def test_iou() -> None:
+    a = np.array([[1, 1, 0, 0]], bool)
+    b = np.array([[0, 1, 1, 0]], bool)
+    assert iou(a, b) == pytest.approx(1 / 3)
+    assert iou(a, b, valid=np.array([[0, 1, 1, 1]], bool)) == pytest.approx(1 / 2)
+    assert iou(np.zeros(3, bool), np.zeros(3, bool)) == 1.0
+    with pytest.raises(InputError, match="same shape"):
+        iou(a, b.ravel())
+    with pytest.raises(InputError, match="valid must have shape"):
+        iou(a, b, valid=np.ones(2, bool))
