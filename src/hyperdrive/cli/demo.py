@@ -1,9 +1,67 @@
-"""Commands of this concern (filled in by its owner)."""
+"""Commands: ``demo``, ``fit-distributed`` and ``calibrate-distributed`` (Dask scale-out)."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import typer
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
+
+    @app.command("demo")
+    def demo(
+        out: Path = typer.Option(Path("hyperdrive-demo"), "--out", help="Output folder."),
+        preset: str = typer.Option("demo", "--preset", help="tiny | demo | paper"),
+        seed: int = typer.Option(0, "--seed", help="Seed of every simulation and training."),
+    ) -> None:
+        """Simulate, train, evaluate, calibrate a drive, map terrain and write report.html under OUT."""
+        from hyperdrive.pipeline.demo import run_demo
+
+        result = run_demo(out, preset=preset, seed=seed, show_progress=True)
+        s = result.summary
+        typer.echo(f"demo finished in {sum(result.stage_seconds.values()):.1f} s")
+        for key in ("ndvi_iou_raw", "ndvi_iou_calibrated", "moisture_r2", "registered_shape"):
+            if s.get(key) is not None:
+                typer.echo(f"  {key}: {s[key]}")
+        typer.echo(f"report: {result.report.resolve()}")
+
+    @app.command("fit-distributed")
+    def fit_distributed(
+        campaign: Path = typer.Argument(..., help="Campaign store (zarr)."),
+        out: Path = typer.Option(..., "--out", help="Model file to write."),
+        workers: int | None = typer.Option(None, "--workers", help="Start a local cluster of N processes."),
+        scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
+        tile: int = typer.Option(64, "--tile", help="Pixel tile edge per task [px]."),
+        split: str = typer.Option("random", "--split", help="random | by-day | none"),
+        no_augment: bool = typer.Option(False, "--no-augment", help="Disable augmentation."),
+        seed: int = typer.Option(0, "--seed"),
+    ) -> None:
+        """Fit the per-pixel MLR model tile by tile on Dask (identical to 'hyperdrive train --method mlr')."""
+        from hyperdrive.pipeline.distributed import fit_mlr_distributed
+
+        fit_mlr_distributed(
+            campaign, split=split, augment=not no_augment, seed=seed, tile_rows=tile, tile_cols=tile,
+            workers=workers, scheduler=scheduler, out=out,
+        )  # fmt: skip
+        typer.echo(f"model: {out}")
+
+    @app.command("calibrate-distributed")
+    def calibrate_distributed(
+        model: Path = typer.Argument(..., help="White-model file."),
+        stores: list[Path] = typer.Argument(..., help="Recorded stores (campaign layout), one task per frame chunk."),
+        out: Path = typer.Option(..., "--out", help="Folder for <store>.reflectance.zarr outputs."),
+        workers: int | None = typer.Option(None, "--workers"),
+        scheduler: str | None = typer.Option(None, "--scheduler"),
+        chunk: int = typer.Option(16, "--chunk", help="Frames per task."),
+    ) -> None:
+        """Reflectance of every frame of each store, partitioned by frame, written as zarr."""
+        from hyperdrive.pipeline.distributed import calibrate_store_distributed, dask_client
+
+        out.mkdir(parents=True, exist_ok=True)
+        with dask_client(workers=workers, scheduler=scheduler) as client:
+            for store in stores:
+                target = out / f"{store.name.removesuffix('.zarr')}.reflectance.zarr"
+                calibrate_store_distributed(model, store, target, chunk=chunk, client=client)
+                typer.echo(f"{store} -> {target}")
