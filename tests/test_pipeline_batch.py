@@ -283,3 +283,21 @@ _HAVE_E2E = all(
     importlib.util.find_spec(m) is not None
     for m in ("hyperdrive.simulation.drive", "hyperdrive.calibration.models", "hyperdrive.calibration.reflectance")
 )
+
+
+def test_default_reflectance_matches_reference(tmp_path, rng, models):
+    root, truth = _dataset(tmp_path, rng, models, n=1)
+    out = tmp_path / "out"
+    summary = calibrate_run(root, out_dir=out, vnir_model=models["vnir"], swir_model=models["swir"])
+    assert summary.done == 2
+    rec = load_cube_npz(out / "SWIR_REFLECTANCE" / "bagA_0.npz")
+    np.testing.assert_allclose(rec.cube, truth[("bagA_0", "swir")], atol=REFL_ATOL)
+
+
+def test_cli_calibrate_errors(tmp_path, capsys):
+    from hyperdrive.cli import run
+
+    assert run(["calibrate", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "no white model" in capsys.readouterr().err
+    assert run(["calibrate", "--cube", str(tmp_path / "x.npy"), "--vnir-model", str(tmp_path / "m.npz")]) == 2
+    assert "m.npz" in capsys.readouterr().err

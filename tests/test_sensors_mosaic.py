@@ -121,3 +121,43 @@ def test_errors():
         demosaic(np.zeros((1088, 2048), dtype=bool), cam)
     with pytest.raises(InputError, match="per-position cube has shape"):
         mosaic(np.zeros((3, 3, 25)), cam)
+
+
+def test_cli_demosaic(tmp_path, capsys):
+    from hyperdrive.cli import run
+    from hyperdrive.io.envi import load_cube_envi
+    from hyperdrive.io.npzio import load_cube_npz
+    from hyperdrive.io.rawframe import header_for, write_raw_frame
+
+    cam = load_camera("swir")
+    frame, _ = _coded_frame(cam)
+    frame = np.maximum(frame, 0)
+    raw, _ = write_raw_frame(
+        tmp_path / "f", frame, header_for(frame, integration_time_ms=2.0, timestamp_ns=5, saturation_value=7100)
+    )
+    assert run(["demosaic", str(raw), "--camera", "swir", "--out", str(tmp_path / "c.npz")]) == 0
+    assert "168×211×9 cube" in capsys.readouterr().out
+    rec = load_cube_npz(tmp_path / "c.npz")
+    np.testing.assert_array_equal(rec.cube, demosaic(frame, cam))
+    assert rec.metadata["timestamp_ns"] == 5
+    assert (
+        run(
+            [
+                "demosaic",
+                str(raw),
+                "--camera",
+                "swir",
+                "--out",
+                str(tmp_path / "c.hdr"),
+                "--correction",
+                "hsi_irradiance",
+            ]
+        )
+        == 0
+    )
+    assert load_cube_envi(tmp_path / "c.hdr").metadata["correction"] == "hsi_irradiance"
+    assert run(["demosaic", str(raw), "--camera", "swir", "--out", str(tmp_path / "c.tif")]) == 2
+    assert "must end in one of" in capsys.readouterr().err
+    raw.write_bytes(raw.read_bytes()[:10])
+    assert run(["demosaic", str(raw), "--camera", "swir", "--out", str(tmp_path / "d.npz")]) == 2
+    assert "truncated" in capsys.readouterr().err

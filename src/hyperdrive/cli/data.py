@@ -1,9 +1,103 @@
-"""Commands of this concern (filled in by its owner)."""
+"""Commands ``hyperdrive demosaic`` and ``hyperdrive calibrate`` (thin: parse, call the library, print)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+from hyperdrive.errors import ConfigurationError
+
+#: output suffix → cube writer name
+_CUBE_SUFFIXES = {".npz": "npz", ".hdr": "envi"}
+
+
+def demosaic_command(
+    raw: Annotated[Path, typer.Argument(help="Raw frame: <stem>.raw (+ <stem>.raw.xml sidecar) or .npy")],
+    camera: Annotated[str, typer.Option("--camera", help="vnir | swir | path to a vendor XML")],
+    out: Annotated[Path, typer.Option("--out", help="Output cube: .npz or .hdr (ENVI)")],
+    border: Annotated[int, typer.Option(help="Mosaic cells cropped at each edge")] = 1,
+    median: Annotated[bool, typer.Option("--median/--no-median", help="3×3 median per band")] = False,
+    correction: Annotated[str | None, typer.Option(help="hsi_reflectance | hsi_irradiance")] = None,
+) -> None:
+    """Demosaic a raw snapshot-mosaic frame into a (row, col, band) cube."""
+    import numpy as np
+
+    from hyperdrive.io.envi import save_cube_envi
+    from hyperdrive.io.npzio import CubeRecord, save_cube_npz
+    from hyperdrive.io.rawframe import read_raw_frame
+    from hyperdrive.sensors.camera import load_camera
+    from hyperdrive.sensors.mosaic import demosaic
+
+    kind = _CUBE_SUFFIXES.get(out.suffix)
+    if kind is None:
+        raise ConfigurationError(f"{out}: output must end in one of {sorted(_CUBE_SUFFIXES)}")
+    cam = load_camera(camera)
+    meta: dict[str, object] = {"camera": cam.name, "source": str(raw), "border": border, "median": median}
+    if raw.suffix == ".npy":
+        pixels = np.load(raw, allow_pickle=False)
+        saturation = None
+    else:
+        frame = read_raw_frame(raw)
+        pixels, saturation = frame.pixels, frame.header.saturation_value
+        meta.update(timestamp_ns=frame.header.timestamp_ns, integration_time_ms=frame.header.integration_time_ms)
+    cube, mask = demosaic(
+        pixels, cam, border=border, median=median, correction=correction, saturation_value=saturation, return_mask=True
+    )
+    if correction is None:
+        wavelength, fwhm = cam.wavelength_nm, cam.fwhm_nm
+    else:
+        vbs = cam.correction_matrices[correction].virtual_bands
+        wavelength, fwhm = np.array([v.wavelength_nm for v in vbs]), np.array([v.fwhm_nm for v in vbs])
+        meta["correction"] = correction
+    record = CubeRecord(cube, wavelength, fwhm, units="counts", metadata=meta, mask=mask.astype(np.uint8))
+    written = save_cube_npz(out, record) if kind == "npz" else save_cube_envi(out, record)
+    typer.echo(f"{written}: {cube.shape[0]}×{cube.shape[1]}×{cube.shape[2]} cube, {int(mask.sum())} saturated values")
+
+
+def calibrate_command(
+    input_path: Annotated[Path | None, typer.Argument(metavar="INPUT", help="Dataset folder or ROS bag")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Output folder")] = Path("reflectance"),
+    vnir_model: Annotated[Path | None, typer.Option("--vnir-model", help="VNIR white model (.npz)")] = None,
+    swir_model: Annotated[Path | None, typer.Option("--swir-model", help="SWIR white model (.npz)")] = None,
+    fmt: Annotated[str, typer.Option("--format", help="npz | envi")] = "npz",
+    max_skew_s: Annotated[float, typer.Option("--max-skew-s", help="Max camera–spectrum skew [s]")] = 1.0,
+    spectrum_tolerance: Annotated[
+        float, typer.Option("--spectrum-tolerance", help="Reuse the white while spectra change less [relative]")
+    ] = 1e-6,
+    vnir_t: Annotated[
+        float | None, typer.Option("--vnir-integration-time-ms", help="VNIR exposure where not recorded [ms]")
+    ] = None,
+    swir_t: Annotated[
+        float | None, typer.Option("--swir-integration-time-ms", help="SWIR exposure where not recorded [ms]")
+    ] = None,
+    cube: Annotated[Path | None, typer.Option("--cube", help="Single cube (.npy) instead of INPUT")] = None,
+    spectrum: Annotated[Path | None, typer.Option("--spectrum", help="Its spectrum (.npy)")] = None,
+) -> int:
+    """Calibrate recorded frames into reflectance cubes (+ manifest.json)."""
+    from hyperdrive.pipeline.batch import calibrate_run
+
+    summary = calibrate_run(
+        input_path,
+        out_dir=out,
+        vnir_model=vnir_model,
+        swir_model=swir_model,
+        format=fmt,
+        max_skew_s=max_skew_s,
+        spectrum_tolerance=spectrum_tolerance,
+        vnir_integration_time_ms=vnir_t,
+        swir_integration_time_ms=swir_t,
+        cube=cube,
+        spectrum=spectrum,
+    )
+    typer.echo(str(summary))
+    for warning in summary.warnings:
+        typer.echo(f"warning: {warning}", err=True)
+    return 0
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app``."""
+    """Add ``demosaic`` and ``calibrate`` to ``app``."""
+    app.command("demosaic")(demosaic_command)
+    app.command("calibrate")(calibrate_command)
