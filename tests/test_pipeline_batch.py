@@ -281,8 +281,55 @@ def test_errors(tmp_path, models):
 
 _HAVE_E2E = all(
     importlib.util.find_spec(m) is not None
-    for m in ("hyperdrive.simulation.drive", "hyperdrive.calibration.models", "hyperdrive.calibration.reflectance")
+    for m in (
+        "hyperdrive.simulation.drive",
+        "hyperdrive.simulation.campaign",
+        "hyperdrive.calibration.models",
+        "hyperdrive.calibration.reflectance",
+    )
 )
+#: end-to-end accuracy on the tiny preset (60-sample campaign, MLR): |median recovered − median true|
+#: per band, averaged over bands / worst band [reflectance]; measured 0.02–0.06 / ≤ 0.11
+E2E_MEAN_ATOL = 0.08
+E2E_MAX_ATOL = 0.15
+TARGETS = ("spectralon", "checker_grey_1", "checker_grey_3", "checker_grey_6")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _HAVE_E2E, reason="needs hyperdrive.simulation.drive/campaign and hyperdrive.calibration")
+def test_end_to_end_simulated_drive_recovers_targets(tmp_path):
+    from hyperdrive.calibration.models import train_white_model
+    from hyperdrive.simulation.campaign import simulate_campaign
+    from hyperdrive.simulation.drive import simulate_drive
+
+    model_paths = {}
+    for cam in ("vnir", "swir"):
+        simulate_campaign(tmp_path / f"{cam}.zarr", camera=cam, preset="tiny", seed=1, show_progress=False)
+        model = train_white_model(tmp_path / f"{cam}.zarr", "mlr", show_progress=False, seed=0)
+        model_paths[cam] = model.save(tmp_path / f"{cam}_mlr.npz")
+    drive = simulate_drive(tmp_path / "drive", frames=2, preset="tiny", seed=3, show_progress=False)
+    out = tmp_path / "out"
+    summary = calibrate_run(
+        drive, out_dir=out, vnir_model=model_paths["vnir"], swir_model=model_paths["swir"], show_progress=False
+    )
+    assert (summary.done, summary.failed, summary.dropped) == (4, 0, 0)
+    ids = {v: int(k) for k, v in json.loads((drive / "TRUTH" / "materials.json").read_text()).items()}
+    checked = 0
+    for frame in ("sim_drive_0000", "sim_drive_0001"):
+        for cam in ("vnir", "swir"):
+            refl = load_cube_npz(out / f"{cam.upper()}_REFLECTANCE" / f"{frame}.npz").cube
+            truth = np.load(drive / "TRUTH" / f"{frame}_{cam}_reflectance.npy")
+            labels = np.load(drive / "TRUTH" / f"{frame}_{cam}_labels.npy")
+            shadow = np.load(drive / "TRUTH" / f"{frame}_{cam}_shadow.npy")
+            for target in TARGETS:
+                sel = (labels == ids[target]) & ~shadow
+                if sel.sum() < 5:
+                    continue
+                err = np.abs(np.nanmedian(refl[sel], axis=0) - np.nanmedian(truth[sel], axis=0))
+                assert err.mean() <= E2E_MEAN_ATOL, (frame, cam, target, err)
+                assert err.max() <= E2E_MAX_ATOL, (frame, cam, target, err)
+                checked += 1
+    assert checked >= 12
 
 
 def test_default_reflectance_matches_reference(tmp_path, rng, models):
