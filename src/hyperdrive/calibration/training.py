@@ -194,6 +194,50 @@ class TrainingData:
                 y = self._plan.apply_output(y, aug_rows)
             yield x, y
 
+    def gains(self, subset: str, *, augmented: bool = True) -> NDArray[np.float64]:
+        """Per-row, per-band factor g with ``y = counts · g`` (before float32 rounding): (n, bands) float64.
+
+        ``g = t_base,I / t_I / D_I`` times the augmentation output factor of the row.
+        """
+        idx = self.indices(subset)
+        base = self._y_scale[idx].astype(np.float64) / self.preprocessing.camera_saturation_count
+        if not self._is_augmented(subset, augmented):
+            return np.repeat(base[:, None], self.preprocessing.n_bands, axis=1)
+        return base[self._plan.source][:, None] * self._plan.output_factor.astype(np.float64)
+
+    def count_blocks(
+        self,
+        subset: str,
+        block: int = 32,
+        *,
+        augmented: bool = True,
+        rows: slice = slice(None),
+        cols: slice = slice(None),
+    ) -> Iterator[tuple[NDArray[np.float32], NDArray[Any], NDArray[np.float64]]]:
+        """Like :meth:`sample_blocks` but yield raw ``(x, counts, gain)`` with ``y = counts · gain[:, None, None, :]``.
+
+        ``counts`` are the integer camera counts (uint16) of each row (replicated for augmented rows).
+        Used by exact, order-independent accumulations (MLR).
+        """
+        self._check(subset)
+        if block < 1:
+            raise InputError(f"block must be ≥ 1, got {block}")
+        gains = self.gains(subset, augmented=augmented)
+        var = self.campaign.dataset["camera_counts"]
+        n = self.campaign.n_samples
+        pos = 0
+        for lo in range(0, n, block):
+            hi = min(lo + block, n)
+            chosen, local, aug_rows = self._select(subset, augmented, lo, hi)
+            if chosen.size == 0:
+                continue
+            counts = np.asarray(var.isel(sample=slice(lo, hi), row=rows, col=cols).values)[local]
+            x = self._x[local + lo]
+            if aug_rows is not None:
+                x = self._plan.apply_input(x, aug_rows)
+            yield x, counts, gains[pos : pos + local.size]
+            pos += local.size
+
     def indexed_blocks(
         self, subset: str, block: int = 32
     ) -> Iterator[tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]]:

@@ -16,10 +16,13 @@ Constant features get weight 0. When that matrix is rank-deficient (smallest eig
 on the training span are unaffected to ~1e-8.
 
 Scale-out contract (Dask fits by pixel tile): the solve of a pixel uses only ``XᵀX`` and that pixel's
-columns of ``XᵀY``. :func:`mlr_sufficient_statistics` accepts a pixel window (``rows``, ``cols``) and
-reads sample blocks with the same boundaries whatever the window, in store order, so the statistics
-of a window equal the corresponding columns of the whole-image statistics, and
-``solve_mlr(xtx, xty_window)`` equals the window of the whole-image solve bit for bit (tested).
+columns of ``XᵀY``. :func:`mlr_sufficient_statistics` accepts a pixel window (``rows``, ``cols``);
+``XᵀX`` is computed identically for every window, ``XᵀY`` is accumulated *exactly* (integer-valued
+float64 fixed point, see the function) so it is independent of window, block order and BLAS, and
+:func:`solve_mlr` applies the per-pixel solve with elementwise operations in a fixed order. Hence
+``solve_mlr(xtx, mlr_sufficient_statistics(data, rows=rs, cols=cs).xty)`` equals the ``[:, rs, cs]``
+window of the whole-image weights bit for bit (tested). Plain BLAS matrix products do *not* give
+this: their result for a column depends on its position in the matrix.
 Assemble a model from per-tile weights with :meth:`MLRWhiteModel.from_tiles`.
 
 Weights are stored as float32 (p+1, rows·cols·bands), so prediction is one matrix product.
@@ -50,8 +53,6 @@ RANK_TOL = 1e-12
 RIDGE = 1e-10
 #: default campaign samples per streamed block
 DEFAULT_BLOCK = 16
-#: outputs per float64 chunk when accumulating XᵀY (bounds the float64 copy of a block)
-_COLUMN_CHUNK = 1 << 18
 
 
 @dataclass
@@ -82,6 +83,19 @@ def _augment(x: NDArray[np.floating]) -> NDArray[np.float64]:
     return xa
 
 
+def _exact_split(
+    a: NDArray[np.float64], bits: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Split ``a`` (n, p, bands) into integer-valued hi/lo parts: ``a ≈ (hi + lo·2^-bits) · 2^-e`` per (p, band)."""
+    amax = np.max(np.abs(a), axis=0)
+    _, k = np.frexp(amax)  # amax < 2^k
+    e = (bits - k).astype(np.float64)
+    scaled = a * np.exp2(e)
+    hi = np.rint(scaled)
+    lo = np.rint((scaled - hi) * np.exp2(bits))
+    return hi, lo, e
+
+
 def mlr_sufficient_statistics(
     data: TrainingData,
     subset: str = "train",
@@ -94,6 +108,14 @@ def mlr_sufficient_statistics(
 ) -> MLRStatistics:
     """Accumulate ``XᵀX`` and ``XᵀY`` over ``subset`` in one pass (sample blocks in store order).
 
+    ``XᵀY`` is computed *exactly* so that it does not depend on the pixel window, the block order or
+    the BLAS kernel: every target is ``y = counts · g`` with integer counts and a per-row, per-band
+    factor g (:meth:`TrainingData.gains`), so ``Σ_s x_sj y_sm = Σ_s (x_sj g_sb) · counts_sm``. The
+    coefficients ``a_sjb = x_sj g_sb`` are split into two integer-valued float64 parts of ``q`` bits
+    each (fixed point with one exponent per (j, b) over the whole subset, ~2q ≈ 46 significant bits);
+    their products with 16-bit counts and the sums over ≤ 2^(52−16−q) rows are exact in float64, so
+    any summation order gives the same bits. Float rounding happens once, when the parts are combined.
+
     Parameters
     ----------
     data : TrainingData
@@ -101,9 +123,9 @@ def mlr_sufficient_statistics(
     subset : str
         ``"train"``, ``"val"`` or ``"test"``.
     rows, cols : slice
-        Pixel window (step 1); the result equals the window of the whole-image statistics.
+        Pixel window (step 1); the result equals the window of the whole-image statistics bit for bit.
     block : int
-        Campaign samples per block (use the same value for tile-wise and whole-image fits).
+        Campaign samples per block.
     augmented : bool
         Use the augmented training rows.
     show_progress : bool
@@ -118,20 +140,51 @@ def mlr_sufficient_statistics(
     c = range(n_cols)[cols]
     if r.step != 1 or c.step != 1 or len(r) == 0 or len(c) == 0:
         raise InputError(f"pixel window must be a non-empty contiguous slice, got rows={rows}, cols={cols}")
-    p = data.preprocessing.n_bands + 1
-    m = len(r) * len(c) * bands
+    n_total = data.n_samples(subset, augmented=augmented)
+    if n_total == 0:
+        raise InputError(f"subset {subset!r} is empty; nothing to fit")
+    bits = 52 - 16 - int(np.ceil(np.log2(n_total + 1)))
+    if bits < 16:
+        raise InputError(f"{n_total} rows are too many for one exact accumulation; fit at most 2^20 rows")
+    xa_all = _augment(data.features(subset, augmented=augmented))
+    coef = xa_all[:, :, None] * data.gains(subset, augmented=augmented)[:, None, :]  # (n, p, bands)
+    hi_all, lo_all, exponent = _exact_split(coef, bits)
+    p = xa_all.shape[1]
+    n_pix = len(r) * len(c)
     xtx = np.zeros((p, p), dtype=np.float64)
-    xty = np.zeros((p, m), dtype=np.float64)
+    acc_hi = np.zeros((p, n_pix, bands), dtype=np.float64)
+    acc_lo = np.zeros((p, n_pix, bands), dtype=np.float64)
     n_blocks = -(-data.campaign.n_samples // block)
-    blocks = data.sample_blocks(subset, block, augmented=augmented, rows=rows, cols=cols)
-    for x, y in progress(blocks, total=n_blocks, description="MLR statistics", enabled=show_progress):
-        xa = _augment(x)
+    blocks = data.count_blocks(subset, block, augmented=augmented, rows=rows, cols=cols)
+    pos = 0
+    for x, counts, _ in progress(blocks, total=n_blocks, description="MLR statistics", enabled=show_progress):
+        n = x.shape[0]
+        xa = xa_all[pos : pos + n]
         xtx += xa.T @ xa
-        flat = y.reshape(y.shape[0], m)
-        for start in range(0, m, _COLUMN_CHUNK):
-            stop = min(start + _COLUMN_CHUNK, m)
-            xty[:, start:stop] += xa.T @ flat[:, start:stop].astype(np.float64)
+        flat = counts.reshape(n, n_pix, bands)
+        for b in range(bands):
+            cb = flat[:, :, b].astype(np.float64)
+            acc_hi[:, :, b] += hi_all[pos : pos + n, :, b].T @ cb
+            acc_lo[:, :, b] += lo_all[pos : pos + n, :, b].T @ cb
+        pos += n
+    scale = np.exp2(-exponent)[:, None, :]
+    xty = acc_hi * scale + acc_lo * (scale * np.exp2(-bits))
     return MLRStatistics(xtx, xty.reshape(p, len(r), len(c), bands))
+
+
+def _small_matmul(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``a (k, p) @ b (p, m)`` with a fixed per-column operation order (elementwise ufuncs, no BLAS).
+
+    BLAS results for a column depend on its position in the matrix; this one does not, which keeps
+    tile-wise solves bit-identical to the whole-image solve.
+    """
+    out = np.zeros((a.shape[0], b.shape[1]), dtype=np.float64)
+    tmp = np.empty(b.shape[1], dtype=np.float64)
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            np.multiply(b[j], a[i, j], out=tmp)
+            out[i] += tmp
+    return out
 
 
 def solve_mlr(xtx: NDArray[np.float64], xty: NDArray[np.float64]) -> tuple[NDArray[np.float64], bool]:
@@ -147,14 +200,15 @@ def solve_mlr(xtx: NDArray[np.float64], xty: NDArray[np.float64]) -> tuple[NDArr
     Returns
     -------
     weights : (p+1, ...) ndarray of float64
-        Row 0 is the intercept, rows 1.. the feature weights.
+        Row 0 is the intercept, rows 1.. the feature weights. Every output column is computed with
+        the same operations whatever the other columns (bit-identical tile-wise solves).
     rank_deficient : bool
         True when the tiny ridge was needed.
     """
     xtx = np.asarray(xtx, dtype=np.float64)
     xty = np.asarray(xty, dtype=np.float64)
     p = xtx.shape[0]
-    if xtx.shape != (p, p) or xty.shape[0] != p or p < 1:
+    if xtx.ndim != 2 or xtx.shape != (p, p) or xty.shape[:1] != (p,) or p < 1:
         raise InputError(f"xtx must be (p+1, p+1) and xty (p+1, ...), got {xtx.shape} and {xty.shape}")
     n = xtx[0, 0]
     if n < 1:
@@ -177,8 +231,8 @@ def solve_mlr(xtx: NDArray[np.float64], xty: NDArray[np.float64]) -> tuple[NDArr
             deficient = True
             evals = np.maximum(evals, 0.0) + RIDGE * evals[-1]
         inv = (evecs / evals) @ evecs.T
-        w[active] = (inv @ (sxy[active] / d[:, None])) / d[:, None]
-    intercept = sy / n - (sx / n) @ w
+        w[active] = _small_matmul(inv, sxy[active] / d[:, None]) / d[:, None]
+    intercept = sy / n - _small_matmul((sx / n)[None, :], w)[0]
     weights = np.concatenate([intercept[None], w], axis=0)
     return weights.reshape(p, *shape), deficient
 
