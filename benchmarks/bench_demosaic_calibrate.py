@@ -1,0 +1,95 @@
+"""Per-frame demosaic and reflectance time for full-size frames, against plain NumPy references.
+
+Run: ``python benchmarks/bench_demosaic_calibrate.py [--quick]``. Prints milliseconds per frame and
+the ratios to the references measured in the same process (loops over mosaic positions; the
+eq. 19 formula written out plainly). Target: ≥ 100 frames/s for native VNIR + SWIR reflectance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from hyperdrive.calibration.reflectance import reflectance
+from hyperdrive.sensors.camera import load_camera
+from hyperdrive.sensors.mosaic import demosaic
+
+
+def _time(fn: Callable[[], Any], repeat: int) -> float:
+    fn()
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return best * 1e3
+
+
+def loop_demosaic(frame: np.ndarray, cam: Any, border: int = 1) -> np.ndarray:
+    """Reference: one strided slice per selected band."""
+    grid_rows, grid_cols = cam.mosaic_grid_shape
+    out = np.empty(cam.cube_shape(border=border), np.float32)
+    for b, band in enumerate(cam.selected_bands):
+        plane = frame[
+            cam.filter_offset_row + band.mosaic_row :: cam.pattern_rows,
+            cam.filter_offset_col + band.mosaic_col :: cam.pattern_cols,
+        ]
+        out[..., b] = plane[:grid_rows, :grid_cols][border : grid_rows - border, border : grid_cols - border]
+    return out
+
+
+def plain_reflectance(
+    raw: np.ndarray, dark: np.ndarray, white: np.ndarray, d: float, t: float, t0: float
+) -> np.ndarray:
+    """Reference: eq. 19 as written."""
+    scale = t0 / t
+    return ((raw / d) * scale - (dark / d) * scale) / (white - dark / d)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    args = parser.parse_args()
+    repeat = 5 if args.quick else 30
+    rng = np.random.default_rng(0)
+    total_fast = total_ref = 0.0
+    print(f"{'step':34s} {'hyperdrive ms':>14s} {'reference ms':>13s} {'speed-up':>9s}")
+    for name in ("vnir", "swir"):
+        cam = load_camera(name)
+        frame = rng.integers(0, cam.saturation_count, (cam.sensor_rows, cam.sensor_cols)).astype(np.uint16)
+        fast = _time(partial(demosaic, frame, cam), repeat)
+        ref = _time(partial(loop_demosaic, frame, cam), repeat)
+        assert np.array_equal(demosaic(frame, cam), loop_demosaic(frame, cam))
+        print(
+            f"demosaic {name} {cam.sensor_rows}×{cam.sensor_cols} uint16       {fast:14.2f} {ref:13.2f} {ref / fast:8.1f}×"
+        )
+        cube = demosaic(frame, cam)
+        dark = np.full(cube.shape, 0.02 * cam.saturation_count, np.float32)
+        white = rng.uniform(0.5, 0.9, cube.shape).astype(np.float32)
+        d = float(cam.saturation_count)
+
+        lib = partial(
+            reflectance, cube, dark, white, saturation_count=d, integration_time_ms=1.0, base_integration_time_ms=1.0
+        )
+        fast_r = _time(lib, repeat)
+        ref_r = _time(partial(plain_reflectance, cube, dark, white, d, 1.0, 1.0), repeat)
+        print(f"reflectance {name} {cube.shape}          {fast_r:14.2f} {ref_r:13.2f} {ref_r / fast_r:8.1f}×")
+        total_fast += fast_r
+        total_ref += ref_r
+        both = fast + fast_r
+        print(
+            f"demosaic + reflectance {name}             {both:14.2f} {ref + ref_r:13.2f} {(ref + ref_r) / both:8.1f}×"
+        )
+    print(
+        f"native VNIR+SWIR reflectance: {1e3 / total_fast:.0f} frames/s (plain formula: {1e3 / total_ref:.0f} frames/s)"
+    )
+
+
+if __name__ == "__main__":
+    main()
