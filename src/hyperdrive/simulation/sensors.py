@@ -206,7 +206,9 @@ class CameraSimulator:
         t = _check_time(integration_time_ms)
         return np.asarray(((e * rho) @ self.weights.T) * (self.gain_counts_per_unit * t))
 
-    def dark_scale(self, integration_time_ms: ArrayLike, temperature_c: ArrayLike = 25.0) -> NDArray[np.float64]:
+    def dark_scale(
+        self, integration_time_ms: ArrayLike, temperature_c: ArrayLike = 25.0
+    ) -> float | NDArray[np.float64]:
         """Dark growth relative to ``dark_offset`` [unitless]: expected dark = dark_offset × dark_scale.
 
         ``(f + (1 − f) · t / t_ref) · 2^((T − 25 °C) / 7 °C)`` with f the fixed (bias) share.
@@ -215,13 +217,18 @@ class CameraSimulator:
         ----------
         integration_time_ms : float or array [ms]
         temperature_c : float or array [°C]
+
+        Returns
+        -------
+        float, or ndarray of the broadcast input shape
         """
         t = np.asarray(integration_time_ms, dtype=np.float64)
         temp = np.asarray(temperature_c, dtype=np.float64)
         if not (np.all(np.isfinite(t) & (t > 0)) and np.all(np.isfinite(temp))):
             raise InputError("integration_time_ms must be > 0 ms and temperature_c finite")
         growth = DARK_FIXED_SHARE + (1.0 - DARK_FIXED_SHARE) * t / self.reference_integration_time_ms
-        return np.asarray(growth * 2.0 ** ((temp - _REFERENCE_TEMPERATURE_C) / DARK_DOUBLING_C))
+        scale = np.asarray(growth * 2.0 ** ((temp - _REFERENCE_TEMPERATURE_C) / DARK_DOUBLING_C))
+        return float(scale) if scale.ndim == 0 else scale
 
     def expected_counts(
         self, signal: ArrayLike, integration_time_ms: float, temperature_c: float = 25.0
