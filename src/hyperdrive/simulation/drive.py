@@ -340,10 +340,21 @@ class Renderer:
         spec_offset_ns = int(rng.integers(-20_000_000, 20_000_001))
         spec_time = int(time_ns) + spec_offset_ns
         spec_sun = sun.solar_spectrum(np.int64(spec_time), site=site, weather=weather, cloud=cloud)
-        tile = sun.irradiance_on_plane(spec_sun, tilt_deg=0.0, azimuth_deg=0.0)
+        from hyperdrive.simulation.campaign import SPECTROMETER_TILE as TILE
+
+        # the tile rides on the robot: the same geometry as in the campaign, turned with the heading
+        tile = sun.irradiance_on_plane(
+            spec_sun,
+            tilt_deg=TILE.tilt_deg,
+            azimuth_deg=float(np.mod(TILE.azimuth_deg + scene.heading_deg, 360.0)),
+            sky_view=TILE.sky_view,
+            ground_albedo=TILE.ground_albedo,
+        )
+        white = material_reflectance("spectralon")
         spec_times = {c: float(self.spectrometers[c].spectrometer.default_integration_time_ms) for c in CAMERAS}
         readings = [
-            self.spectrometers[c].measure(tile, spec_times[c], rng=rng, temperature_c=temperature) for c in CAMERAS
+            self.spectrometers[c].measure(tile, spec_times[c], rng=rng, reflectance=white, temperature_c=temperature)
+            for c in CAMERAS
         ]
         metadata = {
             "timestamp_ns": int(time_ns),
