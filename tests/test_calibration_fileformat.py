@@ -1,0 +1,126 @@
+"""Model files: round trip, and every rejection path of load_white_model."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hyperdrive.calibration.models import load_white_model, train_white_model
+from hyperdrive.calibration.models.fileformat import FORMAT, array_checksum
+from hyperdrive.errors import ModelFileError
+from test_calibration_support import make_campaign
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    root = tmp_path_factory.mktemp("ff")
+    c = make_campaign(root / "c.zarr", n_samples=24)
+    model = train_white_model(c, "lowrank", show_progress=False)
+    return model.save(root / "m.npz"), model
+
+
+def _rewrite(src: Path, dst: Path, *, meta_edit=None, array_edit=None) -> Path:
+    with np.load(src, allow_pickle=False) as npz:
+        members = {k: npz[k] for k in npz.files}
+    meta = json.loads(bytes(members["metadata"]).decode())
+    if meta_edit:
+        meta_edit(meta)
+    if array_edit:
+        array_edit(members)
+    members["metadata"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    with open(dst, "wb") as fh:
+        np.savez(fh, **members)
+    return dst
+
+
+def test_round_trip(saved) -> None:
+    path, model = saved
+    back = load_white_model(path)
+    assert type(back) is type(model)
+    for k, v in model.to_arrays().items():
+        np.testing.assert_array_equal(back.to_arrays()[k], v)
+    np.testing.assert_array_equal(back.preprocessing.camera_dark_norm, model.preprocessing.camera_dark_norm)
+    assert back.preprocessing.mapping_index.tolist() == model.preprocessing.mapping_index.tolist()
+    assert back.config["split"]["test"] == model.config["split"]["test"]
+    assert back.metrics["rank"] == model.metrics["rank"]
+    spec = np.full(back.preprocessing.n_pixels, 30000.0)
+    np.testing.assert_array_equal(back.predict(spec, 0.5), model.predict(spec, 0.5))
+    with zipfile.ZipFile(path) as z:  # no pickles inside
+        assert all(name.endswith(".npy") for name in z.namelist())
+
+
+def test_missing_and_not_npz(tmp_path: Path) -> None:
+    with pytest.raises(ModelFileError, match="no such model file"):
+        load_white_model(tmp_path / "nope.npz")
+    (tmp_path / "text.npz").write_text("hello")
+    with pytest.raises(ModelFileError, match="not an npz archive"):
+        load_white_model(tmp_path / "text.npz")
+
+
+def test_truncated(saved, tmp_path: Path) -> None:
+    data = saved[0].read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ModelFileError, match=r"cut\.npz: (not a hyperdrive model file|corrupt or truncated)"):
+        load_white_model(tmp_path / "cut.npz")
+
+
+def test_corrupt_member(saved, tmp_path: Path) -> None:
+    data = bytearray(saved[0].read_bytes())
+    with zipfile.ZipFile(saved[0]) as z:
+        info = z.getinfo("param__stacked.npy")
+    data[info.header_offset + 200] ^= 0xFF  # inside the stored member: zip CRC fails
+    (tmp_path / "bad.npz").write_bytes(bytes(data))
+    with pytest.raises(ModelFileError, match=r"corrupt or truncated|checksum"):
+        load_white_model(tmp_path / "bad.npz")
+
+
+def test_foreign_npz(tmp_path: Path) -> None:
+    with open(tmp_path / "foreign.npz", "wb") as fh:
+        np.savez(fh, a=np.arange(3))
+    with pytest.raises(ModelFileError, match="not a hyperdrive model file"):
+        load_white_model(tmp_path / "foreign.npz")
+    blob = np.frombuffer(json.dumps({"format": "other"}).encode(), dtype=np.uint8)
+    with open(tmp_path / "other.npz", "wb") as fh:
+        np.savez(fh, metadata=blob)
+    with pytest.raises(ModelFileError, match="format 'other'"):
+        load_white_model(tmp_path / "other.npz")
+
+
+def test_wrong_version(saved, tmp_path: Path) -> None:
+    dst = _rewrite(saved[0], tmp_path / "v.npz", meta_edit=lambda m: m.update(format_version=99))
+    with pytest.raises(ModelFileError, match="version 99 is not supported"):
+        load_white_model(dst)
+
+
+def test_checksum_mismatch(saved, tmp_path: Path) -> None:
+    def edit(members: dict) -> None:
+        members["param__coef_bias"] = members["param__coef_bias"] + 1
+
+    dst = _rewrite(saved[0], tmp_path / "sum.npz", array_edit=edit)
+    with pytest.raises(ModelFileError, match="checksum mismatch"):
+        load_white_model(dst)
+
+
+def test_unknown_kind_and_inconsistent_contents(saved, tmp_path: Path) -> None:
+    dst = _rewrite(saved[0], tmp_path / "kind.npz", meta_edit=lambda m: m.update(kind="svm"))
+    with pytest.raises(ModelFileError, match="kind 'svm'"):
+        load_white_model(dst)
+
+    def drop(members: dict) -> None:
+        del members["param__coef_bias"]
+
+    def fix_meta(m: dict) -> None:
+        m["arrays"] = [a for a in m["arrays"] if a != "param__coef_bias"]
+
+    dst = _rewrite(saved[0], tmp_path / "drop.npz", meta_edit=fix_meta, array_edit=drop)
+    with np.load(dst) as npz:
+        arrays = {k: npz[k] for k in npz.files if k != "metadata"}
+    digest = array_checksum(arrays)
+    _rewrite(dst, dst, meta_edit=lambda m: m.update(sha256=digest))
+    with pytest.raises(ModelFileError, match="inconsistent model contents"):
+        load_white_model(dst)
+    assert FORMAT == "hyperdrive-white-model"
