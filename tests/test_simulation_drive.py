@@ -94,6 +94,10 @@ def test_layout_and_shapes(drive_dir: Path) -> None:
             assert np.load(truth / f"{name}_{grid}_moisture.npy").shape == shape[:2]
             assert np.load(truth / f"{name}_{grid}_shadow.npy").dtype == np.bool_
         assert np.load(truth / f"{name}_rgb_labels.npy").shape == RGB_SHAPE
+    zenith = [
+        json.loads((drive_dir / "METADATA" / f"{n}.json").read_text())["sun_zenith_deg"] for n in manifest["frames"]
+    ]
+    assert zenith[0] != zenith[1]  # the sun moves over the drive
     for camera in ("vnir", "swir"):
         expected = binned_homography(load_homography(camera), 8)
         np.testing.assert_allclose(manifest["homographies"][f"{camera}_to_rgb"], expected)
