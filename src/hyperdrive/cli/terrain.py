@@ -1,9 +1,347 @@
-"""Commands of this concern (filled in by its owner)."""
+"""Commands ``hyperdrive register``, ``hyperdrive ndvi``, ``hyperdrive moisture fit|predict`` (thin wrappers)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
 import typer
+
+from hyperdrive.errors import ConfigurationError, FileFormatError, InputError
+
+#: native RGB frame of the HYPER DRIVE rig (rows, cols)
+RGB_NATIVE_SHAPE = (2052, 2464)
+_CUBE_SUFFIXES = (".npy", ".npz", ".hdr")
+
+
+def load_cube_file(path: Path, *, default_camera: str | None = None) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """Read a cube from ``.npy`` (plain array), ``.npz`` (hyperdrive cube record) or ``.hdr`` (ENVI).
+
+    Returns ``(cube (rows, cols, bands) float32, wavelength_nm or None, units)``. A plain ``.npy``
+    carries no wavelengths: those of ``default_camera`` are used when its band count matches.
+    """
+    if not path.is_file():
+        raise FileFormatError(f"{path}: no such cube file")
+    if path.suffix == ".npz":
+        from hyperdrive.io.npzio import load_cube_npz
+
+        rec = load_cube_npz(path)
+        return rec.cube, rec.wavelength_nm, rec.units
+    if path.suffix in (".hdr", ".img"):
+        from hyperdrive.io.envi import load_cube_envi
+
+        rec = load_cube_envi(path)
+        return rec.cube, rec.wavelength_nm, rec.units
+    if path.suffix != ".npy":
+        raise FileFormatError(f"{path}: unsupported cube file; use one of {list(_CUBE_SUFFIXES)}")
+    try:
+        cube = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise FileFormatError(f"{path}: not a readable .npy array ({exc})") from exc
+    if cube.ndim != 3:
+        raise FileFormatError(f"{path}: expected a (rows, cols, bands) array, got shape {cube.shape}")
+    wl = None
+    if default_camera is not None:
+        from hyperdrive.sensors.camera import load_camera
+
+        cam_wl = np.asarray(load_camera(default_camera).wavelength_nm)
+        if cam_wl.size == cube.shape[2]:
+            wl = cam_wl
+    return cube.astype(np.float32, copy=False), wl, "unknown"
+
+
+def _read_rgb(path: Path) -> np.ndarray:
+    if path.suffix == ".npy":
+        return np.load(path, allow_pickle=False)
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FileFormatError(f"{path}: not a readable image (jpg/png) or .npy")
+    return np.asarray(img[..., ::-1])  # BGR → RGB
+
+
+def _write_png(path: Path, rgb: np.ndarray) -> None:
+    import cv2
+
+    from hyperdrive._util import atomic_path
+
+    img = np.ascontiguousarray(rgb[..., ::-1]) if rgb.ndim == 3 else rgb
+    with atomic_path(path, suffix=".png") as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            raise FileFormatError(f"{path}: could not write PNG")
+
+
+def _colour(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    import cv2
+
+    finite = np.isfinite(values)
+    scaled = np.clip((np.where(finite, values, lo) - lo) / (hi - lo) * 255, 0, 255).astype(np.uint8)
+    bgr = cv2.applyColorMap(scaled, cv2.COLORMAP_VIRIDIS)
+    bgr[~finite] = 0
+    return np.asarray(bgr[..., ::-1])
+
+
+def _save_record(path: Path, cube: np.ndarray, wl: np.ndarray, units: str, meta: dict[str, Any], fmt: str) -> Path:
+    from hyperdrive.io.npzio import CubeRecord, save_cube_npz
+
+    rec = CubeRecord(np.ascontiguousarray(cube), wl, units=units, metadata=meta)
+    if fmt == "envi":
+        from hyperdrive.io.envi import save_cube_envi
+
+        return save_cube_envi(path.with_suffix(".hdr"), rec)
+    return save_cube_npz(path.with_suffix(".npz"), rec)
+
+
+def _homographies(paths: list[Path] | None, binning: int) -> tuple[np.ndarray, np.ndarray]:
+    from hyperdrive.registration.homography import load_homographies, load_homography, scale_homography
+
+    if paths:
+        if len(paths) != 2:
+            raise ConfigurationError("--homography takes two files: VNIR→RGB then SWIR→RGB")
+        pair = (load_homography(paths[0]), load_homography(paths[1]))
+    else:
+        pair = load_homographies()
+    if binning != 1:
+        pair = (
+            scale_homography(pair[0], cube_binning=binning, rgb_scale=binning),
+            scale_homography(pair[1], cube_binning=binning, rgb_scale=binning),
+        )
+    return pair
+
+
+def register_command(
+    inputs: Annotated[
+        list[Path], typer.Argument(help="VNIR SWIR cube files (.npy/.npz/.hdr), or one calibrated run folder")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Output cube file (single frame) or folder (run)")],
+    rgb: Annotated[
+        Path | None, typer.Option("--rgb", help="RGB image (single frame) or folder of <frame>.jpg (run)")
+    ] = None,
+    homography: Annotated[
+        list[Path] | None, typer.Option("--homography", help="VNIR→RGB and SWIR→RGB 3×3 text files (give twice)")
+    ] = None,
+    binning: Annotated[int, typer.Option(help="Cubes and RGB frame reduced by this factor (simulated presets)")] = 1,
+    interpolation: Annotated[str, typer.Option(help="linear | nearest | cubic")] = "linear",
+    fmt: Annotated[str, typer.Option("--format", help="npz | envi")] = "npz",
+) -> None:
+    """Warp VNIR + SWIR cubes into the RGB frame and crop to their common rectangle (33-band cube)."""
+    from hyperdrive.registration import Registrar
+
+    if fmt not in ("npz", "envi"):
+        raise ConfigurationError(f"unknown --format {fmt!r}; use npz or envi")
+    if binning < 1:
+        raise InputError(f"--binning must be ≥ 1, got {binning}")
+    pair = _homographies(homography, binning)
+    rgb_shape = (RGB_NATIVE_SHAPE[0] // binning, RGB_NATIVE_SHAPE[1] // binning)
+    if len(inputs) == 1 and inputs[0].is_dir():
+        _register_run(inputs[0], out, rgb, pair, rgb_shape, interpolation, fmt)
+        return
+    if len(inputs) != 2:
+        raise ConfigurationError("give two cube files (VNIR then SWIR) or one calibrated run folder")
+    v, wl_v, units = load_cube_file(inputs[0], default_camera="vnir")
+    s, wl_s, _ = load_cube_file(inputs[1], default_camera="swir")
+    image = _read_rgb(rgb) if rgb is not None else None
+    if image is not None:
+        rgb_shape = (image.shape[0], image.shape[1])
+    reg = Registrar(
+        v.shape, s.shape, rgb_shape, pair, interpolation=interpolation, vnir_wavelength_nm=wl_v, swir_wavelength_nm=wl_s
+    )
+    res = reg(v, s, rgb=image)
+    meta = {"box": list(res.box), "vnir": str(inputs[0]), "swir": str(inputs[1]), "rgb_shape": list(rgb_shape)}
+    written = _save_record(out, res.cube, res.wavelength_nm, units, meta, fmt)
+    if res.rgb is not None:
+        _write_png(written.with_name(written.stem + "_rgb.png"), np.asarray(res.rgb))
+    typer.echo(
+        f"registered {res.cube.shape[0]}×{res.cube.shape[1]}×{res.cube.shape[2]} cube, box {res.box} → {written}"
+    )
+
+
+def _register_run(
+    run: Path,
+    out: Path,
+    rgb_dir: Path | None,
+    pair: tuple[np.ndarray, np.ndarray],
+    rgb_shape: tuple[int, int],
+    interpolation: str,
+    fmt: str,
+) -> None:
+    from hyperdrive._util import progress
+    from hyperdrive.registration import Registrar
+
+    vdir, sdir = run / "VNIR_REFLECTANCE", run / "SWIR_REFLECTANCE"
+    if not vdir.is_dir() or not sdir.is_dir():
+        raise FileFormatError(f"{run}: not a calibrated run (needs VNIR_REFLECTANCE/ and SWIR_REFLECTANCE/)")
+
+    def frames(d: Path) -> dict[str, Path]:
+        return {p.stem: p for p in sorted(d.iterdir()) if p.suffix in (".npz", ".hdr")}
+
+    fv, fs = frames(vdir), frames(sdir)
+    names = sorted(set(fv) & set(fs))
+    if not names:
+        raise FileFormatError(f"{run}: no frame has both a VNIR and a SWIR reflectance cube")
+    (out / "REGISTERED").mkdir(parents=True, exist_ok=True)
+    registrars: dict[tuple[Any, ...], Registrar] = {}
+    done: dict[str, Any] = {}
+    for name in progress(names, total=len(names), description="registering"):
+        v, wl_v, units = load_cube_file(fv[name])
+        s, wl_s, _ = load_cube_file(fs[name])
+        key = (v.shape, s.shape, None if wl_v is None else tuple(wl_v), None if wl_s is None else tuple(wl_s))
+        if key not in registrars:
+            registrars[key] = Registrar(
+                v.shape,
+                s.shape,
+                rgb_shape,
+                pair,
+                interpolation=interpolation,
+                vnir_wavelength_nm=wl_v,
+                swir_wavelength_nm=wl_s,
+            )
+        image = None
+        if rgb_dir is not None and (rgb_dir / f"{name}.jpg").is_file():
+            image = _read_rgb(rgb_dir / f"{name}.jpg")
+        res = registrars[key](v, s, rgb=image)
+        written = _save_record(
+            out / "REGISTERED" / name, res.cube, res.wavelength_nm, units, {"box": list(res.box)}, fmt
+        )
+        if res.rgb is not None:
+            _write_png(out / "REGISTERED" / f"{name}_rgb.png", np.asarray(res.rgb))
+        done[name] = {"output": written.name, "box": list(res.box), "shape": list(res.cube.shape)}
+    manifest = {
+        "source_run": str(run),
+        "homographies": {"vnir_to_rgb": pair[0].tolist(), "swir_to_rgb": pair[1].tolist()},
+        "rgb_shape": list(rgb_shape),
+        "frames": done,
+        "skipped": sorted(set(fv) ^ set(fs)),
+    }
+    (out / "registration.json").write_text(json.dumps(manifest, indent=2))
+    typer.echo(f"registered {len(done)} frames → {out / 'REGISTERED'}")
+
+
+def ndvi_command(
+    cube: Annotated[Path, typer.Argument(help="Registered (or single-camera) cube: .npz, .hdr or .npy")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder")],
+    method: Annotated[str, typer.Option(help="otsu | multi-otsu")] = "otsu",
+) -> None:
+    """NDVI (eq. 14) and the Otsu vegetation mask, as PNG (viewing) and npz (data)."""
+    from hyperdrive._util import atomic_path
+    from hyperdrive.terrain.segmentation import vegetation_mask
+
+    data, wl, _ = load_cube_file(cube, default_camera="vnir")
+    if wl is None:
+        raise FileFormatError(f"{cube}: no wavelengths; use a .npz/.hdr cube or a 24-band VNIR .npy")
+    seg = vegetation_mask(data, wl, method=method)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = cube.stem
+    with atomic_path(out / f"{stem}_ndvi.npz") as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, ndvi=seg.ndvi, vegetation=seg.mask, thresholds=seg.thresholds)
+    _write_png(out / f"{stem}_ndvi.png", _colour(seg.ndvi, -1.0, 1.0))
+    _write_png(out / f"{stem}_vegetation.png", (seg.mask * np.uint8(255)).astype(np.uint8))
+    typer.echo(f"NDVI threshold {seg.threshold:.3f}: {seg.mask.mean():.1%} vegetation → {out}")
+
+
+moisture_app = typer.Typer(help="Soil moisture: fit index → moisture models, predict maps.", no_args_is_help=True)
+
+
+def _box_moisture(box: dict[str, Any]) -> float:
+    probes = box.get("probe_readings_pct")
+    return float(np.mean(probes)) if probes else float(box["moisture_pct"])
+
+
+@moisture_app.command("fit")
+def moisture_fit_command(
+    cubes: Annotated[list[Path], typer.Argument(help="Registered cubes of the testbed (.npz/.hdr)")],
+    masks: Annotated[list[Path], typer.Option("--mask", help="Box-id mask .npy per cube (0 = outside), same order")],
+    boxes: Annotated[
+        Path,
+        typer.Option(
+            "--boxes", help="boxes.json: {'boxes': [{'id', 'moisture_pct' | 'probe_readings_pct', 'class'?}]}"
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Model JSON file")],
+    soil: Annotated[str, typer.Option(help="Terrain label of these boxes")] = "sand",
+    band_pair: Annotated[
+        tuple[float, float] | None, typer.Option(help="Fixed index bands A B [nm]; default: eq. 15 search")
+    ] = None,
+    dry_max_pct: Annotated[float, typer.Option(help="Boxes without 'class': dry up to this moisture [%]")] = 8.0,
+    saturated_min_pct: Annotated[float, typer.Option(help="… saturated from this moisture [%]")] = 40.0,
+    append: Annotated[
+        bool, typer.Option("--append", help="Add to an existing model file (same soil replaced)")
+    ] = False,
+) -> None:
+    """Fit the moisture regression and the dry/moist/saturated thresholds from labelled boxes."""
+    from hyperdrive.terrain.moisture import SoilMoistureModels, fit_moisture_model, load_moisture_models
+
+    if len(masks) != len(cubes):
+        raise ConfigurationError(f"give one --mask per cube ({len(cubes)} cubes, {len(masks)} masks)")
+    try:
+        spec = json.loads(boxes.read_text())["boxes"]
+    except (OSError, KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise FileFormatError(f"{boxes}: not a boxes.json with a 'boxes' list ({exc})") from exc
+    pixels: dict[int, list[np.ndarray]] = {int(b["id"]): [] for b in spec}
+    wl = None
+    for cube_path, mask_path in zip(cubes, masks, strict=True):
+        cube, wl_c, _ = load_cube_file(cube_path)
+        if wl_c is None:
+            raise FileFormatError(f"{cube_path}: no wavelengths; use registered .npz/.hdr cubes")
+        wl = wl_c
+        mask = np.load(mask_path, allow_pickle=False)
+        if mask.shape != cube.shape[:2]:
+            raise InputError(f"{mask_path}: mask shape {mask.shape} differs from the cube's {cube.shape[:2]}")
+        for k in pixels:
+            p = cube[mask == k]
+            pixels[k].append(p[np.isfinite(p).all(axis=1)])
+    assert wl is not None
+    data, labels = [], []
+    for b in spec:
+        m = _box_moisture(b)
+        data.append((np.concatenate(pixels[int(b["id"])]), m))
+        labels.append(
+            b.get("class") or ("dry" if m <= dry_max_pct else "saturated" if m >= saturated_min_pct else "moist")
+        )
+    model, search = fit_moisture_model(data, wl, band_pair_nm=band_pair, class_labels=labels, soil=soil)
+    models = dict(load_moisture_models(out).models) if append and out.exists() else {}
+    models[soil] = model
+    SoilMoistureModels(models).save(out)
+    how = "eq. 15 search" if search is not None else "given"
+    typer.echo(
+        f"{soil}: index ({model.band_a_nm:.0f} − {model.band_b_nm:.0f}) nm ({how}), moisture = {model.slope:.2f}·index "
+        f"+ {model.intercept:.2f} %, R² {model.r2:.3f}, RMSE {model.rmse_pct:.2f} %, class thresholds "
+        f"{[round(t, 2) for t in model.class_thresholds_pct]} % → {out}"
+    )
+
+
+@moisture_app.command("predict")
+def moisture_predict_command(
+    cube: Annotated[Path, typer.Argument(help="Registered cube (.npz/.hdr)")],
+    model: Annotated[Path, typer.Option("--model", help="Model JSON from 'moisture fit'")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder")],
+    soil: Annotated[str, typer.Option(help="Which soil's model to apply")] = "sand",
+) -> None:
+    """Moisture map [%] and dry/moist/saturated classes, as PNG (viewing) and npz (data)."""
+    from hyperdrive._util import atomic_path
+    from hyperdrive.terrain.moisture import load_moisture_models
+
+    m = load_moisture_models(model)[soil]
+    data, wl, _ = load_cube_file(cube)
+    if wl is None:
+        raise FileFormatError(f"{cube}: no wavelengths; use a registered .npz/.hdr cube")
+    moisture = m.predict(data, wl)
+    arrays: dict[str, np.ndarray] = {"moisture_pct": moisture}
+    if m.class_thresholds_pct:
+        arrays["moisture_class"] = m.classify(moisture)
+        arrays["class_names"] = np.array(m.class_names)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / f"{cube.stem}_moisture.npz") as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)  # type: ignore[arg-type]
+    _write_png(out / f"{cube.stem}_moisture.png", _colour(moisture, 0.0, 50.0))
+    typer.echo(f"moisture {np.nanmin(moisture):.1f}–{np.nanmax(moisture):.1f} % ({soil} model) → {out}")
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
+    app.command("register")(register_command)
+    app.command("ndvi")(ndvi_command)
+    app.add_typer(moisture_app, name="moisture")
