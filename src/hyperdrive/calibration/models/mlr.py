@@ -52,7 +52,7 @@ RANK_TOL = 1e-12
 #: ridge (relative to the largest eigenvalue) added only in the rank-deficient case
 RIDGE = 1e-10
 #: default campaign samples per streamed block
-DEFAULT_BLOCK = 16
+DEFAULT_BLOCK = 64
 
 
 @dataclass
@@ -115,6 +115,8 @@ def mlr_sufficient_statistics(
     each (fixed point with one exponent per (j, b) over the whole subset, ~2q ≈ 46 significant bits);
     their products with 16-bit counts and the sums over ≤ 2^(52−16−q) rows are exact in float64, so
     any summation order gives the same bits. Float rounding happens once, when the parts are combined.
+    Augmented replicas share their sample's counts, so their integer coefficients are summed first
+    (exact) and each sample's cube is read and multiplied once.
 
     Parameters
     ----------
@@ -147,44 +149,50 @@ def mlr_sufficient_statistics(
     if bits < 16:
         raise InputError(f"{n_total} rows are too many for one exact accumulation; fit at most 2^20 rows")
     xa_all = _augment(data.features(subset, augmented=augmented))
-    coef = xa_all[:, :, None] * data.gains(subset, augmented=augmented)[:, None, :]  # (n, p, bands)
+    coef = xa_all[:, :, None] * data.gains(subset, augmented=augmented)[:, None, :]  # (rows, p, bands)
     hi_all, lo_all, exponent = _exact_split(coef, bits)
+    n_unique = data.n_samples(subset, augmented=False)
+    if hi_all.shape[0] != n_unique:
+        # replicas of a sample share its counts: fold their (integer-valued, so exact) coefficients
+        reps = hi_all.shape[0] // n_unique
+        hi_all = hi_all.reshape(n_unique, reps, *hi_all.shape[1:]).sum(axis=1)
+        lo_all = lo_all.reshape(n_unique, reps, *lo_all.shape[1:]).sum(axis=1)
+    hi_t = np.ascontiguousarray(hi_all.transpose(2, 1, 0))  # (bands, p, samples)
+    lo_t = np.ascontiguousarray(lo_all.transpose(2, 1, 0))
     p = xa_all.shape[1]
     n_pix = len(r) * len(c)
-    xtx = np.zeros((p, p), dtype=np.float64)
-    acc_hi = np.zeros((p, n_pix, bands), dtype=np.float64)
-    acc_lo = np.zeros((p, n_pix, bands), dtype=np.float64)
+    xtx = xa_all.T @ xa_all
+    # band-major accumulators keep every update contiguous
+    acc_hi = np.zeros((bands, p, n_pix), dtype=np.float64)
+    acc_lo = np.zeros((bands, p, n_pix), dtype=np.float64)
     n_blocks = -(-data.campaign.n_samples // block)
-    blocks = data.count_blocks(subset, block, augmented=augmented, rows=rows, cols=cols)
+    blocks = data.count_blocks(subset, block, augmented=False, rows=rows, cols=cols)
     pos = 0
-    for x, counts, _ in progress(blocks, total=n_blocks, description="MLR statistics", enabled=show_progress):
-        n = x.shape[0]
-        xa = xa_all[pos : pos + n]
-        xtx += xa.T @ xa
+    for _, counts, _ in progress(blocks, total=n_blocks, description="MLR statistics", enabled=show_progress):
+        n = counts.shape[0]
         flat = counts.reshape(n, n_pix, bands)
-        for b in range(bands):
-            cb = flat[:, :, b].astype(np.float64)
-            acc_hi[:, :, b] += hi_all[pos : pos + n, :, b].T @ cb
-            acc_lo[:, :, b] += lo_all[pos : pos + n, :, b].T @ cb
+        for band in range(bands):
+            cb = flat[:, :, band].astype(np.float64)
+            acc_hi[band] += hi_t[band, :, pos : pos + n] @ cb
+            acc_lo[band] += lo_t[band, :, pos : pos + n] @ cb
         pos += n
-    scale = np.exp2(-exponent)[:, None, :]
-    xty = acc_hi * scale + acc_lo * (scale * np.exp2(-bits))
+    scale = np.exp2(-exponent).T[:, :, None]  # (bands, p, 1)
+    acc_hi *= scale
+    acc_lo *= scale * np.exp2(-bits)
+    acc_hi += acc_lo
+    del acc_lo
+    xty = np.ascontiguousarray(np.moveaxis(acc_hi, 0, 2))  # (p, n_pix, bands)
     return MLRStatistics(xtx, xty.reshape(p, len(r), len(c), bands))
 
 
-def _small_matmul(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``a (k, p) @ b (p, m)`` with a fixed per-column operation order (elementwise ufuncs, no BLAS).
+def _per_item_matmul(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``a (k, p) @ b (p, items, width)`` as one small product per item → (k, items, width).
 
-    BLAS results for a column depend on its position in the matrix; this one does not, which keeps
-    tile-wise solves bit-identical to the whole-image solve.
+    A single BLAS product's result for a column depends on the column's position in the matrix;
+    a stack of identical small products does not, which keeps tile-wise solves bit-identical.
     """
-    out = np.zeros((a.shape[0], b.shape[1]), dtype=np.float64)
-    tmp = np.empty(b.shape[1], dtype=np.float64)
-    for i in range(a.shape[0]):
-        for j in range(a.shape[1]):
-            np.multiply(b[j], a[i, j], out=tmp)
-            out[i] += tmp
-    return out
+    stacked = np.ascontiguousarray(np.moveaxis(b, 0, 1))  # (items, p, width)
+    return np.moveaxis(np.matmul(a[None], stacked), 0, 1)
 
 
 def solve_mlr(xtx: NDArray[np.float64], xty: NDArray[np.float64]) -> tuple[NDArray[np.float64], bool]:
@@ -214,6 +222,7 @@ def solve_mlr(xtx: NDArray[np.float64], xty: NDArray[np.float64]) -> tuple[NDArr
     if n < 1:
         raise InputError("no samples in the statistics; the training subset is empty")
     shape = xty.shape[1:]
+    width = shape[-1] if len(shape) >= 1 else 1
     rhs_all = xty.reshape(p, -1)
     sx = xtx[0, 1:]
     sy = rhs_all[0]
@@ -231,8 +240,9 @@ def solve_mlr(xtx: NDArray[np.float64], xty: NDArray[np.float64]) -> tuple[NDArr
             deficient = True
             evals = np.maximum(evals, 0.0) + RIDGE * evals[-1]
         inv = (evecs / evals) @ evecs.T
-        w[active] = _small_matmul(inv, sxy[active] / d[:, None]) / d[:, None]
-    intercept = sy / n - _small_matmul((sx / n)[None, :], w)[0]
+        rhs = (sxy[active] / d[:, None]).reshape(int(active.sum()), -1, width)
+        w[active] = _per_item_matmul(inv, rhs).reshape(int(active.sum()), -1) / d[:, None]
+    intercept = sy / n - _per_item_matmul((sx / n)[None, :], w.reshape(p - 1, -1, width)).reshape(-1)
     weights = np.concatenate([intercept[None], w], axis=0)
     return weights.reshape(p, *shape), deficient
 
