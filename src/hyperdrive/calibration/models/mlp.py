@@ -60,7 +60,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "tile_pixels": 2048,
     "device": "cpu",
     "seed": 0,
-    # torch CPU threads while training (None: one per CPU core torch sees)
+    # chunks trained concurrently on the CPU, one thread each (None: one per CPU core torch sees)
     "num_threads": None,
 }
 
@@ -123,10 +123,10 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
 
 
 @contextlib.contextmanager
-def _torch_threads(n: int | None) -> Iterator[None]:
-    """Run with ``n`` torch CPU threads (default: all cores torch sees), restoring the old count."""
+def _torch_threads(n: int) -> Iterator[None]:
+    """Run with ``n`` torch intra-op CPU threads, restoring the old count afterwards."""
     old = torch.get_num_threads()
-    torch.set_num_threads(n or max(1, min(old, os.cpu_count() or 1)))
+    torch.set_num_threads(n)
     try:
         yield
     finally:
@@ -306,7 +306,11 @@ class MLPWhiteModel(WhiteModel):
         tiles = data.pixel_tiles("train", tile_rows, tile_cols)
         val_tiles = data.pixel_tiles("val", tile_rows, tile_cols) if has_val else None
         started = time.perf_counter()
-        with _torch_threads(cfg["num_threads"]):
+        # chunks of 32 pixels make ops far too small to split across threads (on a loaded machine that
+        # costs up to 10×): ops run single-threaded and `num_threads` chunks train concurrently
+        workers = cfg["num_threads"] or max(1, min(torch.get_num_threads(), os.cpu_count() or 1))
+        on_cpu = device.type == "cpu"
+        with _torch_threads(1 if on_cpu else torch.get_num_threads()):
             for rs, cs, x, y in progress(tiles, total=n_tiles, description="mlp tiles", enabled=show_progress):
                 xv = yv = None
                 if val_tiles is not None:
@@ -331,6 +335,7 @@ class MLPWhiteModel(WhiteModel):
                     min_delta=cfg["min_delta"],
                     batch_size=cfg["batch_size"],
                     generator=generator,
+                    workers=workers if on_cpu else 1,
                 )
                 tr, tc = rs.stop - rs.start, cs.stop - cs.start
                 for full, part in zip((*weights, *biases), (*fit.weights, *fit.biases), strict=True):

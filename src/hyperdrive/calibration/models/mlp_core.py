@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,6 +53,8 @@ ADAM_BETA2 = 0.999
 ADAM_EPS = 1e-8
 #: initial output weights are scaled by this (see :func:`init_params`)
 OUTPUT_WEIGHT_SCALE = 0.1
+#: pixels stepped together on the CPU: a chunk's activations (≈ 75 kB per pixel at batch 200) stay in L2
+CPU_CHUNK_PIXELS = 32
 #: compact the active-pixel tensors once this fraction of them has stopped
 COMPACT_FRACTION = 0.1
 
@@ -243,8 +246,10 @@ def train_tile(
     batch_size: int,
     generator: torch.Generator,
     early_stopping: bool = True,
+    chunk_pixels: int | None = None,
+    workers: int = 1,
 ) -> TileFit:
-    """Train one independent network per pixel of a tile, all at once.
+    """Train one independent network per pixel of a tile.
 
     Parameters
     ----------
@@ -264,6 +269,14 @@ def train_tile(
         CPU generator for the initial weights and the per-epoch shuffles.
     early_stopping : bool
         False trains every pixel for exactly ``max_epochs`` epochs (benchmarks).
+    chunk_pixels : int, optional
+        Pixels stepped together. The tile's pixels are trained chunk after chunk, each through all its
+        epochs, so that a chunk's activations stay in the CPU cache (default :data:`CPU_CHUNK_PIXELS`
+        on the CPU, the whole tile on a GPU).
+    workers : int
+        Threads that train chunks concurrently (torch releases the GIL inside its kernels). Each
+        chunk's ops are too small to split across threads, so on the CPU run with
+        ``torch.set_num_threads(1)`` and ``workers`` = number of cores.
 
     Returns
     -------
@@ -273,7 +286,7 @@ def train_tile(
         ``min_delta`` (Keras' ``EarlyStopping(restore_best_weights=True)`` semantics).
     """
     device = y_train.device
-    n_pixels, n_out, n_train = y_train.shape
+    n_pixels, n_out, _ = y_train.shape
     sizes = (int(x_train.shape[1]), *hidden, n_out)
     weights, biases = init_params(
         n_pixels,
@@ -283,11 +296,75 @@ def train_tile(
         output_weight_scale=OUTPUT_WEIGHT_SCALE,
     )
     params = [p.to(device) for p in (*weights, *biases)]
-    n_layers = len(weights)
+    if chunk_pixels is None:
+        chunk_pixels = CPU_CHUNK_PIXELS if device.type == "cpu" else n_pixels
+    has_val = x_val is not None and y_val is not None and y_val.shape[2] > 0
+    bounds = [(start, min(n_pixels, start + chunk_pixels)) for start in range(0, n_pixels, chunk_pixels)]
+    # one generator per chunk, seeded in order from ``generator``: results do not depend on which
+    # worker thread trains which chunk, or when
+    seeds = torch.randint(0, 2**62, (len(bounds),), generator=generator).tolist()
+
+    def train(i: int) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor]:
+        sl = slice(*bounds[i])
+        return _train_chunk(
+            [p[sl].contiguous() for p in params],
+            x_train,
+            y_train[sl],
+            x_val if has_val else None,
+            y_val[sl] if has_val and y_val is not None else None,
+            n_layers=len(weights),
+            alpha=alpha,
+            lr=lr,
+            max_epochs=max_epochs,
+            patience=patience,
+            min_delta=min_delta,
+            batch_size=batch_size,
+            generator=torch.Generator().manual_seed(int(seeds[i])),
+            early_stopping=early_stopping,
+        )
+
+    if workers > 1 and len(bounds) > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            parts = list(pool.map(train, range(len(bounds))))
+    else:
+        parts = [train(i) for i in range(len(bounds))]
+    best = [torch.cat([part[0][k] for part in parts]) for k in range(len(params))]
+    epochs, best_loss, stopped = (torch.cat([part[i] for part in parts]) for i in (1, 2, 3))
+    arrays = [b.cpu().numpy().astype(np.float32, copy=False) for b in best]
+    return TileFit(
+        weights=arrays[: len(weights)],
+        biases=arrays[len(weights) :],
+        epochs=epochs.cpu().numpy(),
+        best_loss=best_loss.cpu().numpy(),
+        stopped_early=stopped.cpu().numpy(),
+    )
+
+
+@torch.no_grad()
+def _train_chunk(
+    params: list[torch.Tensor],
+    x_train: torch.Tensor,
+    y_train: torch.Tensor,
+    x_val: torch.Tensor | None,
+    y_val: torch.Tensor | None,
+    *,
+    n_layers: int,
+    alpha: float,
+    lr: float,
+    max_epochs: int,
+    patience: int,
+    min_delta: float,
+    batch_size: int,
+    generator: torch.Generator,
+    early_stopping: bool,
+) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Adam + per-pixel early stopping for one chunk; returns (best params, epochs, best loss, stopped)."""
+    device = y_train.device
+    n_pixels, _, n_train = y_train.shape
     moment1 = [torch.zeros_like(p) for p in params]
     moment2 = [torch.zeros_like(p) for p in params]
-    best = [p.clone() for p in params]  # full-size, indexed by original pixel
-    monitor_train = x_val is None or y_val is None or y_val.shape[2] == 0
+    best = [p.clone() for p in params]  # full chunk size, indexed by original pixel
+    monitor_train = x_val is None or y_val is None
 
     active = torch.arange(n_pixels, device=device)  # original index of each row of the working tensors
     alive = torch.ones(n_pixels, dtype=torch.bool, device=device)
@@ -296,23 +373,32 @@ def train_tile(
     wait = torch.zeros(n_pixels, dtype=torch.int64, device=device)
     epochs = torch.zeros(n_pixels, dtype=torch.int64, device=device)
     stopped = torch.zeros(n_pixels, dtype=torch.bool, device=device)
-    y_work, yv_work = y_train, y_val
+    y_rows, yv_work = y_train.transpose(1, 2).contiguous(), y_val  # (P, n, B): one spectrum per row
+    t_sq = y_rows.square().sum(dim=2)  # (P, n): |target|² of every training spectrum, reused every epoch
     step = 0
     batch = max(1, min(batch_size, n_train))
+    want_train_loss = early_stopping and monitor_train
 
     for _epoch in range(max_epochs):
         order = torch.randperm(n_train, generator=generator).to(device)
         epoch_loss = torch.zeros(active.shape[0], dtype=torch.float64, device=device)
+        # shuffle once per epoch: gathering whole spectra (rows of y_rows) and transposing is far
+        # cheaper than gathering single floats along the last axis batch by batch
+        y_epoch = y_rows.index_select(1, order).transpose(1, 2).contiguous()
+        x_epoch = x_train.index_select(0, order)
+        sq_epoch = t_sq.index_select(1, order)
         for start in range(0, n_train, batch):
-            idx = order[start : start + batch]
-            for p in params:
-                p.requires_grad_(True)
-            pred = forward(params[:n_layers], params[n_layers:], x_train[idx])
-            loss = pixel_loss(pred, y_work[:, :, idx], alpha=alpha)
-            grads = torch.autograd.grad(loss.sum(), params)
-            epoch_loss += loss.detach().double() * idx.shape[0]
+            stop = min(n_train, start + batch)
+            xb = x_epoch[start:stop]
+            acts = _forward_cached(params[:n_layers], params[n_layers:], xb)
+            grad_out, loss = loss_gradient(
+                acts[-1], y_epoch[:, :, start:stop], sq_epoch[:, start:stop], alpha=alpha, want_loss=want_train_loss
+            )
+            grads = _backward(params[:n_layers], acts, xb, grad_out)
+            if loss is not None:
+                epoch_loss += loss.double() * (stop - start)
             step += 1
-            params = _adam_step(params, grads, moment1, moment2, step=step, lr=lr)
+            _adam_step(params, grads, moment1, moment2, step=step, lr=lr)
         epochs[active[alive]] += 1
         if not early_stopping:
             continue
@@ -321,16 +407,15 @@ def train_tile(
         else:
             assert x_val is not None
             assert yv_work is not None
-            with torch.no_grad():
-                current = pixel_loss(forward(params[:n_layers], params[n_layers:], x_val), yv_work, alpha=alpha)
-            current = current.double()
+            pred = forward(params[:n_layers], params[n_layers:], x_val)
+            current = pixel_loss(pred, yv_work, alpha=alpha).double()
         orig = active[alive]
         cur = current[alive]
         better = cur < best_loss[orig]
         if bool(better.any()):
             rows = torch.nonzero(alive).squeeze(1)[better]
             for snap, p in zip(best, params, strict=True):
-                snap[active[rows]] = p.detach()[rows]
+                snap[active[rows]] = p[rows]
             best_loss[orig[better]] = cur[better]
         improved = cur < ref_loss[orig] - min_delta
         ref_loss[orig[improved]] = cur[improved]
@@ -344,48 +429,116 @@ def train_tile(
             break
         if n_alive <= (1.0 - COMPACT_FRACTION) * active.shape[0]:
             keep = torch.nonzero(alive).squeeze(1)
-            params = [p.detach()[keep].contiguous() for p in params]
+            params = [p[keep].contiguous() for p in params]
             moment1 = [m[keep].contiguous() for m in moment1]
             moment2 = [m[keep].contiguous() for m in moment2]
-            y_work = y_work[keep].contiguous()
+            y_rows = y_rows[keep].contiguous()
+            t_sq = t_sq[keep].contiguous()
             if yv_work is not None:
                 yv_work = yv_work[keep].contiguous()
             active = active[keep]
             alive = torch.ones(active.shape[0], dtype=torch.bool, device=device)
 
     if not early_stopping:
-        best = [p.detach() for p in params]
+        best = params
         best_loss[:] = math.nan
-    arrays = [b.detach().cpu().numpy().astype(np.float32, copy=False) for b in best]
-    return TileFit(
-        weights=arrays[:n_layers],
-        biases=arrays[n_layers:],
-        epochs=epochs.cpu().numpy(),
-        best_loss=best_loss.cpu().numpy(),
-        stopped_early=stopped.cpu().numpy(),
-    )
+    return best, epochs, best_loss, stopped
 
 
-@torch.no_grad()
+def _forward_cached(weights: list[torch.Tensor], biases: list[torch.Tensor], x: torch.Tensor) -> list[torch.Tensor]:
+    """:func:`forward` keeping every layer's ReLU output ``(P, out_k, n)`` for the backward pass."""
+    w0 = weights[0]
+    n_pixels, h1, n_in = w0.shape
+    h = torch.addmm(biases[0].reshape(n_pixels * h1, 1), w0.view(n_pixels * h1, n_in), x.T)
+    acts = [h.view(n_pixels, h1, x.shape[0]).relu_()]
+    for w, b in zip(weights[1:], biases[1:], strict=True):
+        acts.append(torch.baddbmm(b[:, :, None], w, acts[-1]).relu_())
+    return acts
+
+
+def loss_gradient(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    target_sq: torch.Tensor,
+    *,
+    alpha: float,
+    want_loss: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Gradient of ``Σ_pixels pixel_loss`` with respect to the output layer's *pre-activation*.
+
+    Written out rather than left to autograd: it takes a handful of passes over ``(P, B, n)`` where
+    autograd takes about twenty, and training is memory-bound.
+
+    Parameters
+    ----------
+    pred, target : (P, B, n) tensors
+        ReLU outputs and targets.
+    target_sq : (P, n) tensor
+        ``|target|²`` per spectrum.
+    alpha : float
+        SAM weight.
+    want_loss : bool
+        Also return the per-pixel loss (P,).
+
+    Returns
+    -------
+    grad : (P, B, n) tensor
+        ``∂L/∂pred`` masked by the output ReLU (zero where ``pred == 0``).
+    loss : (P,) tensor or None
+    """
+    _, n_bands, n = pred.shape
+    diff = pred - target
+    loss = diff.square().mean(dim=(1, 2)) if want_loss else None
+    grad = diff.mul_(2.0 / (n_bands * n))
+    if alpha != 0.0:
+        dot = torch.linalg.vecdot(pred, target, dim=1)
+        p_sq = torch.linalg.vecdot(pred, pred, dim=1)
+        norms = torch.sqrt((p_sq * target_sq).clamp_min(NORM_EPS**2))
+        cos = dot / norms
+        clamped = cos.clamp(-COS_CLAMP, COS_CLAMP)
+        live = (cos.abs() <= COS_CLAMP) & (p_sq * target_sq >= NORM_EPS**2)
+        # d arccos(c)/d pred = −(1 − c²)^(−½) · (target/norms − c·pred/|pred|²)
+        k = torch.where(live, -(alpha / n) * torch.rsqrt(1.0 - clamped.square()), 0.0)
+        grad.addcmul_((k / norms)[:, None, :], target)
+        grad.addcmul_((-k * cos / p_sq.clamp_min(NORM_EPS**2))[:, None, :], pred)
+        if loss is not None:
+            loss = loss + alpha * torch.arccos(clamped).mean(dim=1)
+    return torch.ops.aten.threshold_backward(grad, pred, 0.0), loss
+
+
+def _backward(
+    weights: list[torch.Tensor], acts: list[torch.Tensor], x: torch.Tensor, grad_out: torch.Tensor
+) -> list[torch.Tensor]:
+    """Parameter gradients (weights then biases) from the output pre-activation gradient."""
+    n_layers = len(weights)
+    g_w: list[torch.Tensor] = [grad_out] * n_layers
+    g_b: list[torch.Tensor] = [grad_out] * n_layers
+    g = grad_out
+    for k in range(n_layers - 1, 0, -1):
+        g_w[k] = torch.bmm(g, acts[k - 1].transpose(1, 2))
+        g_b[k] = g.sum(dim=2)
+        g = torch.ops.aten.threshold_backward(torch.bmm(weights[k].transpose(1, 2), g), acts[k - 1], 0.0)
+    n_pixels, h1, n = g.shape
+    g_w[0] = torch.mm(g.reshape(n_pixels * h1, n), x).view(n_pixels, h1, x.shape[1])
+    g_b[0] = g.sum(dim=2)
+    return g_w + g_b
+
+
 def _adam_step(
     params: list[torch.Tensor],
-    grads: tuple[torch.Tensor, ...],
+    grads: list[torch.Tensor],
     moment1: list[torch.Tensor],
     moment2: list[torch.Tensor],
     *,
     step: int,
     lr: float,
-) -> list[torch.Tensor]:
-    """One Adam update (in place on ``params`` and the moments); returns the detached parameters."""
-    correction1 = 1.0 - ADAM_BETA1**step
-    correction2 = 1.0 - ADAM_BETA2**step
-    step_size = lr / correction1
-    out = []
-    for p, g, m, v in zip(params, grads, moment1, moment2, strict=True):
-        p = p.detach()
-        m.mul_(ADAM_BETA1).add_(g, alpha=1.0 - ADAM_BETA1)
-        v.mul_(ADAM_BETA2).addcmul_(g, g, value=1.0 - ADAM_BETA2)
-        denom = (v / correction2).sqrt_().add_(ADAM_EPS)
-        p.addcdiv_(m, denom, value=-step_size)
-        out.append(p)
-    return out
+) -> None:
+    """One Adam update, in place on ``params`` and the moments (``torch.optim.Adam``'s arithmetic)."""
+    torch._foreach_mul_(moment1, ADAM_BETA1)
+    torch._foreach_add_(moment1, grads, alpha=1.0 - ADAM_BETA1)
+    torch._foreach_mul_(moment2, ADAM_BETA2)
+    torch._foreach_addcmul_(moment2, grads, grads, value=1.0 - ADAM_BETA2)
+    denom = torch._foreach_sqrt(moment2)
+    torch._foreach_div_(denom, math.sqrt(1.0 - ADAM_BETA2**step))
+    torch._foreach_add_(denom, ADAM_EPS)
+    torch._foreach_addcdiv_(params, moment1, denom, value=-lr / (1.0 - ADAM_BETA1**step))

@@ -1,0 +1,172 @@
+"""Benchmark: the batched per-pixel MLP against the paper's scikit-learn models, in one process.
+
+1. Training speed per pixel: scikit-learn ``MLPRegressor(hidden_layer_sizes=(24, 10, 10),
+   activation="relu", solver="adam")`` fitted pixel by pixel (a sample of pixels) against
+   :func:`hyperdrive.calibration.models.mlp_core.train_tile` on one tile, on the same data, the same
+   mini-batch size and the same number of epochs, early stopping off for both. (Ours also evaluates
+   the SAM term of the loss, which scikit-learn does not.) Target: ≥ 20× faster per pixel.
+2. Inference time for one white reference of a full-size VNIR (215×407×24) and SWIR (168×211×9)
+   model: :meth:`MLPWhiteModel.predict_features` against scikit-learn predicting pixel by pixel (timed
+   on a sample of pixels and scaled to the full image). Target: ≤ 60 ms for VNIR (paper: 5.34 s).
+
+Run ``python benchmarks/bench_mlp.py`` (a few minutes) or ``--quick`` (well under a minute).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+import warnings
+
+import numpy as np
+import torch
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.neural_network import MLPRegressor
+
+from hyperdrive.calibration.models import mlp_core
+from hyperdrive.calibration.models.base import Preprocessing
+from hyperdrive.calibration.models.mlp import MLPWhiteModel
+
+SENSORS = {"VNIR": (215, 407, 24), "SWIR": (168, 211, 9)}
+HIDDEN = (24, 10, 10)
+BATCH = 200
+
+
+def _data(n_samples: int, n_pixels: int, bands: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Shared inputs (n, bands) and per-pixel targets (pixels, bands, n), a smooth non-linear map."""
+    rng = np.random.default_rng(seed)
+    level = rng.uniform(0.2, 1.0, n_samples)
+    x = level[:, None] * np.linspace(0.5, 1.0, bands)[None] * (1 + 0.02 * rng.standard_normal((n_samples, bands)))
+    gamma = rng.uniform(0.5, 2.5, n_pixels)
+    gain = rng.uniform(0.5, 1.0, (n_pixels, bands))
+    y = gain[:, :, None] * level[None, None, :] ** gamma[:, None, None]
+    x = (x - x.mean(axis=0)) / x.std(axis=0)
+    return x.astype(np.float32), y.astype(np.float32)
+
+
+def bench_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pixels: int) -> float:
+    x, y = _data(n_samples, tile_pixels, 24, seed=0)
+    start = time.perf_counter()
+    for p in range(sklearn_pixels):
+        reg = MLPRegressor(
+            hidden_layer_sizes=HIDDEN,
+            activation="relu",
+            solver="adam",
+            batch_size=BATCH,
+            max_iter=epochs,
+            n_iter_no_change=epochs + 1,  # never stop early: exactly `epochs` epochs
+            early_stopping=False,
+            shuffle=True,
+            random_state=p,
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            reg.fit(x, y[p].T)
+        assert reg.n_iter_ == epochs
+    sk_per_pixel = (time.perf_counter() - start) / sklearn_pixels
+
+    xt, yt = torch.from_numpy(x), torch.from_numpy(y)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as MLPWhiteModel.fit does: single-threaded ops, one chunk per worker
+    start = time.perf_counter()
+    fit = mlp_core.train_tile(
+        xt,
+        yt,
+        None,
+        None,
+        hidden=HIDDEN,
+        alpha=0.1,
+        lr=1e-3,
+        max_epochs=epochs,
+        patience=10,
+        min_delta=1e-4,
+        batch_size=BATCH,
+        generator=torch.Generator().manual_seed(0),
+        early_stopping=False,
+        workers=threads,
+    )
+    torch.set_num_threads(threads)
+    ours_per_pixel = (time.perf_counter() - start) / tile_pixels
+    assert int(fit.epochs.min()) == epochs
+    ratio = sk_per_pixel / ours_per_pixel
+    print(
+        f"training, {n_samples} samples × {epochs} epochs, batch {BATCH}:\n"
+        f"  scikit-learn MLPRegressor  {sk_per_pixel * 1e3:9.3f} ms/pixel  ({sklearn_pixels} pixels)\n"
+        f"  hyperdrive batched tile    {ours_per_pixel * 1e3:9.3f} ms/pixel  ({tile_pixels} pixels)\n"
+        f"  speed-up                   {ratio:9.1f}×   (target ≥ 20×)"
+    )
+    return ratio
+
+
+def _random_model(rows: int, cols: int, bands: int) -> MLPWhiteModel:
+    pre = Preprocessing(
+        camera="bench",
+        spectrometer="bench",
+        band_wavelength_nm=np.linspace(500.0, 900.0, bands),
+        spectrometer_wavelength_nm=np.linspace(480.0, 920.0, bands),
+        mapping_index=np.arange(bands, dtype=np.int64),
+        camera_saturation_count=4095.0,
+        spectrometer_saturation_count=65535.0,
+        camera_base_integration_time_ms=1.0,
+        spectrometer_base_integration_time_ms=1.0,
+        camera_dark_norm=np.zeros((rows, cols, bands), np.float32),
+        spectrometer_dark_norm=np.zeros(bands, np.float32),
+    )
+    sizes = (bands, *HIDDEN, bands)
+    w, b = mlp_core.init_params(rows * cols, sizes, generator=torch.Generator().manual_seed(0))
+    weights = [t.numpy().reshape(rows, cols, *t.shape[1:]) for t in w]
+    biases = [t.numpy().reshape(rows, cols, -1) for t in b]
+    return MLPWhiteModel(pre, weights, biases, np.zeros(bands, np.float32), np.ones(bands, np.float32))
+
+
+def bench_inference(name: str, *, repeats: int, sklearn_pixels: int) -> float:
+    rows, cols, bands = SENSORS[name]
+    model = _random_model(rows, cols, bands)
+    x = np.random.default_rng(1).uniform(0.1, 1.0, (1, bands)).astype(np.float32)
+    model.predict_features(x)  # warm-up (allocator, thread pool)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        model.predict_features(x)
+        times.append(time.perf_counter() - start)
+    ours = statistics.median(times)
+
+    xs, ys = _data(64, 1, bands, seed=2)
+    regs = []
+    for p in range(sklearn_pixels):
+        reg = MLPRegressor(hidden_layer_sizes=HIDDEN, activation="relu", solver="adam", max_iter=1, random_state=p)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            regs.append(reg.fit(xs, ys[0].T))
+    start = time.perf_counter()
+    for reg in regs:
+        reg.predict(x)
+    sk_full = (time.perf_counter() - start) / sklearn_pixels * rows * cols
+    print(
+        f"inference, one {name} white reference {rows}×{cols}×{bands} ({rows * cols} pixel models):\n"
+        f"  scikit-learn pixel by pixel {sk_full * 1e3:10.1f} ms  (timed on {sklearn_pixels} pixels, scaled)\n"
+        f"  hyperdrive predict_features {ours * 1e3:10.1f} ms  (median of {repeats})\n"
+        f"  speed-up                    {sk_full / ours:10.1f}×"
+    )
+    return ours
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller sizes (well under a minute)")
+    args = parser.parse_args()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs")
+    if args.quick:
+        bench_training(n_samples=400, epochs=5, tile_pixels=512, sklearn_pixels=4)
+        for name in SENSORS:
+            bench_inference(name, repeats=5, sklearn_pixels=200)
+    else:
+        bench_training(n_samples=2000, epochs=20, tile_pixels=2048, sklearn_pixels=10)
+        for name in SENSORS:
+            bench_inference(name, repeats=20, sklearn_pixels=1000)
+
+
+if __name__ == "__main__":
+    main()
