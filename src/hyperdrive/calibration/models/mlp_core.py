@@ -329,7 +329,9 @@ def train_tile(
     else:
         parts = [train(i) for i in range(len(bounds))]
     best = [torch.cat([part[0][k] for part in parts]) for k in range(len(params))]
-    epochs, best_loss, stopped = (torch.cat([part[i] for part in parts]) for i in (1, 2, 3))
+    epochs = torch.cat([part[1] for part in parts])
+    best_loss = torch.cat([part[2] for part in parts])
+    stopped = torch.cat([part[3] for part in parts])
     arrays = [b.cpu().numpy().astype(np.float32, copy=False) for b in best]
     return TileFit(
         weights=arrays[: len(weights)],
