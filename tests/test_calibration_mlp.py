@@ -314,6 +314,27 @@ def test_sam_of_identical_and_scaled_spectra_is_zero_and_gradients_stay_finite(r
     assert torch.isfinite(pred.grad).all()
 
 
+def test_hand_written_gradients_match_autograd(rng) -> None:
+    sizes = (BANDS, 24, 10, 10, BANDS)
+    weights, biases = mlp_core.init_params(3, sizes, generator=torch.Generator().manual_seed(1))
+    params = [t.double().requires_grad_(True) for t in (*weights, *biases)]
+    x = torch.from_numpy(rng.standard_normal((11, BANDS)))
+    target = torch.from_numpy(rng.uniform(0.0, 1.0, (3, BANDS, 11)))
+    loss = mlp_core.pixel_loss(mlp_core.forward(params[:4], params[4:], x), target, alpha=0.1)
+    expected = torch.autograd.grad(loss.sum(), params)
+    with torch.no_grad():
+        detached = [p.detach() for p in params]
+        acts = mlp_core._forward_cached(detached[:4], detached[4:], x)
+        grad_out, manual_loss = mlp_core.loss_gradient(
+            acts[-1], target, target.square().sum(dim=1), alpha=0.1, want_loss=True
+        )
+        got = mlp_core._backward(detached[:4], acts, x, grad_out)
+    assert manual_loss is not None
+    torch.testing.assert_close(manual_loss, loss.detach())
+    for g, e in zip(got, expected, strict=True):
+        torch.testing.assert_close(g, e, rtol=1e-9, atol=1e-12)
+
+
 # -- storage --------------------------------------------------------------------------------------
 def test_save_load_round_trip(fitted, tmp_path: Path, rng) -> None:
     from hyperdrive.calibration.models.fileformat import load_white_model
