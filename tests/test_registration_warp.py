@@ -195,11 +195,31 @@ def test_layouts_agree(rng: np.random.Generator) -> None:
     s = rng.random((25, 30, 2)).astype(np.float32)
     s[3, 4, 1] = np.nan
     kw = {"vnir_wavelength_nm": [700, 1250, 900], "swir_wavelength_nm": [1200, 800]}
-    bsq = register(v, s, (90, 120), (h_v, h_s), **kw)
-    bip = register(v, s, (90, 120), (h_v, h_s), layout="bip", **kw)
+    bsq = Registrar(v.shape, s.shape, (90, 120), (h_v, h_s), fixed_point=True, **kw)(v, s)
+    bip = Registrar(v.shape, s.shape, (90, 120), (h_v, h_s), layout="bip", **kw)(v, s)
     assert bip.cube.flags.c_contiguous
     assert bsq.cube[..., 0].flags.c_contiguous
     np.testing.assert_array_equal(bsq.cube, bip.cube)
     np.testing.assert_array_equal(bsq.wavelength_nm, [700, 800, 900, 1200, 1250])
     with pytest.raises(ConfigurationError, match="unknown layout"):
         register(v, s, (90, 120), (h_v, h_s), layout="bil", **kw)
+
+
+def test_out_buffer_and_fixed_point(rng: np.random.Generator) -> None:
+    h = np.array([[3.0, 0.0, 1.0], [0.0, 3.0, 2.0], [0.0, 0.0, 1.0]])
+    kw = {"vnir_wavelength_nm": [700, 800], "swir_wavelength_nm": [1200]}
+    reg = Registrar((20, 30), (20, 30), (60, 90), (h, h), **kw)
+    v = rng.random((20, 30, 2)).astype(np.float32)
+    s = rng.random((20, 30, 1)).astype(np.float32)
+    first = reg(v, s)
+    again = reg(v * 3, s * 3, out=first.cube)
+    assert np.shares_memory(again.cube, first.cube)  # written in place
+    fresh = Registrar((20, 30), (20, 30), (60, 90), (h, h), **kw)(v * 3, s * 3).cube
+    np.testing.assert_array_equal(again.cube, fresh)
+    # fixed-point maps agree with float maps to the 1/32-px quantisation
+    fixed = Registrar((20, 30), (20, 30), (60, 90), (h, h), fixed_point=True, **kw)(v, s).cube
+    np.testing.assert_allclose(fixed, reg(v, s).cube, atol=0.05)
+    with pytest.raises(InputError, match="out must be"):
+        reg(v, s, out=np.zeros((2, 2, 3), np.float32))
+    with pytest.raises(ConfigurationError, match="layout='bsq' only"):
+        Registrar((20, 30), (20, 30), (60, 90), (h, h), layout="bip", **kw)(v, s, out=first.cube)

@@ -234,8 +234,10 @@ class Registrar:
         Resampling kernel.
     vnir_wavelength_nm, swir_wavelength_nm : array_like, optional
         Band wavelengths [nm]; default: the shipped cameras' ``load_camera(...).wavelength_nm``.
-    fixed_point : bool
-        Use OpenCV's fixed-point maps (1/32 px, ~2–3× faster) instead of float maps.
+    fixed_point : bool, optional
+        Use OpenCV's fixed-point maps (1/32 px) instead of float maps. Default: fixed-point for the
+        band-interleaved layout (faster for many channels), float for band planes (OpenCV's
+        single-channel float path is the faster one there).
     layout : {"bsq", "bip"}
         Memory layout of ``.cube`` (always indexed (rows, cols, bands)): ``"bsq"`` (default) is a view of
         contiguous band planes, so band slices for indices are contiguous; ``"bip"`` is C-contiguous.
@@ -257,7 +259,7 @@ class Registrar:
         interpolation: str = "linear",
         vnir_wavelength_nm: ArrayLike | None = None,
         swir_wavelength_nm: ArrayLike | None = None,
-        fixed_point: bool = True,
+        fixed_point: bool | None = None,
         layout: str = "bsq",
     ) -> None:
         self._flag = _flag(interpolation)
@@ -298,7 +300,8 @@ class Registrar:
                 "(cube→RGB) and the cube/RGB sizes (use scale_homography for binned data)"
             )
         self.box: Box = box
-        self._maps = [self._maps_for(self.h_vnir, fixed_point), self._maps_for(self.h_swir, fixed_point)]
+        fixed = layout == "bip" if fixed_point is None else bool(fixed_point)
+        self._maps = [self._maps_for(self.h_vnir, fixed), self._maps_for(self.h_swir, fixed)]
 
     @property
     def output_shape(self) -> tuple[int, int, int]:
@@ -342,9 +345,19 @@ class Registrar:
         out[weight < 0.5] = np.nan
         return out.astype(np.float32, copy=False)
 
-    def _warp_planes(self, v: NDArray[np.float32], s: NDArray[np.float32]) -> NDArray[np.float32]:
+    def _warp_planes(
+        self, v: NDArray[np.float32], s: NDArray[np.float32], out: NDArray[np.float32] | None
+    ) -> NDArray[np.float32]:
         rows, cols, bands = self.output_shape
-        planes = np.empty((bands, rows, cols), dtype=np.float32)
+        if out is None:
+            planes = np.empty((bands, rows, cols), dtype=np.float32)
+        else:
+            planes = np.moveaxis(out, 2, 0)
+            if out.shape != self.output_shape or out.dtype != np.float32 or not planes.flags.c_contiguous:
+                raise InputError(
+                    f"out must be a float32 band-plane cube of shape {self.output_shape} (from a previous call "
+                    "with layout='bsq')"
+                )
         for which, cube in enumerate((v, s)):
             dest = self._dest[which]
             if self._flag != cv2.INTER_NEAREST and not np.isfinite(cube).all():
@@ -373,7 +386,12 @@ class Registrar:
         return a.astype(np.float32, copy=False)
 
     def __call__(
-        self, vnir_cube: ArrayLike, swir_cube: ArrayLike, *, rgb: ArrayLike | None = None
+        self,
+        vnir_cube: ArrayLike,
+        swir_cube: ArrayLike,
+        *,
+        rgb: ArrayLike | None = None,
+        out: NDArray[np.float32] | None = None,
     ) -> RegistrationResult:
         """Register one frame pair.
 
@@ -385,6 +403,9 @@ class Registrar:
             SWIR cube.
         rgb : (rgb_rows, rgb_cols[, 3]) array_like, optional
             RGB image to crop alongside.
+        out : ndarray, optional
+            ``layout="bsq"`` only: the ``.cube`` of an earlier result to overwrite, which saves the
+            allocation and page faults of a new 220 MB cube per frame in a streaming loop.
 
         Returns
         -------
@@ -393,11 +414,13 @@ class Registrar:
         v = self._check(vnir_cube, self.vnir_shape, self._n_vnir, "VNIR")
         s = self._check(swir_cube, self.swir_shape, self._n_swir, "SWIR")
         if self.layout == "bip":
+            if out is not None:
+                raise ConfigurationError("out= is supported for layout='bsq' only")
             cube = np.concatenate([self._warp(v, 0), self._warp(s, 1)], axis=2)
             if self._order is not None:
                 cube = np.ascontiguousarray(cube[..., self._order])
         else:
-            cube = self._warp_planes(v, s)
+            cube = self._warp_planes(v, s, out)
         r0, r1, c0, c1 = self.box
         crop = None
         if rgb is not None:

@@ -197,7 +197,7 @@ def normalized_difference(
     den = np.add(a, b, dtype=np.float32)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         np.divide(num, den, out=num)
-    np.copyto(num, np.float32(np.nan), where=den == 0)
+    # 0/0 is already NaN; x/0 and float32 overflow give ±inf, which become NaN too
     np.copyto(num, np.float32(np.nan), where=np.isinf(num))
     return IndexResult(num, float(wl[i]), float(wl[j]))
 

@@ -28,15 +28,24 @@ __all__ = [
 
 
 def _histogram(values: NDArray[np.float32], nbins: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    # min/max propagate NaN and are much faster than nanmin/nanmax, so NaN costs extra passes only when present
     finite_mask = None
-    lo, hi = float(np.nanmin(values)), float(np.nanmax(values))
-    if np.isnan(values).any():
-        finite_mask = np.isfinite(values).astype(np.uint8)
+    lo, hi = float(values.min()), float(values.max())
+    if np.isnan(lo) or np.isnan(hi):
+        finite = np.isfinite(values)
+        if not finite.any():
+            raise InputError("no finite values to threshold (all NaN or empty)")
+        finite_mask = finite.astype(np.uint8)
+        lo, hi = float(values[finite].min()), float(values[finite].max())
+    if np.isinf(lo) or np.isinf(hi):
+        raise InputError("values contain inf; mark invalid pixels with NaN")
     if hi == lo:
-        return np.array([float(np.isfinite(values).sum())]), np.array([lo])
+        n = values.size if finite_mask is None else int(finite_mask.sum())
+        return np.array([float(n)]), np.array([lo])
     # same bins as np.histogram(range=(lo, hi)); the top edge is nudged up so the maximum falls in the last bin
     top = hi + (hi - lo) * 1e-6
-    img = np.ascontiguousarray(values.reshape(values.shape[0], -1) if values.ndim > 1 else values[None, :])
+    img = values.reshape(values.shape[0], -1) if values.ndim > 1 else values[None, :]
+    img = np.ascontiguousarray(img)
     mask = None if finite_mask is None else finite_mask.reshape(img.shape)
     counts = cv2.calcHist([img], [0], mask, [nbins], [lo, top]).ravel().astype(np.float64)
     edges = np.linspace(lo, hi, nbins + 1)
@@ -61,10 +70,8 @@ def otsu_threshold(values: ArrayLike, *, nbins: int = 256) -> float:
     v = np.asarray(values, dtype=np.float32)
     if nbins < 2:
         raise InputError(f"nbins must be at least 2, got {nbins}")
-    if v.size == 0 or not np.isfinite(v).any():
+    if v.size == 0:
         raise InputError("no finite values to threshold (all NaN or empty)")
-    if np.isinf(v).any():
-        raise InputError("values contain inf; mark invalid pixels with NaN")
     counts, centres = _histogram(v, nbins)
     if counts.size == 1:
         return float(centres[0])
