@@ -279,15 +279,14 @@ class MLRWhiteModel(WhiteModel):
         if not np.all(np.isfinite(w)):
             raise InputError("MLR weights contain NaN or inf")
         self.weights = np.ascontiguousarray(w, dtype=np.float32)
-        self._bias = self.weights[0]
-        self._w = np.ascontiguousarray(self.weights[1:])
 
     def predict_features(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
         """One matrix product: ``[1, x] @ W`` → (n, rows, cols, bands) float32."""
         x = np.asarray(x, dtype=np.float32)
-        out = x @ self._w
-        out += self._bias
-        return out.reshape(x.shape[0], *self.cube_shape)
+        xa = np.empty((x.shape[0], x.shape[1] + 1), dtype=np.float32)
+        xa[:, 0] = 1.0
+        xa[:, 1:] = x
+        return (xa @ self.weights).reshape(x.shape[0], *self.cube_shape)  # one pass over the weights
 
     def to_arrays(self) -> dict[str, NDArray[Any]]:
         """``{"weights": (n_bands+1, rows·cols·bands) float32}``."""
