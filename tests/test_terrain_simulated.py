@@ -114,3 +114,31 @@ def test_moisture_regression_on_simulated_testbed(testbed: Path) -> None:
         )
         assert m.r2 >= MIN_TESTBED_R2
         assert accuracy >= MIN_CLASS_ACCURACY
+
+
+#: share of registered pixels whose VNIR/SWIR label equals the RGB label (edges of binned pixels disagree)
+MIN_LABEL_AGREEMENT = 0.85
+
+
+def test_registration_aligns_simulated_labels(drive: Path) -> None:
+    meta = json.loads((drive / "drive.json").read_text())
+    h = meta["homographies"]
+    name = meta["frames"][0]
+    lv = np.load(drive / "TRUTH" / f"{name}_vnir_labels.npy").astype(np.float32)
+    ls = np.load(drive / "TRUTH" / f"{name}_swir_labels.npy").astype(np.float32)
+    lr = np.load(drive / "TRUTH" / f"{name}_rgb_labels.npy")
+    pair = (np.array(h["vnir_to_rgb"]), np.array(h["swir_to_rgb"]))
+    reg = Registrar(lv.shape, ls.shape, tuple(meta["rgb_shape"]), pair, interpolation="nearest",
+                    vnir_wavelength_nm=[700.0], swir_wavelength_nm=[1200.0])  # fmt: skip
+    r0, r1, c0, c1 = reg.box
+    out = reg(lv, ls).cube
+    truth = lr[r0:r1, c0:c1]
+    agree = [float(np.mean(out[..., k] == truth)) for k in range(2)]
+    # a wrong mapping (the other camera's homography) must disagree far more
+    wrong = Registrar(lv.shape, ls.shape, tuple(meta["rgb_shape"]), (pair[1], pair[0]), interpolation="nearest",
+                      vnir_wavelength_nm=[700.0], swir_wavelength_nm=[1200.0])  # fmt: skip
+    w0, w1, v0, v1 = wrong.box
+    bad = float(np.mean(wrong(lv, ls).cube[..., 0] == lr[w0:w1, v0:v1]))
+    print(f"label agreement VNIR {agree[0]:.3f}, SWIR {agree[1]:.3f}; swapped homographies {bad:.3f}")
+    assert min(agree) >= MIN_LABEL_AGREEMENT
+    assert bad < min(agree) - 0.1
