@@ -72,6 +72,18 @@ def main() -> None:
           f"bip {t_reg_bip:.1f} ms; baseline per-band warpPerspective {t_base:.1f} ms "
           f"→ {t_base / t_reg_reuse:.1f}× faster (target ≤ 100 ms)")  # fmt: skip
 
+    # a terrain-only loop needs 4 bands (NDVI 669/899 nm, SMC 1299/1122 nm): register just those
+    wl_v, wl_s = reg.wavelength_nm[:24], reg.wavelength_nm[24:]
+    iv = [int(np.argmin(np.abs(wl_v - x))) for x in (661, 901)]
+    js = [int(np.argmin(np.abs(wl_s - x))) for x in (1119, 1300)]
+    reg4 = Registrar(
+        vnir.shape[:2], swir.shape[:2], RGB_SHAPE, vnir_wavelength_nm=wl_v[iv], swir_wavelength_nm=wl_s[js]
+    )
+    v4, s4 = vnir[..., iv], swir[..., js]
+    buf4 = reg4(v4, s4).cube
+    t_reg4 = best_ms(lambda: reg4(v4, s4, out=buf4), repeats)
+    print(f"registration of only the 4 index bands: {t_reg4:.1f} ms per frame")
+
     cube = reg(vnir, swir).cube  # band planes
     cube_bip = np.ascontiguousarray(cube)
     wl = reg.wavelength_nm
