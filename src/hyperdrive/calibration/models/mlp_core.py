@@ -489,20 +489,23 @@ def loss_gradient(
     loss : (P,) tensor or None
     """
     _, n_bands, n = pred.shape
-    diff = pred - target
-    loss = diff.square().mean(dim=(1, 2)) if want_loss else None
-    grad = diff.mul_(2.0 / (n_bands * n))
-    if alpha != 0.0:
+    c_mse = 2.0 / (n_bands * n)
+    loss = (pred - target).square().mean(dim=(1, 2)) if want_loss else None
+    if alpha == 0.0:
+        grad = torch.sub(pred, target).mul_(c_mse)
+    else:
         dot = torch.linalg.vecdot(pred, target, dim=1)
         p_sq = torch.linalg.vecdot(pred, pred, dim=1)
         norms = torch.sqrt((p_sq * target_sq).clamp_min(NORM_EPS**2))
         cos = dot / norms
         clamped = cos.clamp(-COS_CLAMP, COS_CLAMP)
         live = (cos.abs() <= COS_CLAMP) & (p_sq * target_sq >= NORM_EPS**2)
-        # d arccos(c)/d pred = −(1 − c²)^(−½) · (target/norms − c·pred/|pred|²)
+        # d arccos(c)/d pred = −(1 − c²)^(−½) · (target/norms − c·pred/|pred|²); together with the MSE
+        # term the gradient is a per-spectrum combination a·pred + b·target: two passes over (P, B, n)
         k = torch.where(live, -(alpha / n) * torch.rsqrt(1.0 - clamped.square()), 0.0)
-        grad.addcmul_((k / norms)[:, None, :], target)
-        grad.addcmul_((-k * cos / p_sq.clamp_min(NORM_EPS**2))[:, None, :], pred)
+        a = (c_mse - k * cos / p_sq.clamp_min(NORM_EPS**2))[:, None, :]
+        b = (k / norms - c_mse)[:, None, :]
+        grad = torch.mul(pred, a).addcmul_(b, target)
         if loss is not None:
             loss = loss + alpha * torch.arccos(clamped).mean(dim=1)
     return torch.ops.aten.threshold_backward(grad, pred, 0.0), loss
