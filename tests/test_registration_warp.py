@@ -191,16 +191,22 @@ def test_register_errors() -> None:
 def test_layouts_agree(rng: np.random.Generator) -> None:
     h_v = np.array([[3.0, 0.05, 4.0], [0.0, 3.0, 2.0], [0.0, 0.0, 1.0]])
     h_s = np.array([[4.0, 0.0, 1.0], [0.02, 4.0, 0.0], [0.0, 0.0, 1.0]])
-    v = rng.random((30, 40, 3)).astype(np.float32)
+    v = rng.random((30, 40, 6)).astype(np.float32)  # > 4 channels: OpenCV's cubic remap needs chunks
     s = rng.random((25, 30, 2)).astype(np.float32)
     s[3, 4, 1] = np.nan
-    kw = {"vnir_wavelength_nm": [700, 1250, 900], "swir_wavelength_nm": [1200, 800]}
+    kw = {"vnir_wavelength_nm": [700, 1250, 900, 710, 720, 730], "swir_wavelength_nm": [1200, 800]}
     bsq = Registrar(v.shape, s.shape, (90, 120), (h_v, h_s), fixed_point=True, **kw)(v, s)
     bip = Registrar(v.shape, s.shape, (90, 120), (h_v, h_s), layout="bip", **kw)(v, s)
     assert bip.cube.flags.c_contiguous
     assert bsq.cube[..., 0].flags.c_contiguous
     np.testing.assert_array_equal(bsq.cube, bip.cube)
-    np.testing.assert_array_equal(bsq.wavelength_nm, [700, 800, 900, 1200, 1250])
+    np.testing.assert_array_equal(bsq.wavelength_nm, [700, 710, 720, 730, 800, 900, 1200, 1250])
+    clean = np.nan_to_num(s, nan=0.5)
+    for interpolation in ("cubic", "nearest"):
+        a = register(v, clean, (90, 120), (h_v, h_s), interpolation=interpolation, **kw).cube
+        b = register(v, clean, (90, 120), (h_v, h_s), interpolation=interpolation, layout="bip", **kw).cube
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, atol=0.05)  # float vs fixed-point maps
     with pytest.raises(ConfigurationError, match="unknown layout"):
         register(v, s, (90, 120), (h_v, h_s), layout="bil", **kw)
 

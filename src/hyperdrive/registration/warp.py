@@ -325,8 +325,10 @@ class Registrar:
     def _remap(self, cube: NDArray[np.float32], which: int) -> NDArray[np.float32]:
         m1, m2 = self._maps[which]
         chunks = []
-        for s in range(0, cube.shape[2], _MAX_CHANNELS):
-            part = np.ascontiguousarray(cube[..., s : s + _MAX_CHANNELS])
+        # OpenCV's cubic remap handles at most 4 channels per call
+        step = 4 if self._flag == cv2.INTER_CUBIC else _MAX_CHANNELS
+        for s in range(0, cube.shape[2], step):
+            part = np.ascontiguousarray(cube[..., s : s + step])
             # replicate: the crop lies inside the valid area, so the border is never sampled except for
             # sub-pixel differences between warpPerspective's and remap's coordinate rounding
             out = cv2.remap(part, m1, m2, self._flag, borderMode=cv2.BORDER_REPLICATE)
