@@ -57,6 +57,19 @@ def test_undistort_inverts_known_distortion() -> None:
     np.testing.assert_allclose(single, out[..., 0], atol=0.02)
 
 
+@pytest.mark.parametrize("interpolation", ["nearest", "linear", "cubic"])
+def test_outside_pixels_are_nan_in_every_band(interpolation: str) -> None:
+    cube = np.random.default_rng(1).random((215, 407, 7)).astype(np.float32) + 1
+    out = undistort(cube, "vnir", interpolation=interpolation)
+    nan = np.isnan(out)
+    assert nan[..., 0].any()  # the VNIR lens pulls the corners in
+    assert (nan == nan[..., :1]).all()  # the same pixels in every band, not only the first of each chunk
+    assert (out[~nan] > 0.5).all()  # no zero-filled border
+    ints = undistort((cube * 100).astype(np.uint16), "vnir", interpolation=interpolation)
+    assert ints.dtype == np.uint16
+    assert ints.shape == cube.shape
+
+
 def test_undistort_errors(tmp_path: Path) -> None:
     with pytest.raises(FileFormatError, match="no such intrinsics file"):
         load_intrinsics(tmp_path / "nope.mat")

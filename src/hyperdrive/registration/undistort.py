@@ -128,7 +128,8 @@ class Undistorter:
     Notes
     -----
     The output keeps the camera matrix (``newCameraMatrix = K``), so pixel coordinates stay comparable
-    with the distorted image; pixels that map outside the input become NaN (float input) or 0.
+    with the distorted image. Float input: pixels whose interpolation support leaves the input become NaN
+    in every band; integer input is zero-filled (blended with 0 at the edge).
     Cubes ``(rows, cols, bands)`` are remapped in chunks of at most 512 channels (OpenCV's limit).
     """
 
@@ -144,23 +145,33 @@ class Undistorter:
         self._map1, self._map2 = cv2.initUndistortRectifyMap(
             k, intrinsics.dist_coeffs, None, k, (self.shape[1], self.shape[0]), cv2.CV_32FC1
         )
+        ones = np.ones(self.shape, dtype=np.float32)
+        weight = cv2.remap(ones, self._map1, self._map2, self._flag, borderValue=0)
+        # pixels whose interpolation support leaves the input
+        self._outside = weight < (0.5 if self._flag == cv2.INTER_NEAREST else 1.0 - 1e-4)
 
     def __call__(self, image: NDArray[np.generic]) -> NDArray[np.generic]:
         """Undistort ``image`` (rows, cols) or ``(rows, cols, bands)``; same dtype and shape."""
         img = np.asarray(image)
         if img.ndim not in (2, 3) or img.shape[:2] != self.shape:
             raise InputError(f"image must have shape {self.shape} or {self.shape} + (bands,), got {img.shape}")
-        border = np.nan if img.dtype.kind == "f" else 0
         if img.ndim == 2:
-            return cv2.remap(img, self._map1, self._map2, self._flag, borderValue=border)
-        chunks = [
-            cv2.remap(
-                np.ascontiguousarray(img[..., s : s + 512]), self._map1, self._map2, self._flag, borderValue=border
-            )
-            for s in range(0, img.shape[2], 512)
-        ]
-        chunks = [c[..., None] if c.ndim == 2 else c for c in chunks]
-        return np.concatenate(chunks, axis=2) if len(chunks) > 1 else chunks[0]
+            out = cv2.remap(img, self._map1, self._map2, self._flag, borderValue=0)
+        else:
+            # OpenCV's cubic remap handles at most 4 channels per call, and any kernel at most 512
+            step = 4 if self._flag == cv2.INTER_CUBIC else 512
+            chunks = [
+                cv2.remap(
+                    np.ascontiguousarray(img[..., s : s + step]), self._map1, self._map2, self._flag, borderValue=0
+                )
+                for s in range(0, img.shape[2], step)
+            ]
+            chunks = [c[..., None] if c.ndim == 2 else c for c in chunks]
+            out = np.concatenate(chunks, axis=2) if len(chunks) > 1 else chunks[0]
+        if img.dtype.kind == "f":
+            # OpenCV's border value has 4 entries only, so NaN is set from the outside mask for every band
+            out[self._outside] = np.nan
+        return np.asarray(out)
 
 
 _INTERPOLATION: dict[str, int] = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
