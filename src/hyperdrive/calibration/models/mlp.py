@@ -64,6 +64,9 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "num_threads": None,
 }
 
+#: below this many weights × samples, inference runs on one thread: splitting small products across
+#: threads costs more than it saves (30× on a loaded 2-core machine for a 26×50 model)
+_SINGLE_THREAD_WORK = 4_000_000
 #: a feature whose training standard deviation is below this is only centred, not scaled
 _MIN_SCALE = 1e-8
 
@@ -195,6 +198,7 @@ class MLPWhiteModel(WhiteModel):
         # zero-copy torch views in the stacked (n_pixels, out, in) layout of mlp_core
         self._tw = [torch.from_numpy(w).view(n_pix, w.shape[2], w.shape[3]) for w in self.weights]
         self._tb = [torch.from_numpy(b).view(n_pix, b.shape[2]) for b in self.biases]
+        self._n_params = sum(w.size + b.size for w, b in zip(self.weights, self.biases, strict=True))
 
     @property
     def layer_sizes(self) -> tuple[int, ...]:
@@ -227,7 +231,9 @@ class MLPWhiteModel(WhiteModel):
         if not np.all(np.isfinite(arr)):
             raise InputError("features contain NaN or inf; compute them with Preprocessing.features")
         xs = ((arr.astype(np.float32) - self.input_mean) / self.input_scale).astype(np.float32)
-        out = mlp_core.predict_chunked(self._tw, self._tb, torch.from_numpy(np.ascontiguousarray(xs)))
+        threads = 1 if self._n_params * arr.shape[0] < _SINGLE_THREAD_WORK else torch.get_num_threads()
+        with _torch_threads(threads):
+            out = mlp_core.predict_chunked(self._tw, self._tb, torch.from_numpy(np.ascontiguousarray(xs)))
         return out.numpy().reshape(arr.shape[0], rows, cols, bands)
 
     # -- storage ------------------------------------------------------------------------------------
