@@ -242,6 +242,8 @@ def test_batched_forward_equals_torch_sequential_per_pixel(rng) -> None:
     x = torch.from_numpy(rng.standard_normal((7, BANDS)).astype(np.float32))
     batched = mlp_core.forward(weights, biases, x)  # (pixels, bands, n)
     chunked = mlp_core.predict_chunked(weights, biases, x, chunk_pixels=2)  # (n, pixels, bands)
+    threaded = mlp_core.predict_chunked(weights, biases, x, chunk_pixels=2, workers=2)
+    torch.testing.assert_close(threaded, chunked, rtol=0, atol=0)
     for p in range(5):
         layers: list[torch.nn.Module] = []
         for w, b in zip(weights, biases, strict=True):

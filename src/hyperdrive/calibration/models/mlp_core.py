@@ -179,6 +179,7 @@ def predict_chunked(
     x: torch.Tensor,
     *,
     chunk_pixels: int = 8192,
+    workers: int = 1,
 ) -> torch.Tensor:
     """Inference over many pixels, ``chunk_pixels`` at a time so activations stay in cache.
 
@@ -188,6 +189,9 @@ def predict_chunked(
     x : (n_samples, n_in) tensor
     chunk_pixels : int
         Pixels evaluated together.
+    workers : int
+        Threads evaluating chunks concurrently (run them with ``torch.set_num_threads(1)``: unlike
+        intra-op threads they never wait for each other, which matters on a loaded machine).
 
     Returns
     -------
@@ -197,7 +201,8 @@ def predict_chunked(
     n_out = weights[-1].shape[1]
     out = torch.empty((x.shape[0], n_pixels, n_out), dtype=torch.float32, device=x.device)
     xt = x.T.contiguous()
-    for start in range(0, n_pixels, chunk_pixels):
+
+    def run(start: int) -> None:
         stop = min(n_pixels, start + chunk_pixels)
         n = stop - start
         h = torch.mm(weights[0][start:stop].reshape(n * h1, n_in), xt).view(n, h1, x.shape[0])
@@ -205,6 +210,14 @@ def predict_chunked(
         for w, b in zip(weights[1:], biases[1:], strict=True):
             h = torch.relu_(torch.baddbmm(b[start:stop, :, None], w[start:stop], h))
         out[:, start:stop, :] = h.permute(2, 0, 1)
+
+    starts = range(0, n_pixels, chunk_pixels)
+    if workers > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(run, starts))
+    else:
+        for start in starts:
+            run(start)
     return out
 
 
