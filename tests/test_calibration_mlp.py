@@ -503,7 +503,7 @@ def test_fit_and_predict_through_training_data(tmp_path: Path) -> None:
     data = TrainingData(campaign, Preprocessing.from_campaign(campaign), split="random", seed=0)
     model = MLPWhiteModel.fit(data, config={**FAST, "tile_pixels": 7, "max_epochs": 40}, show_progress=False)
     assert model.cube_shape == (4, 5, 6)
-    assert model.metrics["n_tiles"] == 4  # 7 pixels → tiles of 1 row × 5 cols
+    assert model.metrics["n_tiles"] == 5  # 7 pixels → tiles of 4 rows × 1 col
     x_test = data.features("test")
     (_, _, _, y_test), *_ = data.pixel_tiles("test", 4, 5)
     pred = model.predict_features(x_test)

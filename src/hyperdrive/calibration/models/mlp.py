@@ -67,6 +67,8 @@ DEFAULT_CONFIG: dict[str, Any] = {
 #: below this many weights × samples, inference runs on one thread: splitting small products across
 #: threads costs more than it saves
 _SINGLE_THREAD_WORK = 4_000_000
+#: row height of the campaign store's chunks (``CampaignWriter`` writes 64 × 128 pixel chunks)
+STORE_TILE_ROWS = 64
 #: pixels per inference work item
 _PREDICT_CHUNK_PIXELS = 2048
 #: a feature whose training standard deviation is below this is only centred, not scaled
@@ -139,9 +141,10 @@ def _torch_threads(n: int) -> Iterator[None]:
 
 
 def _tile_shape(rows: int, cols: int, tile_pixels: int) -> tuple[int, int]:
-    """Whole rows of pixels per tile where they fit (contiguous reads), else part of one row."""
-    tile_cols = min(cols, tile_pixels)
-    return max(1, min(rows, tile_pixels // tile_cols)), tile_cols
+    """Tiles of up to ``STORE_TILE_ROWS`` rows, the campaign store's chunk height, so that a tile
+    decodes few chunks it does not use; as many columns as ``tile_pixels`` allows."""
+    tile_rows = min(rows, STORE_TILE_ROWS, tile_pixels)
+    return tile_rows, max(1, min(cols, tile_pixels // tile_rows))
 
 
 class MLPWhiteModel(WhiteModel):
@@ -387,6 +390,10 @@ def _float32(a: NDArray[Any]) -> NDArray[np.float32]:
 
 
 def _pixels_first(y: NDArray[np.float32], device: torch.device) -> torch.Tensor:
-    """(n, tr, tc, bands) targets → (tr·tc, bands, n) tensor, the layout of :mod:`mlp_core`."""
+    """(n, tr, tc, bands) targets → (tr·tc, bands, n) tensor, the layout of :mod:`mlp_core`.
+
+    A strided view on the CPU (no copy of a tile that may hold gigabytes); ``train_tile`` copies one
+    cache-sized chunk of pixels at a time.
+    """
     n, tr, tc, bands = y.shape
-    return torch.from_numpy(np.ascontiguousarray(y.reshape(n, tr * tc, bands).transpose(1, 2, 0))).to(device)
+    return torch.from_numpy(y.reshape(n, tr * tc, bands)).permute(1, 2, 0).to(device)

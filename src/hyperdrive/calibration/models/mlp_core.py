@@ -269,7 +269,7 @@ def train_tile(
     x_train : (n_train, n_in) float32 tensor
         Standardised inputs shared by every pixel.
     y_train : (n_pixels, n_out, n_train) float32 tensor
-        Targets of every pixel [normalised counts].
+        Targets of every pixel [normalised counts] (may be a strided view).
     x_val, y_val : (n_val, n_in) and (n_pixels, n_out, n_val) tensors, or None
         Validation data; without it early stopping monitors the epoch's training loss (scikit-learn's
         behaviour with ``early_stopping=False``).
@@ -324,7 +324,7 @@ def train_tile(
             x_train,
             y_train[sl],
             x_val if has_val else None,
-            y_val[sl] if has_val and y_val is not None else None,
+            y_val[sl].contiguous() if has_val and y_val is not None else None,
             n_layers=len(weights),
             alpha=alpha,
             lr=lr,
