@@ -76,6 +76,23 @@ def test_mosaic_inverse_round_trip(name, rng):
     np.testing.assert_array_equal(mosaic_grid_cube(frame, cam), full)
 
 
+def test_mosaic_background_fills_pixels_outside_the_cells(rng):
+    cam = load_camera("swir")  # whole cells cover rows 1…510, cols 1…639 of the 512×640 sensor
+    full = rng.integers(100, 1000, (*cam.mosaic_grid_shape, cam.n_mosaic)).astype(np.float32)
+    background = np.full((cam.sensor_rows, cam.sensor_cols), 7.0)
+    frame = mosaic(full, cam, background=background)
+    assert np.all(frame[0] == 7.0)
+    assert np.all(frame[511] == 7.0)
+    assert np.all(frame[:, 0] == 7.0)
+    assert frame[1:511, 1:640].min() >= 100
+    np.testing.assert_array_equal(mosaic_grid_cube(frame, cam), full)
+    with pytest.raises(InputError, match="background has shape"):
+        mosaic(full, cam, background=np.zeros((3, 3)))
+    background[0, 0] = np.inf
+    with pytest.raises(InputError, match="background holds NaN"):
+        mosaic(full, cam, background=background)
+
+
 def test_saturation_mask_propagates():
     cam = load_camera("swir")
     full = np.full((*cam.mosaic_grid_shape, cam.n_mosaic), 100.0)

@@ -12,13 +12,8 @@ import pytest
 from hyperdrive.cli import run
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.simulation import sun
-from hyperdrive.simulation.drive import (
-    Renderer,
-    footprint_points,
-    instance_labels,
-    segmentation_image,
-    simulate_drive,
-)
+from hyperdrive.simulation.dataset_writer import instance_labels, segmentation_image
+from hyperdrive.simulation.drive import Renderer, footprint_points, simulate_drive
 from hyperdrive.simulation.materials import material_reflectance
 from hyperdrive.simulation.scenes import (
     MATERIAL_IDS,

@@ -17,6 +17,9 @@ def run_drive(
     unit_seed: Annotated[int, typer.Option("--unit-seed", help="Camera/spectrometer unit (use the campaign's).")] = 0,
     day: Annotated[str, typer.Option(help="Weather of a built-in day: clear, hazy or wet.")] = "clear",
     interval: Annotated[float, typer.Option("--interval", help="Seconds between frames.")] = 60.0,
+    raw: Annotated[
+        bool, typer.Option("--raw", help="Also write raw sensor frames RAW/<name>_{vnir,swir}.raw (preset paper).")
+    ] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Write into a non-empty folder.")] = False,
 ) -> None:
     """Simulate a field drive: VNIR/SWIR cubes, RGB, labels, spectrometer readings and ground truth."""
@@ -31,6 +34,7 @@ def run_drive(
         unit_seed=unit_seed,
         day=day,
         frame_interval_s=interval,
+        raw=raw,
         overwrite=overwrite,
     )
     typer.echo(f"wrote {frames} drive frames ({preset}, seed {seed}) to {path} in {time.perf_counter() - start:.1f} s")

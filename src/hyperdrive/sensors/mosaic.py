@@ -238,6 +238,7 @@ def mosaic(
     camera: CameraModel,
     *,
     fill_value: float = 0.0,
+    background: ArrayLike | None = None,
     dtype: type[np.generic] | np.dtype[np.generic] = np.float32,
 ) -> NDArray[np.generic]:
     """Build a raw sensor frame from a per-position cube (the inverse of decimation).
@@ -250,6 +251,9 @@ def mosaic(
     camera : CameraModel
     fill_value : float
         Value of sensor pixels outside the whole mosaic cells of the filter area [counts].
+    background : (sensor_rows, sensor_cols) array_like, optional
+        Per-pixel values outside the whole mosaic cells instead of ``fill_value`` (e.g. a dark
+        frame) [counts]; pixels inside the cells are taken from ``cube_full``.
     dtype : numpy dtype
         Output dtype (``np.uint16`` for integer counts; values are rounded and clipped).
 
@@ -268,7 +272,15 @@ def mosaic(
     if not np.all(np.isfinite(cube)):
         raise InputError("per-position cube holds NaN or inf")
     out_dtype = np.dtype(dtype)
-    frame = np.full((camera.sensor_rows, camera.sensor_cols), fill_value, dtype=np.float64)
+    sensor = (camera.sensor_rows, camera.sensor_cols)
+    if background is None:
+        frame = np.full(sensor, fill_value, dtype=np.float64)
+    else:
+        frame = np.array(background, dtype=np.float64)
+        if frame.shape != sensor:
+            raise InputError(f"background has shape {frame.shape}, expected the sensor size {sensor} (rows, cols)")
+        if not np.all(np.isfinite(frame)):
+            raise InputError("background holds NaN or inf")
     index = _index_map(_geometry(camera), tuple(range(camera.n_mosaic)), 0)
     frame.reshape(-1)[index.reshape(-1)] = cube.reshape(-1)
     if np.issubdtype(out_dtype, np.integer):

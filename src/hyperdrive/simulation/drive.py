@@ -34,10 +34,8 @@ reference under the frame's global horizontal light recovers for a flat sunlit p
 
 from __future__ import annotations
 
-import json
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -45,18 +43,27 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive._util import atomic_path, progress
+from hyperdrive._util import progress
 from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.io.rawframe import RawFrameHeader, header_for
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 from hyperdrive.simulation import sun
+from hyperdrive.simulation.dataset_writer import (
+    CAMERAS,
+    SUPERSAMPLE,
+    Frame,
+    prepare_output,
+    write_frame,
+    write_manifest,
+)
 from hyperdrive.simulation.materials import material_reflectance
+from hyperdrive.simulation.rawsensor import RawSensor
 from hyperdrive.simulation.scenes import (
     MATERIAL_IDS,
     MATERIAL_NAMES,
     MAX_MOISTURE_PCT,
     MOIST_MATERIALS,
-    PALETTE,
     RGB_NATIVE_SHAPE,
     Scene,
     apply_homography,
@@ -74,24 +81,12 @@ __all__ = [
     "Renderer",
     "footprint_points",
     "get_day",
-    "instance_labels",
-    "prepare_output",
     "preset_binning",
-    "save_jpg",
-    "save_json",
-    "save_npy",
-    "segmentation_image",
     "simulate_drive",
-    "write_frame",
-    "write_manifest",
 ]
 
 #: Bag name of simulated drives; frames are ``<bag>_<index:04d>``.
 BAG_NAME = "sim_drive"
-#: Hyperspectral cameras of the rig, in ``SOLAR_SPECTRA`` order of their spectrometers.
-CAMERAS: tuple[str, ...] = ("vnir", "swir")
-#: Points per axis averaged in each cube pixel footprint.
-SUPERSAMPLE = 4
 #: Moisture quantisation of the rendered soil/sand [%].
 MOISTURE_STEP_PCT = MAX_MOISTURE_PCT / 96
 #: Auto-exposure: Spectralon's brightest band under flat global light aims at this saturation share.
@@ -137,7 +132,7 @@ def _gaussian(centre: float, fwhm: float) -> NDArray[np.float64]:
 
 
 def footprint_points(
-    grid: str, binning: int, rows: slice, *, supersample: int = SUPERSAMPLE
+    grid: str, binning: int, rows: slice, *, supersample: int = SUPERSAMPLE, pad: int = 0
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Native RGB coordinates of the points averaged in each pixel of a binned grid.
 
@@ -148,23 +143,26 @@ def footprint_points(
     binning : int
         Binning factor of the grid (≥ 1).
     rows : slice
-        Rows of the binned grid to cover (``slice(start, stop)``).
+        Rows of the binned grid to cover (``slice(start, stop)``; ``start`` may be negative).
     supersample : int
         Points per axis and native-size footprint of ``binning`` pixels.
+    pad : int
+        Extra pixels on both sides of every row (columns ``-pad … cols + pad - 1``): the
+        border mosaic cells outside the cube, for raw sensor frames.
 
     Returns
     -------
-    x, y : (n_rows, cols, supersample²) ndarray
+    x, y : (n_rows, cols + 2·pad, supersample²) ndarray
         (col, row) in native RGB pixels.
     """
     n_cols = RGB_NATIVE_SHAPE[1] // binning if grid == "rgb" else load_camera(grid).cube_shape()[1] // binning
     offsets = (np.arange(supersample) + 0.5) * binning / supersample - 0.5
     r = np.arange(rows.start, rows.stop)
-    c = np.arange(n_cols)
+    c = np.arange(-pad, n_cols + pad)
     yn = (binning * r[:, None, None, None] + offsets[None, None, :, None]) + 0.0 * c[None, :, None, None]
     xn = binning * c[None, :, None, None] + offsets[None, None, None, :] + 0.0 * r[:, None, None, None]
     xn, yn = np.broadcast_arrays(xn, yn)
-    shape = (len(r), n_cols, supersample * supersample)
+    shape = (len(r), len(c), supersample * supersample)
     xn, yn = xn.reshape(shape), yn.reshape(shape)
     if grid == "rgb":
         return xn.astype(np.float64), yn.astype(np.float64)
@@ -179,22 +177,6 @@ def _majority(values: NDArray[np.integer[Any]], n_classes: int) -> NDArray[np.in
     return np.asarray(np.argmax(counts, axis=-1))
 
 
-@dataclass
-class Frame:
-    """One rendered frame, ready to write (see the module docstring for the arrays)."""
-
-    name: str
-    cubes: dict[str, NDArray[np.float32]]
-    rgb: NDArray[np.uint8]
-    labels: dict[str, NDArray[np.int16]]
-    reflectance: dict[str, NDArray[np.float32]]
-    moisture: dict[str, NDArray[np.float32]]
-    shadow: dict[str, NDArray[np.bool_]]
-    regions: dict[str, NDArray[np.int8]]
-    solar_spectra: NDArray[np.float32]
-    metadata: dict[str, Any]
-
-
 class Renderer:
     """The rig of one simulated unit: both cameras, both spectrometers, the RGB camera.
 
@@ -206,9 +188,12 @@ class Renderer:
         Same value as the campaign → the same physical camera units (fixed patterns).
     preset : str
         Recorded in the metadata.
+    raw : bool
+        Also render each camera's full raw sensor frame (binning 1 only; see
+        :mod:`~hyperdrive.simulation.rawsensor`).
     """
 
-    def __init__(self, *, binning: int, unit_seed: int = 0, preset: str = "") -> None:
+    def __init__(self, *, binning: int, unit_seed: int = 0, preset: str = "", raw: bool = False) -> None:
         self.binning = int(binning)
         self.unit_seed = int(unit_seed)
         self.preset = preset
@@ -218,6 +203,12 @@ class Renderer:
         }
         self.rgb_shape = (RGB_NATIVE_SHAPE[0] // self.binning, RGB_NATIVE_SHAPE[1] // self.binning)
         self.rgb_response = np.stack([_gaussian(*RGB_RESPONSES[k]) for k in "rgb"])
+        if raw and self.binning != 1:
+            raise InputError(
+                f"raw sensor frames need binning 1 (preset 'paper'), got binning {self.binning} (preset {preset!r}): "
+                "a binned preset's cube is not decimated from a sensor frame; use preset 'paper' or drop raw (--raw)"
+            )
+        self.raw_sensors = {c: RawSensor(self.cameras[c]) for c in CAMERAS} if raw else {}
 
     def homographies(self) -> dict[str, list[list[float]]]:
         """Cube → RGB homographies, native and for this binning (x, y) = (col, row)."""
@@ -238,11 +229,13 @@ class Renderer:
             t = times[c]
             white = cam.band_signal(ghi, 1.0, t)
             rho = cam.band_signal(ghi, spectra, t) / np.maximum(white, 1e-12)
-            tables[c] = (
-                cam.band_signal(spectrum.direct_normal, spectra, t),
-                cam.band_signal(spectrum.diffuse_horizontal, spectra, t),
-                rho,
-            )
+            direct = cam.band_signal(spectrum.direct_normal, spectra, t)
+            diffuse = cam.band_signal(spectrum.diffuse_horizontal, spectra, t)
+            if c in self.raw_sensors:  # raw frames: the positions the cube lacks follow its bands
+                raw = self.raw_sensors[c]
+                direct = np.concatenate([direct, raw.extra_table(spectrum.direct_normal, spectra, t)], axis=-1)
+                diffuse = np.concatenate([diffuse, raw.extra_table(spectrum.diffuse_horizontal, spectra, t)], axis=-1)
+            tables[c] = (direct, diffuse, rho)
         white_rgb = self.rgb_response @ ghi
         scale = RGB_EXPOSURE / np.maximum(white_rgb, 1e-12)
         tables["rgb"] = (
@@ -258,16 +251,19 @@ class Renderer:
         spectrum: sun.SolarSpectrum,
         tables: tuple[NDArray[np.float64], ...],
         region: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.integer[Any]]] | None,
+        pad: int = 0,
     ) -> dict[str, NDArray[Any]]:
         _, first, moist_ids, _ = _material_table()
         n_rows = self.rgb_shape[0] if grid == "rgb" else self.cameras[grid].shape[0]
         s = 2 if (grid == "rgb" and self.binning > 1) else (1 if grid == "rgb" else SUPERSAMPLE)
         n_cols = self.rgb_shape[1] if grid == "rgb" else self.cameras[grid].shape[1]
-        block = max(1, _ROW_BLOCK_POINTS // (n_cols * s * s))
+        block = max(1, _ROW_BLOCK_POINTS // ((n_cols + 2 * pad) * s * s))
         z, a = np.radians(float(spectrum.zenith_deg)), float(spectrum.azimuth_deg)
         parts: dict[str, list[NDArray[Any]]] = {}
-        for r0 in range(0, n_rows, block):
-            x, y = footprint_points(grid, self.binning, slice(r0, min(n_rows, r0 + block)), supersample=s)
+        for r0 in range(-pad, n_rows + pad, block):
+            x, y = footprint_points(
+                grid, self.binning, slice(r0, min(n_rows + pad, r0 + block)), supersample=s, pad=pad
+            )
             smp = scene.sample(x, y)
             moist = moist_ids[smp.label]
             level = np.rint(np.nan_to_num(smp.moisture_pct) / MOISTURE_STEP_PCT).astype(np.int64)
@@ -313,8 +309,13 @@ class Renderer:
         cloud: sun.CloudProcess | None,
         rng: np.random.Generator,
         site: sun.Site = sun.BOSTON,
+        raw_rng: np.random.Generator | None = None,
     ) -> Frame:
-        """Render one frame of ``scene`` at ``time_ns`` [ns since epoch, UTC]."""
+        """Render one frame of ``scene`` at ``time_ns`` [ns since epoch, UTC].
+
+        ``raw_rng`` draws the noise of the raw-frame pixels the cube lacks (renderers with ``raw``);
+        ``rng`` everything else, so a frame's other files do not depend on ``raw``.
+        """
         spectrum = sun.solar_spectrum(np.int64(time_ns), site=site, weather=weather, cloud=cloud)
         if float(spectrum.zenith_deg) > 85.0:
             raise InputError(
@@ -326,13 +327,17 @@ class Renderer:
         times = self.exposure_ms(spectrum)
         tables = self._tables(spectrum, times)
         region = getattr(scene, "region", None)
-        grids = {g: self._grid(g, scene, spectrum, tables[g], region) for g in ("vnir", "swir", "rgb")}
-        cubes = {
-            c: self.cameras[c]
-            .expose(grids[c]["signal"], times[c], temperature_c=temperature, rng=rng)
-            .astype(np.float32)
-            for c in CAMERAS
+        pads = {g: int(g in self.raw_sensors) for g in ("vnir", "swir", "rgb")}
+        grids = {g: self._grid(g, scene, spectrum, tables[g], region, pads[g]) for g in ("vnir", "swir", "rgb")}
+        full_signal: dict[str, NDArray[Any]] = {}
+        for c in self.raw_sensors:  # the cube is the interior of the mosaic grid, cube bands only
+            full_signal[c] = grids[c]["signal"]
+            grids[c] = {k: v[1:-1, 1:-1] for k, v in grids[c].items()}
+            grids[c]["signal"] = grids[c]["signal"][..., : self.cameras[c].shape[2]]
+        counts = {
+            c: self.cameras[c].expose(grids[c]["signal"], times[c], temperature_c=temperature, rng=rng) for c in CAMERAS
         }
+        cubes = {c: v.astype(np.float32) for c, v in counts.items()}
         rgb_lin = np.clip(grids["rgb"]["signal"], 0.0, 1.0)
         rgb = np.clip(np.rint(255.0 * rgb_lin ** (1 / 2.2) + rng.normal(0.0, 0.7, rgb_lin.shape)), 0, 255).astype(
             np.uint8
@@ -376,6 +381,7 @@ class Renderer:
             "heading_deg": round(float(scene.heading_deg), 4),
             "weather": weather.name,
         }
+        raw, headers = self._raw_frames(full_signal, counts, times, time_ns, temperature, raw_rng)
         return Frame(
             name=name,
             cubes=cubes,
@@ -387,109 +393,34 @@ class Renderer:
             regions={g: grids[g]["region"] for g in grids if "region" in grids[g]},
             solar_spectra=np.concatenate(readings).astype(np.float32),
             metadata=metadata,
+            raw=raw,
+            raw_headers=headers,
         )
 
-
-def save_npy(path: Path, array: NDArray[Any]) -> None:
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.save(fh, array, allow_pickle=False)
-
-
-def save_json(path: Path, obj: Any) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-
-
-def save_jpg(path: Path, rgb: NDArray[np.uint8], quality: int = 95) -> None:
-    import cv2
-
-    with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, quality]):
-            raise OSError(f"cannot write JPEG {path}")
-
-
-def segmentation_image(labels: NDArray[np.integer[Any]]) -> NDArray[np.uint8]:
-    """Colour-code a material label map with :data:`~hyperdrive.simulation.scenes.PALETTE`.
-
-    Parameters
-    ----------
-    labels : (rows, cols) int ndarray
-        Material ids (0 → black).
-
-    Returns
-    -------
-    (rows, cols, 3) uint8 ndarray
-        R, G, B.
-    """
-    lut = np.zeros((len(MATERIAL_NAMES) + 1, 3), dtype=np.uint8)
-    for name, colour in PALETTE.items():
-        lut[MATERIAL_IDS[name]] = colour
-    return np.asarray(lut[np.asarray(labels)])
-
-
-def instance_labels(labels: NDArray[np.integer[Any]], name: str) -> dict[str, Any]:
-    """Connected regions of each material (8-connectivity) as the ``INSTANCE_LABELS`` JSON record.
-
-    Each instance has ``id``, ``label_id``, ``material``, ``bbox`` = [row0, col0, row1, col1]
-    (inclusive–exclusive, pixels), ``area_px`` and ``centroid`` = [row, col] [pixels].
-    """
-    from scipy import ndimage
-
-    instances: list[dict[str, Any]] = []
-    for material in MATERIAL_NAMES:
-        k = MATERIAL_IDS[material]
-        comp, n = ndimage.label(labels == k, structure=np.ones((3, 3), dtype=bool))
-        if n == 0:
-            continue
-        slices = ndimage.find_objects(comp)
-        areas = np.bincount(comp.ravel(), minlength=n + 1)[1:]
-        centroids = ndimage.center_of_mass(np.ones_like(comp), comp, range(1, n + 1))
-        for i, (sl, area, cen) in enumerate(zip(slices, areas, centroids, strict=True)):
-            instances.append(
-                {
-                    "id": len(instances) + 1,
-                    "label_id": k,
-                    "material": material,
-                    "component": i + 1,
-                    "bbox": [sl[0].start, sl[1].start, sl[0].stop, sl[1].stop],
-                    "area_px": int(area),
-                    "centroid": [round(float(cen[0]), 2), round(float(cen[1]), 2)],
-                }
+    def _raw_frames(
+        self,
+        signal: dict[str, NDArray[Any]],
+        counts: dict[str, NDArray[np.uint16]],
+        times: dict[str, float],
+        time_ns: int,
+        temperature: float,
+        rng: np.random.Generator | None,
+    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, RawFrameHeader]]:
+        frames: dict[str, NDArray[np.float32]] = {}
+        headers: dict[str, RawFrameHeader] = {}
+        gen = rng if rng is not None else np.random.default_rng(_seed(time_ns, "drive-raw"))
+        for c, sensor in self.raw_sensors.items():
+            frame = sensor.frame(signal[c], counts[c], times[c], temperature_c=temperature, rng=gen)
+            frames[c] = frame
+            headers[c] = header_for(
+                frame,
+                integration_time_ms=times[c],
+                timestamp_ns=int(time_ns),
+                saturation_value=float(sensor.camera.saturation_count),
+                temperature_c=temperature,
+                sensor_bit_depth=sensor.camera.bit_depth,
             )
-    return {"image": name, "height": int(labels.shape[0]), "width": int(labels.shape[1]), "instances": instances}
-
-
-def write_frame(out: Path, frame: Frame) -> None:
-    """Write one :class:`Frame` into the dataset folder ``out`` (layout in the module docstring)."""
-    n = frame.name
-    save_npy(out / "VNIR_RAW" / f"{n}.npy", frame.cubes["vnir"])
-    save_npy(out / "SWIR_RAW" / f"{n}.npy", frame.cubes["swir"])
-    save_jpg(out / "RGB_RAW" / f"{n}.jpg", frame.rgb)
-    save_jpg(out / "SEGMENTATIONS_RAW" / f"{n}_labeled.jpg", segmentation_image(frame.labels["rgb"]))
-    save_json(out / "INSTANCE_LABELS" / f"{n}.json", instance_labels(frame.labels["rgb"], n))
-    save_npy(out / "SOLAR_SPECTRA" / f"{n}.npy", frame.solar_spectra)
-    save_json(out / "METADATA" / f"{n}.json", frame.metadata)
-    truth = out / "TRUTH"
-    for grid, labels in frame.labels.items():
-        save_npy(truth / f"{n}_{grid}_labels.npy", labels)
-    for c in CAMERAS:
-        save_npy(truth / f"{n}_{c}_reflectance.npy", frame.reflectance[c])
-        save_npy(truth / f"{n}_{c}_moisture.npy", frame.moisture[c])
-        save_npy(truth / f"{n}_{c}_shadow.npy", frame.shadow[c])
-
-
-def prepare_output(out: str | Path, *, overwrite: bool) -> Path:
-    """Create the dataset folder; refuse a non-empty one unless ``overwrite``."""
-    path = Path(out)
-    if path.exists() and not path.is_dir():
-        raise InputError(f"{path}: exists and is not a folder; choose a new output folder")
-    if path.is_dir() and any(path.iterdir()) and not overwrite:
-        raise InputError(
-            f"{path}: folder is not empty; choose a new output folder or pass overwrite=True (--overwrite)"
-        )
-    path.mkdir(parents=True, exist_ok=True)
-    save_json(path / "TRUTH" / "materials.json", {str(MATERIAL_IDS[m]): m for m in MATERIAL_NAMES})
-    return path
+        return frames, headers
 
 
 def preset_binning(preset: str) -> int:
@@ -517,6 +448,7 @@ def simulate_drive(
     day: str = "clear",
     frame_interval_s: float = 60.0,
     bag_name: str = BAG_NAME,
+    raw: bool = False,
     overwrite: bool = False,
     show_progress: bool = True,
 ) -> Path:
@@ -542,6 +474,10 @@ def simulate_drive(
         Time between labeled frames [s] (> 0); the sun moves over the drive.
     bag_name : str
         Frame names are ``<bag_name>_<index:04d>``.
+    raw : bool
+        Also write each camera's raw sensor frame, ``RAW/<name>_vnir.raw`` (2048×1088) and
+        ``RAW/<name>_swir.raw`` (640×512) with ``.raw.xml`` sidecars; ``demosaic`` of a raw frame
+        equals the frame's cube bit for bit. Binning 1 (``preset="paper"``) only.
     overwrite : bool
         Write into a non-empty folder.
     show_progress : bool
@@ -566,8 +502,8 @@ def simulate_drive(
     the_day = get_day(day)
     binning = preset_binning(preset)
     t0 = int(the_day.time_ns(10.5)) if start_time is None else int(start_time)
+    renderer = Renderer(binning=binning, unit_seed=unit_seed, preset=preset, raw=raw)
     path = prepare_output(out, overwrite=overwrite)
-    renderer = Renderer(binning=binning, unit_seed=unit_seed, preset=preset)
     cloud = sun.CloudProcess.from_weather(the_day.weather, seed=seed)
     names = [f"{bag_name}_{i:04d}" for i in range(frames)]
     step_ns = round(frame_interval_s * _NS_PER_S)
@@ -576,7 +512,10 @@ def simulate_drive(
             np.random.default_rng(_seed(seed, i, "drive-scene")), feature_scale=max(1.0, binning / 4.0)
         )
         rng = np.random.default_rng(_seed(seed, i, "drive-noise"))
-        frame = renderer.render(scene, names[i], t0 + i * step_ns, weather=the_day.weather, cloud=cloud, rng=rng)
+        raw_rng = np.random.default_rng(_seed(seed, i, "drive-raw")) if raw else None
+        frame = renderer.render(
+            scene, names[i], t0 + i * step_ns, weather=the_day.weather, cloud=cloud, rng=rng, raw_rng=raw_rng
+        )
         write_frame(path, frame)
     write_manifest(
         path,
@@ -587,44 +526,6 @@ def simulate_drive(
         day=day,
         start_time_ns=t0,
         names=names,
-        extra={"frame_interval_s": float(frame_interval_s)},
+        extra={"frame_interval_s": float(frame_interval_s), "raw_frames": bool(raw)},
     )
     return path
-
-
-def write_manifest(
-    out: Path,
-    renderer: Renderer,
-    *,
-    kind: str,
-    bag_name: str,
-    seed: int,
-    day: str,
-    start_time_ns: int,
-    names: list[str],
-    extra: dict[str, Any] | None = None,
-) -> None:
-    """Write ``drive.json``: preset, seeds, frame names, shapes, palette and the homographies used."""
-    save_json(
-        out / "drive.json",
-        {
-            "kind": kind,
-            "bag_name": bag_name,
-            "preset": renderer.preset,
-            "binning": renderer.binning,
-            "seed": int(seed),
-            "unit_seed": renderer.unit_seed,
-            "day": day,
-            "start_time_ns": int(start_time_ns),
-            "frames": names,
-            "homographies": renderer.homographies(),
-            "homography_convention": "cube (x, y) = (col, row) -> RGB (x, y); binned: S_b^-1 H S_b, "
-            "S_b = [[b, 0, (b-1)/2], [0, b, (b-1)/2], [0, 0, 1]]",
-            "rgb_shape": list(renderer.rgb_shape),
-            "vnir_shape": list(renderer.cameras["vnir"].shape),
-            "swir_shape": list(renderer.cameras["swir"].shape),
-            "supersample": SUPERSAMPLE,
-            "palette": {m: list(PALETTE[m]) for m in MATERIAL_NAMES},
-            **(extra or {}),
-        },
-    )

@@ -27,16 +27,8 @@ from numpy.typing import NDArray
 from hyperdrive._util import progress
 from hyperdrive.errors import InputError
 from hyperdrive.simulation import sun
-from hyperdrive.simulation.drive import (
-    Renderer,
-    get_day,
-    prepare_output,
-    preset_binning,
-    save_json,
-    save_npy,
-    write_frame,
-    write_manifest,
-)
+from hyperdrive.simulation.dataset_writer import prepare_output, save_json, save_npy, write_frame, write_manifest
+from hyperdrive.simulation.drive import Renderer, get_day, preset_binning
 from hyperdrive.simulation.scenes import (
     MATERIAL_IDS,
     MAX_MOISTURE_PCT,

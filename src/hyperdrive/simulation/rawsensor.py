@@ -1,0 +1,206 @@
+"""Full raw snapshot-mosaic sensor frames of a simulated camera unit (binning 1 only).
+
+A :class:`~hyperdrive.simulation.sensors.CameraSimulator` renders the demosaiced cube: the
+selected bands of the mosaic cells inside the one-cell border (215×407×24 VNIR, 168×211×9 SWIR).
+The sensor also records the border cells and the unselected positions (VNIR band index 20, 659 nm),
+so :class:`RawSensor` completes the unit with
+
+* band weights of every mosaic position, from the vendor responses with the same optics and photon
+  weighting as :meth:`CameraSimulator._weights <hyperdrive.simulation.sensors.CameraSimulator>`;
+* fixed patterns of every (cell, position): the unit's own ``pixel_gain`` / ``dark_offset`` where the
+  cube has them; elsewhere the smooth vignetting of the nearest band in wavelength (5×5 mean of its
+  gain map), extended one cell outwards by linear extrapolation (the fall-off continues towards the
+  edges), times a fresh 1 % PRNU, and a fresh dark map of the camera's dark level and DSNU;
+* the same noise model (shot + read noise, quantisation, clipping) for every pixel.
+
+Sensor pixels outside the whole mosaic cells of the filter area (the last 3 rows and columns of the
+VNIR sensor, the first row/column and the last 1 of the SWIR sensor) see no filter of the pattern;
+they record dark counts (expected dark + noise).
+
+:meth:`RawSensor.frame` puts the cube's own counts into the frame, so that
+``demosaic(frame, camera)`` returns exactly the cube the simulator wrote.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from hyperdrive.errors import InputError
+from hyperdrive.sensors.mosaic import mosaic
+from hyperdrive.simulation.sensors import DARK_LEVEL, CameraSimulator
+from hyperdrive.simulation.sun import WAVELENGTH_NM
+
+__all__ = ["PRNU_SIGMA", "RawSensor", "position_weights"]
+
+#: photo-response non-uniformity of the completed pixels (as the cube pixels) [relative]
+PRNU_SIGMA = 0.01
+#: window of the mean that separates vignetting from PRNU [mosaic cells]
+_SMOOTH_CELLS = 5
+
+
+def _seed(*parts: int | str) -> list[int]:
+    return [zlib.crc32(p.encode()) if isinstance(p, str) else int(p) & 0xFFFFFFFF for p in parts]
+
+
+def position_weights(sim: CameraSimulator, positions: tuple[int, ...]) -> NDArray[np.float64]:
+    """Band weights of mosaic ``positions`` (vendor band indices) on the simulation grid.
+
+    Response × optics transmission × photon weight (λ / 1000 nm) × dλ / π, as the simulator's
+    own ``weights`` for the selected bands.
+
+    Returns
+    -------
+    (len(positions), n_wl) ndarray [per sr]
+    """
+    cam = sim.camera
+    optics = np.ones_like(WAVELENGTH_NM)
+    for comp in cam.optical_components:
+        t = np.interp(WAVELENGTH_NM, comp.sample_points_nm, comp.transmission, left=0.0, right=0.0)
+        optics *= np.clip(t, 0.0, 1.0)
+    by_index = {b.index: b for b in cam.bands}
+    resp = np.zeros((len(positions), WAVELENGTH_NM.size))
+    for row, k in enumerate(positions):
+        resp[row] = np.clip(
+            np.interp(WAVELENGTH_NM, cam.sample_points_nm, by_index[k].response, left=0, right=0), 0, None
+        )
+    return np.asarray(resp * optics * (WAVELENGTH_NM / 1000.0) * np.gradient(WAVELENGTH_NM) / np.pi)
+
+
+class RawSensor:
+    """Complete a binning-1 camera unit to full raw sensor frames.
+
+    Parameters
+    ----------
+    sim : CameraSimulator
+        The unit (binning 1); its fixed patterns stay those of the cube pixels.
+
+    Attributes
+    ----------
+    selected : tuple of int
+        Vendor band index of each cube band (cube order).
+    extra : tuple of int
+        Mosaic positions the cube does not hold (VNIR: ``(20,)``; SWIR: none).
+    extra_weights : (n_extra, n_wl) ndarray
+        Band weights of ``extra`` (see :func:`position_weights`) [per sr].
+    gain, dark : (grid_rows, grid_cols, n_mosaic) float32 ndarray
+        Fixed patterns of every mosaic cell and position, vendor band-index order
+        [unitless, counts at the reference time and 25 °C].
+    background_dark : (sensor_rows, sensor_cols) float32 ndarray
+        Expected dark of every sensor pixel (used outside the whole mosaic cells) [counts].
+
+    Examples
+    --------
+    >>> from hyperdrive.sensors.camera import load_camera
+    >>> raw = RawSensor(CameraSimulator(load_camera("vnir")))  # doctest: +SKIP
+    >>> raw.extra  # doctest: +SKIP
+    (20,)
+    """
+
+    def __init__(self, sim: CameraSimulator) -> None:
+        if sim.binning != 1:
+            raise InputError(
+                f"raw sensor frames exist only at binning 1, got binning {sim.binning}: a binned preset's cube is "
+                "not decimated from a sensor frame; use preset 'paper' or leave raw frames off"
+            )
+        cam = sim.camera
+        self.sim = sim
+        self.camera = cam
+        self.selected: tuple[int, ...] = tuple(int(k) for k in cam.band_indices)
+        self.extra: tuple[int, ...] = tuple(k for k in range(cam.n_mosaic) if k not in self.selected)
+        self.extra_weights = position_weights(sim, self.extra)
+        #: column of each mosaic position in a signal laid out as (cube bands, then extra)
+        self.columns = np.argsort(np.array(self.selected + self.extra, dtype=np.int64))
+        self.gain, self.dark, self.background_dark = self._fixed_patterns()
+
+    def _fixed_patterns(self) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+        cam, sim = self.camera, self.sim
+        rng = np.random.default_rng(_seed(sim.unit_seed, cam.name, "raw-fpn"))
+        grid_rows, grid_cols = cam.mosaic_grid_shape
+        rows, cols, _ = sim.shape
+        smooth = np.empty((rows, cols, cam.n_mosaic), dtype=np.float64)
+        for j, k in enumerate(self.selected):
+            smooth[..., k] = ndimage.uniform_filter(sim.pixel_gain[..., j].astype(np.float64), _SMOOTH_CELLS)
+        wavelength = {b.index: b.wavelength_nm for b in cam.bands}
+        for k in self.extra:
+            nearest = min(self.selected, key=lambda s: abs(wavelength[s] - wavelength[k]))
+            smooth[..., k] = smooth[..., nearest]
+        pad = ((grid_rows - rows) // 2, (grid_cols - cols) // 2)
+        widths = ((pad[0], grid_rows - rows - pad[0]), (pad[1], grid_cols - cols - pad[1]), (0, 0))
+        smooth = np.pad(smooth, widths, mode="reflect", reflect_type="odd")
+        gain = (np.clip(smooth, 0.0, None) * (1.0 + PRNU_SIGMA * rng.standard_normal(smooth.shape))).astype(np.float32)
+        level = DARK_LEVEL.get(cam.name, 0.01) * cam.saturation_count
+        dark = (level * (0.7 + 0.3 * rng.gamma(8.0, 1.0 / 8.0, size=smooth.shape))).astype(np.float32)
+        inner = (slice(pad[0], pad[0] + rows), slice(pad[1], pad[1] + cols), list(self.selected))
+        gain[inner] = sim.pixel_gain
+        dark[inner] = sim.dark_offset
+        sensor = (cam.sensor_rows, cam.sensor_cols)
+        background = (level * (0.7 + 0.3 * rng.gamma(8.0, 1.0 / 8.0, size=sensor))).astype(np.float32)
+        return gain, dark, background
+
+    def extra_table(
+        self, irradiance: NDArray[np.float64], reflectance: NDArray[np.float64], integration_time_ms: float
+    ) -> NDArray[np.float64]:
+        """Unit-gain signal of the ``extra`` positions (``CameraSimulator.band_signal`` for them).
+
+        Parameters
+        ----------
+        irradiance : (n_wl,) ndarray [W m⁻² nm⁻¹]
+        reflectance : (n_entries, n_wl) ndarray [0–1]
+        integration_time_ms : float [ms]
+
+        Returns
+        -------
+        (n_entries, n_extra) ndarray [counts]
+        """
+        return np.asarray(
+            ((reflectance * irradiance) @ self.extra_weights.T) * (self.sim.gain_counts_per_unit * integration_time_ms)
+        )
+
+    def frame(
+        self,
+        signal: NDArray[np.floating],
+        cube_counts: NDArray[np.uint16],
+        integration_time_ms: float,
+        *,
+        temperature_c: float,
+        rng: np.random.Generator,
+    ) -> NDArray[np.float32]:
+        """One raw sensor frame around the cube counts already exposed.
+
+        Parameters
+        ----------
+        signal : (grid_rows, grid_cols, n_bands + n_extra) ndarray
+            Unit-gain signal of every mosaic cell: cube bands (cube order) then ``extra`` [counts].
+        cube_counts : (rows, cols, n_bands) uint16 ndarray
+            The exposed cube (``CameraSimulator.expose``) [counts]; copied into the frame unchanged.
+        integration_time_ms : float [ms]
+        temperature_c : float [°C]
+        rng : numpy.random.Generator
+            Noise of the completed pixels (keep it apart from the cube's generator).
+
+        Returns
+        -------
+        (sensor_rows, sensor_cols) float32 ndarray
+            [counts]; ``demosaic(frame, camera)`` equals ``cube_counts``.
+        """
+        cam, sim = self.camera, self.sim
+        expected = (*cam.mosaic_grid_shape, cam.n_mosaic)
+        if signal.shape != expected or cube_counts.shape != sim.shape:
+            raise InputError(
+                f"raw frame of {cam.name}: signal {signal.shape} / cube {cube_counts.shape} must be {expected} / "
+                f"{sim.shape}"
+            )
+        scale = np.float32(sim.dark_scale(integration_time_ms, temperature_c))
+        per_position = signal[..., self.columns].astype(np.float32)
+        mean = np.maximum(self.gain * per_position + self.dark * scale, np.float32(0.0))
+        # the simulator's own noise model (shot + read noise, quantisation, clipping)
+        counts = sim._noisy(mean, rng)
+        rows, cols, _ = sim.shape
+        r0, c0 = (expected[0] - rows) // 2, (expected[1] - cols) // 2
+        counts[r0 : r0 + rows, c0 : c0 + cols, list(self.selected)] = cube_counts
+        background = sim._noisy(np.maximum(self.background_dark * scale, np.float32(0.0)), rng)
+        return np.asarray(mosaic(counts, cam, dtype=np.float32, background=background), dtype=np.float32)
