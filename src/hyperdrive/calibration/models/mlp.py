@@ -1,4 +1,4 @@
-"""The paper's per-pixel MLP white-reference model (Section IV-B, eqs. 17–19), trained in batches.
+"""The paper's per-pixel MLP white-reference model (Section IV-B, eqs. 16–18), trained in batches.
 
 Every camera pixel ``(r, c)`` owns a network ``n_bands → 24 → 10 → 10 → n_bands`` with a ReLU after
 every layer, trained with Adam on ``MSE + α·SAM`` (α = 0.1) for at most 1000 epochs and stopped early
