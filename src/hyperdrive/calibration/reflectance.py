@@ -15,7 +15,7 @@ Invalid pixels come back NaN (never ±inf) and, with ``return_mask=True``, a uin
 
 from __future__ import annotations
 
-from typing import Literal, overload
+from typing import Any, Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,8 +27,11 @@ __all__ = [
     "INVALID_DENOMINATOR",
     "INVALID_INPUT",
     "INVALID_SATURATED",
+    "ReflectanceOperator",
+    "apply_reflectance_gain",
     "minmax_reflectance",
     "reflectance",
+    "reflectance_gain",
 ]
 
 #: raw count at or above the saturation count
@@ -41,12 +44,16 @@ INVALID_INPUT = np.uint8(4)
 DENOMINATOR_EPS = 1e-6
 
 
-def _dark(dark: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.float64]:
-    d = np.asarray(dark, dtype=np.float64)
+#: elements per processing chunk: the temporaries of one chunk stay in the CPU cache
+_CHUNK_ELEMENTS = 1 << 16
+
+
+def _dark(dark: ArrayLike, shape: tuple[int, ...]) -> NDArray[Any]:
+    d = _numeric(np.asarray(dark), "camera_dark_counts")
     if d.ndim == len(shape) + 1:
         if d.shape[0] == 0:
             raise InputError("camera_dark_counts stack is empty; pass at least one dark capture")
-        d = np.min(d, axis=0)
+        d = np.min(d, axis=0)  # in the stack's own dtype: no float64 copy of the whole stack
     if d.shape != shape:
         raise InputError(f"camera_dark_counts must be {shape} or (n, {', '.join(map(str, shape))}), got {d.shape}")
     return d
@@ -59,6 +66,25 @@ def _positive(value: float, name: str) -> float:
     return v
 
 
+def _numeric(a: NDArray[Any], name: str) -> NDArray[Any]:
+    if a.dtype.kind not in "biuf":
+        raise InputError(f"{name} must hold real numbers, got dtype {a.dtype}")
+    return a.astype(np.uint8) if a.dtype == np.bool_ else a
+
+
+def _chunks(rows: int, row_elements: int) -> list[slice]:
+    step = max(1, _CHUNK_ELEMENTS // max(1, row_elements))
+    return [slice(r, min(r + step, rows)) for r in range(0, rows, step)]
+
+
+def _abs_max(a: NDArray[Any]) -> float:
+    """Largest |value| ignoring NaN (inf counts), 0 for an empty array."""
+    if a.size == 0:
+        return 0.0
+    with np.errstate(invalid="ignore"):
+        return float(np.max(np.abs(a), initial=0.0, where=~np.isnan(a)))
+
+
 def _finish(num: NDArray[np.float64], den: NDArray[np.float64], mask: NDArray[np.uint8]) -> NDArray[np.float32]:
     mask |= np.where(np.isfinite(den) & (den <= DENOMINATOR_EPS), INVALID_DENOMINATOR, np.uint8(0))
     ok = mask == 0
@@ -66,6 +92,295 @@ def _finish(num: NDArray[np.float64], den: NDArray[np.float64], mask: NDArray[np
     out[ok] = (num[ok] / den[ok]).astype(np.float32)
     out[~np.isfinite(out)] = np.nan  # float32 overflow of a huge ratio
     return out
+
+
+def reflectance_gain(
+    dark_counts: NDArray[Any],
+    white: ArrayLike,
+    *,
+    saturation_count: float,
+    scale: float,
+    denominator_dark_scale: float,
+    return_mask: bool = True,
+) -> tuple[NDArray[np.float32], NDArray[np.uint8] | None]:
+    """Per-pixel factor ``g`` with ``R = (I_raw − I_dark) · g`` (eq. 19 rearranged), and its reason mask.
+
+    ``g = (t_s / D) / (W − I_dark / D · k)`` with ``k = denominator_dark_scale`` (``t_s`` for eq. 19
+    as the paper writes it; 1 for a dark level that does not grow with integration time, as the
+    streaming calibrator uses). NaN where the denominator is ≤ :data:`DENOMINATOR_EPS` or an input
+    is not finite. Computed in float64 (cast to float32 at the end), once per white reference and
+    integration time.
+
+    Parameters
+    ----------
+    dark_counts : (rows, cols, bands) ndarray
+        Per-pixel dark minimum [counts].
+    white : (rows, cols, bands) array_like
+        White reference [normalized counts incl. dark, at t_base].
+    saturation_count : float
+        D_I [counts].
+    scale : float
+        ``t_s = t_base / t_new`` (eq. 12) [unitless].
+    denominator_dark_scale : float
+        Factor k of the dark term in the denominator [unitless].
+    return_mask : bool
+        Also build the reason mask (else None).
+
+    Returns
+    -------
+    gain : (rows, cols, bands) ndarray of float32
+        [1 / counts]; NaN where invalid.
+    mask : (rows, cols, bands) ndarray of uint8 or None
+        ``INVALID_INPUT`` (non-finite dark or white) or ``INVALID_DENOMINATOR``.
+    """
+    w = np.asarray(white)
+    gain = np.empty(w.shape, dtype=np.float32)
+    mask = np.zeros(w.shape, dtype=np.uint8) if return_mask else None
+    a = scale / saturation_count
+    k = denominator_dark_scale / saturation_count
+    chunks = _chunks(w.shape[0], int(np.prod(w.shape[1:])))
+    n = max((sl.stop - sl.start for sl in chunks), default=0) * int(np.prod(w.shape[1:]))
+    den_buf = np.empty(n, dtype=np.float64)
+    d_buf = np.empty(n, dtype=np.float64)
+    w_buf = np.empty(n, dtype=np.float64)
+    ok_buf = np.empty(n, dtype=bool)
+    tmp_buf = np.empty(n, dtype=bool)
+    # every operation on one dtype: mixed-dtype ufuncs go through NumPy's slow buffered casting
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for sl in chunks:
+            dk, wc = dark_counts[sl], w[sl]
+            den = den_buf[: dk.size].reshape(dk.shape)
+            w64 = w_buf[: dk.size].reshape(dk.shape)
+            ok = ok_buf[: dk.size].reshape(dk.shape)
+            tmp = tmp_buf[: dk.size].reshape(dk.shape)
+            np.copyto(w64, wc, casting="unsafe")
+            d64 = d_buf[: dk.size].reshape(dk.shape)
+            np.copyto(d64, dk, casting="unsafe")
+            np.multiply(d64, -k, out=den)
+            den += w64
+            # den > eps is False for NaN and small; den < inf rejects a +inf white (a −inf dark is already out)
+            np.greater(den, DENOMINATOR_EPS, out=ok)
+            np.less(den, np.inf, out=tmp)
+            ok &= tmp
+            np.divide(a, den, out=den)
+            g = gain[sl]
+            np.copyto(g, den, casting="same_kind")  # beyond float32 → inf; the kernel makes it NaN
+            np.logical_not(ok, out=tmp)
+            np.copyto(g, np.float32(np.nan), where=tmp)
+            if mask is not None:
+                finite = np.isfinite(dk) & np.isfinite(wc)
+                m = mask[sl]
+                m[~finite] = INVALID_INPUT
+                m[finite & ~ok] = INVALID_DENOMINATOR
+    return gain, mask
+
+
+def apply_reflectance_gain(
+    camera_counts: NDArray[Any],
+    dark_counts: NDArray[Any],
+    gain: NDArray[np.float32],
+    *,
+    saturation_count: float,
+    out: NDArray[np.float32] | None = None,
+    static_mask: NDArray[np.uint8] | None = None,
+    return_mask: bool = False,
+    gain_bound: float | None = None,
+    dark_bound: float | None = None,
+) -> tuple[NDArray[np.float32], NDArray[np.uint8] | None]:
+    """``R = (I_raw − I_dark) · g`` in float32, NaN where saturated or not finite: the per-frame kernel.
+
+    Per cache-sized chunk: one subtraction, one multiplication and the saturation test on the raw
+    counts; the non-finite test runs only for float input or when ``|I_raw − I_dark| · max|g|``
+    could overflow float32. Inputs are trusted (the public entry points validate them).
+
+    Parameters
+    ----------
+    camera_counts : (rows, cols, bands) ndarray
+        Raw cube [counts], any real dtype (float64 input is subtracted in float64).
+    dark_counts : (rows, cols, bands) ndarray
+        Dark minimum [counts], float32 (or float64 to match float64 input).
+    gain : (rows, cols, bands) ndarray of float32
+        From :func:`reflectance_gain` [1 / counts].
+    saturation_count : float
+        D_I [counts]; raw counts ≥ it give NaN.
+    out : (rows, cols, bands) ndarray of float32, optional
+        Buffer to write into.
+    static_mask : (rows, cols, bands) ndarray of uint8, optional
+        The mask of :func:`reflectance_gain`, OR-ed into the returned mask.
+    return_mask : bool
+        Build the reason mask (costs extra passes; off on the fast path).
+    gain_bound, dark_bound : float, optional
+        Precomputed max |g| (NaN ignored) and max |dark| (see :func:`_abs_max`); computed when omitted.
+
+    Returns
+    -------
+    reflectance : (rows, cols, bands) ndarray of float32 [unitless]
+    mask : (rows, cols, bands) ndarray of uint8, or None without ``return_mask``
+    """
+    raw = camera_counts
+    res = np.empty(raw.shape, dtype=np.float32) if out is None else out
+    mask = np.zeros(raw.shape, dtype=np.uint8) if return_mask else None
+    floating = raw.dtype.kind == "f"
+    check_finite = floating
+    if not floating:
+        gmax = _abs_max(gain) if gain_bound is None else gain_bound
+        dmax = _abs_max(dark_counts) if dark_bound is None else dark_bound
+        check_finite = not np.isfinite(dmax) or (float(np.iinfo(raw.dtype).max) + dmax) * gmax > 1e37
+    # float64 input is subtracted in float64; anything else is converted to float32 first (in cache)
+    wide = raw.dtype == np.float64
+    sat_value = saturation_count if wide else np.float32(saturation_count)
+    chunks = _chunks(raw.shape[0], int(np.prod(raw.shape[1:])))
+    n = max((sl.stop - sl.start for sl in chunks), default=0) * int(np.prod(raw.shape[1:]))
+    sat_buf = np.empty(n, dtype=bool)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for sl in chunks:
+            o = res[sl]
+            rc = raw[sl]
+            sat = sat_buf[: o.size].reshape(o.shape)
+            if wide:
+                np.greater_equal(rc, sat_value, out=sat)
+                np.subtract(rc, dark_counts[sl], out=o, casting="same_kind")
+            else:
+                np.copyto(o, rc, casting="unsafe")
+                np.greater_equal(o, sat_value, out=sat)
+                o -= dark_counts[sl]
+            o *= gain[sl]
+            np.copyto(o, np.float32(np.nan), where=sat)
+            if check_finite:
+                np.copyto(o, np.float32(np.nan), where=~np.isfinite(o))
+            if mask is not None:
+                m = mask[sl]
+                if floating:
+                    finite = np.isfinite(rc)
+                    m[~finite] |= INVALID_INPUT
+                    sat &= finite
+                m[sat] |= INVALID_SATURATED
+                if static_mask is not None:
+                    m |= static_mask[sl]
+    return res, mask
+
+
+class ReflectanceOperator:
+    """Eq. 19 prepared for one dark and one white reference: each frame then costs two float32 passes.
+
+    What depends only on the references (the dark minimum and ``(t_s/D) / (W − dark/D·t_s)`` with
+    its invalid-denominator mask) is computed once, and again only when the integration time changes
+    (the last one is cached). Results equal :func:`reflectance` with the same arguments.
+
+    Parameters
+    ----------
+    camera_dark_counts : (rows, cols, bands) or (n, rows, cols, bands) array_like
+        Dark capture(s) [counts]; a stack is reduced to its per-pixel minimum.
+    white : (rows, cols, bands) array_like
+        White reference [normalized counts incl. dark, at t_base].
+    saturation_count : float
+        D_I [counts].
+    base_integration_time_ms : float
+        Base integration time of the white model [ms].
+
+    Examples
+    --------
+    >>> op = ReflectanceOperator(np.zeros((1, 1, 2)), np.full((1, 1, 2), 1.0), saturation_count=4096,
+    ...                          base_integration_time_ms=1.0)
+    >>> op(np.full((1, 1, 2), 2048, np.uint16), integration_time_ms=1.0).ravel().tolist()
+    [0.5, 0.5]
+    """
+
+    def __init__(
+        self,
+        camera_dark_counts: ArrayLike,
+        white: ArrayLike,
+        *,
+        saturation_count: float,
+        base_integration_time_ms: float,
+    ) -> None:
+        w = _numeric(np.asarray(white), "white")
+        if w.ndim != 3:
+            raise InputError(f"white must be a (rows, cols, bands) cube, got shape {w.shape}")
+        self.shape: tuple[int, int, int] = (int(w.shape[0]), int(w.shape[1]), int(w.shape[2]))
+        self._dark = _dark(camera_dark_counts, self.shape)
+        self._dark64: NDArray[np.float64] | None = None
+        with np.errstate(over="ignore", invalid="ignore"):
+            self._dark32 = self._dark.astype(np.float32, copy=False)
+        self._white = w
+        self.saturation_count = _positive(saturation_count, "saturation_count")
+        self.base_integration_time_ms = _positive(base_integration_time_ms, "base_integration_time_ms")
+        self._t_ms: float | None = None
+        self._gain: NDArray[np.float32] | None = None
+        self._mask: NDArray[np.uint8] | None = None
+        self._gain_bound = 0.0
+        self._dark_bound = _abs_max(self._dark32)
+
+    def gain(self, integration_time_ms: float, *, with_mask: bool = False) -> tuple[NDArray[np.float32], Any]:
+        """``(g, mask)`` of :func:`reflectance_gain` for frames taken at ``integration_time_ms`` [ms].
+
+        The mask (uint8) is built only with ``with_mask``, else it may be None.
+        """
+        t = _positive(integration_time_ms, "integration_time_ms")
+        if self._t_ms != t or self._gain is None or (with_mask and self._mask is None):
+            ts = self.base_integration_time_ms / t
+            self._gain, self._mask = reflectance_gain(
+                self._dark,
+                self._white,
+                saturation_count=self.saturation_count,
+                scale=ts,
+                denominator_dark_scale=ts,
+                return_mask=with_mask,
+            )
+            self._t_ms = t
+            self._gain_bound = _abs_max(self._gain)
+        return self._gain, self._mask
+
+    def __call__(
+        self,
+        camera_counts: ArrayLike,
+        *,
+        integration_time_ms: float,
+        out: NDArray[np.float32] | None = None,
+        return_mask: bool = False,
+    ) -> Any:
+        """Reflectance of one raw cube (eq. 19).
+
+        Parameters
+        ----------
+        camera_counts : (rows, cols, bands) array_like
+            Raw cube [counts]; uint16 or float32 take the fastest path.
+        integration_time_ms : float
+            Integration time of ``camera_counts`` [ms].
+        out : (rows, cols, bands) ndarray of float32, optional
+            Buffer to write into (saves an allocation per frame).
+        return_mask : bool
+            Also return the uint8 reason mask.
+
+        Returns
+        -------
+        (rows, cols, bands) ndarray of float32 [unitless], and the uint8 mask with ``return_mask``
+        """
+        raw = _numeric(np.asarray(camera_counts), "camera_counts")
+        if raw.ndim != 3:
+            raise InputError(f"camera_counts must be a (rows, cols, bands) cube, got shape {raw.shape}")
+        if raw.shape != self.shape:
+            raise InputError(f"white must have the cube's shape {raw.shape}, got {self.shape}")
+        if out is not None and (out.shape != self.shape or out.dtype != np.float32 or not out.flags.c_contiguous):
+            raise InputError(f"out must be a C-contiguous float32 array of shape {self.shape}")
+        g, static = self.gain(integration_time_ms, with_mask=return_mask)
+        dark: NDArray[np.floating[Any]] = self._dark32
+        if raw.dtype == np.float64:
+            if self._dark64 is None:
+                self._dark64 = self._dark.astype(np.float64, copy=False)
+            dark = self._dark64
+        res, mask = apply_reflectance_gain(
+            raw,
+            dark,
+            g,
+            saturation_count=self.saturation_count,
+            out=out,
+            static_mask=static,
+            return_mask=return_mask,
+            gain_bound=self._gain_bound,
+            dark_bound=self._dark_bound,
+        )
+        return (res, mask) if return_mask else res
 
 
 @overload
@@ -133,26 +448,16 @@ def reflectance(
     >>> r.ravel().tolist()
     [0.5, 0.5]
     """
-    raw = np.asarray(camera_counts, dtype=np.float64)
+    raw = _numeric(np.asarray(camera_counts), "camera_counts")
     if raw.ndim != 3:
         raise InputError(f"camera_counts must be a (rows, cols, bands) cube, got shape {raw.shape}")
-    w = np.asarray(white, dtype=np.float64)
+    w = np.asarray(white)
     if w.shape != raw.shape:
         raise InputError(f"white must have the cube's shape {raw.shape}, got {w.shape}")
-    dark = _dark(camera_dark_counts, raw.shape)
-    d = _positive(saturation_count, "saturation_count")
-    ts = _positive(base_integration_time_ms, "base_integration_time_ms") / _positive(
-        integration_time_ms, "integration_time_ms"
+    op = ReflectanceOperator(
+        camera_dark_counts, w, saturation_count=saturation_count, base_integration_time_ms=base_integration_time_ms
     )
-    bad_input = ~(np.isfinite(raw) & np.isfinite(dark) & np.isfinite(w))
-    mask = np.where(bad_input, INVALID_INPUT, np.uint8(0)).astype(np.uint8)
-    mask |= np.where(np.isfinite(raw) & (raw >= d), INVALID_SATURATED, np.uint8(0))
-    with np.errstate(invalid="ignore", over="ignore"):
-        dark_n = dark / d * ts
-        num = raw / d * ts - dark_n
-        den = w - dark_n
-    out = _finish(num, den, mask)
-    return (out, mask) if return_mask else out
+    return op(raw, integration_time_ms=integration_time_ms, return_mask=return_mask)
 
 
 def minmax_reflectance(
