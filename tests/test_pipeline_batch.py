@@ -348,3 +348,125 @@ def test_cli_calibrate_errors(tmp_path, capsys):
     assert "no white model" in capsys.readouterr().err
     assert run(["calibrate", "--cube", str(tmp_path / "x.npy"), "--vnir-model", str(tmp_path / "m.npz")]) == 2
     assert "m.npz" in capsys.readouterr().err
+
+
+def _camera_bag(path, rng, models, *, fmt="ros1", n=2):
+    """A bag with VNIR and SWIR cubes on the robot's topics and their spectra; returns the stamps."""
+    flavour = "ros1" if fmt == "ros1" else "ros2"
+    stamps = {"vnir": [], "swir": []}
+    with BagWriter(path, format=fmt) as w:
+        for i in range(n):
+            t = T0 + i * 100_000_000
+            for cam, topic, n_px, t_spec in (
+                ("vnir", "/ibsen_vnir/spectral_data", 256, 0.5),
+                ("swir", "/ibsen_nir/spectral_data", 128, 50.0),
+            ):
+                spec = rng.uniform(20000, 40000, n_px)
+                msg = spectrum_message(
+                    spec, timestamp_ns=t + 7, wavelength_nm=[], integration_time_ms=t_spec, flavour=flavour
+                )
+                w.write(topic, msg, t + 7)
+                refl = rng.uniform(0.1, 0.9, SHAPES[cam]).astype(np.float32)
+                raw = _raw_for(models[cam], refl, spec.astype(np.float32).astype(np.float64), t_spec)
+                wl = load_camera(cam).wavelength_nm
+                t_cam = t + (0 if cam == "vnir" else 3_000)
+                cube_topic = "/ximea/cube_data" if cam == "vnir" else "/imec/data_cube"
+                w.write(cube_topic, cube_message(raw, timestamp_ns=t_cam, wavelength_nm=wl, flavour=flavour), t_cam)
+                stamps[cam].append(t_cam)
+    return stamps
+
+
+@pytest.mark.parametrize(("bag_format", "suffix"), [("ros1", ".bag"), ("rosbag2", "")])
+def test_bag_out_round_trip(tmp_path, rng, models, bag_format, suffix):
+    from hyperdrive.io.rosbag import BagReader
+
+    stamps = _camera_bag(tmp_path / "in.bag", rng, models)
+    out, bag_out = tmp_path / "out", tmp_path / f"refl{suffix}"
+    summary = _run(tmp_path / "in.bag", out, models, bag_out=bag_out, bag_format=bag_format)
+    assert (summary.done, summary.bag_cubes) == (4, 4)
+    assert "4 cubes written to the bag" in str(summary)
+    # a rerun skips every frame but still writes all of them to the (replaced) bag
+    again = _run(tmp_path / "in.bag", out, models, bag_out=bag_out, bag_format=bag_format)
+    assert (again.skipped, again.bag_cubes) == (4, 4)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left behind
+    with BagReader(bag_out) as bag:
+        cubes = list(bag.cubes())
+        assert not bag.ignored_topics
+    assert len(cubes) == 4
+    topics = {"vnir": "/ximea/reflectance", "swir": "/imec/reflectance"}
+    seen = {"vnir": [], "swir": []}
+    for c in cubes:
+        assert c.camera is not None
+        assert c.topic == topics[c.camera]
+        i = len(seen[c.camera])
+        seen[c.camera].append(c.timestamp_ns)
+        rec = load_cube_npz(out / f"{c.camera.upper()}_REFLECTANCE" / f"in_{i:04d}.npz")
+        np.testing.assert_array_equal(c.cube, rec.cube)  # NaN where the npz has NaN
+        np.testing.assert_allclose(c.wavelength_nm, rec.wavelength_nm, rtol=1e-6)
+    assert seen == stamps
+    manifest = json.loads((out / MANIFEST_NAME).read_text())
+    assert manifest["bag_out"]["cubes"] == 4
+    assert manifest["frames"]["in_0000"]["cameras"]["swir"]["source_topic"] == "/imec/data_cube"
+
+
+def test_bag_out_from_dataset_and_errors(tmp_path, rng, models):
+    from hyperdrive.io.rosbag import BagReader
+    from hyperdrive.pipeline.outputs import reflectance_topic
+
+    root, _ = _dataset(tmp_path, rng, models, n=2)
+    summary = _run(root, tmp_path / "out", models, bag_out=tmp_path / "r.bag")
+    assert summary.bag_cubes == 4
+    with BagReader(tmp_path / "r.bag") as bag:
+        got = sorted((c.timestamp_ns, c.topic) for c in bag.cubes())
+    assert got == sorted((T0 + i * 10**9, t) for i in range(2) for t in ("/ximea/reflectance", "/imec/reflectance"))
+    assert reflectance_topic("vnir", "/cams/left") == "/ximea/reflectance"  # not a VNIR topic: the default
+    assert reflectance_topic("vnir", "/ximea/x/y") == "/ximea/reflectance"
+    with pytest.raises(ConfigurationError, match="unknown bag format 'zip'"):
+        _run(root, tmp_path / "o2", models, bag_out=tmp_path / "x.bag", bag_format="zip")
+    with pytest.raises(ConfigurationError, match="a single cube has none"):
+        calibrate_run(
+            None,
+            out_dir=tmp_path / "o3",
+            swir_model=models["swir"],
+            cube=tmp_path / "c.npy",
+            spectrum=tmp_path / "s.npy",
+            bag_out=tmp_path / "y.bag",
+        )
+
+
+def test_published_layout_without_metadata(tmp_path, rng):
+    """Flat .npy cubes of the published shapes 215×407×24 / 168×211×9, no METADATA folder."""
+    shapes = {"vnir": (215, 407, 24), "swir": (168, 211, 9)}
+    models = {}
+    for cam, shape in shapes.items():
+        m = FakeModel(cam)
+        m.cube_shape = shape
+        m.preprocessing.camera_dark_norm = np.full(shape, 0.01, np.float32)
+        models[cam] = m
+    root = tmp_path / "published"
+    for folder in ("VNIR_RAW", "SWIR_RAW", "SOLAR_SPECTRA", "RGB_RAW"):
+        (root / folder).mkdir(parents=True)
+    truth = {}
+    for i in (3, 12):
+        name = f"2023-05-10-12-00-00_{i}"
+        spectra = rng.uniform(20000, 40000, 384).astype(np.float32)
+        for cam, sl, t_spec in (("vnir", slice(0, 256), 0.5), ("swir", slice(256, 384), 50.0)):
+            refl = rng.uniform(0.05, 0.95, shapes[cam]).astype(np.float32)
+            truth[(name, cam)] = refl
+            raw = _raw_for(models[cam], refl, spectra[sl].astype(np.float64), t_spec)
+            np.save(root / f"{cam.upper()}_RAW" / f"{name}.npy", raw.reshape(-1))
+        np.save(root / "SOLAR_SPECTRA" / f"{name}.npy", spectra)
+    out = tmp_path / "out"
+    summary = _run(root, out, models)
+    assert (summary.done, summary.failed, summary.dropped) == (4, 0, 0)
+    for (name, cam), refl in truth.items():
+        rec = load_cube_npz(out / f"{cam.upper()}_REFLECTANCE" / f"{name}.npz")
+        assert rec.cube.shape == shapes[cam]
+        np.testing.assert_allclose(rec.cube, refl, atol=REFL_ATOL)
+    manifest = json.loads((out / MANIFEST_NAME).read_text())
+    assert manifest["frames"]["2023-05-10-12-00-00_3"]["timestamp_ns"] is None
+    assert any("camera integration time not recorded" in a for a in manifest["assumptions"])
+    # no timestamps: a bag cannot hold these frames; they are left out with a warning
+    again = _run(root, tmp_path / "out2", models, bag_out=tmp_path / "p.bag")
+    assert again.bag_cubes == 0
+    assert any("no timestamp" in w for w in again.warnings)

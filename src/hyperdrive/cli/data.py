@@ -26,6 +26,7 @@ def demosaic_command(
 
     from hyperdrive.io.envi import save_cube_envi
     from hyperdrive.io.npzio import CubeRecord, save_cube_npz
+    from hyperdrive.io.errors import RawFrameError
     from hyperdrive.io.rawframe import read_raw_frame
     from hyperdrive.sensors.camera import load_camera
     from hyperdrive.sensors.mosaic import demosaic
@@ -36,7 +37,10 @@ def demosaic_command(
     cam = load_camera(camera)
     meta: dict[str, object] = {"camera": cam.name, "source": str(raw), "border": border, "median": median}
     if raw.suffix == ".npy":
-        pixels = np.load(raw, allow_pickle=False)
+        try:
+            pixels = np.load(raw, allow_pickle=False)
+        except (OSError, ValueError, EOFError) as exc:
+            raise RawFrameError(f"{raw}: cannot read the raw frame ({exc}); pass a .npy array or <stem>.raw") from None
         saturation = None
     else:
         frame = read_raw_frame(raw)
@@ -74,6 +78,12 @@ def calibrate_command(
     ] = None,
     cube: Annotated[Path | None, typer.Option("--cube", help="Single cube (.npy) instead of INPUT")] = None,
     spectrum: Annotated[Path | None, typer.Option("--spectrum", help="Its spectrum (.npy)")] = None,
+    bag_out: Annotated[
+        Path | None, typer.Option("--bag-out", help="Also write the reflectance cubes to this ROS bag")
+    ] = None,
+    bag_format: Annotated[
+        str, typer.Option("--bag-format", help="ros1 (.bag) | rosbag2 (ROS 2 folder, sqlite3) | ros2-mcap")
+    ] = "ros1",
 ) -> int:
     """Calibrate recorded frames into reflectance cubes (+ manifest.json)."""
     from hyperdrive.pipeline.batch import calibrate_run
@@ -90,6 +100,8 @@ def calibrate_command(
         swir_integration_time_ms=swir_t,
         cube=cube,
         spectrum=spectrum,
+        bag_out=bag_out,
+        bag_format=bag_format,
     )
     typer.echo(str(summary))
     for warning in summary.warnings:

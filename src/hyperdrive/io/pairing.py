@@ -214,6 +214,8 @@ class CameraItem:
         Band widths [nm] where known.
     dropped_reason : str or None
         Set when no spectrum lies within the maximum skew: the frame is dropped, not calibrated.
+    source_topic : str or None
+        Bag topic the cube came from (None for files).
     """
 
     frame: str
@@ -228,3 +230,4 @@ class CameraItem:
     camera_integration_time_ms: float | None = None
     fwhm_nm: NDArray[np.float64] | None = None
     dropped_reason: str | None = None
+    source_topic: str | None = None

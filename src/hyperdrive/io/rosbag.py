@@ -50,6 +50,7 @@ BAG_FORMATS: dict[str, tuple[Literal["ros1", "ros2"], StoragePlugin | None]] = {
     "ros1": ("ros1", None),
     "ros2-sqlite3": ("ros2", StoragePlugin.SQLITE3),
     "ros2-mcap": ("ros2", StoragePlugin.MCAP),
+    "rosbag2": ("ros2", StoragePlugin.SQLITE3),  # ROS 2's default storage
 }
 _KNOWN = {DATACUBE, MULTIPLE_DATACUBES, SPECTRA, IMAGE}
 
@@ -339,6 +340,7 @@ def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0) -> Iterator[Cam
                 load,
                 lambda: np.zeros(0),
                 dropped_reason=f"no {spectrometer} spectrum within {max_skew_s} s of {cube.timestamp_ns} ns",
+                source_topic=cube.topic,
             )
             continue
         reading, counts = lines[spectrometer][j]
@@ -354,4 +356,5 @@ def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0) -> Iterator[Cam
             spectrometer_integration_time_ms=reading.integration_time_ms if reading.integration_time_ms > 0 else None,
             camera_integration_time_ms=None,
             fwhm_nm=load_camera(camera).fwhm_nm,
+            source_topic=cube.topic,
         )

@@ -12,7 +12,11 @@ atomically after each frame, so an interrupted run loses nothing. A rerun with t
 options skips frames whose outputs still match the size and SHA-256 recorded in the manifest. A bad
 frame (corrupt file, band count disagreeing with the model, NaN spectrum) is recorded as
 ``failed`` with its error and the run carries on. Counts are per camera frame (a dataset frame with
-a VNIR and a SWIR cube counts twice).
+a VNIR and a SWIR cube counts twice). With ``bag_out`` the reflectance cubes also go to a ROS bag
+(:func:`~hyperdrive.pipeline.outputs.write_reflectance_bag`).
+
+Parts: inputs in :mod:`.sources`, manifest and summary in :mod:`.manifest`, cube files and the
+bag in :mod:`.outputs`.
 """
 
 from __future__ import annotations
@@ -20,216 +24,23 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive._util import atomic_path, progress
+from hyperdrive._util import progress
 from hyperdrive.errors import ConfigurationError, HyperdriveError, InputError
-from hyperdrive.io.dataset import camera_items, is_dataset, open_dataset
-from hyperdrive.io.envi import save_cube_envi
 from hyperdrive.io.errors import FrameError
-from hyperdrive.io.npzio import CubeRecord, save_cube_npz
-from hyperdrive.io.pairing import CameraItem, TopicHints, classify_spectrum, split_combined
-from hyperdrive.io.rosbag import BagReader, bag_camera_items
-from hyperdrive.sensors.camera import load_camera
-from hyperdrive.sensors.spectrometer import PAIRINGS
+from hyperdrive.io.npzio import CubeRecord
+from hyperdrive.io.pairing import CameraItem
+from hyperdrive.io.rosbag import BAG_FORMATS
+from hyperdrive.pipeline.manifest import MANIFEST_NAME, Manifest, RunSummary, mask_summary, sha256, verified
+from hyperdrive.pipeline.outputs import FORMATS, write_reflectance_bag
+from hyperdrive.pipeline.sources import SOURCES, detect_source
 
 __all__ = ["FORMATS", "MANIFEST_NAME", "SOURCES", "RunSummary", "calibrate_run", "detect_source"]
-
-MANIFEST_NAME = "manifest.json"
-MANIFEST_VERSION = 1
-#: mask bit → name (``reflectance(..., return_mask=True)``)
-MASK_BITS: dict[int, str] = {1: "saturated", 2: "denominator", 4: "bad_input"}
-
-
-def _write_npz(path: Path, record: CubeRecord) -> list[Path]:
-    return [save_cube_npz(path.with_suffix(".npz"), record)]
-
-
-def _write_envi(path: Path, record: CubeRecord) -> list[Path]:
-    hdr = save_cube_envi(path.with_suffix(".hdr"), record)
-    files = [hdr, hdr.with_suffix(".img")]
-    if record.mask is not None:
-        mask = hdr.with_name(hdr.stem + "_mask.hdr")
-        files += [mask, mask.with_suffix(".img")]
-    return files
-
-
-#: output format → writer(path without suffix, record) → written files
-FORMATS: dict[str, Callable[[Path, CubeRecord], list[Path]]] = {"npz": _write_npz, "envi": _write_envi}
-
-
-@dataclass(frozen=True)
-class RunSummary:
-    """Outcome of :func:`calibrate_run` (counts are camera frames).
-
-    Attributes
-    ----------
-    out_dir, manifest_path : Path
-    done : int
-        Frames calibrated in this run.
-    skipped : int
-        Frames already done by an earlier run and verified (size + SHA-256).
-    dropped : int
-        Frames without a spectrum within ``max_skew_s``.
-    failed : int
-        Bad frames reported in the manifest and skipped.
-    whites_predicted : int
-        White references predicted (the rest were reused).
-    warnings : list of str
-    """
-
-    out_dir: Path
-    manifest_path: Path
-    done: int = 0
-    skipped: int = 0
-    dropped: int = 0
-    failed: int = 0
-    whites_predicted: int = 0
-    warnings: list[str] = field(default_factory=list)
-
-    @property
-    def total(self) -> int:
-        """All camera frames seen."""
-        return self.done + self.skipped + self.dropped + self.failed
-
-    def __str__(self) -> str:
-        return (
-            f"{self.total} camera frames: {self.done} done, {self.skipped} skipped (already done), "
-            f"{self.dropped} dropped (no spectrum within the skew), {self.failed} failed; "
-            f"{self.whites_predicted} white references predicted; manifest {self.manifest_path}"
-        )
-
-
-class _Source:
-    """Context manager yielding the input's :class:`CameraItem` s; ``total`` for the progress bar."""
-
-    total: int | None = None
-
-    def __init__(
-        self, path: Any, *, max_skew_s: float, models: dict[str, Any], hints: TopicHints | None, **kw: Any
-    ) -> None:
-        self.path = path
-        self.max_skew_s = max_skew_s
-        self.models = models
-        self.hints = hints
-        self.options = kw
-        self.warnings: list[str] = []
-
-    def __enter__(self) -> Iterator[CameraItem]:
-        raise NotImplementedError
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        return None
-
-
-class _DatasetSource(_Source):
-    def __enter__(self) -> Iterator[CameraItem]:
-        dataset = open_dataset(self.path)
-        self.total = sum(len(f.cameras) for f in dataset)
-        return camera_items(dataset, max_skew_s=self.max_skew_s)
-
-
-class _BagSource(_Source):
-    def __enter__(self) -> Iterator[CameraItem]:
-        self.bag = BagReader(self.path, hints=self.hints)
-        self.bag.open()
-        self.total = self.bag.count_cubes()
-        if self.bag.ignored_topics:
-            self.warnings.append(f"{self.path}: ignored topics of other types: {sorted(self.bag.ignored_topics)}")
-        return bag_camera_items(self.bag, max_skew_s=self.max_skew_s)
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.bag.close()
-
-
-def _load_npy(path: Path, what: str) -> NDArray[Any]:
-    if not path.is_file():
-        raise InputError(f"{path}: no such {what} file")
-    try:
-        return np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise FrameError(f"{path}: cannot read {what} ({exc})") from None
-
-
-class _SingleSource(_Source):
-    """One cube (``.npy``) + one spectrum (``.npy``); the camera follows from the cube's size."""
-
-    def __enter__(self) -> Iterator[CameraItem]:
-        cube_path, spec_path = Path(self.options["cube"]), Path(self.options["spectrum"])
-        data = _load_npy(cube_path, "cube")
-        candidates = [
-            c for c, m in self.models.items() if m is not None and data.size == int(np.prod(m.cube_shape))
-        ] or [c for c in ("vnir", "swir") if data.ndim == 3 and data.shape[-1] == load_camera(c).n_bands]
-        if not candidates:
-            raise FrameError(
-                f"{cube_path}: cube of shape {data.shape} fits no given white model "
-                f"({ {c: tuple(m.cube_shape) for c, m in self.models.items() if m is not None} })"
-            )
-        camera = candidates[0]
-        shape = tuple(self.models[camera].cube_shape) if self.models.get(camera) is not None else data.shape
-        counts = _load_npy(spec_path, "spectrum").astype(np.float64).reshape(-1)
-        kind = classify_spectrum(counts.size)
-        if kind == "combined":
-            counts = split_combined(counts)[PAIRINGS[camera]]
-        elif kind != PAIRINGS[camera]:
-            raise FrameError(
-                f"{spec_path}: spectrum has {counts.size} values; the {camera} camera needs a {PAIRINGS[camera]} "
-                "spectrum (256 VIS-NIR, 128 NIR or 384 combined counts)"
-            )
-        cube = data.reshape(shape) if data.size == int(np.prod(shape)) else data
-        self.total = 1
-        item = CameraItem(
-            frame=cube_path.stem,
-            camera=camera,
-            timestamp_ns=None,
-            load_cube=lambda: np.asarray(cube, dtype=np.float32),
-            load_spectrum=lambda: counts,
-            spectrum_source=str(spec_path),
-            fwhm_nm=load_camera(camera).fwhm_nm,
-        )
-        return iter([item])
-
-
-#: input kind → source
-SOURCES: dict[str, type[_Source]] = {"dataset": _DatasetSource, "bag": _BagSource, "single": _SingleSource}
-
-
-def detect_source(path: str | Path | None, *, cube: Any = None, spectrum: Any = None) -> str:
-    """``"single"`` (cube + spectrum), ``"dataset"`` (folder with VNIR_RAW/SWIR_RAW) or ``"bag"``."""
-    if cube is not None or spectrum is not None:
-        if cube is None or spectrum is None:
-            raise ConfigurationError("a single-frame run needs both --cube CUBE.npy and --spectrum SPECTRUM.npy")
-        if path is not None:
-            raise ConfigurationError("pass either INPUT or --cube/--spectrum, not both")
-        return "single"
-    if path is None:
-        raise ConfigurationError("no input: pass a dataset folder, a bag, or --cube and --spectrum")
-    p = Path(path)
-    if is_dataset(p):
-        return "dataset"
-    if (p.is_file() and p.suffix == ".bag") or (p.is_dir() and (p / "metadata.yaml").is_file()):
-        return "bag"
-    raise InputError(
-        f"{p}: not a dataset folder (VNIR_RAW/SWIR_RAW), a ROS 1 .bag or a ROS 2 bag folder (metadata.yaml)"
-    )
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def _model_fingerprint(model: Any) -> str:
@@ -249,7 +60,7 @@ def _load_model(value: Any) -> tuple[Any, str, str]:
     if isinstance(value, str | Path):
         from hyperdrive.calibration.models import load_white_model
 
-        return load_white_model(value), str(value), _sha256(Path(value))
+        return load_white_model(value), str(value), sha256(Path(value))
     return value, f"<{type(value).__name__} object>", _model_fingerprint(value)
 
 
@@ -281,71 +92,6 @@ class _WhiteCache:
         return white, False
 
 
-def _mask_summary(refl: NDArray[np.float32], mask: NDArray[Any] | None) -> dict[str, Any]:
-    summary: dict[str, Any] = {"pixels": int(refl.size), "nan": int(np.count_nonzero(np.isnan(refl)))}
-    if mask is not None:
-        for bit, name in MASK_BITS.items():
-            summary[name] = int(np.count_nonzero(np.asarray(mask) & bit))
-    summary["valid_fraction"] = round(1.0 - summary["nan"] / max(summary["pixels"], 1), 6)
-    return summary
-
-
-class _Manifest:
-    def __init__(self, path: Path, config: dict[str, Any], config_hash: str) -> None:
-        self.path = path
-        self.data: dict[str, Any] = {
-            "version": MANIFEST_VERSION,
-            "config": config,
-            "config_hash": config_hash,
-            "assumptions": [],
-            "frames": {},
-            "summary": {},
-        }
-        self.previous: dict[str, Any] = {}
-        if path.is_file():
-            try:
-                old = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, ValueError):
-                old = {}
-            if isinstance(old, dict) and old.get("config_hash") == config_hash:
-                self.previous = old.get("frames", {})
-                self.data["frames"] = dict(self.previous)
-
-    def entry(self, frame: str, camera: str) -> dict[str, Any] | None:
-        value = self.previous.get(frame, {}).get("cameras", {}).get(camera)
-        return value if isinstance(value, dict) else None
-
-    def record(self, frame: str, camera: str, timestamp_ns: int | None, entry: dict[str, Any]) -> None:
-        slot = self.data["frames"].setdefault(frame, {"cameras": {}})
-        slot["timestamp_ns"] = timestamp_ns
-        slot.setdefault("cameras", {})[camera] = entry
-
-    def assume(self, text: str) -> None:
-        if text not in self.data["assumptions"]:
-            self.data["assumptions"].append(text)
-
-    def save(self, summary: RunSummary) -> None:
-        self.data["summary"] = {
-            "done": summary.done,
-            "skipped": summary.skipped,
-            "dropped": summary.dropped,
-            "failed": summary.failed,
-            "whites_predicted": summary.whites_predicted,
-        }
-        with atomic_path(self.path, suffix=".json") as tmp:
-            tmp.write_text(json.dumps(self.data, indent=1, sort_keys=True), encoding="utf-8")
-
-
-def _verified(entry: dict[str, Any] | None, out_dir: Path) -> bool:
-    if not entry or entry.get("status") != "done":
-        return False
-    for rec in entry.get("outputs", []):
-        path = out_dir / rec["path"]
-        if not path.is_file() or path.stat().st_size != rec["size"] or _sha256(path) != rec["sha256"]:
-            return False
-    return bool(entry.get("outputs"))
-
-
 def _calibrate_item(
     item: CameraItem,
     model: Any,
@@ -353,7 +99,7 @@ def _calibrate_item(
     reflectance_fn: Callable[..., Any],
     darks: dict[str, NDArray[np.float32]],
     t_cam_override: float | None,
-    manifest: _Manifest,
+    manifest: Manifest,
 ) -> tuple[CubeRecord, dict[str, Any]]:
     pre = model.preprocessing
     cube = item.load_cube()
@@ -393,6 +139,7 @@ def _calibrate_item(
     info = {
         "frame": item.frame,
         "camera": item.camera,
+        "source_topic": item.source_topic,
         "timestamp_ns": item.timestamp_ns,
         "spectrum": {
             "source": item.spectrum_source,
@@ -403,7 +150,7 @@ def _calibrate_item(
         "skew_s": None if item.skew_ns is None else item.skew_ns / 1e9,
         "camera_integration_time_ms": float(t_cam),
         "base_integration_time_ms": float(pre.camera_base_integration_time_ms),
-        "masks": _mask_summary(refl, mask),
+        "masks": mask_summary(refl, mask),
     }
     fwhm = item.fwhm_nm if item.fwhm_nm is not None and len(item.fwhm_nm) == refl.shape[-1] else None
     record = CubeRecord(
@@ -432,6 +179,8 @@ def calibrate_run(
     spectrum: str | Path | None = None,
     topic_hints: Any = None,
     reflectance_fn: Callable[..., Any] | None = None,
+    bag_out: str | Path | None = None,
+    bag_format: str = "ros1",
     show_progress: bool = True,
 ) -> RunSummary:
     """Calibrate every camera frame of a recording into reflectance cubes (eq. 19).
@@ -460,6 +209,13 @@ def calibrate_run(
     reflectance_fn : callable, optional
         Reflectance equation with the signature of
         :func:`hyperdrive.calibration.reflectance.reflectance` (default).
+    bag_out : str or Path, optional
+        Also write every reflectance cube of the output folder as ``hyper_drive/DataCube``
+        messages with the input timestamps to this bag (replaced when the run completes), on
+        ``/ximea/reflectance`` and ``/imec/reflectance`` (derived from the input topics, see
+        :func:`~hyperdrive.pipeline.outputs.reflectance_topic`).
+    bag_format : {"ros1", "rosbag2", "ros2-sqlite3", "ros2-mcap"}
+        ``ros1``: a ``.bag`` file; the others a ROS 2 bag folder (``rosbag2`` = sqlite3).
     show_progress : bool
 
     Returns
@@ -481,6 +237,11 @@ def calibrate_run(
     if all(m[0] is None for m in models.values()):
         raise ConfigurationError("no white model given; pass --vnir-model and/or --swir-model")
     kind = detect_source(input_path, cube=cube, spectrum=spectrum)
+    if bag_out is not None:
+        if bag_format not in BAG_FORMATS:
+            raise ConfigurationError(f"unknown bag format {bag_format!r}; choose one of {sorted(BAG_FORMATS)}")
+        if kind == "single":
+            raise ConfigurationError("--bag-out needs timestamped frames (a dataset or a bag); a single cube has none")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     config = {
@@ -495,12 +256,13 @@ def calibrate_run(
         "models": {cam: {"model": m[1], "fingerprint": m[2]} for cam, m in models.items() if m[0] is not None},
     }
     config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
-    manifest = _Manifest(out / MANIFEST_NAME, config, config_hash)
+    manifest = Manifest(out / MANIFEST_NAME, config, config_hash)
     fn = reflectance_fn or _default_reflectance()
     whites = _WhiteCache(spectrum_tolerance)
     darks: dict[str, NDArray[np.float32]] = {}
     overrides = {"vnir": vnir_integration_time_ms, "swir": swir_integration_time_ms}
     counts = {"done": 0, "skipped": 0, "dropped": 0, "failed": 0}
+    bag_cubes: int | None = None
     warnings: list[str] = []
     source = SOURCES[kind](
         input_path,
@@ -512,7 +274,14 @@ def calibrate_run(
     )
 
     def summary() -> RunSummary:
-        return RunSummary(out, manifest.path, whites_predicted=whites.predicted, warnings=list(warnings), **counts)
+        return RunSummary(
+            out,
+            manifest.path,
+            whites_predicted=whites.predicted,
+            warnings=list(warnings),
+            bag_cubes=bag_cubes,
+            **counts,
+        )
 
     with source as items:
         iterator: Iterator[CameraItem] = progress(
@@ -530,7 +299,7 @@ def calibrate_run(
                 )
                 manifest.save(summary())
                 continue
-            if _verified(manifest.entry(item.frame, item.camera), out):
+            if verified(manifest.entry(item.frame, item.camera), out):
                 counts["skipped"] += 1
                 continue
             model = models.get(item.camera, (None, "", ""))[0]
@@ -550,11 +319,17 @@ def calibrate_run(
                 )
                 manifest.save(summary())
                 continue
-            outputs = [{"path": str(p.relative_to(out)), "size": p.stat().st_size, "sha256": _sha256(p)} for p in files]
+            outputs = [{"path": str(p.relative_to(out)), "size": p.stat().st_size, "sha256": sha256(p)} for p in files]
             counts["done"] += 1
             manifest.record(item.frame, item.camera, item.timestamp_ns, {**info, "status": "done", "outputs": outputs})
             manifest.save(summary())
     warnings.extend(source.warnings)
+    if bag_out is not None:
+        bag_cubes, bag_warnings = write_reflectance_bag(
+            bag_out, manifest.data, out, format=bag_format, hints=topic_hints
+        )
+        warnings.extend(bag_warnings)
+        manifest.data["bag_out"] = {"path": str(bag_out), "format": bag_format, "cubes": bag_cubes}
     manifest.data["warnings"] = list(warnings)
     final = summary()
     manifest.save(final)

@@ -1,0 +1,143 @@
+"""Outputs of ``hyperdrive calibrate``: reflectance cube files and the optional reflectance bag.
+
+Cube files: :data:`FORMATS` maps ``npz`` / ``envi`` to a writer (``<CAMERA>_REFLECTANCE/<frame>``
++ suffix). The bag (``--bag-out``) is written once at the end of a run from the outputs the
+manifest lists as done (skipped frames of an earlier run included), in time order: every cube as
+a ``hyper_drive/DataCube`` message stamped with the input timestamp (header and bag time) on
+:func:`reflectance_topic` — ``/ximea/reflectance`` and ``/imec/reflectance`` for the robot's
+topics. It goes to a temporary path beside the target and is renamed onto it when complete.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hyperdrive.errors import ConfigurationError
+from hyperdrive.io.envi import load_cube_envi, save_cube_envi
+from hyperdrive.io.npzio import CubeRecord, load_cube_npz, save_cube_npz
+from hyperdrive.io.pairing import TopicHints
+from hyperdrive.io.rosbag import BAG_FORMATS, write_cube_bag
+
+__all__ = ["FORMATS", "READERS", "reflectance_topic", "write_reflectance_bag"]
+
+
+def _write_npz(path: Path, record: CubeRecord) -> list[Path]:
+    return [save_cube_npz(path.with_suffix(".npz"), record)]
+
+
+def _write_envi(path: Path, record: CubeRecord) -> list[Path]:
+    hdr = save_cube_envi(path.with_suffix(".hdr"), record)
+    files = [hdr, hdr.with_suffix(".img")]
+    if record.mask is not None:
+        mask = hdr.with_name(hdr.stem + "_mask.hdr")
+        files += [mask, mask.with_suffix(".img")]
+    return files
+
+
+#: output format → writer(path without suffix, record) → written files
+FORMATS: dict[str, Callable[[Path, CubeRecord], list[Path]]] = {"npz": _write_npz, "envi": _write_envi}
+
+
+#: output suffix → reader of a written cube (for the bag)
+READERS: dict[str, Callable[[Path], CubeRecord]] = {".npz": load_cube_npz, ".hdr": load_cube_envi}
+
+
+def reflectance_topic(camera: str, source_topic: str | None, hints: TopicHints | None = None) -> str:
+    """Topic of a camera's reflectance cubes in the output bag.
+
+    ``/<namespace>/reflectance`` of the input topic when that topic is hinted as this camera's
+    (``/ximea/cube_data`` → ``/ximea/reflectance``), else the camera's first hinted namespace.
+
+    Examples
+    --------
+    >>> reflectance_topic("swir", "/imec/data_cube")
+    '/imec/reflectance'
+    >>> reflectance_topic("vnir", None)
+    '/ximea/reflectance'
+    """
+    hints = hints or TopicHints()
+    if source_topic and hints.camera_for(source_topic) == camera:
+        return "/" + source_topic.strip("/").split("/")[0] + "/reflectance"
+    return "/" + hints.cameras[camera][0].strip("/").split("/")[0] + "/reflectance"
+
+
+def _done_cubes(manifest: dict[str, Any], out_dir: Path, warnings: list[str]) -> list[tuple[int, str, dict[str, Any]]]:
+    entries = []
+    for frame, slot in manifest.get("frames", {}).items():
+        for camera, entry in slot.get("cameras", {}).items():
+            if entry.get("status") != "done":
+                continue
+            if entry.get("timestamp_ns") is None:
+                warnings.append(f"frame {frame}: {camera} has no timestamp; not written to the bag")
+                continue
+            entries.append((int(entry["timestamp_ns"]), camera, entry))
+    entries.sort(key=lambda e: (e[0], e[1]))
+    return entries
+
+
+def _read_output(out_dir: Path, entry: dict[str, Any]) -> CubeRecord:
+    for rec in entry["outputs"]:
+        path = out_dir / rec["path"]
+        if path.suffix in READERS:  # the cube comes first, its mask (ENVI) after
+            return READERS[path.suffix](path)
+    raise ConfigurationError(f"frame {entry.get('frame')}: no cube file among its outputs {entry['outputs']}")
+
+
+def write_reflectance_bag(
+    path: str | Path,
+    manifest: dict[str, Any],
+    out_dir: str | Path,
+    *,
+    format: str = "ros1",
+    hints: TopicHints | None = None,
+) -> tuple[int, list[str]]:
+    """Write every done reflectance cube of a run to a new bag (replacing ``path`` when complete).
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.bag`` file (``ros1``) or ROS 2 bag folder (``rosbag2`` / ``ros2-sqlite3`` / ``ros2-mcap``).
+    manifest : dict
+        The run's manifest data (``frames`` → ``cameras`` → records with ``outputs``).
+    out_dir : str or Path
+        The run's output folder (record paths are relative to it).
+    format : str
+        A key of :data:`hyperdrive.io.rosbag.BAG_FORMATS`.
+    hints : TopicHints, optional
+        Topic hints that name the output topics (:func:`reflectance_topic`).
+
+    Returns
+    -------
+    (int, list of str)
+        Cubes written and warnings (cubes without a timestamp are left out).
+    """
+    if format not in BAG_FORMATS:
+        raise ConfigurationError(f"unknown bag format {format!r}; choose one of {sorted(BAG_FORMATS)}")
+    target, root = Path(path), Path(out_dir)
+    warnings: list[str] = []
+    entries = _done_cubes(manifest, root, warnings)
+
+    def cubes() -> Iterator[tuple[str, int, NDArray[np.floating], NDArray[np.floating], NDArray[np.floating] | None]]:
+        for t_ns, camera, entry in entries:
+            record = _read_output(root, entry)
+            topic = reflectance_topic(camera, entry.get("source_topic"), hints)
+            yield topic, t_ns, record.cube, record.wavelength_nm, record.fwhm_nm
+
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        written = write_cube_bag(staging / target.name, cubes(), format=format)
+        if target.is_dir():
+            shutil.rmtree(target)
+        os.replace(written, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return len(entries), warnings
