@@ -25,8 +25,8 @@ def demosaic_command(
     import numpy as np
 
     from hyperdrive.io.envi import save_cube_envi
-    from hyperdrive.io.npzio import CubeRecord, save_cube_npz
     from hyperdrive.io.errors import RawFrameError
+    from hyperdrive.io.npzio import CubeRecord, save_cube_npz
     from hyperdrive.io.rawframe import read_raw_frame
     from hyperdrive.sensors.camera import load_camera
     from hyperdrive.sensors.mosaic import demosaic
