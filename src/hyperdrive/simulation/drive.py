@@ -27,6 +27,10 @@ Output folder (``<name>`` = ``<bag name>_<index:04d>``)::
     TRUTH/<name>_{vnir,swir}_moisture.npy          float32 [%], NaN unless soil/sand
     TRUTH/<name>_{vnir,swir}_shadow.npy            bool, majority of the footprint in shadow
     drive.json                        preset, seeds, frame names, homographies (native and binned)
+    RAW/<name>_{vnir,swir}.raw(.xml) raw sensor frames + vendor sidecars (``raw=True``, binning 1 only;
+                                      :mod:`~hyperdrive.simulation.rawsensor`)
+
+Writers live in :mod:`~hyperdrive.simulation.dataset_writer`.
 
 True band reflectance is ``band_signal(GHI, ρ) / band_signal(GHI, 1)``: what a perfect white
 reference under the frame's global horizontal light recovers for a flat sunlit pixel.
