@@ -195,11 +195,15 @@ def test_layouts_agree(rng: np.random.Generator) -> None:
     s = rng.random((25, 30, 2)).astype(np.float32)
     s[3, 4, 1] = np.nan
     kw = {"vnir_wavelength_nm": [700, 1250, 900, 710, 720, 730], "swir_wavelength_nm": [1200, 800]}
-    bsq = Registrar(v.shape, s.shape, (90, 120), (h_v, h_s), fixed_point=True, **kw)(v, s)
-    bip = Registrar(v.shape, s.shape, (90, 120), (h_v, h_s), layout="bip", **kw)(v, s)
-    assert bip.cube.flags.c_contiguous
-    assert bsq.cube[..., 0].flags.c_contiguous
-    np.testing.assert_array_equal(bsq.cube, bip.cube)
+    # both layouts use the same warp: compare them method by method (fixed_point=True is "fixed-maps")
+    for method in ("perspective", "float-maps", "fixed-maps"):
+        bsq = Registrar(v.shape, s.shape, (90, 120), (h_v, h_s), method=method, **kw)(v, s)
+        bip = Registrar(v.shape, s.shape, (90, 120), (h_v, h_s), layout="bip", method=method, **kw)(v, s)
+        assert bip.cube.flags.c_contiguous
+        assert bsq.cube[..., 0].flags.c_contiguous
+        np.testing.assert_array_equal(bsq.cube, bip.cube)
+    legacy = Registrar(v.shape, s.shape, (90, 120), (h_v, h_s), fixed_point=True, **kw)
+    assert legacy.method == "fixed-maps"
     np.testing.assert_array_equal(bsq.wavelength_nm, [700, 710, 720, 730, 800, 900, 1200, 1250])
     clean = np.nan_to_num(s, nan=0.5)
     for interpolation in ("cubic", "nearest"):

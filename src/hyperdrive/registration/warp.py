@@ -8,8 +8,10 @@ cameras share. Here:
    support lies entirely inside that cube (a warped all-ones image that stays exactly 1);
 2. the two areas are intersected and the largest axis-aligned rectangle inside the intersection is
    found (:func:`maximal_rectangle`);
-3. remap tables restricted to that rectangle are built once (:class:`Registrar`), so each frame costs
-   one ``cv2.remap`` per camera.
+3. the warp restricted to that rectangle is prepared once (:class:`Registrar`); each frame is then
+   warped in cache-sized row tiles, four bands per OpenCV call, straight into the output band
+   planes (:mod:`hyperdrive.registration.tiles`), optionally on several threads and optionally into
+   a downscaled RGB grid (``output_scale``).
 
 NaN pixels stay NaN without smearing: a cube with NaN is resampled as value·weight / weight with
 weight = finite mask, and an output pixel is NaN when less than half of its interpolation weight
@@ -18,9 +20,8 @@ comes from finite pixels.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
 from dataclasses import dataclass
-from typing import Any
 
 import cv2
 import numpy as np
@@ -28,11 +29,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.registration.errors import RegistrationError
-from hyperdrive.registration.homography import load_homographies, validate_homography
+from hyperdrive.registration.homography import load_homographies, scale_homography, validate_homography
+from hyperdrive.registration.rectangle import RECTANGLE_METHODS, Box, maximal_rectangle
+from hyperdrive.registration.tiles import DEFAULT_TILE_ROWS, WARP_METHODS, CameraWarp, TileEngine
 
 __all__ = [
     "INTERPOLATIONS",
     "RECTANGLE_METHODS",
+    "WARP_METHODS",
     "Registrar",
     "RegistrationResult",
     "maximal_rectangle",
@@ -43,110 +47,10 @@ __all__ = [
 #: interpolation name → OpenCV flag
 INTERPOLATIONS: dict[str, int] = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
 
-#: OpenCV's channel limit per Mat (CV_CN_MAX)
-_MAX_CHANNELS = 512
-
-Box = tuple[int, int, int, int]
-
 #: memory layouts of the registered cube; both are (rows, cols, bands) arrays. "bsq" backs it with
 #: contiguous band planes (``cube[..., k]`` is contiguous, which makes band indices ~3× faster);
 #: "bip" is a C-contiguous band-interleaved array
 _LAYOUTS = ("bsq", "bip")
-
-
-def _rect_histogram_stack(mask: NDArray[np.bool_]) -> tuple[int, Box]:
-    # the classic O(rows·cols) algorithm: per row, the largest rectangle under the column-height histogram
-    rows, cols = mask.shape
-    heights = np.zeros(cols + 1, dtype=np.int64)
-    best: tuple[int, Box] = (0, (0, 0, 0, 0))
-    for r in range(rows):
-        heights[:cols] = np.where(mask[r], heights[:cols] + 1, 0)
-        hist = heights.tolist()
-        stack: list[tuple[int, int]] = []  # (start column, height), heights increasing
-        for c, h in enumerate(hist):
-            start = c
-            while stack and stack[-1][1] >= h:
-                s, sh = stack.pop()
-                area = sh * (c - s)
-                if area > best[0]:
-                    best = (area, (r - sh + 1, r + 1, s, c))
-                start = s
-            stack.append((start, h))
-    return best
-
-
-def _rect_row_dp(mask: NDArray[np.bool_]) -> tuple[int, Box]:
-    # the same O(rows·cols) bound with NumPy-vectorised rows: for each column keep the height of the
-    # run of ones ending in this row and the widest [left, right) span that run admits (LeetCode 85 DP)
-    rows, cols = mask.shape
-    idx = np.arange(cols)
-    height = np.zeros(cols, dtype=np.int64)
-    left = np.zeros(cols, dtype=np.int64)
-    right = np.full(cols, cols, dtype=np.int64)
-    best: tuple[int, Box] = (0, (0, 0, 0, 0))
-    for r in range(rows):
-        row = mask[r]
-        if not row.any():
-            height[:] = 0
-            left[:] = 0
-            right[:] = cols
-            continue
-        height = np.where(row, height + 1, 0)
-        cur_left = np.maximum.accumulate(np.where(row, 0, idx + 1))
-        cur_right = np.minimum.accumulate(np.where(row, cols, idx)[::-1])[::-1]
-        left = np.where(row, np.maximum(left, cur_left), 0)
-        right = np.where(row, np.minimum(right, cur_right), cols)
-        area = (right - left) * height
-        c = int(np.argmax(area))
-        if area[c] > best[0]:
-            best = (int(area[c]), (r - int(height[c]) + 1, r + 1, int(left[c]), int(right[c])))
-    return best
-
-
-#: maximal-rectangle algorithms (both exact, O(rows·cols)); "row-dp" is vectorised and ~50× faster
-RECTANGLE_METHODS: dict[str, Callable[[NDArray[np.bool_]], tuple[int, Box]]] = {
-    "histogram-stack": _rect_histogram_stack,
-    "row-dp": _rect_row_dp,
-}
-
-
-def maximal_rectangle(mask: ArrayLike, *, method: str = "row-dp") -> Box:
-    """Largest axis-aligned rectangle of ``True`` pixels in a binary mask.
-
-    Parameters
-    ----------
-    mask : (rows, cols) array_like of bool
-        Binary mask.
-    method : {"row-dp", "histogram-stack"}
-        Algorithm (see :data:`RECTANGLE_METHODS`); both are exact and O(rows·cols).
-
-    Returns
-    -------
-    tuple of int
-        ``(row0, row1, col0, col1)``, half-open (``mask[row0:row1, col0:col1]`` is all True);
-        ``(0, 0, 0, 0)`` for an all-False mask.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> m = np.zeros((4, 5), bool); m[1:3, 1:5] = True
-    >>> maximal_rectangle(m)
-    (1, 3, 1, 5)
-    """
-    m = np.asarray(mask)
-    if m.ndim != 2:
-        raise InputError(f"mask must be 2-D (rows, cols), got shape {m.shape}")
-    if method not in RECTANGLE_METHODS:
-        raise ConfigurationError(f"unknown maximal-rectangle method {method!r}; use one of {sorted(RECTANGLE_METHODS)}")
-    m = m.astype(bool, copy=False)
-    if not m.any():
-        return (0, 0, 0, 0)
-    # only the bounding box of the mask can hold the rectangle
-    rr = np.flatnonzero(m.any(axis=1))
-    cc = np.flatnonzero(m.any(axis=0))
-    r0, c0 = int(rr[0]), int(cc[0])
-    _, (a, b, c, d) = RECTANGLE_METHODS[method](m[r0 : rr[-1] + 1, c0 : cc[-1] + 1])
-    return (a + r0, b + r0, c + c0, d + c0)
 
 
 def valid_area(
@@ -191,15 +95,19 @@ class RegistrationResult:
     wavelength_nm : (bands,) ndarray of float64
         Band centre wavelengths, increasing [nm].
     box : tuple of int
-        ``(row0, row1, col0, col1)`` of the crop in the RGB frame, half-open [px].
+        ``(row0, row1, col0, col1)`` of the crop in the (scaled) RGB grid, half-open [px of that grid].
     rgb : ndarray or None
-        The RGB image cropped to ``box`` (a view), when one was given.
+        The RGB image cropped to ``box`` (a view; resized to the scaled grid first when
+        ``output_scale < 1``), when one was given.
+    output_scale : float
+        Scale of the output grid relative to the RGB frame (1: native RGB pixels) [unitless].
     """
 
     cube: NDArray[np.float32]
     wavelength_nm: NDArray[np.float64]
     box: Box
     rgb: NDArray[np.generic] | None = None
+    output_scale: float = 1.0
 
 
 def _default_wavelengths(camera: str) -> NDArray[np.float64]:
@@ -214,11 +122,16 @@ def _shape2(shape: tuple[int, ...], name: str) -> tuple[int, int]:
     return int(shape[0]), int(shape[1])
 
 
+def _default_threads() -> int:
+    return max(1, min(2, os.cpu_count() or 1))
+
+
 class Registrar:
     """Precomputed registration of VNIR + SWIR cubes of fixed sizes into one RGB frame.
 
-    The valid areas, the crop rectangle and the remap tables (restricted to the crop) are computed
-    once; each call then costs one ``cv2.remap`` per camera plus the band interleave.
+    The valid areas, the crop rectangle and the per-tile warps are prepared once; each call then
+    warps both cubes in row tiles, up to four bands per OpenCV call, straight into the output
+    (see :mod:`hyperdrive.registration.tiles`).
 
     Parameters
     ----------
@@ -235,12 +148,21 @@ class Registrar:
     vnir_wavelength_nm, swir_wavelength_nm : array_like, optional
         Band wavelengths [nm]; default: the shipped cameras' ``load_camera(...).wavelength_nm``.
     fixed_point : bool, optional
-        Use OpenCV's fixed-point maps (1/32 px) instead of float maps. Default: fixed-point for the
-        band-interleaved layout (faster for many channels), float for band planes (OpenCV's
-        single-channel float path is the faster one there).
+        Legacy switch: True selects ``method="fixed-maps"``, False ``"float-maps"``; None (default)
+        leaves ``method`` in charge.
     layout : {"bsq", "bip"}
         Memory layout of ``.cube`` (always indexed (rows, cols, bands)): ``"bsq"`` (default) is a view of
         contiguous band planes, so band slices for indices are contiguous; ``"bip"`` is C-contiguous.
+    method : {"perspective", "float-maps", "fixed-maps"}
+        How each tile is warped (:data:`WARP_METHODS`); ``"perspective"`` (default) was fastest.
+    output_scale : float
+        Register into the RGB grid scaled by this factor, ``0 < s ≤ 1`` (0.5: a 1026×1232 grid for
+        the 2052×2464 frame, pixel *i* centred on RGB pixel ``2i + 0.5``); the VNIR cube is ~19×
+        upsampled at full scale, so 0.5 loses little and writes 4× less [unitless].
+    threads : int, optional
+        Worker threads over tiles (default: min(2, CPU count)); 1 runs in the calling thread.
+    tile_rows : int
+        Output rows per tile [px].
 
     Examples
     --------
@@ -261,15 +183,33 @@ class Registrar:
         swir_wavelength_nm: ArrayLike | None = None,
         fixed_point: bool | None = None,
         layout: str = "bsq",
+        method: str = "perspective",
+        output_scale: float = 1.0,
+        threads: int | None = None,
+        tile_rows: int = DEFAULT_TILE_ROWS,
     ) -> None:
         self._flag = _flag(interpolation)
         if layout not in _LAYOUTS:
             raise ConfigurationError(f"unknown layout {layout!r}; use one of {sorted(_LAYOUTS)}")
+        if fixed_point is not None:
+            method = "fixed-maps" if fixed_point else "float-maps"
+        if method not in WARP_METHODS:
+            raise ConfigurationError(f"unknown warp method {method!r}; use one of {list(WARP_METHODS)}")
+        scale = float(output_scale)
+        if not (np.isfinite(scale) and 0.0 < scale <= 1.0):
+            raise InputError(f"output_scale must lie in (0, 1], got {output_scale!r}")
+        n_threads = _default_threads() if threads is None else int(threads)
+        if n_threads < 1 or int(tile_rows) < 1:
+            raise InputError(f"threads and tile_rows must be ≥ 1, got {threads} and {tile_rows}")
         self.layout = layout
+        self.method = method
         self.interpolation = interpolation
+        self.output_scale = scale
         self.vnir_shape = _shape2(tuple(vnir_shape), "vnir_shape")
         self.swir_shape = _shape2(tuple(swir_shape), "swir_shape")
         self.rgb_shape = _shape2(tuple(rgb_shape), "rgb_shape")
+        #: the grid the output lives in: the RGB frame scaled by ``output_scale`` [px]
+        self.grid_shape = (max(2, int(self.rgb_shape[0] * scale)), max(2, int(self.rgb_shape[1] * scale)))
         if homographies is None:
             homographies = load_homographies()
         if len(homographies) != 2:
@@ -284,15 +224,16 @@ class Registrar:
         self._n_vnir, self._n_swir = wl_v.size, wl_s.size
         wl = np.concatenate([wl_v, wl_s])
         order = np.argsort(wl, kind="stable")
-        self._order: NDArray[np.intp] | None = None if np.array_equal(order, np.arange(wl.size)) else order
         self.wavelength_nm: NDArray[np.float64] = wl[order]
         # position of each camera's band k in the sorted output
         dest = np.empty(wl.size, dtype=np.intp)
         dest[order] = np.arange(wl.size)
-        self._dest = (dest[: self._n_vnir], dest[self._n_vnir :])
 
-        mask = valid_area(self.h_vnir, self.vnir_shape, self.rgb_shape, interpolation=interpolation)
-        mask &= valid_area(self.h_swir, self.swir_shape, self.rgb_shape, interpolation=interpolation)
+        hs = [self.h_vnir, self.h_swir]
+        if scale != 1.0:
+            hs = [scale_homography(h, rgb_scale=1.0 / scale) for h in hs]
+        mask = valid_area(hs[0], self.vnir_shape, self.grid_shape, interpolation=interpolation)
+        mask &= valid_area(hs[1], self.swir_shape, self.grid_shape, interpolation=interpolation)
         box = maximal_rectangle(mask)
         if box[1] - box[0] < 1 or box[3] - box[2] < 1:
             raise RegistrationError(
@@ -300,8 +241,16 @@ class Registrar:
                 "(cube→RGB) and the cube/RGB sizes (use scale_homography for binned data)"
             )
         self.box: Box = box
-        fixed = layout == "bip" if fixed_point is None else bool(fixed_point)
-        self._maps = [self._maps_for(self.h_vnir, fixed), self._maps_for(self.h_swir, fixed)]
+        r0, r1, c0, c1 = box
+        shift = np.array([[1.0, 0.0, -c0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]])
+        cams = [CameraWarp(shift @ h, (r1 - r0, c1 - c0), self._flag, method) for h in hs]
+        self._engine = TileEngine(
+            cams,
+            (dest[: self._n_vnir], dest[self._n_vnir :]),
+            self.output_shape,
+            tile_rows=tile_rows,
+            threads=n_threads,
+        )
 
     @property
     def output_shape(self) -> tuple[int, int, int]:
@@ -309,69 +258,21 @@ class Registrar:
         r0, r1, c0, c1 = self.box
         return (r1 - r0, c1 - c0, int(self.wavelength_nm.size))
 
-    def _maps_for(self, h: NDArray[np.float64], fixed_point: bool) -> tuple[Any, Any]:
-        r0, r1, c0, c1 = self.box
-        inv = np.linalg.inv(h)
-        x = np.arange(c0, c1, dtype=np.float64)
-        y = np.arange(r0, r1, dtype=np.float64)[:, None]
-        den = inv[2, 0] * x + inv[2, 1] * y + inv[2, 2]
-        mx = ((inv[0, 0] * x + inv[0, 1] * y + inv[0, 2]) / den).astype(np.float32)
-        my = ((inv[1, 0] * x + inv[1, 1] * y + inv[1, 2]) / den).astype(np.float32)
-        if fixed_point and self._flag != cv2.INTER_NEAREST:
-            m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
-            return m1, m2
-        return mx, my
-
-    def _remap(self, cube: NDArray[np.float32], which: int) -> NDArray[np.float32]:
-        m1, m2 = self._maps[which]
-        chunks = []
-        # OpenCV's cubic remap handles at most 4 channels per call
-        step = 4 if self._flag == cv2.INTER_CUBIC else _MAX_CHANNELS
-        for s in range(0, cube.shape[2], step):
-            part = np.ascontiguousarray(cube[..., s : s + step])
-            # replicate: the crop lies inside the valid area, so the border is never sampled except for
-            # sub-pixel differences between warpPerspective's and remap's coordinate rounding
-            out = cv2.remap(part, m1, m2, self._flag, borderMode=cv2.BORDER_REPLICATE)
-            chunks.append(out.reshape(out.shape[0], out.shape[1], part.shape[2]))
-        out = chunks[0] if len(chunks) == 1 else np.concatenate(chunks, axis=2)
-        return np.asarray(out, dtype=np.float32)
-
-    def _warp(self, cube: NDArray[np.float32], which: int) -> NDArray[np.float32]:
-        finite = np.isfinite(cube)
-        if self._flag == cv2.INTER_NEAREST or finite.all():
-            return self._remap(cube, which)
-        weight = self._remap(finite.astype(np.float32), which)
-        value = self._remap(np.where(finite, cube, np.float32(0)), which)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            out = value / weight
-        out[weight < 0.5] = np.nan
-        return out.astype(np.float32, copy=False)
-
-    def _warp_planes(
-        self, v: NDArray[np.float32], s: NDArray[np.float32], out: NDArray[np.float32] | None
-    ) -> NDArray[np.float32]:
+    def _buffer(self, out: NDArray[np.float32] | None) -> NDArray[np.float32]:
         rows, cols, bands = self.output_shape
+        if self.layout == "bip":
+            if out is not None:
+                raise ConfigurationError("out= is supported for layout='bsq' only")
+            return np.empty((rows, cols, bands), dtype=np.float32)
         if out is None:
-            planes = np.empty((bands, rows, cols), dtype=np.float32)
-        else:
-            planes = np.moveaxis(out, 2, 0)
-            if out.shape != self.output_shape or out.dtype != np.float32 or not planes.flags.c_contiguous:
-                raise InputError(
-                    f"out must be a float32 band-plane cube of shape {self.output_shape} (from a previous call "
-                    "with layout='bsq')"
-                )
-        for which, cube in enumerate((v, s)):
-            dest = self._dest[which]
-            if self._flag != cv2.INTER_NEAREST and not np.isfinite(cube).all():
-                warped = self._warp(cube, which)
-                for k, d in enumerate(dest):
-                    planes[d] = warped[..., k]
-                continue
-            m1, m2 = self._maps[which]
-            src = np.ascontiguousarray(np.moveaxis(cube, 2, 0))  # small: native cube size
-            for k, d in enumerate(dest):
-                cv2.remap(src[k], m1, m2, self._flag, dst=planes[d], borderMode=cv2.BORDER_REPLICATE)
-        return np.moveaxis(planes, 0, 2)
+            return np.empty((bands, rows, cols), dtype=np.float32)
+        planes = np.moveaxis(out, 2, 0)
+        if out.shape != self.output_shape or out.dtype != np.float32 or not planes.flags.c_contiguous:
+            raise InputError(
+                f"out must be a float32 band-plane cube of shape {self.output_shape} (from a previous call "
+                "with layout='bsq')"
+            )
+        return planes
 
     def _check(self, cube: ArrayLike, shape: tuple[int, int], n_bands: int, name: str) -> NDArray[np.float32]:
         a = np.asarray(cube)
@@ -415,22 +316,21 @@ class Registrar:
         """
         v = self._check(vnir_cube, self.vnir_shape, self._n_vnir, "VNIR")
         s = self._check(swir_cube, self.swir_shape, self._n_swir, "SWIR")
-        if self.layout == "bip":
-            if out is not None:
-                raise ConfigurationError("out= is supported for layout='bsq' only")
-            cube = np.concatenate([self._warp(v, 0), self._warp(s, 1)], axis=2)
-            if self._order is not None:
-                cube = np.ascontiguousarray(cube[..., self._order])
-        else:
-            cube = self._warp_planes(v, s, out)
+        buf = self._buffer(out)
+        self._engine.run((v, s), buf, planes=self.layout == "bsq")
+        cube = np.moveaxis(buf, 0, 2) if self.layout == "bsq" else buf
         r0, r1, c0, c1 = self.box
         crop = None
         if rgb is not None:
             img = np.asarray(rgb)
             if img.shape[:2] != self.rgb_shape:
                 raise InputError(f"rgb must have shape {self.rgb_shape} (+ channels), got {img.shape}")
+            if self.output_scale != 1.0:
+                img = cv2.resize(img, (self.grid_shape[1], self.grid_shape[0]), interpolation=cv2.INTER_AREA)
             crop = img[r0:r1, c0:c1]
-        return RegistrationResult(cube=cube, wavelength_nm=self.wavelength_nm.copy(), box=self.box, rgb=crop)
+        return RegistrationResult(
+            cube=cube, wavelength_nm=self.wavelength_nm.copy(), box=self.box, rgb=crop, output_scale=self.output_scale
+        )
 
 
 def register(
@@ -444,6 +344,7 @@ def register(
     vnir_wavelength_nm: ArrayLike | None = None,
     swir_wavelength_nm: ArrayLike | None = None,
     layout: str = "bsq",
+    output_scale: float = 1.0,
 ) -> RegistrationResult:
     """Warp a VNIR and a SWIR cube into the RGB frame and crop to their largest common rectangle.
 
@@ -469,6 +370,9 @@ def register(
         Band wavelengths [nm]; default: the shipped cameras'.
     layout : {"bsq", "bip"}
         Memory layout of ``.cube`` (see :class:`Registrar`).
+    output_scale : float
+        Scale of the output grid relative to the RGB frame, ``0 < s ≤ 1`` (default 1: native RGB
+        pixels; see :class:`Registrar`) [unitless].
 
     Returns
     -------
@@ -495,5 +399,6 @@ def register(
         vnir_wavelength_nm=vnir_wavelength_nm,
         swir_wavelength_nm=swir_wavelength_nm,
         layout=layout,
+        output_scale=output_scale,
     )
     return reg(v, s, rgb=rgb)

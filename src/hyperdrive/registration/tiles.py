@@ -1,0 +1,224 @@
+"""The per-frame warp engine behind :class:`~hyperdrive.registration.warp.Registrar`.
+
+Each camera's bands are warped into the crop rectangle of the RGB frame in row tiles: for every
+tile and every group of up to four bands one OpenCV call writes a small band-interleaved scratch
+tile (four channels cost barely more than one: the source coordinates are computed once per
+output pixel), which ``cv2.split`` then scatters into the contiguous band planes of the output.
+The scratch stays in the CPU cache, so the 222 MB output of a full-size frame is written once.
+Tiles are independent: with ``threads > 1`` a small pool of worker threads takes them in turn
+(OpenCV releases the GIL).
+
+Warp methods (:data:`WARP_METHODS`):
+
+``"perspective"`` (default)
+    ``cv2.warpPerspective`` with the homography itself: no remap tables to read per frame.
+``"float-maps"``
+    ``cv2.remap`` with precomputed float32 coordinate maps.
+``"fixed-maps"``
+    ``cv2.remap`` with ``cv2.convertMaps`` fixed-point maps (CV_16SC2 + interpolation table,
+    1/32 px); kept for comparison: with OpenCV 5 it measured slower than both others.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from hyperdrive.errors import ConfigurationError
+
+__all__ = ["DEFAULT_TILE_ROWS", "WARP_METHODS", "CameraWarp", "TileEngine"]
+
+#: warp method names (see the module docstring)
+WARP_METHODS = ("perspective", "float-maps", "fixed-maps")
+#: output rows per tile: a 4-channel float32 scratch tile of a 1666-px-wide crop is ~0.9 MB
+DEFAULT_TILE_ROWS = 32
+
+
+def _groups(n_bands: int) -> list[tuple[int, int, int]]:
+    """``(start, stop, channels)`` band groups; OpenCV's fast paths take 1, 3 or 4 channels, so 2 → 3."""
+    out = []
+    for s in range(0, n_bands, 4):
+        e = min(s + 4, n_bands)
+        out.append((s, e, 3 if e - s == 2 else e - s))
+    return out
+
+
+class CameraWarp:
+    """One camera's mapping into the crop: homography or remap tables, per-tile.
+
+    Parameters
+    ----------
+    h_crop : (3, 3) ndarray
+        Cube pixels → crop pixels, (x, y) = (col, row).
+    out_shape : tuple of int
+        ``(rows, cols)`` of the crop [px].
+    flag : int
+        OpenCV interpolation flag.
+    method : str
+        One of :data:`WARP_METHODS`.
+    """
+
+    def __init__(self, h_crop: NDArray[np.float64], out_shape: tuple[int, int], flag: int, method: str) -> None:
+        if method not in WARP_METHODS:
+            raise ConfigurationError(f"unknown warp method {method!r}; use one of {list(WARP_METHODS)}")
+        self.h = h_crop
+        self.rows, self.cols = out_shape
+        self.flag = flag
+        self.method = method
+        self._maps: tuple[Any, Any] | None = None
+        if method != "perspective":
+            inv = np.linalg.inv(h_crop)
+            x = np.arange(self.cols, dtype=np.float64)
+            y = np.arange(self.rows, dtype=np.float64)[:, None]
+            den = inv[2, 0] * x + inv[2, 1] * y + inv[2, 2]
+            mx = ((inv[0, 0] * x + inv[0, 1] * y + inv[0, 2]) / den).astype(np.float32)
+            my = ((inv[1, 0] * x + inv[1, 1] * y + inv[1, 2]) / den).astype(np.float32)
+            if method == "fixed-maps" and flag != cv2.INTER_NEAREST:
+                self._maps = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+            else:
+                self._maps = (mx, my)
+
+    def tile(self, src: NDArray[np.float32], r: int, h: int, dst: NDArray[np.float32]) -> None:
+        """Warp ``src`` into output rows ``r … r+h`` (``dst``: (h, cols[, channels]), contiguous)."""
+        if self._maps is None:
+            m = self.h.copy()
+            m[1] -= r * m[2]  # T(0, −r) · H: the tile's first row becomes row 0
+            cv2.warpPerspective(
+                src, m, (self.cols, h), dst=dst, flags=self.flag, borderMode=cv2.BORDER_REPLICATE
+            )  # replicate: the crop lies inside the valid area; only sub-pixel rounding can touch the border
+        else:
+            m1, m2 = self._maps
+            cv2.remap(src, m1[r : r + h], m2[r : r + h], self.flag, dst=dst, borderMode=cv2.BORDER_REPLICATE)
+
+
+class TileEngine:
+    """Warp several cameras' cubes into band planes (or a band-interleaved cube) tile by tile.
+
+    Parameters
+    ----------
+    cameras : sequence of CameraWarp
+    dest : sequence of (n_bands,) int arrays
+        Output band index of each camera band (bands sorted by wavelength).
+    out_shape : tuple of int
+        ``(rows, cols, bands)`` of the output.
+    tile_rows : int
+        Output rows per tile.
+    threads : int
+        Worker threads over tiles (1: run in the calling thread).
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[CameraWarp],
+        dest: Sequence[NDArray[np.intp]],
+        out_shape: tuple[int, int, int],
+        *,
+        tile_rows: int = DEFAULT_TILE_ROWS,
+        threads: int = 1,
+    ) -> None:
+        self.cameras = list(cameras)
+        self.dest = [np.asarray(d, dtype=np.intp) for d in dest]
+        self.rows, self.cols, self.bands = out_shape
+        self.tile_rows = max(1, int(tile_rows))
+        self.threads = max(1, int(threads))
+        self._starts = list(range(0, self.rows, self.tile_rows))
+        self._local = threading.local()
+        self._pool: ThreadPoolExecutor | None = None
+        self._pool_lock = threading.Lock()
+
+    def _scratch(self, key: str, shape: tuple[int, ...]) -> NDArray[np.float32]:
+        buf: dict[tuple[str, tuple[int, ...]], NDArray[np.float32]] | None = getattr(self._local, "buf", None)
+        if buf is None:
+            buf = self._local.buf = {}
+        arr = buf.get((key, shape))
+        if arr is None:
+            arr = buf[(key, shape)] = np.empty(shape, dtype=np.float32)
+        return arr
+
+    @staticmethod
+    def _sources(cube: NDArray[np.float32], flag: int) -> list[tuple[int, int, Any, Any]]:
+        """Per band group: (start, stop, value source, weight source or None) as contiguous small arrays."""
+        finite = None
+        if flag != cv2.INTER_NEAREST and not np.isfinite(cube).all():
+            finite = np.isfinite(cube)
+        out = []
+        for s, e, ch in _groups(cube.shape[2]):
+            idx = list(range(s, e)) + [e - 1] * (ch - (e - s))  # pad a 2-band group with a repeat
+            part = np.ascontiguousarray(cube[..., idx] if ch != e - s else cube[..., s:e])
+            weight = None
+            if finite is not None:
+                fw = finite[..., idx] if ch != e - s else finite[..., s:e]
+                weight = np.ascontiguousarray(fw, dtype=np.float32)
+                part = np.where(fw, part, np.float32(0))
+            if ch == 1:
+                part = part[..., 0]
+                weight = None if weight is None else weight[..., 0]
+            out.append((s, e, part, weight))
+        return out
+
+    def run(self, cubes: Sequence[NDArray[np.float32]], out: NDArray[np.float32], *, planes: bool) -> None:
+        """Warp ``cubes`` (one per camera) into ``out``: (bands, rows, cols) planes or (rows, cols, bands)."""
+        sources = [self._sources(c, cam.flag) for c, cam in zip(cubes, self.cameras, strict=True)]
+
+        def job(r: int) -> None:
+            self._tile(sources, out, r, planes)
+
+        if self.threads == 1 or len(self._starts) == 1:
+            for r in self._starts:
+                job(r)
+            return
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="hyperdrive-warp")
+        for _ in self._pool.map(job, self._starts):
+            pass
+
+    def _tile(
+        self, sources: list[list[tuple[int, int, Any, Any]]], out: NDArray[np.float32], r: int, planes: bool
+    ) -> None:
+        h = min(self.tile_rows, self.rows - r)
+        for cam, dest, groups in zip(self.cameras, self.dest, sources, strict=True):
+            for s, e, part, weight in groups:
+                ch = 1 if part.ndim == 2 else part.shape[2]
+                shape = (h, self.cols) if ch == 1 else (h, self.cols, ch)
+                direct = planes and ch == 1 and weight is None
+                scr = out[dest[s], r : r + h] if direct else self._scratch("v", shape)
+                cam.tile(part, r, h, scr)
+                if direct:
+                    continue
+                if weight is not None:
+                    w = self._scratch("w", shape)
+                    cam.tile(weight, r, h, w)
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        np.divide(scr, w, out=scr)
+                    # NaN when less than half of the interpolation weight came from finite pixels
+                    np.copyto(scr, np.float32(np.nan), where=w < 0.5)
+                self._deliver(scr, out, dest[s:e], r, h, planes)
+
+    def _deliver(
+        self, scr: NDArray[np.float32], out: NDArray[np.float32], dest: NDArray[np.intp], r: int, h: int, planes: bool
+    ) -> None:
+        n = dest.size
+        if scr.ndim == 2:
+            if planes:
+                out[dest[0], r : r + h] = scr
+            else:
+                out[r : r + h, :, dest[0]] = scr
+            return
+        if planes:
+            targets = [out[d, r : r + h] for d in dest]
+            if scr.shape[2] > n:
+                targets.append(self._scratch("pad", (h, self.cols)))
+            cv2.split(scr, targets)
+            return
+        if n > 1 and np.all(np.diff(dest) == 1):
+            out[r : r + h, :, dest[0] : dest[0] + n] = scr[..., :n]
+        else:
+            for q, d in enumerate(dest):
+                out[r : r + h, :, d] = scr[..., q]
