@@ -49,7 +49,6 @@ from numpy.typing import NDArray
 
 from hyperdrive._util import progress
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.io.rawframe import RawFrameHeader, header_for
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 from hyperdrive.simulation import sun
@@ -61,8 +60,9 @@ from hyperdrive.simulation.dataset_writer import (
     write_frame,
     write_manifest,
 )
+from hyperdrive.simulation.footprints import footprint_points, majority
 from hyperdrive.simulation.materials import material_reflectance
-from hyperdrive.simulation.rawsensor import RawSensor
+from hyperdrive.simulation.rawsensor import RawSensor, raw_frames
 from hyperdrive.simulation.scenes import (
     MATERIAL_IDS,
     MATERIAL_NAMES,
@@ -70,7 +70,6 @@ from hyperdrive.simulation.scenes import (
     MOIST_MATERIALS,
     RGB_NATIVE_SHAPE,
     Scene,
-    apply_homography,
     binned_homography,
     load_homography,
     make_drive_scene,
@@ -133,52 +132,6 @@ def _material_table() -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[n
 
 def _gaussian(centre: float, fwhm: float) -> NDArray[np.float64]:
     return np.asarray(np.exp(-4.0 * np.log(2.0) * ((sun.WAVELENGTH_NM - centre) / fwhm) ** 2))
-
-
-def footprint_points(
-    grid: str, binning: int, rows: slice, *, supersample: int = SUPERSAMPLE, pad: int = 0
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Native RGB coordinates of the points averaged in each pixel of a binned grid.
-
-    Parameters
-    ----------
-    grid : str
-        ``"vnir"`` or ``"swir"`` (cube pixels, through the shipped homography) or ``"rgb"``.
-    binning : int
-        Binning factor of the grid (≥ 1).
-    rows : slice
-        Rows of the binned grid to cover (``slice(start, stop)``; ``start`` may be negative).
-    supersample : int
-        Points per axis and native-size footprint of ``binning`` pixels.
-    pad : int
-        Extra pixels on both sides of every row (columns ``-pad … cols + pad - 1``): the
-        border mosaic cells outside the cube, for raw sensor frames.
-
-    Returns
-    -------
-    x, y : (n_rows, cols + 2·pad, supersample²) ndarray
-        (col, row) in native RGB pixels.
-    """
-    n_cols = RGB_NATIVE_SHAPE[1] // binning if grid == "rgb" else load_camera(grid).cube_shape()[1] // binning
-    offsets = (np.arange(supersample) + 0.5) * binning / supersample - 0.5
-    r = np.arange(rows.start, rows.stop)
-    c = np.arange(-pad, n_cols + pad)
-    yn = (binning * r[:, None, None, None] + offsets[None, None, :, None]) + 0.0 * c[None, :, None, None]
-    xn = binning * c[None, :, None, None] + offsets[None, None, None, :] + 0.0 * r[:, None, None, None]
-    xn, yn = np.broadcast_arrays(xn, yn)
-    shape = (len(r), len(c), supersample * supersample)
-    xn, yn = xn.reshape(shape), yn.reshape(shape)
-    if grid == "rgb":
-        return xn.astype(np.float64), yn.astype(np.float64)
-    return apply_homography(load_homography(grid), xn, yn)
-
-
-def _majority(values: NDArray[np.integer[Any]], n_classes: int) -> NDArray[np.int64]:
-    """Most frequent value along the last axis (ties → smallest value)."""
-    if values.shape[-1] == 1:
-        return np.asarray(values[..., 0], dtype=np.int64)
-    counts = (values[..., None] == np.arange(n_classes)).sum(axis=-2)
-    return np.asarray(np.argmax(counts, axis=-1))
 
 
 class Renderer:
@@ -278,7 +231,7 @@ class Renderer:
             w_dir = np.clip(cos_inc, 0.0, None) * ~smp.shadow
             w_dif = smp.sky_view.astype(np.float64)
             signal = (w_dir[..., None] * tables[0][entry] + w_dif[..., None] * tables[1][entry]).mean(axis=2)
-            label = _majority(smp.label, len(MATERIAL_NAMES) + 1)
+            label = majority(smp.label, len(MATERIAL_NAMES) + 1)
             out = {"signal": signal, "label": label.astype(np.int16), "shadow": smp.shadow.mean(axis=2) > 0.5}
             if grid != "rgb":
                 out["reflectance"] = tables[2][entry].mean(axis=2).astype(np.float32)
@@ -288,7 +241,7 @@ class Renderer:
                 out["moisture"] = np.where(keep, mean_m, np.nan).astype(np.float32)
             if region is not None:
                 ids = np.asarray(region(x, y))
-                out["region"] = _majority(ids, int(ids.max()) + 1).astype(np.int8)
+                out["region"] = majority(ids, int(ids.max()) + 1).astype(np.int8)
             for k, v in out.items():
                 parts.setdefault(k, []).append(v)
         return {k: np.concatenate(v, axis=0) for k, v in parts.items()}
@@ -385,7 +338,8 @@ class Renderer:
             "heading_deg": round(float(scene.heading_deg), 4),
             "weather": weather.name,
         }
-        raw, headers = self._raw_frames(full_signal, counts, times, time_ns, temperature, raw_rng)
+        gen = raw_rng if raw_rng is not None else np.random.default_rng(_seed(time_ns, "drive-raw"))
+        raw, headers = raw_frames(self.raw_sensors, full_signal, counts, times, time_ns, temperature, gen)
         return Frame(
             name=name,
             cubes=cubes,
@@ -400,31 +354,6 @@ class Renderer:
             raw=raw,
             raw_headers=headers,
         )
-
-    def _raw_frames(
-        self,
-        signal: dict[str, NDArray[Any]],
-        counts: dict[str, NDArray[np.uint16]],
-        times: dict[str, float],
-        time_ns: int,
-        temperature: float,
-        rng: np.random.Generator | None,
-    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, RawFrameHeader]]:
-        frames: dict[str, NDArray[np.float32]] = {}
-        headers: dict[str, RawFrameHeader] = {}
-        gen = rng if rng is not None else np.random.default_rng(_seed(time_ns, "drive-raw"))
-        for c, sensor in self.raw_sensors.items():
-            frame = sensor.frame(signal[c], counts[c], times[c], temperature_c=temperature, rng=gen)
-            frames[c] = frame
-            headers[c] = header_for(
-                frame,
-                integration_time_ms=times[c],
-                timestamp_ns=int(time_ns),
-                saturation_value=float(sensor.camera.saturation_count),
-                temperature_c=temperature,
-                sensor_bit_depth=sensor.camera.bit_depth,
-            )
-        return frames, headers
 
 
 def preset_binning(preset: str) -> int:

@@ -30,11 +30,12 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from hyperdrive.errors import InputError
+from hyperdrive.io.rawframe import RawFrameHeader, header_for
 from hyperdrive.sensors.mosaic import mosaic
 from hyperdrive.simulation.sensors import DARK_LEVEL, CameraSimulator
 from hyperdrive.simulation.sun import WAVELENGTH_NM
 
-__all__ = ["PRNU_SIGMA", "RawSensor", "position_weights"]
+__all__ = ["PRNU_SIGMA", "RawSensor", "position_weights", "raw_frames"]
 
 #: photo-response non-uniformity of the completed pixels (as the cube pixels) [relative]
 PRNU_SIGMA = 0.01
@@ -204,3 +205,49 @@ class RawSensor:
         counts[r0 : r0 + rows, c0 : c0 + cols, list(self.selected)] = cube_counts
         background = sim._noisy(np.maximum(self.background_dark * scale, np.float32(0.0)), rng)
         return np.asarray(mosaic(counts, cam, dtype=np.float32, background=background), dtype=np.float32)
+
+
+def raw_frames(
+    sensors: dict[str, RawSensor],
+    signal: dict[str, NDArray[np.floating]],
+    counts: dict[str, NDArray[np.uint16]],
+    times: dict[str, float],
+    time_ns: int,
+    temperature_c: float,
+    rng: np.random.Generator,
+) -> tuple[dict[str, NDArray[np.float32]], dict[str, RawFrameHeader]]:
+    """Raw frames and vendor headers of every camera of one rendered frame.
+
+    Parameters
+    ----------
+    sensors : dict
+        Camera → :class:`RawSensor`.
+    signal, counts : dict
+        Camera → full-grid signal and exposed cube (see :meth:`RawSensor.frame`).
+    times : dict
+        Camera → integration time [ms].
+    time_ns : int
+        Acquisition time [ns since epoch, UTC].
+    temperature_c : float
+        Sensor temperature [°C].
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (dict, dict)
+        Camera → (sensor_rows, sensor_cols) float32 frame [counts]; camera → header.
+    """
+    frames: dict[str, NDArray[np.float32]] = {}
+    headers: dict[str, RawFrameHeader] = {}
+    for c, sensor in sensors.items():
+        frame = sensor.frame(signal[c], counts[c], times[c], temperature_c=temperature_c, rng=rng)
+        frames[c] = frame
+        headers[c] = header_for(
+            frame,
+            integration_time_ms=times[c],
+            timestamp_ns=int(time_ns),
+            saturation_value=float(sensor.camera.saturation_count),
+            temperature_c=temperature_c,
+            sensor_bit_depth=sensor.camera.bit_depth,
+        )
+    return frames, headers
