@@ -11,61 +11,112 @@ import pytest
 
 from hyperdrive.cli import run
 from hyperdrive.errors import ConfigurationError
-from hyperdrive.pipeline.demo import DEMO_FRAMES, METHODS, run_demo
+from hyperdrive.io.npzio import load_cube_npz
+from hyperdrive.pipeline.demo import DEMO_FRAMES, METHODS, STAGES, run_demo
+from hyperdrive.pipeline.demo_terrain import target_masks
 from test_report import CHROMIUM, render_in_chromium
 
 
 @pytest.fixture(scope="module")
-def demo_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The tiny demo run through the CLI once for the module."""
+def demo_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """The tiny demo run through the CLI once for the module; (output folder, captured stdout)."""
     out = tmp_path_factory.mktemp("demo")
-    code = run(["demo", "--out", str(out), "--preset", "tiny", "--seed", "1"])
+    capture = pytest.MonkeyPatch()
+    import io
+    import sys
+
+    buf = io.StringIO()
+    capture.setattr(sys, "stdout", buf)
+    try:
+        code = run(["demo", "--out", str(out), "--preset", "tiny", "--seed", "1"])
+    finally:
+        capture.undo()
     assert code == 0
-    return out
+    return out, buf.getvalue()
 
 
-def test_demo_writes_everything(demo_out: Path) -> None:
-    assert (demo_out / "report.html").is_file()
+def test_demo_writes_everything(demo_run: tuple[Path, str]) -> None:
+    out, _ = demo_run
+    assert (out / "report.html").is_file()
     for cam in ("vnir", "swir"):
-        assert (demo_out / "campaigns" / f"{cam}.zarr").is_dir()
+        assert (out / "campaigns" / f"{cam}.zarr").is_dir()
         for method in METHODS:
-            assert (demo_out / "models" / f"{cam}_{method}.npz").is_file()
-    data = json.loads((demo_out / "summary.json").read_text())
+            assert (out / "models" / f"{cam}_{method}.npz").is_file()
+    assert (out / "models" / "moisture.json").is_file()
+    data = json.loads((out / "summary.json").read_text())
     table = data["table3"]
-    assert {(r["sensor"], r["method"]) for r in table} == {(c, m) for c in ("vnir", "swir") for m in METHODS}
+    # every method and sensor, against both the noisy held-out cubes and the noise-free white
+    assert {(r["sensor"], r["method"], r["against"]) for r in table} == {
+        (c, m, a) for c in ("vnir", "swir") for m in METHODS for a in ("noisy held-out cubes", "noise-free white")
+    }
     assert all(np.isfinite(r["mse"]) and r["mse"] >= 0 for r in table)
     s = data["summary"]
-    assert s["frames"] == DEMO_FRAMES["tiny"]
-    assert s["stream_stats"]["received"] == s["stream_stats"]["calibrated"] == 2 * s["frames"]
+    assert set(s["best_model"]) == {"vnir", "swir"}
+    for cam, method in s["best_model"].items():  # the best model has the lowest noise-free MSE
+        rows = [r for r in table if r["sensor"] == cam and r["against"] == "noise-free white"]
+        assert min(rows, key=lambda r: r["mse"])["method"] == method
+    n = DEMO_FRAMES["tiny"]
+    assert s["calibrate_drive"] == {"done": 2 * n, "failed": 0, "dropped": 0}
+    assert s["calibrate_testbed"]["done"] == 6
+    assert len(data["vegetation"]) == n
     assert 0.0 <= s["ndvi_iou_calibrated"] <= 1.0
-    refl = sorted((demo_out / "calibrated").glob("*_vnir_reflectance.npy"))
-    assert len(refl) == DEMO_FRAMES["tiny"]
-    cube = np.load(refl[0])
+    assert 0.0 <= s["ndvi_iou_raw"] <= 1.0
+    assert np.isfinite(s["moisture_r2"])
+    assert {r["method"] for r in data["targets"]} == {"calibrated", "min-max"}
+    refl = sorted((out / "calibrated" / "drive" / "VNIR_REFLECTANCE").glob("*.npz"))
+    assert len(refl) == n
+    cube = load_cube_npz(refl[0]).cube
     assert cube.dtype == np.float32
     assert cube.ndim == 3
+    registered = load_cube_npz(out / "registered" / "sim_drive_0000.npz")
+    assert list(registered.cube.shape) == s["registered_shape"]
+    assert registered.cube.shape[2] == 33
+    assert set(s["stage_seconds"]) == set(STAGES) - {"report"}
 
 
-def test_demo_cli_prints_report_path(demo_out: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    # the fixture ran first in this module; its stdout went to the first test, so rerun cheaply the error path
-    code = run(["demo", "--out", str(demo_out / "x"), "--preset", "nope"])
-    assert code == 2
+def test_demo_cli_prints_summary_and_report_path(demo_run: tuple[Path, str]) -> None:
+    out, stdout = demo_run
+    assert "ndvi_iou_calibrated" in stdout
+    assert "moisture_r2" in stdout
+    assert stdout.strip().splitlines()[-1] == f"report: {(out / 'report.html').resolve()}"
+
+
+def test_demo_rejects_unknown_preset(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert run(["demo", "--out", str(tmp_path / "x"), "--preset", "nope"]) == 2
     assert "unknown demo preset 'nope'" in capsys.readouterr().err
     with pytest.raises(ConfigurationError, match="unknown demo preset"):
-        run_demo(demo_out / "y", preset="huge")
+        run_demo(tmp_path / "y", preset="huge")
 
 
-def test_report_is_self_contained(demo_out: Path) -> None:
-    text = (demo_out / "report.html").read_text(encoding="utf-8")
+def test_target_masks_drop_edges_and_shadow() -> None:
+    labels = np.zeros((7, 7), np.int16)
+    labels[1:6, 1:6] = 1  # a 5×5 Spectralon tile
+    shadow = np.zeros((7, 7), bool)
+    masks = target_masks(
+        labels, shadow, {"spectralon": 1, "checker_grey_1": 2, "checker_grey_3": 3, "checker_grey_6": 4}
+    )
+    assert set(masks) == {"spectralon"}
+    assert masks["spectralon"].sum() == 9  # the 3×3 interior: mixed edge pixels are left out
+    shadow[3, 3] = True
+    masks = target_masks(
+        labels, shadow, {"spectralon": 1, "checker_grey_1": 2, "checker_grey_3": 3, "checker_grey_6": 4}
+    )
+    assert not masks["spectralon"][2:5, 2:5].all()
+
+
+def test_report_is_self_contained(demo_run: tuple[Path, str]) -> None:
+    text = (demo_run[0] / "report.html").read_text(encoding="utf-8")
     assert "<script" not in text.lower()
-    assert "Table III" in text
+    for title in ("Table III", "Fig. 7", "Fig. 8", "Fig. 9", "radial"):
+        assert title in text
     for ref in re.findall(r'(?:src|href)="([^"]*)"', text):
         assert ref.startswith(("data:", "#")), ref
-    assert text.count("data:image/png;base64,") >= 6
+    assert text.count("data:image/png;base64,") >= 8
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (apt-get install chromium); cannot render")
-def test_demo_report_renders_in_chromium(demo_out: Path, tmp_path: Path) -> None:
-    widths, log = render_in_chromium(demo_out / "report.html", tmp_path)
-    assert len(widths) >= 6
+def test_demo_report_renders_in_chromium(demo_run: tuple[Path, str], tmp_path: Path) -> None:
+    widths, log = render_in_chromium(demo_run[0] / "report.html", tmp_path)
+    assert len(widths) >= 8
     assert all(w > 0 for w in widths), widths
     assert "Uncaught" not in log

@@ -6,6 +6,20 @@ from pathlib import Path
 
 import typer
 
+#: key numbers printed after the demo (``DemoResult.summary`` keys)
+_SUMMARY_KEYS = (
+    "best_model",
+    "registered_shape",
+    "ndvi_iou_raw",
+    "ndvi_iou_calibrated",
+    "moisture_r2",
+    "moisture_class_accuracy",
+    "vnir_spectralon_calibrated_mean_rel_error_max",
+    "vnir_spectralon_min-max_mean_rel_error_max",
+    "swir_spectralon_calibrated_mean_rel_error_max",
+    "swir_spectralon_min-max_mean_rel_error_max",
+)
+
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
@@ -22,7 +36,7 @@ def register(app: typer.Typer) -> None:
         result = run_demo(out, preset=preset, seed=seed, show_progress=True)
         s = result.summary
         typer.echo(f"demo finished in {sum(result.stage_seconds.values()):.1f} s")
-        for key in ("ndvi_iou_raw", "ndvi_iou_calibrated", "moisture_r2", "registered_shape"):
+        for key in _SUMMARY_KEYS:
             if s.get(key) is not None:
                 typer.echo(f"  {key}: {s[key]}")
         typer.echo(f"report: {result.report.resolve()}")

@@ -99,6 +99,11 @@ HOMOGRAPHY_FILES: dict[str, str] = {"vnir": "ximea_to_rgb_homography.txt", "swir
 _NATIVE_CUBE_SHAPE: dict[str, tuple[int, int]] = {"vnir": (215, 407), "swir": (168, 211)}
 
 _Array = NDArray[np.float64]
+#: Vegetation where the combined field exceeds this (≈ 50 % cover on average) [field units]
+_UNDERGROWTH_THRESHOLD = 0.0
+#: Number of shadow blobs per scene (inclusive range) and the share of sky their occluders hide.
+_N_SHADOWS = (2, 5)
+_OCCLUDED_SKY = (0.25, 0.85)
 
 
 @cache
@@ -317,12 +322,13 @@ def finish_sample(
     tilt: NDArray[np.floating[Any]],
     aspect: NDArray[np.floating[Any]],
     shadow: NDArray[np.bool_],
-    occluded_sky: float = 0.25,
+    occluded_sky: float | NDArray[np.floating[Any]] = 0.25,
 ) -> SceneSample:
     """Assemble a :class:`SceneSample`: NaN moisture off soil/sand, sky view from tilt and shadow.
 
     ``sky_view = (1 + cos tilt)/2 · (1 − occluded_sky if shadowed)``: the occluder that casts a
-    shadow also hides part of the sky.
+    shadow also hides part of the sky. ``occluded_sky`` [0–1) is a scalar or one value per point
+    (a dense canopy hides most of the sky, a single post very little).
     """
     moist = np.isin(label, [MATERIAL_IDS[m] for m in MOIST_MATERIALS])
     sky_view = 0.5 * (1.0 + np.cos(np.deg2rad(tilt))) * np.where(shadow, 1.0 - occluded_sky, 1.0)
@@ -344,6 +350,11 @@ class DriveScene:
     calibration targets (Spectralon tile, colour-checker grey row of six patches, ``checker_grey_1``
     = white end) are drawn on top in that order. Targets lie flat-ish with one common tilt; shadows
     never touch them.
+
+    Vegetation is the sum of a large-scale field and, when ``undergrowth`` is set, a medium-scale
+    one (patches of undergrowth, so that most frames hold both vegetation and bare ground). Each
+    shadow blob ``k`` hides ``shadow_occluded_sky[k]`` of the sky where it falls (default 0.25):
+    a dense canopy (≈ 0.8) leaves the shaded ground in deep, diffuse-only low light.
     """
 
     heading_deg: float
@@ -363,13 +374,18 @@ class DriveScene:
     road_material: str = "asphalt"
     water: Ellipse | None = None
     shadows: tuple[Ellipse, ...] = ()
+    undergrowth: NoiseField | None = None
+    shadow_occluded_sky: tuple[float, ...] = ()
 
     def sample(self, x: _Array, y: _Array) -> SceneSample:
         """Evaluate the scene at points (x, y) = (col, row) [native RGB pixels]; see :class:`SceneSample`."""
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         x32, y32 = x.astype(np.float32), y.astype(np.float32)
-        veg = self.vegetation(x32, y32) > 0.2
+        if self.undergrowth is None:
+            veg = self.vegetation(x32, y32) > 0.2
+        else:  # 0.6² + 0.8² = 1: the sum keeps unit variance
+            veg = 0.6 * self.vegetation(x32, y32) + 0.8 * self.undergrowth(x32, y32) > _UNDERGROWTH_THRESHOLD
         kind = self.vegetation_kind(x32, y32)
         veg_name = np.where(kind > 0.4, 1, np.where(kind > -0.6, 2, 3))  # healthy, stressed, dry
         label = np.where(self.sand(x32, y32) > 0.3, MATERIAL_IDS["sand"], MATERIAL_IDS["soil"])
@@ -401,9 +417,13 @@ class DriveScene:
         tilt = np.where(target, self.target_tilt_deg, tilt)
         aspect = np.where(target, self.target_aspect_deg, aspect)
         shadow = np.zeros_like(x, dtype=bool)
-        for blob in self.shadows:
-            shadow |= blob.contains(x, y)
-        return finish_sample(label.astype(np.int16), moisture, tilt, aspect, shadow & ~target)
+        occluded = np.zeros_like(x, dtype=np.float64)
+        for k, blob in enumerate(self.shadows):
+            inside = blob.contains(x, y)
+            shadow |= inside
+            hidden = self.shadow_occluded_sky[k] if k < len(self.shadow_occluded_sky) else 0.25
+            occluded = np.where(inside, np.maximum(occluded, hidden), occluded)
+        return finish_sample(label.astype(np.int16), moisture, tilt, aspect, shadow & ~target, occluded)
 
 
 def _targets(rng: np.random.Generator, area: tuple[float, float, float, float]) -> tuple[RotatedRect, RotatedRect]:
@@ -424,6 +444,16 @@ def _targets(rng: np.random.Generator, area: tuple[float, float, float, float]) 
     return tile, checker
 
 
+def _touches(blob: Ellipse, rects: list[RotatedRect]) -> bool:
+    """Whether any point of ``blob`` (sampled every ≤ 10 px) lies inside one of ``rects``."""
+    reach = max(blob.rx, blob.ry) * (1.0 + blob.wobble)
+    n = int(np.ceil(2.0 * reach / 10.0)) + 1
+    g = np.linspace(-reach, reach, n)
+    x, y = np.meshgrid(blob.cx + g, blob.cy + g)
+    inside = blob.contains(x, y)
+    return any(bool(np.any(r.contains(x[inside], y[inside]))) for r in rects)
+
+
 def make_drive_scene(
     rng: np.random.Generator, *, heading_deg: float | None = None, feature_scale: float = 1.0
 ) -> DriveScene:
@@ -442,8 +472,9 @@ def make_drive_scene(
     Returns
     -------
     DriveScene
-        Terrain features are large (wavelengths ≥ 1200 native px) so that even the coarse
-        ``tiny`` preset keeps most cube pixels pure; the targets lie inside :func:`common_area`.
+        Terrain features are large (vegetation wavelengths ≥ 700 native px, times ``feature_scale``)
+        so that even the coarse ``tiny`` preset keeps most cube pixels pure; 2–5 shadow blobs hide
+        25–85 % of the sky where they fall; the targets lie inside :func:`common_area`.
 
     Examples
     --------
@@ -480,21 +511,24 @@ def make_drive_scene(
             wobble_phase=rng.uniform(0.0, 2 * np.pi),
         )
     shadows: list[Ellipse] = []
-    keep_out = [(t.cx, t.cy, t.radius + 30.0) for t in (tile, checker)]
-    for _ in range(int(rng.integers(1, 4))):
+    occluded: list[float] = []
+    # shadows fall where the cubes look (around the common area), but never on a target
+    keep_out = [RotatedRect(t.cx, t.cy, t.half_w + 30.0, t.half_h + 30.0, t.angle_deg) for t in (tile, checker)]
+    ax0, ay0, ax1, ay1 = area
+    for _ in range(int(rng.integers(_N_SHADOWS[0], _N_SHADOWS[1] + 1))):
         for _attempt in range(20):
             blob = Ellipse(
-                rng.uniform(-200.0, RGB_NATIVE_SHAPE[1] + 200.0),
-                rng.uniform(-200.0, RGB_NATIVE_SHAPE[0] + 200.0),
-                rng.uniform(150.0, 450.0),
-                rng.uniform(100.0, 300.0),
+                rng.uniform(ax0 - 300.0, ax1 + 300.0),
+                rng.uniform(ay0 - 300.0, ay1 + 300.0),
+                rng.uniform(200.0, 600.0),
+                rng.uniform(150.0, 400.0),
                 rng.uniform(0.0, 180.0),
                 wobble=rng.uniform(0.0, 0.2),
                 wobble_phase=rng.uniform(0.0, 2 * np.pi),
             )
-            reach = max(blob.rx, blob.ry) * (1.0 + blob.wobble)
-            if all(np.hypot(blob.cx - cx, blob.cy - cy) > reach + r for cx, cy, r in keep_out):
+            if not _touches(blob, keep_out):
                 shadows.append(blob)
+                occluded.append(float(rng.uniform(*_OCCLUDED_SKY)))
                 break
     return DriveScene(
         heading_deg=heading,
@@ -514,4 +548,6 @@ def make_drive_scene(
         road_material="asphalt" if rng.random() < 0.6 else "concrete",
         water=water,
         shadows=tuple(shadows),
+        undergrowth=NoiseField.random(rng, wavelength_px=(700.0 * feature_scale, 1600.0 * feature_scale)),
+        shadow_occluded_sky=tuple(occluded),
     )

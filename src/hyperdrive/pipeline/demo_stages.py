@@ -1,0 +1,272 @@
+"""Stages of ``hyperdrive demo``: each is one library call (or one loop of them) on the shared state.
+
+The demo owns no science of its own: simulation (:mod:`hyperdrive.simulation`), training and
+Table III (:mod:`hyperdrive.calibration`), batch calibration (:func:`~hyperdrive.pipeline.batch.calibrate_run`),
+registration (:class:`~hyperdrive.registration.Registrar`) and terrain inference
+(:mod:`hyperdrive.terrain`) do the work; the stages only wire files between them and collect the
+numbers and figure data for the report.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "CAMERAS",
+    "DEMO_FRAMES",
+    "DRIVE_HOURS",
+    "METHODS",
+    "MIN_VEGETATION_FRACTION",
+    "MLP_MAX_EPOCHS",
+    "TARGETS",
+    "DemoState",
+]
+
+METHODS = ("mlr", "mlp", "lowrank")
+CAMERAS = ("vnir", "swir")
+#: MLP epoch cap per preset (the paper's 1000 only at paper scale) [epochs]
+MLP_MAX_EPOCHS: dict[str, int] = {"tiny": 15, "demo": 60, "paper": 1000}
+#: drive frames per preset [frames]
+DEMO_FRAMES: dict[str, int] = {"tiny": 4, "demo": 12, "paper": 24}
+#: local clock time of the first and the last drive frame [h]: the light changes over the day
+DRIVE_HOURS = (7.5, 17.0)
+#: NDVI truth: every vegetation material (dry vegetation still has NDVI ≈ 0.3, above bare ground)
+VEGETATION = ("vegetation_healthy", "vegetation_stressed", "vegetation_dry")
+#: frames with less (or more) vegetation than this share are left out of the IoU mean: binary Otsu
+#: always splits two classes, so on a frame without vegetation its IoU means nothing
+MIN_VEGETATION_FRACTION = 0.05
+#: reflectance targets checked over the day
+TARGETS = ("spectralon", "checker_grey_1", "checker_grey_3", "checker_grey_6")
+#: testbed classes from the probe means [%] (as ``hyperdrive moisture fit``)
+DRY_MAX_PCT, SATURATED_MIN_PCT = 8.0, 40.0
+
+
+@dataclass
+class DemoState:
+    """Everything the stages share (paths, models, numbers, figure data)."""
+
+    out: Path
+    preset: str
+    seed: int
+    show_progress: bool
+    campaigns: dict[str, Path] = field(default_factory=dict)
+    models: dict[tuple[str, str], Any] = field(default_factory=dict)
+    model_paths: dict[tuple[str, str], Path] = field(default_factory=dict)
+    best: dict[str, str] = field(default_factory=dict)
+    table: list[dict[str, Any]] = field(default_factory=list)
+    selection: list[dict[str, Any]] = field(default_factory=list)
+    figures: dict[str, Any] = field(default_factory=dict)
+    drive: Path | None = None
+    testbed: Path | None = None
+    calibrated: dict[str, Path] = field(default_factory=dict)
+    registrars: dict[str, Any] = field(default_factory=dict)
+    frames: list[dict[str, Any]] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+    notes: dict[str, list[str]] = field(default_factory=dict)
+
+
+def _json(path: Path) -> Any:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def stage_campaigns(st: DemoState) -> None:
+    """Simulate one calibration campaign per camera (same unit as the drive: ``unit_seed=0``)."""
+    from hyperdrive.simulation.campaign import simulate_campaign
+
+    for k, cam in enumerate(CAMERAS):
+        path = st.out / "campaigns" / f"{cam}.zarr"
+        simulate_campaign(
+            path, camera=cam, preset=st.preset, seed=st.seed + k, overwrite=True, show_progress=st.show_progress
+        )
+        st.campaigns[cam] = path
+
+
+def stage_models(st: DemoState) -> None:
+    """Train mlr, mlp (epochs capped per preset) and lowrank for both cameras; save them."""
+    from hyperdrive.calibration.models import train_white_model
+
+    for cam in CAMERAS:
+        for method in METHODS:
+            config: dict[str, Any] = {"max_epochs": MLP_MAX_EPOCHS[st.preset]} if method == "mlp" else {}
+            model = train_white_model(st.campaigns[cam], method, seed=st.seed, show_progress=st.show_progress, **config)
+            st.model_paths[(cam, method)] = Path(model.save(st.out / "models" / f"{cam}_{method}.npz"))
+            st.models[(cam, method)] = model
+
+
+def _noon_test_sample(model: Any, campaign: Any) -> int:
+    from hyperdrive.simulation.sun import BOSTON
+
+    test = np.asarray(model.config.get("split", {}).get("test", []), dtype=np.int64)
+    idx = test if test.size else np.arange(campaign.n_samples)
+    hours = ((campaign.time_ns[idx] // 10**9 + round(BOSTON.utc_offset_h * 3600)) % 86400) / 3600.0
+    return int(idx[int(np.argmin(np.abs(hours - 12.0)))])
+
+
+def stage_evaluate(st: DemoState) -> None:
+    """Table III for every model (noisy held-out cubes and noise-free white); pick each camera's model.
+
+    The calibration model of each camera is chosen by :func:`_select` (held-out-day error), not by
+    Table III: on the random split lowrank wins, but it generalizes worst to an unseen day.
+    """
+    from hyperdrive.calibration.evaluate import evaluate_white_model
+    from hyperdrive.calibration.metrics import radial_profile
+    from hyperdrive.io.campaign import expected_white_counts, open_campaign
+
+    for cam in CAMERAS:
+        campaign = open_campaign(st.campaigns[cam])
+        spectra = campaign.load_small("spectrometer_counts")
+        t_spec = campaign.load_small("spectrometer_integration_time_ms")
+        t_cam = campaign.load_small("camera_integration_time_ms")
+        k = _noon_test_sample(st.models[(cam, "mlr")], campaign)
+        base = float(st.models[(cam, "mlr")].preprocessing.camera_base_integration_time_ms)
+        truth_white = None
+        if campaign.has_truth:
+            expected = expected_white_counts(campaign, [k])[0] / campaign.camera_saturation_count
+            truth_white = expected.mean(axis=(0, 1)) * base / float(t_cam[k])
+        preds, maps, radial = {}, {}, {}
+        for method in METHODS:
+            model = st.models[(cam, method)]
+            ev = evaluate_white_model(model, campaign, subset="test")
+            for against, errs in (("noisy held-out cubes", ev.noisy), ("noise-free white", ev.truth)):
+                if errs is None:
+                    continue
+                st.table.append(
+                    {
+                        "sensor": cam,
+                        "method": method,
+                        "against": against,
+                        "n_samples": ev.n_samples,
+                        **{key: getattr(errs, key) for key in ("mse", "mse_std", "mae", "mae_std", "sam", "sam_std")},
+                        "bytes_per_pixel": ev.size_bytes_per_pixel,
+                        "inference_ms": 1e3 * ev.inference_seconds,
+                        "train_s": float(model.metrics.get("train_seconds", np.nan)),
+                    }
+                )
+            m = ev.truth_maps if ev.truth_maps is not None else ev.maps
+            maps[method] = m.mse
+            radial[f"{cam} {method}"] = radial_profile(m.mse, n_bins=8)
+            preds[method] = np.asarray(model.predict(spectra[k], float(t_spec[k]))).mean(axis=(0, 1))
+        st.figures[f"maps/{cam}"] = maps
+        st.figures.setdefault("radial", {}).update(
+            {label: (0.5 * (e[:-1] + e[1:]), v) for label, (e, v) in radial.items()}
+        )
+        st.figures[f"white/{cam}"] = (campaign.band_wavelength_nm, truth_white, preds, int(k))
+        st.best[cam] = _select(st, cam, campaign)
+    st.summary["best_model"] = dict(st.best)
+    st.summary["selection"] = st.selection
+    st.summary["mlp_max_epochs"] = MLP_MAX_EPOCHS[st.preset]
+
+
+def _select(st: DemoState, cam: str, campaign: Any) -> str:
+    """The method whose copy trained without one whole day predicts that day's noise-free white best.
+
+    A random split leaves test samples minutes away from training samples, so Table III rewards
+    interpolation; a field drive happens on another day. The held-out-day error (``split="by-day"``)
+    measures what calibration of a drive needs: generalization to unseen conditions.
+    """
+    from hyperdrive.calibration.evaluate import evaluate_white_model
+    from hyperdrive.calibration.models import train_white_model
+
+    scores: dict[str, float] = {}
+    for method in METHODS:
+        config: dict[str, Any] = {"max_epochs": MLP_MAX_EPOCHS[st.preset]} if method == "mlp" else {}
+        model = train_white_model(campaign, method, split="by-day", seed=st.seed, show_progress=False, **config)
+        ev = evaluate_white_model(model, campaign, subset="test")
+        errs = ev.truth if ev.truth is not None else ev.noisy
+        scores[method] = float(errs.mse)
+        st.selection.append({"sensor": cam, "method": method, "held_out_day_mse": scores[method],
+                             "held_out_day_sam": float(errs.sam), "n_samples": ev.n_samples})  # fmt: skip
+    return min(scores, key=lambda m: scores[m])
+
+
+def stage_simulate(st: DemoState) -> None:
+    """A field drive spread over the day and the soil-moisture testbed, same camera units."""
+    from hyperdrive.simulation.drive import get_day, simulate_drive
+    from hyperdrive.simulation.testbed import simulate_testbed
+
+    frames = DEMO_FRAMES[st.preset]
+    day = "clear"
+    t0 = int(get_day(day).time_ns(DRIVE_HOURS[0]))
+    interval = 3600.0 * (DRIVE_HOURS[1] - DRIVE_HOURS[0]) / max(frames - 1, 1)
+    st.drive = simulate_drive(
+        st.out / "drive", frames=frames, preset=st.preset, seed=st.seed, start_time=t0, day=day,
+        frame_interval_s=interval, overwrite=True, show_progress=st.show_progress,
+    )  # fmt: skip
+    st.testbed = simulate_testbed(
+        st.out / "testbed", preset=st.preset, seed=st.seed, overwrite=True, show_progress=st.show_progress
+    )
+
+
+def stage_calibrate(st: DemoState) -> None:
+    """``calibrate_run`` on the drive and the testbed with the best model of each camera."""
+    from hyperdrive.pipeline.batch import calibrate_run
+
+    for name, src in (("drive", st.drive), ("testbed", st.testbed)):
+        out = st.out / "calibrated" / name
+        run = calibrate_run(
+            src,
+            out_dir=out,
+            vnir_model=st.model_paths[("vnir", st.best["vnir"])],
+            swir_model=st.model_paths[("swir", st.best["swir"])],
+            show_progress=st.show_progress,
+        )
+        st.calibrated[name] = out
+        st.summary[f"calibrate_{name}"] = {"done": run.done, "failed": run.failed, "dropped": run.dropped}
+        if run.failed or run.dropped:
+            st.notes.setdefault("calibrate", []).extend(run.warnings)
+
+
+def _registrar(folder: Path) -> Any:
+    from hyperdrive.registration import Registrar
+
+    meta = _json(folder / "drive.json")
+    h = meta["homographies"]
+    return Registrar(
+        tuple(meta["vnir_shape"]), tuple(meta["swir_shape"]), tuple(meta["rgb_shape"]),
+        (np.asarray(h["vnir_to_rgb"]), np.asarray(h["swir_to_rgb"])),
+    )  # fmt: skip
+
+
+def stage_register(st: DemoState) -> None:
+    """One :class:`Registrar` per recording; the first calibrated drive frame is written registered."""
+    from hyperdrive.io.npzio import CubeRecord, save_cube_npz
+
+    assert st.drive is not None
+    assert st.testbed is not None
+    for name, folder in (("drive", st.drive), ("testbed", st.testbed)):
+        st.registrars[name] = _registrar(folder)
+    reg = st.registrars["drive"]
+    first = _json(st.drive / "drive.json")["frames"][0]
+    cubes = load_calibrated(st, "drive", first)
+    res = reg(cubes["vnir"], cubes["swir"])
+    save_cube_npz(
+        st.out / "registered" / f"{first}.npz",
+        CubeRecord(cube=np.ascontiguousarray(res.cube), wavelength_nm=res.wavelength_nm, units="reflectance",
+                   metadata={"frame": first, "box_rgb": list(res.box)}),
+    )  # fmt: skip
+    st.summary["registered_shape"] = list(reg.output_shape)
+    st.summary["registered_box_rgb"] = list(reg.box)
+
+
+def load_calibrated(st: DemoState, recording: str, frame: str) -> dict[str, NDArray[np.float32]]:
+    """The calibrated VNIR and SWIR cubes of one frame (written by ``calibrate_run``)."""
+    from hyperdrive.io.npzio import load_cube_npz
+
+    folder = st.calibrated[recording]
+    return {c: load_cube_npz(folder / f"{c.upper()}_REFLECTANCE" / f"{frame}.npz").cube for c in CAMERAS}
+
+
+def load_raw(folder: Path, frame: str) -> dict[str, NDArray[np.float32]]:
+    """The raw VNIR and SWIR cubes of one frame of a simulated recording [counts]."""
+    meta = _json(folder / "METADATA" / f"{frame}.json")
+    out = {}
+    for c in CAMERAS:
+        raw = np.load(folder / f"{c.upper()}_RAW" / f"{frame}.npy")
+        out[c] = np.asarray(raw, dtype=np.float32).reshape(tuple(meta[f"{c}_shape"]))
+    return out
