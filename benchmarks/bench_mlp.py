@@ -2,7 +2,7 @@
 
 1. Training speed per pixel: scikit-learn ``MLPRegressor(hidden_layer_sizes=(24, 10, 10),
    activation="relu", solver="adam")`` fitted pixel by pixel (a sample of pixels) against
-   :func:`hyperdrive.calibration.models.mlp_core.train_tile` on one tile, on the same data, the same
+   :func:`hyperdrive.calibration.models.mlp_train.train_tile` on one tile, on the same data, the same
    mini-batch size and the same number of epochs, early stopping off for both. (Ours also evaluates
    the SAM term of the loss, which scikit-learn does not.) Target: ≥ 20× faster per pixel.
 2. Inference time for one white reference of a full-size VNIR (215×407×24) and SWIR (168×211×9)
@@ -25,7 +25,7 @@ import torch
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 
-from hyperdrive.calibration.models import mlp_core
+from hyperdrive.calibration.models import mlp_core, mlp_train
 from hyperdrive.calibration.models.base import Preprocessing
 from hyperdrive.calibration.models.mlp import MLPWhiteModel
 
@@ -71,7 +71,7 @@ def bench_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pix
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as MLPWhiteModel.fit does: single-threaded ops, one chunk per worker
     start = time.perf_counter()
-    fit = mlp_core.train_tile(
+    fit = mlp_train.train_tile(
         xt,
         yt,
         None,

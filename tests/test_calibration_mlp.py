@@ -1,4 +1,4 @@
-"""Tests of the per-pixel MLP white model (hyperdrive.calibration.models.mlp and mlp_core).
+"""Tests of the per-pixel MLP white model (hyperdrive.calibration.models.mlp, mlp_core and mlp_train).
 
 Reference values come from plain NumPy loops over pixels, ``torch.nn.Sequential`` built per pixel
 from the stored weights, and an independent NumPy spectral angle.
@@ -17,7 +17,7 @@ import torch
 from numpy.typing import NDArray
 
 from conftest import FLOAT32_ATOL
-from hyperdrive.calibration.models import mlp_core
+from hyperdrive.calibration.models import mlp_core, mlp_train
 from hyperdrive.calibration.models.base import Preprocessing
 from hyperdrive.calibration.models.mlp import DEFAULT_CONFIG, MLPWhiteModel, resolve_config
 from hyperdrive.errors import ConfigurationError, InputError, ModelFileError
@@ -196,14 +196,14 @@ def _one_pixel_problem() -> tuple[torch.Tensor, ...]:
 def test_early_stopping_triggers_and_keeps_the_best_weights() -> None:
     x, y, xv, yv = _one_pixel_problem()
     opts = {"hidden": (24, 10, 10), "alpha": 0.1, "lr": 0.05, "patience": 5, "min_delta": 1e-3, "batch_size": 16}
-    fit = mlp_core.train_tile(x, y, xv, yv, max_epochs=1000, generator=torch.Generator().manual_seed(3), **opts)
+    fit = mlp_train.train_tile(x, y, xv, yv, max_epochs=1000, generator=torch.Generator().manual_seed(3), **opts)
     n_epochs = int(fit.epochs[0])
     assert fit.stopped_early[0]
     assert opts["patience"] <= n_epochs < 1000
     # replay the same run epoch by epoch without early stopping: the validation loss history
     history = []
     for e in range(1, n_epochs + 1):
-        run = mlp_core.train_tile(
+        run = mlp_train.train_tile(
             x, y, xv, yv, max_epochs=e, generator=torch.Generator().manual_seed(3), early_stopping=False, **opts
         )
         w = [torch.from_numpy(a) for a in run.weights]
@@ -326,15 +326,46 @@ def test_hand_written_gradients_match_autograd(rng) -> None:
     expected = torch.autograd.grad(loss.sum(), params)
     with torch.no_grad():
         detached = [p.detach() for p in params]
-        acts = mlp_core._forward_cached(detached[:4], detached[4:], x)
-        grad_out, manual_loss = mlp_core.loss_gradient(
+        acts = mlp_train.forward_cached(detached[:4], detached[4:], x)
+        grad_out, manual_loss = mlp_train.loss_gradient(
             acts[-1], target, target.square().sum(dim=1), alpha=0.1, want_loss=True
         )
-        got = mlp_core._backward(detached[:4], acts, x, grad_out)
+        got = mlp_train.backward(detached[:4], acts, x, grad_out)
     assert manual_loss is not None
     torch.testing.assert_close(manual_loss, loss.detach())
     for g, e in zip(got, expected, strict=True):
         torch.testing.assert_close(g, e, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("chunk_pixels", [2, 5])
+def test_fused_training_steps_equal_autograd_with_torch_adam(rng, chunk_pixels: int) -> None:
+    """Three full-batch steps of train_tile equal autograd + torch.optim.Adam on the summed pixel losses."""
+    n_pixels, n, lr = 5, 30, 1e-2
+    sizes = (BANDS, 24, 10, 10, BANDS)
+    x = torch.from_numpy(rng.standard_normal((n, BANDS)).astype(np.float32))
+    y = torch.from_numpy(rng.uniform(0.2, 1.0, (n_pixels, BANDS, n)).astype(np.float32))
+    fit = mlp_train.train_tile(
+        x, y, None, None, hidden=(24, 10, 10), alpha=0.1, lr=lr, max_epochs=3, patience=10, min_delta=0.0,
+        batch_size=n, generator=torch.Generator().manual_seed(7), early_stopping=False, chunk_pixels=chunk_pixels,
+    )  # fmt: skip
+    # the same initial weights as train_tile draws them
+    weights, biases = mlp_core.init_params(
+        n_pixels,
+        sizes,
+        generator=torch.Generator().manual_seed(7),
+        output_bias=y.mean(dim=2),
+        output_weight_scale=mlp_core.OUTPUT_WEIGHT_SCALE,
+    )
+    params = [torch.nn.Parameter(t.clone()) for t in (*weights, *biases)]
+    optimiser = torch.optim.Adam(params, lr=lr, betas=(mlp_train.ADAM_BETA1, mlp_train.ADAM_BETA2), eps=1e-8)
+    for _ in range(3):  # one full batch per epoch: the shuffle order does not change the gradient
+        optimiser.zero_grad()
+        mlp_core.pixel_loss(mlp_core.forward(params[:4], params[4:], x), y, alpha=0.1).sum().backward()
+        optimiser.step()
+    for got, expected in zip((*fit.weights, *fit.biases), params, strict=True):
+        # float32 Adam amplifies rounding where |g| is tiny; wrong arithmetic would be off by ~lr = 1e-2
+        np.testing.assert_allclose(got, expected.detach().numpy(), rtol=1e-4, atol=3e-5)
+    assert not np.allclose(fit.weights[0], weights[0].numpy(), atol=1e-4)  # the steps moved the weights
 
 
 # -- storage --------------------------------------------------------------------------------------

@@ -37,7 +37,7 @@ import torch
 from numpy.typing import NDArray
 
 from hyperdrive._util import progress
-from hyperdrive.calibration.models import mlp_core
+from hyperdrive.calibration.models import mlp_core, mlp_train
 from hyperdrive.calibration.models.base import Preprocessing, WhiteModel
 from hyperdrive.errors import ConfigurationError, InputError
 
@@ -341,7 +341,7 @@ class MLPWhiteModel(WhiteModel):
                         f"training targets of pixels rows {rs.start}:{rs.stop}, cols {cs.start}:{cs.stop} contain "
                         "NaN or inf; check the campaign's camera counts"
                     )
-                fit = mlp_core.train_tile(
+                fit = mlp_train.train_tile(
                     standardise(x),
                     _pixels_first(y, device),
                     xv,

@@ -1,0 +1,498 @@
+"""Training of the batched per-pixel MLPs: hand-written backward, fused Adam, per-pixel early stopping.
+
+The networks, loss and layouts are those of :mod:`~hyperdrive.calibration.models.mlp_core`; this module
+trains them. Cost per step is dominated by small matrix products and a few element-wise passes over the
+activations, so everything that is not one of those is removed from the loop:
+
+* the parameters of a chunk of pixels live in **one flat float32 buffer** (one contiguous block per
+  layer weight/bias, each ``(n_pixels, …)``), and so do their gradients and the two Adam moments: one
+  Adam step is seven element-wise ops on four flat tensors, whatever the number of layers;
+* every activation, gradient and target buffer of a step is **preallocated** and written with ``out=``;
+* each epoch's shuffled targets are written **batch-major**, ``(n_batches, n_pixels, n_out, batch)``,
+  so that the targets of a mini-batch are one contiguous, cache-resident block;
+* the first layer's input is shared by all pixels, so its forward pass is one GEMM
+  ``(n_pixels·h₁, n_in) @ (n_in, batch)`` and its weight gradient one GEMM ``(n_pixels·h₁, batch) @ (batch, n_in)``;
+  the later, block-diagonal layers are one ``bmm`` each with the batch as the long, contiguous dimension.
+
+Pixels are independent, so the chunk loss is the sum of the pixel losses (paper eq. 18) and each pixel's
+weights receive exactly the gradient of its own loss; Adam (``torch.optim.Adam``'s arithmetic) is
+element-wise, hence per pixel too. Early stopping is per pixel, as in the paper's independent
+scikit-learn models; stopped pixels are dropped from every tensor once :data:`COMPACT_FRACTION` of a chunk
+has stopped, so the work shrinks as pixels converge.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from hyperdrive.calibration.models.mlp_core import (
+    COS_CLAMP,
+    NORM_EPS,
+    OUTPUT_WEIGHT_SCALE,
+    forward,
+    init_params,
+    pixel_loss,
+)
+
+__all__ = ["TileFit", "backward", "forward_cached", "loss_gradient", "train_tile"]
+
+#: Adam constants (Kingma & Ba; scikit-learn's defaults)
+ADAM_BETA1 = 0.9
+ADAM_BETA2 = 0.999
+ADAM_EPS = 1e-8
+#: pixels stepped together on the CPU (see ``benchmarks/bench_mlp.py``): large enough that the
+#: per-op cost of torch is spread over many pixels, small enough that a step's buffers stay in L2
+CPU_CHUNK_PIXELS = 64
+#: compact the active-pixel tensors once this fraction of them has stopped
+COMPACT_FRACTION = 0.1
+
+
+@dataclass(frozen=True)
+class TileFit:
+    """Result of :func:`train_tile` for one tile of pixels.
+
+    Attributes
+    ----------
+    weights, biases : lists of (n_pixels, out_k, in_k) / (n_pixels, out_k) float32 arrays
+        The best weights of every pixel (lowest monitored loss seen).
+    epochs : (n_pixels,) int array
+        Epochs each pixel trained before it stopped (≤ ``max_epochs``).
+    best_loss : (n_pixels,) float array
+        Lowest monitored loss (validation loss, or training loss without validation data).
+    stopped_early : (n_pixels,) bool array
+        Whether early stopping (rather than ``max_epochs``) ended the pixel's training.
+    """
+
+    weights: list[NDArray[np.float32]]
+    biases: list[NDArray[np.float32]]
+    epochs: NDArray[np.int64]
+    best_loss: NDArray[np.float64]
+    stopped_early: NDArray[np.bool_]
+
+
+def train_tile(
+    x_train: torch.Tensor,
+    y_train: torch.Tensor,
+    x_val: torch.Tensor | None,
+    y_val: torch.Tensor | None,
+    *,
+    hidden: tuple[int, ...],
+    alpha: float,
+    lr: float,
+    max_epochs: int,
+    patience: int,
+    min_delta: float,
+    batch_size: int,
+    generator: torch.Generator,
+    early_stopping: bool = True,
+    chunk_pixels: int | None = None,
+    workers: int = 1,
+) -> TileFit:
+    """Train one independent network per pixel of a tile (loss: paper eq. 18).
+
+    Parameters
+    ----------
+    x_train : (n_train, n_in) float32 tensor
+        Standardised inputs shared by every pixel.
+    y_train : (n_pixels, n_out, n_train) float32 tensor
+        Targets of every pixel [normalised counts] (may be a strided view).
+    x_val, y_val : (n_val, n_in) and (n_pixels, n_out, n_val) tensors, or None
+        Validation data; without it early stopping monitors the epoch's training loss (scikit-learn's
+        behaviour with ``early_stopping=False``).
+    hidden : tuple of int
+        Hidden layer widths (paper: 24, 10, 10).
+    alpha, lr, max_epochs, patience, min_delta, batch_size
+        Loss weight α, Adam step size, epoch limit, epochs without an improvement of at least
+        ``min_delta`` before a pixel stops, and samples per mini-batch.
+    generator : torch.Generator
+        CPU generator for the initial weights and the per-epoch shuffles.
+    early_stopping : bool
+        False trains every pixel for exactly ``max_epochs`` epochs (benchmarks).
+    chunk_pixels : int, optional
+        Pixels stepped together. The tile's pixels are trained chunk after chunk, each through all its
+        epochs, so that a chunk's buffers stay in the CPU cache (default :data:`CPU_CHUNK_PIXELS`
+        on the CPU, the whole tile on a GPU).
+    workers : int
+        Threads that train chunks concurrently (torch releases the GIL inside its kernels). Each
+        chunk's ops are too small to split across threads, so on the CPU run with
+        ``torch.set_num_threads(1)`` and ``workers`` = number of cores.
+
+    Returns
+    -------
+    TileFit
+        Best weights per pixel: a pixel's weights are snapshotted whenever its monitored loss reaches
+        a new minimum, and its patience counter resets only on an improvement of at least
+        ``min_delta`` (Keras' ``EarlyStopping(restore_best_weights=True)`` semantics).
+    """
+    device = y_train.device
+    n_pixels, n_out, _ = y_train.shape
+    sizes = (int(x_train.shape[1]), *hidden, n_out)
+    weights, biases = init_params(
+        n_pixels,
+        sizes,
+        generator=generator,
+        output_bias=y_train.mean(dim=2).cpu(),
+        output_weight_scale=OUTPUT_WEIGHT_SCALE,
+    )
+    params = [p.to(device) for p in (*weights, *biases)]
+    if chunk_pixels is None:
+        chunk_pixels = CPU_CHUNK_PIXELS if device.type == "cpu" else n_pixels
+    has_val = x_val is not None and y_val is not None and y_val.shape[2] > 0
+    bounds = [(start, min(n_pixels, start + chunk_pixels)) for start in range(0, n_pixels, chunk_pixels)]
+    # one generator per chunk, seeded in order from ``generator``: results do not depend on which
+    # worker thread trains which chunk, or when
+    seeds = torch.randint(0, 2**62, (len(bounds),), generator=generator).tolist()
+
+    def train(i: int) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor]:
+        sl = slice(*bounds[i])
+        return _ChunkTrainer(
+            [p[sl] for p in params],
+            x_train,
+            y_train[sl],
+            alpha=alpha,
+            lr=lr,
+            batch_size=batch_size,
+            generator=torch.Generator().manual_seed(int(seeds[i])),
+        ).run(
+            x_val if has_val else None,
+            y_val[sl].contiguous() if has_val and y_val is not None else None,
+            max_epochs=max_epochs,
+            patience=patience,
+            min_delta=min_delta,
+            early_stopping=early_stopping,
+        )
+
+    if workers > 1 and len(bounds) > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            parts = list(pool.map(train, range(len(bounds))))
+    else:
+        parts = [train(i) for i in range(len(bounds))]
+    best = [torch.cat([part[0][k] for part in parts]) for k in range(len(params))]
+    arrays = [b.cpu().numpy().astype(np.float32, copy=False) for b in best]
+    return TileFit(
+        weights=arrays[: len(weights)],
+        biases=arrays[len(weights) :],
+        epochs=torch.cat([part[1] for part in parts]).cpu().numpy(),
+        best_loss=torch.cat([part[2] for part in parts]).cpu().numpy(),
+        stopped_early=torch.cat([part[3] for part in parts]).cpu().numpy(),
+    )
+
+
+class _FlatParams:
+    """Per-layer weight and bias blocks of ``n`` pixels in one flat buffer, with typed views."""
+
+    def __init__(self, shapes: list[tuple[int, ...]], n: int, device: torch.device) -> None:
+        self.shapes = shapes
+        self.n = n
+        sizes = [n * math.prod(s) for s in shapes]
+        self.flat = torch.zeros(sum(sizes), dtype=torch.float32, device=device)
+        offsets = [0, *itertools.accumulate(sizes)]
+        self.views = [self.flat[o : o + sz].view(n, *s) for o, sz, s in zip(offsets, sizes, shapes, strict=False)]
+
+    def select(self, keep: torch.Tensor) -> _FlatParams:
+        """The rows ``keep`` of every block, in a new buffer."""
+        out = _FlatParams(self.shapes, int(keep.shape[0]), self.flat.device)
+        for dst, src in zip(out.views, self.views, strict=True):
+            torch.index_select(src, 0, keep, out=dst)
+        return out
+
+
+class _ChunkTrainer:
+    """Adam on ``MSE + α·SAM`` for one chunk of pixels, all buffers preallocated."""
+
+    def __init__(
+        self,
+        params: list[torch.Tensor],
+        x_train: torch.Tensor,
+        y_train: torch.Tensor,
+        *,
+        alpha: float,
+        lr: float,
+        batch_size: int,
+        generator: torch.Generator,
+    ) -> None:
+        self.n_layers = len(params) // 2
+        self.device = y_train.device
+        self.alpha, self.lr, self.generator = alpha, lr, generator
+        self.shapes = [tuple(p.shape[1:]) for p in params]
+        n = int(y_train.shape[0])
+        self.theta = _FlatParams(self.shapes, n, self.device)
+        for dst, src in zip(self.theta.views, params, strict=True):
+            dst.copy_(src)
+        self.m1 = _FlatParams(self.shapes, n, self.device)
+        self.m2 = _FlatParams(self.shapes, n, self.device)
+        self.x_train = x_train
+        self.y_rows = y_train.transpose(1, 2).contiguous()  # (P, n, B): one spectrum per row, for shuffling
+        self.t_sq = self.y_rows.square().sum(dim=2)  # (P, n): |target|² of every training spectrum
+        self.n_train = int(x_train.shape[0])
+        self.batch = max(1, min(batch_size, self.n_train))
+        self.step = 0
+
+    # -- one epoch ----------------------------------------------------------------------------------
+    def epoch(self, *, want_loss: bool) -> torch.Tensor | None:
+        """One pass over the shuffled training set; returns the mean per-pixel training loss if asked."""
+        n, batch, dev = self.n_train, self.batch, self.device
+        p, n_out = self.theta.n, self.shapes[self.n_layers - 1][0]
+        order = torch.randperm(n, generator=self.generator).to(dev)
+        n_full = n // batch
+        # batch-major targets: the targets of one mini-batch are one contiguous block
+        y_sh = self.y_rows.index_select(1, order)  # (P, n, B)
+        y_full = torch.empty((n_full, p, n_out, batch), dtype=torch.float32, device=dev)
+        y_full.copy_(y_sh[:, : n_full * batch].view(p, n_full, batch, n_out).permute(1, 0, 3, 2))
+        x_sh = self.x_train.index_select(0, order)
+        sq_sh = self.t_sq.index_select(1, order)
+        grads = _FlatParams(self.shapes, p, dev)
+        bufs = _StepBuffers(self.shapes, p, batch, dev)
+        total = torch.zeros(p, dtype=torch.float64, device=dev) if want_loss else None
+        starts = list(range(0, n, batch))
+        for i, start in enumerate(starts):
+            stop = min(n, start + batch)
+            if i < n_full:
+                yb, b = y_full[i], bufs
+            else:  # the short last batch (scikit-learn keeps it too)
+                yb = y_sh[:, start:stop].transpose(1, 2).contiguous()
+                b = _StepBuffers(self.shapes, p, stop - start, dev)
+            xb = x_sh[start:stop]
+            acts = forward_cached(self.theta.views[: self.n_layers], self.theta.views[self.n_layers :], xb, out=b.acts)
+            grad_out, loss = loss_gradient(
+                acts[-1], yb, sq_sh[:, start:stop], alpha=self.alpha, want_loss=want_loss, out=b.grad_out
+            )
+            backward(self.theta.views[: self.n_layers], acts, xb, grad_out, out=grads.views)
+            if total is not None and loss is not None:
+                total += loss.double() * (stop - start)
+            self.step += 1
+            self._adam(grads.flat)
+        return None if total is None else total / n
+
+    def _adam(self, grad: torch.Tensor) -> None:
+        """One Adam update on the flat buffers (``torch.optim.Adam``'s arithmetic)."""
+        m1, m2 = self.m1.flat, self.m2.flat
+        m1.lerp_(grad, 1.0 - ADAM_BETA1)  # β₁·m + (1 − β₁)·g
+        m2.mul_(ADAM_BETA2).addcmul_(grad, grad, value=1.0 - ADAM_BETA2)
+        denom = torch.sqrt(m2, out=grad).div_(math.sqrt(1.0 - ADAM_BETA2**self.step)).add_(ADAM_EPS)
+        self.theta.flat.addcdiv_(m1, denom, value=-self.lr / (1.0 - ADAM_BETA1**self.step))
+
+    # -- training with early stopping ----------------------------------------------------------------
+    @torch.no_grad()
+    def run(
+        self,
+        x_val: torch.Tensor | None,
+        y_val: torch.Tensor | None,
+        *,
+        max_epochs: int,
+        patience: int,
+        min_delta: float,
+        early_stopping: bool,
+    ) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Train up to ``max_epochs``; returns (best params, epochs, best loss, stopped) per pixel."""
+        dev = self.device
+        n_pixels = self.theta.n
+        best = [v.clone() for v in self.theta.views]  # full chunk size, indexed by original pixel
+        monitor_train = x_val is None or y_val is None
+        active = torch.arange(n_pixels, device=dev)  # original index of each row of the working tensors
+        alive = torch.ones(n_pixels, dtype=torch.bool, device=dev)
+        best_loss = torch.full((n_pixels,), math.inf, dtype=torch.float64, device=dev)
+        ref_loss = torch.full((n_pixels,), math.inf, dtype=torch.float64, device=dev)
+        wait = torch.zeros(n_pixels, dtype=torch.int64, device=dev)
+        epochs = torch.zeros(n_pixels, dtype=torch.int64, device=dev)
+        stopped = torch.zeros(n_pixels, dtype=torch.bool, device=dev)
+        yv_work = y_val
+        nl = self.n_layers
+        for _epoch in range(max_epochs):
+            train_loss = self.epoch(want_loss=early_stopping and monitor_train)
+            epochs[active[alive]] += 1
+            if not early_stopping:
+                continue
+            if train_loss is not None:
+                current = train_loss
+            else:
+                assert x_val is not None
+                assert yv_work is not None
+                pred = forward(self.theta.views[:nl], self.theta.views[nl:], x_val)
+                current = pixel_loss(pred, yv_work, alpha=self.alpha).double()
+            orig = active[alive]
+            cur = current[alive]
+            better = cur < best_loss[orig]
+            if bool(better.any()):
+                rows = torch.nonzero(alive).squeeze(1)[better]
+                for snap, v in zip(best, self.theta.views, strict=True):
+                    snap[active[rows]] = v[rows]
+                best_loss[orig[better]] = cur[better]
+            improved = cur < ref_loss[orig] - min_delta
+            ref_loss[orig[improved]] = cur[improved]
+            wait[orig] = torch.where(improved, 0, wait[orig] + 1)
+            done = wait[orig] >= patience
+            if bool(done.any()):
+                stopped[orig[done]] = True
+                alive[torch.nonzero(alive).squeeze(1)[done]] = False
+            n_alive = int(alive.sum())
+            if n_alive == 0:
+                break
+            if n_alive <= (1.0 - COMPACT_FRACTION) * active.shape[0]:
+                keep = torch.nonzero(alive).squeeze(1)
+                self.theta, self.m1, self.m2 = (t.select(keep) for t in (self.theta, self.m1, self.m2))
+                self.y_rows = self.y_rows[keep].contiguous()
+                self.t_sq = self.t_sq[keep].contiguous()
+                if yv_work is not None:
+                    yv_work = yv_work[keep].contiguous()
+                active = active[keep]
+                alive = torch.ones(active.shape[0], dtype=torch.bool, device=dev)
+        if not early_stopping:
+            best = [v.clone() for v in self.theta.views]
+            best_loss[:] = math.nan
+        return best, epochs, best_loss, stopped
+
+
+class _StepBuffers:
+    """Activations ``(P, out_k, batch)`` and the output gradient of one step, reused every step."""
+
+    def __init__(self, shapes: list[tuple[int, ...]], n: int, batch: int, device: torch.device) -> None:
+        n_layers = len(shapes) // 2
+        self.acts = [torch.empty((n, s[0], batch), dtype=torch.float32, device=device) for s in shapes[:n_layers]]
+        self.grad_out = torch.empty_like(self.acts[-1])
+
+
+def forward_cached(
+    weights: list[torch.Tensor],
+    biases: list[torch.Tensor],
+    x: torch.Tensor,
+    *,
+    out: list[torch.Tensor] | None = None,
+) -> list[torch.Tensor]:
+    """:func:`~mlp_core.forward` keeping every layer's ReLU output for the backward pass.
+
+    Parameters
+    ----------
+    weights, biases : lists of (P, out_k, in_k) and (P, out_k) tensors
+    x : (n, n_in) tensor
+        Shared inputs.
+    out : list of (P, out_k, n) tensors, optional
+        Preallocated activation buffers (written in place).
+
+    Returns
+    -------
+    list of (P, out_k, n) tensors
+        ReLU outputs of every layer.
+    """
+    n_pixels, h1, n_in = weights[0].shape
+    n = x.shape[0]
+    if out is None:
+        out = [torch.empty((n_pixels, w.shape[1], n), dtype=x.dtype, device=x.device) for w in weights]
+    torch.addmm(
+        biases[0].reshape(n_pixels * h1, 1), weights[0].reshape(n_pixels * h1, n_in), x.T, out=out[0].view(-1, n)
+    )
+    out[0].relu_()
+    for k in range(1, len(weights)):
+        torch.baddbmm(biases[k][:, :, None], weights[k], out[k - 1], out=out[k]).relu_()
+    return out
+
+
+def loss_gradient(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    target_sq: torch.Tensor,
+    *,
+    alpha: float,
+    want_loss: bool = False,
+    out: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Gradient of ``Σ_pixels pixel_loss`` (eqs. 16–18) with respect to the output layer's *pre-activation*.
+
+    Written out rather than left to autograd: the gradient of ``MSE + α·SAM`` with respect to the
+    prediction is a per-spectrum combination ``a·pred + b·target``, a handful of passes over
+    ``(P, B, n)`` where autograd takes about twenty.
+
+    Parameters
+    ----------
+    pred, target : (P, B, n) tensors
+        ReLU outputs and targets [normalised counts].
+    target_sq : (P, n) tensor
+        ``|target|²`` per spectrum.
+    alpha : float
+        SAM weight.
+    want_loss : bool
+        Also return the per-pixel loss (P,).
+    out : (P, B, n) tensor, optional
+        Buffer for the gradient.
+
+    Returns
+    -------
+    grad : (P, B, n) tensor
+        ``∂L/∂pred`` masked by the output ReLU (zero where ``pred == 0``).
+    loss : (P,) tensor or None
+    """
+    _, n_bands, n = pred.shape
+    c_mse = 2.0 / (n_bands * n)
+    loss = (pred - target).square().mean(dim=(1, 2)) if want_loss else None
+    grad = torch.empty_like(pred) if out is None else out
+    if alpha == 0.0:
+        torch.sub(pred, target, out=grad).mul_(c_mse)
+    else:
+        torch.mul(pred, target, out=grad)
+        dot = grad.sum(dim=1)
+        torch.mul(pred, pred, out=grad)
+        p_sq = grad.sum(dim=1)
+        norms = torch.sqrt((p_sq * target_sq).clamp_min(NORM_EPS**2))
+        cos = dot / norms
+        clamped = cos.clamp(-COS_CLAMP, COS_CLAMP)
+        live = (cos.abs() <= COS_CLAMP) & (p_sq * target_sq >= NORM_EPS**2)
+        # d arccos(c)/d pred = −(1 − c²)^(−½) · (target/norms − c·pred/|pred|²)
+        k = torch.where(live, -(alpha / n) * torch.rsqrt(1.0 - clamped.square()), 0.0)
+        a = (c_mse - k * cos / p_sq.clamp_min(NORM_EPS**2))[:, None, :]
+        b = (k / norms - c_mse)[:, None, :]
+        torch.mul(pred, a, out=grad).addcmul_(b, target)
+        if loss is not None:
+            loss = loss + alpha * torch.arccos(clamped).mean(dim=1)
+    torch.ops.aten.threshold_backward.grad_input(grad, pred, 0.0, grad_input=grad)
+    return grad, loss
+
+
+def backward(
+    weights: list[torch.Tensor],
+    acts: list[torch.Tensor],
+    x: torch.Tensor,
+    grad_out: torch.Tensor,
+    *,
+    out: list[torch.Tensor] | None = None,
+) -> list[torch.Tensor]:
+    """Parameter gradients (weights then biases) from the output pre-activation gradient.
+
+    Parameters
+    ----------
+    weights : list of (P, out_k, in_k) tensors
+    acts : list of (P, out_k, n) ReLU outputs from :func:`forward_cached`
+    x : (n, n_in) shared inputs
+    grad_out : (P, n_out, n) gradient at the output pre-activation (overwritten by hidden gradients
+        only in the temporaries, never in place)
+    out : list of tensors shaped like the weights then the biases, optional
+        Buffers the gradients are written into.
+
+    Returns
+    -------
+    list of tensors
+        ``∂L/∂W_k`` (P, out_k, in_k) for every layer, then ``∂L/∂b_k`` (P, out_k).
+    """
+    n_layers = len(weights)
+    if out is None:
+        out = [torch.empty_like(w) for w in weights] + [
+            torch.empty(w.shape[:2], dtype=w.dtype, device=w.device) for w in weights
+        ]
+    g = grad_out
+    for k in range(n_layers - 1, 0, -1):
+        torch.bmm(g, acts[k - 1].transpose(1, 2), out=out[k])
+        torch.sum(g, dim=2, out=out[n_layers + k])
+        # a contiguous transposed copy of the (small) weights: bmm on the transposed view writes a
+        # transposed result and copies it back, which costs more than the product itself
+        g = torch.bmm(weights[k].transpose(1, 2).contiguous(), g)
+        torch.ops.aten.threshold_backward.grad_input(g, acts[k - 1], 0.0, grad_input=g)
+    n_pixels, h1, n = g.shape
+    torch.mm(g.view(n_pixels * h1, n), x, out=out[0].view(n_pixels * h1, x.shape[1]))
+    torch.sum(g, dim=2, out=out[n_layers])
+    return out
