@@ -104,6 +104,8 @@ _UNDERGROWTH_THRESHOLD = 0.0
 #: Number of shadow blobs per scene (inclusive range) and the share of sky their occluders hide.
 _N_SHADOWS = (2, 5)
 _OCCLUDED_SKY = (0.25, 0.85)
+#: Shadows keep this far from a target [native px]: a coarse (tiny: ≈ 60 px) edge pixel never mixes target and shade
+_SHADOW_MARGIN_PX = 120.0
 
 
 @cache
@@ -512,8 +514,11 @@ def make_drive_scene(
         )
     shadows: list[Ellipse] = []
     occluded: list[float] = []
-    # shadows fall where the cubes look (around the common area), but never on a target
-    keep_out = [RotatedRect(t.cx, t.cy, t.half_w + 30.0, t.half_h + 30.0, t.angle_deg) for t in (tile, checker)]
+    # shadows fall where the cubes look (around the common area), but never on or next to a target
+    keep_out = [
+        RotatedRect(t.cx, t.cy, t.half_w + _SHADOW_MARGIN_PX, t.half_h + _SHADOW_MARGIN_PX, t.angle_deg)
+        for t in (tile, checker)
+    ]
     ax0, ay0, ax1, ay1 = area
     for _ in range(int(rng.integers(_N_SHADOWS[0], _N_SHADOWS[1] + 1))):
         for _attempt in range(20):
