@@ -306,3 +306,123 @@ def test_errors(rng: np.random.Generator) -> None:
     with pytest.raises(InputError, match="the model expects 4"):
         cal.push_spectrum("vis-nir", np.ones(5), 0, 1.0)
     assert cal.stats.received == 0  # rejected frames are not counted as received
+
+
+# -- fast modes: maps-only registration, recycled cubes, background worker ------------------------
+
+H_V = np.array([[3.0, 0.05, 4.0], [-0.02, 3.1, 2.0], [0.0, 0.0, 1.0]])
+H_S = np.array([[4.0, 0.0, 1.0], [0.02, 4.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _registrar_pair(rng: np.random.Generator):
+    from hyperdrive.registration import Registrar
+
+    mv, ms = _model(rng, (30, 40, 6), VNIR_WL), _model(rng, (25, 30, 4), SWIR_WL)
+    reg = Registrar((30, 40), (25, 30), (100, 130), (H_V, H_S), vnir_wavelength_nm=VNIR_WL, swir_wavelength_nm=SWIR_WL)
+    return mv, ms, reg
+
+
+def _drive(cal: Calibrator, mv: FakeWhite, ms: FakeWhite, rng: np.random.Generator, n: int) -> list:
+    out = []
+    for k in range(n):
+        t = k * 100 * MS
+        rv = rng.uniform(0.1, 0.9, mv.gain.shape).astype(np.float32)
+        rs = rng.uniform(0.1, 0.9, ms.gain.shape).astype(np.float32)
+        cal.push_spectrum("vis-nir", np.full(8, 500.0), t, 0.5)
+        cal.push_spectrum("nir", np.full(8, 500.0), t, 50.0)
+        cal.push_frame("vnir", _frame(mv, rv, 1000.0, 10.0), t, 10.0)
+        cal.push_frame("swir", _frame(ms, rs, 1000.0, 10.0), t + MS, 10.0)
+        out.extend(cal.poll())
+    out.extend(cal.flush())
+    return out
+
+
+def test_maps_only_mode_registers_native_index_maps(rng: np.random.Generator) -> None:
+    from hyperdrive.registration import Registrar
+
+    mv, ms, reg = _registrar_pair(rng)
+    full = _drive(Calibrator(mv, ms, registrar=reg), mv, ms, np.random.default_rng(5), 2)
+    fast = _drive(Calibrator(mv, ms, registrar=reg, register_cube=False), mv, ms, np.random.default_rng(5), 2)
+    assert len(fast) == len(full) == 2
+    # independent reference: the native NDVI / SMC maps warped with a one-band-per-camera registrar
+    ref_reg = Registrar((30, 40), (25, 30), (100, 130), (H_V, H_S), vnir_wavelength_nm=[1], swir_wavelength_nm=[2])
+    for f, r in zip(fast, full, strict=True):
+        assert f.registered is None
+        assert set(f.maps) == {"ndvi", "vegetation", "smc"}
+        nd = normalized_difference_nearest(f.reflectance["vnir"], VNIR_WL, 901.0, 661.0)
+        smc = normalized_difference_nearest(f.reflectance["swir"], SWIR_WL, 1300.0, 1119.0)
+        want = ref_reg(nd, smc).cube
+        np.testing.assert_allclose(f.maps["ndvi"], want[..., 0], atol=1e-6)
+        np.testing.assert_allclose(f.maps["smc"], want[..., 1], atol=1e-6)
+        np.testing.assert_array_equal(f.maps["vegetation"], otsu_mask(f.maps["ndvi"]))
+        assert f.maps["ndvi"].shape == r.maps["ndvi"].shape == reg.output_shape[:2]
+        # the index of interpolated bands differs from the interpolated index only where the scene varies
+        assert float(np.nanmean(np.abs(f.maps["ndvi"] - r.maps["ndvi"]))) < 0.2
+    with pytest.raises(ConfigurationError, match="register_cube=False needs"):
+        _drive(Calibrator(mv, ms, registrar=_toy_registrar_any, register_cube=False), mv, ms, rng, 1)
+
+
+def _toy_registrar_any(vnir: np.ndarray, swir: np.ndarray) -> SimpleNamespace:
+    return SimpleNamespace(cube=vnir, wavelength_nm=VNIR_WL)
+
+
+def test_background_worker_and_recycled_buffers_match_sync(rng: np.random.Generator) -> None:
+    mv, ms, reg = _registrar_pair(rng)
+    sync = _drive(Calibrator(mv, ms, registrar=reg), mv, ms, np.random.default_rng(9), 5)
+    with Calibrator(mv, ms, registrar=reg, background=True, max_queue=3) as cal:
+        bg = _drive(cal, mv, ms, np.random.default_rng(9), 5)
+        assert cal.stats.balanced
+        assert cal.stats.results == 5
+    assert [r.timestamp_ns for r in bg] == [r.timestamp_ns for r in sync]
+    for a, b in zip(bg, sync, strict=True):
+        assert a.registered is not None
+        assert b.registered is not None
+        np.testing.assert_array_equal(a.registered, b.registered)
+        np.testing.assert_array_equal(a.maps["ndvi"], b.maps["ndvi"])
+    # recycled cubes: results 0 and 2 share one buffer with two buffers; the latest result is intact
+    cal2 = Calibrator(mv, ms, registrar=reg, registered_buffers=2)
+    rec = _drive(cal2, mv, ms, np.random.default_rng(9), 5)
+    assert rec[0].registered is not None
+    assert rec[2].registered is not None
+    assert np.shares_memory(rec[0].registered, rec[2].registered)
+    np.testing.assert_array_equal(rec[-1].registered, sync[-1].registered)
+    with pytest.raises(InputError, match="registered_buffers"):
+        Calibrator(mv, registered_buffers=-1)
+
+
+def test_background_worker_error_reaches_the_caller(rng: np.random.Generator) -> None:
+    mv, ms = _model(rng, (4, 5, 6), VNIR_WL), _model(rng, (3, 4, 4), SWIR_WL)
+
+    def broken(v: np.ndarray, s: np.ndarray) -> SimpleNamespace:
+        raise InputError("registrar exploded")
+
+    cal = Calibrator(mv, ms, registrar=broken, background=True)
+    with pytest.raises(InputError, match="registrar exploded"):
+        _drive(cal, mv, ms, rng, 3)
+    cal.close()
+    cal.close()  # idempotent
+
+
+def test_soak_background_accounting(rng: np.random.Generator) -> None:
+    """The 300-frame soak in background mode: every frame accounted for at every step."""
+    mv, ms = _model(rng, (4, 4, 6), VNIR_WL), _model(rng, (3, 3, 4), SWIR_WL)
+    raw_v = _frame(mv, np.full((4, 4, 6), 0.5, np.float32), 1000.0, 10.0)
+    raw_s = _frame(ms, np.full((3, 3, 4), 0.5, np.float32), 1000.0, 10.0)
+    n_results = 0
+    with Calibrator(mv, ms, registrar=_toy_registrar, max_queue=5, max_skew_ns=60 * MS, background=True) as cal:
+        for k in range(150):
+            t = k * 100 * MS
+            if rng.random() > 0.1:
+                cal.push_spectrum("vis-nir", np.full(8, 500.0), t + int(rng.integers(-5, 5)) * MS, 0.5)
+            if rng.random() > 0.1:
+                cal.push_spectrum("nir", np.full(8, 500.0), t, 50.0)
+            cal.push_frame("vnir", raw_v, t, 10.0)
+            cal.push_frame("swir", raw_s, t + 2 * MS, 10.0)
+            if rng.random() > 0.3:
+                n_results += len(list(cal.poll()))
+            assert cal.stats.balanced
+        n_results += len(list(cal.flush()))
+        s = cal.stats
+    assert s.pending == 0
+    assert s.received == 300 == s.calibrated + s.dropped_queue + s.dropped_no_spectrum
+    assert s.results == n_results > 0

@@ -8,6 +8,12 @@ paper: "the solar spectrum does not change on a per-minute basis") — applies t
 equation (eq. 13), registers VNIR and SWIR into one cube when a registrar is given, and computes
 terrain maps (NDVI, its Otsu vegetation mask, the soil-moisture index).
 
+Speed (see ``docs/readme/performance.md``): reflectance is a prepared per-pixel gain
+(:mod:`.stream_white`); ``register_cube=False`` computes the indices on the native cubes and
+registers only those maps (:mod:`.stream_maps`); ``registered_buffers`` recycles the registered
+cubes instead of allocating 222 MB per capture; ``background=True`` registers and computes the
+maps on a worker thread (bounded hand-off) while the caller pairs and calibrates the next frames.
+
 Frames wait in one bounded queue. When it is full the *oldest* waiting frame is dropped and
 counted, so the calibrator never falls behind the cameras. Every frame received is accounted for:
 
@@ -31,15 +37,28 @@ from __future__ import annotations
 import bisect
 import threading
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.pipeline.exposure import ExposureSuggestion, suggest_integration_time
+from hyperdrive.pipeline.exposure import suggest_integration_time
+from hyperdrive.pipeline.stream_maps import STREAM_INDICES, TerrainMaps, normalized_difference_nearest, otsu_mask
+from hyperdrive.pipeline.stream_white import WhiteState
+from hyperdrive.pipeline.stream_worker import ResultWorker
+from hyperdrive.pipeline.streaming_types import (
+    CalibratedFrame,
+    StreamStats,
+    WhiteModelLike,
+    _check_time,
+    _check_timestamp,
+    _Done,
+    _Frame,
+    _nearest,
+    stats_mapping,
+)
 from hyperdrive.sensors.spectrometer import PAIRINGS
 
 __all__ = [
@@ -50,235 +69,15 @@ __all__ = [
     "WhiteModelLike",
     "normalized_difference_nearest",
     "otsu_mask",
+    "stats_mapping",
 ]
 
 #: denominators (white − dark) at or below this are invalid → NaN reflectance [normalized counts]
 DENOMINATOR_EPS = 1e-6
-
-
-class WhiteModelLike(Protocol):
-    """What the calibrator needs of a white-reference model (``hyperdrive.calibration`` ``WhiteModel``)."""
-
-    preprocessing: Any
-
-    def predict(
-        self, spectrometer_counts: NDArray[np.floating[Any]], spectrometer_integration_time_ms: float
-    ) -> NDArray[np.float32]: ...
-
-
-def normalized_difference_nearest(
-    cube: NDArray[np.float32], wavelength_nm: NDArray[np.float64], a_nm: float, b_nm: float
-) -> NDArray[np.float32]:
-    """(I_a − I_b) / (I_a + I_b) with the bands nearest to ``a_nm`` and ``b_nm`` (eqs. 14, 16).
-
-    Parameters
-    ----------
-    cube : (rows, cols, bands) ndarray [reflectance]
-    wavelength_nm : (bands,) ndarray [nm]
-    a_nm, b_nm : float
-        Wanted band centres [nm].
-
-    Returns
-    -------
-    (rows, cols) ndarray of float32
-        NaN where the sum is 0 or an input is NaN.
-    """
-    ia = int(np.argmin(np.abs(wavelength_nm - a_nm)))
-    ib = int(np.argmin(np.abs(wavelength_nm - b_nm)))
-    a = cube[..., ia]
-    b = cube[..., ib]
-    s = a + b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = (a - b) / s
-    out[s == 0] = np.nan
-    return out.astype(np.float32, copy=False)
-
-
-def otsu_mask(values: NDArray[np.float32], *, nbins: int = 256) -> NDArray[np.bool_]:
-    """Binary Otsu split of the finite values: True above the threshold (vegetation for NDVI).
-
-    Parameters
-    ----------
-    values : (rows, cols) ndarray
-    nbins : int
-        Histogram bins.
-
-    Returns
-    -------
-    (rows, cols) ndarray of bool
-        All False when fewer than two distinct finite values exist.
-    """
-    finite = np.isfinite(values)
-    v = values[finite]
-    lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 0.0)
-    if v.size < 2 or lo == hi:
-        return np.zeros(values.shape, dtype=bool)
-    # skimage.filters.threshold_otsu's histogram and criterion, with bincount (≈20× faster than np.histogram)
-    width = (hi - lo) / nbins
-    idx = np.minimum(((v - lo) / width).astype(np.int64), nbins - 1)
-    hist = np.bincount(idx, minlength=nbins).astype(np.float64)
-    centers = lo + width * (np.arange(nbins) + 0.5)
-    w1 = np.cumsum(hist)
-    w2 = np.cumsum(hist[::-1])[::-1]
-    m1 = np.cumsum(hist * centers) / w1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        m2 = (np.cumsum((hist * centers)[::-1]) / w2[::-1])[::-1]
-    variance = w1[:-1] * w2[1:] * (m1[:-1] - m2[1:]) ** 2
-    thr = centers[int(np.nanargmax(variance))]
-    mask = np.zeros(values.shape, dtype=bool)
-    mask[finite] = v > thr
-    return mask
-
-
-#: terrain maps the calibrator can compute: name → (band a [nm], band b [nm], Otsu mask name or None)
-STREAM_INDICES: dict[str, tuple[float, float, str | None]] = {
-    "ndvi": (901.0, 661.0, "vegetation"),  # eq. 14
-    "smc": (1300.0, 1119.0, None),  # eq. 16, the paper's soil-moisture index for sand
-}
-
-
-@dataclass(frozen=True)
-class CalibratedFrame:
-    """One calibrated capture: a frame of one camera, or a VNIR+SWIR pair when both are streamed.
-
-    Attributes
-    ----------
-    timestamp_ns : int
-        Timestamp of the capture (earliest frame of it) [ns since epoch, UTC].
-    cameras : tuple of str
-        Cameras present.
-    reflectance : dict camera → (rows, cols, bands) float32
-        Reflectance cubes (eq. 13), NaN where saturated or invalid.
-    wavelength_nm : dict camera → (bands,) array [nm]
-    frame_timestamp_ns, spectrum_timestamp_ns : dict camera → int [ns]
-    skew_ns : dict camera → int
-        Frame minus spectrum timestamp [ns].
-    integration_time_ms : dict camera → float [ms]
-    white_regenerated : dict camera → bool
-        True when the white reference was predicted afresh for this frame, False when reused.
-    camera_skew_ns : int or None
-        SWIR minus VNIR frame timestamp of a pair [ns].
-    registered : (rows, cols, bands) float32 or None
-        Registered VIS–SWIR cube (needs both cameras and a registrar).
-    registered_wavelength_nm : (bands,) array or None [nm]
-    maps : dict name → (rows, cols) array
-        Terrain maps (index values and boolean masks) on the registered cube, else on each cube
-        whose bands cover the index (``"<camera>/<name>"`` keys for single cubes).
-    exposure : dict camera → ExposureSuggestion
-        Suggested next integration time (only when the white was regenerated).
-    """
-
-    timestamp_ns: int
-    cameras: tuple[str, ...]
-    reflectance: dict[str, NDArray[np.float32]]
-    wavelength_nm: dict[str, NDArray[np.float64]]
-    frame_timestamp_ns: dict[str, int]
-    spectrum_timestamp_ns: dict[str, int]
-    skew_ns: dict[str, int]
-    integration_time_ms: dict[str, float]
-    white_regenerated: dict[str, bool]
-    camera_skew_ns: int | None = None
-    registered: NDArray[np.float32] | None = None
-    registered_wavelength_nm: NDArray[np.float64] | None = None
-    maps: dict[str, NDArray[Any]] = field(default_factory=dict)
-    exposure: dict[str, ExposureSuggestion] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class StreamStats:
-    """Frame accounting of a :class:`Calibrator` [frames].
-
-    ``received == calibrated + dropped_queue + dropped_no_spectrum + pending`` always holds.
-    """
-
-    received: int
-    calibrated: int
-    dropped_queue: int
-    dropped_no_spectrum: int
-    pending: int
-    white_regenerations: int
-    spectra_received: int
-    results: int
-
-    @property
-    def balanced(self) -> bool:
-        """True when every received frame is accounted for."""
-        return self.received == self.calibrated + self.dropped_queue + self.dropped_no_spectrum + self.pending
-
-
-@dataclass
-class _Frame:
-    camera: str
-    cube: NDArray[Any]
-    timestamp_ns: int
-    integration_time_ms: float
-
-
-@dataclass
-class _Done:
-    camera: str
-    timestamp_ns: int
-    reflectance: NDArray[np.float32]
-    spectrum_timestamp_ns: int
-    integration_time_ms: float
-    regenerated: bool
-    exposure: ExposureSuggestion | None
-
-
-class _WhiteState:
-    """Cached white reference of one camera and the factors of eq. 13 derived from it."""
-
-    def __init__(self, model: WhiteModelLike, camera: str) -> None:
-        self.model = model
-        self.camera = camera
-        pp = model.preprocessing
-        self.saturation = float(pp.camera_saturation_count)
-        self.base_ms = float(pp.camera_base_integration_time_ms)
-        self.dark = np.asarray(pp.camera_dark_norm, dtype=np.float32)
-        self.features: NDArray[np.float64] | None = None
-        self.white: NDArray[np.float32] | None = None
-        self.inv_den: NDArray[np.float32] | None = None
-
-    def spectrum_features(self, counts: NDArray[np.float64], t_ms: float) -> NDArray[np.float64]:
-        feats = getattr(self.model.preprocessing, "features", None)
-        if feats is None:
-            return counts / t_ms
-        return np.asarray(feats(counts, t_ms), dtype=np.float64).ravel()
-
-    def update(self, counts: NDArray[np.float64], t_ms: float, tolerance: float) -> bool:
-        """Predict a new white when the spectrum features moved more than ``tolerance``; True if so."""
-        f = self.spectrum_features(counts, t_ms)
-        if self.features is not None:
-            ref = float(np.linalg.norm(self.features))
-            if float(np.linalg.norm(f - self.features)) <= tolerance * max(ref, 1e-12):
-                return False
-        from_features = getattr(self.model, "predict_features", None)
-        if callable(from_features) and hasattr(self.model.preprocessing, "features"):
-            # features are already computed: skip predict()'s second pass over the spectrum
-            white = np.asarray(from_features(f.astype(np.float32)[None, :])[0], dtype=np.float32)
-        else:
-            white = np.asarray(self.model.predict(counts, t_ms), dtype=np.float32)
-        if white.ndim != 3 or (self.dark.ndim == 3 and white.shape != self.dark.shape):
-            raise InputError(
-                f"{self.camera}: white model returned shape {white.shape}, expected the camera cube {self.dark.shape}"
-            )
-        den = white - self.dark
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(den > DENOMINATOR_EPS, 1.0 / den, np.nan).astype(np.float32)
-        self.features, self.white, self.inv_den = f, white, inv
-        return True
-
-    def reflectance(self, raw: NDArray[Any], t_ms: float) -> NDArray[np.float32]:
-        """Eq. 13: ((I_raw/D_I − I_dark/D_I)·t_base/t_new) / (f(S) − I_dark/D_I)."""
-        assert self.inv_den is not None
-        scale = np.float32(self.base_ms / t_ms)
-        out = np.multiply(raw, np.float32(scale / self.saturation), dtype=np.float32)
-        out -= self.dark * scale
-        out *= self.inv_den
-        saturated = raw >= self.saturation
-        if saturated.any():
-            out[saturated] = np.nan
-        return out
+#: the white state under its former name (used by :mod:`hyperdrive.pipeline.distributed`)
+_WhiteState = WhiteState
+#: captures handed to the background worker at most (the hand-off queue bound) [captures]
+_MAX_IN_FLIGHT = 2
 
 
 class Calibrator:
@@ -312,6 +111,18 @@ class Calibrator:
         Attach an :class:`~hyperdrive.pipeline.exposure.ExposureSuggestion` when the white changes.
     max_spectra : int
         Spectra kept per spectrometer for pairing [spectra].
+    register_cube : bool
+        True (default): register the full VIS–SWIR cube (``.registered``) and compute the maps on it.
+        False: compute the indices on the native cubes and register only the maps (``.registered``
+        is None); needs a :class:`~hyperdrive.registration.Registrar`. The fast mode.
+    registered_buffers : int
+        0 (default): a new registered cube per capture. N > 0: recycle N cubes (a hyperdrive
+        ``Registrar`` writes into them with ``out=``), so a result's ``.registered`` is
+        overwritten N captures later — copy it to keep it longer [cubes].
+    background : bool
+        Register and compute maps on one worker thread; at most two captures wait for it, so
+        ``poll`` blocks (backpressure) rather than queueing without bound. Results keep their order.
+        Call :meth:`close` (or use the calibrator as a context manager) to stop the thread.
     """
 
     def __init__(
@@ -328,20 +139,23 @@ class Calibrator:
         indices: Sequence[str] = ("ndvi", "smc"),
         suggest_exposure: bool = True,
         max_spectra: int = 64,
+        register_cube: bool = True,
+        registered_buffers: int = 0,
+        background: bool = False,
     ) -> None:
         models = {name: m for name, m in (("vnir", vnir_model), ("swir", swir_model)) if m is not None}
         if not models:
             raise ConfigurationError("Calibrator needs at least one white model (vnir_model and/or swir_model)")
-        unknown = [i for i in indices if i not in STREAM_INDICES]
-        if unknown:
-            raise ConfigurationError(f"unknown terrain indices {unknown}; choose from {sorted(STREAM_INDICES)}")
+        self._terrain = TerrainMaps(indices)
+        if registered_buffers < 0:
+            raise InputError(f"registered_buffers must be ≥ 0, got {registered_buffers}")
         if not (np.isfinite(spectrum_tolerance) and spectrum_tolerance >= 0):
             raise InputError(f"spectrum_tolerance must be ≥ 0, got {spectrum_tolerance}")
         if max_queue < 1 or max_spectra < 1:
             raise InputError(f"max_queue and max_spectra must be ≥ 1, got {max_queue} and {max_spectra}")
         if max_skew_ns < 0:
             raise InputError(f"max_skew_ns must be ≥ 0, got {max_skew_ns}")
-        self._white = {cam: _WhiteState(m, cam) for cam, m in models.items()}
+        self._white = {cam: WhiteState(m, cam) for cam, m in models.items()}
         self._spectrometer = {cam: PAIRINGS[cam] for cam in models}
         self._n_pixels = {PAIRINGS[cam]: getattr(m.preprocessing, "n_pixels", None) for cam, m in models.items()}
         self._registrar = registrar
@@ -353,6 +167,14 @@ class Calibrator:
         self.max_wait_ns = int(max_wait_ns if max_wait_ns is not None else 2 * max_skew_ns)
         self.indices = tuple(indices)
         self.suggest_exposure = suggest_exposure
+        self.register_cube = bool(register_cube)
+        self._buffers: list[NDArray[np.float32]] = []
+        self._n_buffers = int(registered_buffers)
+        self._next_buffer = 0
+        self.background = bool(background)
+        self._worker: ResultWorker[list[_Done], CalibratedFrame] | None = (
+            ResultWorker(self._result, max_in_flight=_MAX_IN_FLIGHT) if self.background else None
+        )
         self._wavelengths: dict[str, NDArray[np.float64]] = {}
         for cam, m in models.items():
             wl = getattr(m, "band_wavelength_nm", None)
@@ -526,6 +348,10 @@ class Calibrator:
         return _Done(fr.camera, fr.timestamp_ns, refl, ts_s, fr.integration_time_ms, regenerated, exposure)
 
     def _process(self, *, final: bool) -> Iterator[CalibratedFrame]:
+        w = self._worker
+        if w is not None:
+            w.raise_error()
+            yield from w.drain()
         for fr, spec in self._take_ready(final):
             if spec is None:
                 with self._lock:
@@ -537,14 +363,37 @@ class Calibrator:
                 self._held[done.camera].append(done)
                 prev = self._newest_done_ns.get(done.camera)
                 self._newest_done_ns[done.camera] = done.timestamp_ns if prev is None else max(prev, done.timestamp_ns)
-            yield from self._emit(final=False)
-        yield from self._emit(final=final)
+            for parts in self._emit(final=False):
+                yield from self._complete(parts)
+        for parts in self._emit(final=final):
+            yield from self._complete(parts)
+        if w is not None:
+            if final:
+                w.join()
+            yield from w.drain()
 
-    def _emit(self, *, final: bool) -> Iterator[CalibratedFrame]:
+    def _complete(self, parts: list[_Done]) -> Iterator[CalibratedFrame]:
+        if self._worker is None:
+            yield self._result(parts)
+        else:
+            yield from self._worker.submit(parts)
+
+    def close(self) -> None:
+        """Stop the background worker (after the captures handed to it); a no-op without one."""
+        if self._worker is not None:
+            self._worker.close()
+
+    def __enter__(self) -> Calibrator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _emit(self, *, final: bool) -> Iterator[list[_Done]]:
         if not self._pairing:
             for held in self._held.values():
                 while held:
-                    yield self._result([held.popleft()])
+                    yield [held.popleft()]
             return
         vn, sw = self._held["vnir"], self._held["swir"]
         while vn or sw:
@@ -553,17 +402,17 @@ class Calibrator:
                 if abs(a.timestamp_ns - b.timestamp_ns) <= self.max_pair_skew_ns:
                     vn.popleft()
                     sw.popleft()
-                    yield self._result([a, b])
+                    yield [a, b]
                     continue
                 # the older of the two heads has no partner: the other stream has moved past it
-                yield self._result([vn.popleft() if a.timestamp_ns < b.timestamp_ns else sw.popleft()])
+                yield [vn.popleft() if a.timestamp_ns < b.timestamp_ns else sw.popleft()]
                 continue
             held, other = (vn, "swir") if vn else (sw, "vnir")
             head = held[0]
             newest_other = self._newest_done_ns.get(other)
             passed = newest_other is not None and newest_other - head.timestamp_ns > self.max_pair_skew_ns
             if final or passed or len(held) > self.max_queue:
-                yield self._result([held.popleft()])
+                yield [held.popleft()]
                 continue
             break
 
@@ -575,13 +424,16 @@ class Calibrator:
         cam_skew = None
         if len(parts) == 2:
             cam_skew = _frame_ts(parts, "swir") - _frame_ts(parts, "vnir")
-            reg = _call_registrar(self._registrar, refl["vnir"], refl["swir"])
-            registered = np.asarray(reg.cube, dtype=np.float32)
-            reg_wl = np.asarray(reg.wavelength_nm, dtype=np.float64)
-            maps.update(self._maps(registered, reg_wl, prefix=""))
+            if self.register_cube:
+                reg = _call_registrar(self._registrar, refl["vnir"], refl["swir"], self._buffer())
+                registered = np.asarray(reg.cube, dtype=np.float32)
+                reg_wl = np.asarray(reg.wavelength_nm, dtype=np.float64)
+                maps.update(self._terrain.on_cube(registered, reg_wl, prefix=""))
+            else:
+                maps.update(self._terrain.registered_from_native(refl, wl, self._registrar))
         else:
             p = parts[0]
-            maps.update(self._maps(p.reflectance, wl[p.camera], prefix=f"{p.camera}/"))
+            maps.update(self._terrain.on_cube(p.reflectance, wl[p.camera], prefix=f"{p.camera}/"))
         with self._lock:
             self._n["results"] += 1
         return CalibratedFrame(
@@ -610,18 +462,18 @@ class Calibrator:
             self._wavelengths[camera] = wl
         return wl
 
-    def _maps(self, cube: NDArray[np.float32], wl: NDArray[np.float64], *, prefix: str) -> dict[str, NDArray[Any]]:
-        out: dict[str, NDArray[Any]] = {}
-        for name in self.indices:
-            a_nm, b_nm, mask_name = STREAM_INDICES[name]
-            # an index is computed only where the cube has bands within 30 nm of both wavelengths
-            if min(np.abs(wl - a_nm).min(), np.abs(wl - b_nm).min()) > 30.0:
-                continue
-            values = normalized_difference_nearest(cube, wl, a_nm, b_nm)
-            out[prefix + name] = values
-            if mask_name is not None:
-                out[prefix + mask_name] = otsu_mask(values)
-        return out
+    def _buffer(self) -> NDArray[np.float32] | None:
+        """The next recycled registered cube (``registered_buffers``), None to allocate."""
+        shape = getattr(self._registrar, "output_shape", None)
+        if self._n_buffers == 0 or shape is None or getattr(self._registrar, "layout", "bsq") != "bsq":
+            return None
+        if len(self._buffers) < self._n_buffers:
+            rows, cols, bands = shape
+            self._buffers.append(np.moveaxis(np.empty((bands, rows, cols), dtype=np.float32), 0, 2))
+            return self._buffers[-1]
+        buf = self._buffers[self._next_buffer]
+        self._next_buffer = (self._next_buffer + 1) % self._n_buffers
+        return buf
 
 
 def _frame_ts(parts: list[_Done], camera: str) -> int:
@@ -629,54 +481,10 @@ def _frame_ts(parts: list[_Done], camera: str) -> int:
     return next(p.timestamp_ns for p in parts if p.camera == camera)
 
 
-def _call_registrar(registrar: Any, vnir: NDArray[np.float32], swir: NDArray[np.float32]) -> Any:
+def _call_registrar(
+    registrar: Any, vnir: NDArray[np.float32], swir: NDArray[np.float32], out: NDArray[np.float32] | None
+) -> Any:
     fn = getattr(registrar, "register", None)
-    return fn(vnir, swir) if callable(fn) else registrar(vnir, swir)
-
-
-def _nearest(
-    buf: list[tuple[int, NDArray[np.float64], float]], ts: int, max_skew: int
-) -> tuple[int, NDArray[np.float64], float] | None:
-    if not buf:
-        return None
-    i = bisect.bisect_left(buf, ts, key=lambda e: e[0])
-    best = None
-    for j in (i - 1, i):
-        # ties go to the earlier spectrum (already fully integrated when the frame was taken)
-        if (
-            0 <= j < len(buf)
-            and abs(buf[j][0] - ts) <= max_skew
-            and (best is None or abs(buf[j][0] - ts) < abs(best[0] - ts))
-        ):
-            best = buf[j]
-    return best
-
-
-def _check_time(t: float, what: str) -> float:
-    try:
-        v = float(t)
-    except (TypeError, ValueError):
-        raise InputError(f"{what}: integration time must be a number [ms], got {t!r}") from None
-    if not (np.isfinite(v) and v > 0):
-        raise InputError(f"{what}: integration time must be finite and > 0 ms, got {t!r}")
-    return v
-
-
-def _check_timestamp(ts: int) -> int:
-    if isinstance(ts, bool) or not isinstance(ts, int | np.integer):
-        raise InputError(f"timestamp must be an integer [ns since epoch], got {ts!r}")
-    return int(ts)
-
-
-def stats_mapping(stats: StreamStats) -> Mapping[str, int]:
-    """``StreamStats`` as a plain mapping (for JSON summaries)."""
-    return {
-        "received": stats.received,
-        "calibrated": stats.calibrated,
-        "dropped_queue": stats.dropped_queue,
-        "dropped_no_spectrum": stats.dropped_no_spectrum,
-        "pending": stats.pending,
-        "white_regenerations": stats.white_regenerations,
-        "spectra_received": stats.spectra_received,
-        "results": stats.results,
-    }
+    if callable(fn):
+        return fn(vnir, swir)
+    return registrar(vnir, swir) if out is None else registrar(vnir, swir, out=out)

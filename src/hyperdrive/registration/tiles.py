@@ -144,17 +144,16 @@ class TileEngine:
     @staticmethod
     def _sources(cube: NDArray[np.float32], flag: int) -> list[tuple[int, int, Any, Any]]:
         """Per band group: (start, stop, value source, weight source or None) as contiguous small arrays."""
-        finite = None
-        if flag != cv2.INTER_NEAREST and not np.isfinite(cube).all():
-            finite = np.isfinite(cube)
+        check = flag != cv2.INTER_NEAREST  # nearest-neighbour carries NaN as it is
         out = []
         for s, e, ch in _groups(cube.shape[2]):
             idx = list(range(s, e)) + [e - 1] * (ch - (e - s))  # pad a 2-band group with a repeat
             part = np.ascontiguousarray(cube[..., idx] if ch != e - s else cube[..., s:e])
             weight = None
-            if finite is not None:
-                fw = finite[..., idx] if ch != e - s else finite[..., s:e]
-                weight = np.ascontiguousarray(fw, dtype=np.float32)
+            if check and part.dtype.kind == "f" and not np.isfinite(part).all():
+                # only groups holding NaN take the weighted path (two warps and a division)
+                fw = np.isfinite(part)
+                weight = fw.astype(np.float32)
                 part = np.where(fw, part, np.float32(0))
             if ch == 1:
                 part = part[..., 0]
