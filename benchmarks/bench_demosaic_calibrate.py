@@ -2,12 +2,17 @@
 
 Run: ``python benchmarks/bench_demosaic_calibrate.py [--quick]``. Prints milliseconds per frame and
 the ratios to the references measured in the same process (loops over mosaic positions; the
-eq. 19 formula written out plainly). Target: ≥ 100 frames/s for native VNIR + SWIR reflectance.
+eq. 19 formula written out plainly). Reflectance is timed two ways: the one-shot
+``reflectance(...)`` function (validates and prepares the white every call) and the per-frame path
+of a prepared :class:`~hyperdrive.calibration.reflectance.ReflectanceOperator` (white reused, output
+buffer reused, as a calibration run does while the spectrum is unchanged), for float32 and uint16
+cubes. Target: ≥ 100 frames/s for native VNIR + SWIR reflectance.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from collections.abc import Callable
 from functools import partial
@@ -15,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from hyperdrive.calibration.reflectance import reflectance
+from hyperdrive.calibration.reflectance import ReflectanceOperator, reflectance
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.mosaic import demosaic
 
@@ -58,7 +63,7 @@ def main() -> None:
     args = parser.parse_args()
     repeat = 5 if args.quick else 30
     rng = np.random.default_rng(0)
-    total_fast = total_ref = 0.0
+    total_fast = total_op = total_ref = 0.0
     print(f"{'step':34s} {'hyperdrive ms':>14s} {'reference ms':>13s} {'speed-up':>9s}")
     for name in ("vnir", "swir"):
         cam = load_camera(name)
@@ -79,15 +84,27 @@ def main() -> None:
         )
         fast_r = _time(lib, repeat)
         ref_r = _time(partial(plain_reflectance, cube, dark, white, d, 1.0, 1.0), repeat)
-        print(f"reflectance {name} {cube.shape}          {fast_r:14.2f} {ref_r:13.2f} {ref_r / fast_r:8.1f}×")
+        op = ReflectanceOperator(dark, white, saturation_count=d, base_integration_time_ms=1.0)
+        out = np.empty(cube.shape, np.float32)
+        cube16 = cube.astype(np.uint16)
+        op_r = _time(partial(op, cube, integration_time_ms=1.0, out=out), repeat)
+        op16_r = _time(partial(op, cube16, integration_time_ms=1.0, out=out), repeat)
+        np.testing.assert_allclose(
+            op(cube, integration_time_ms=1.0), plain_reflectance(cube, dark, white, d, 1, 1), rtol=1e-5, atol=1e-6
+        )
+        print(f"reflectance {name} {cube.shape} one-shot  {fast_r:14.2f} {ref_r:13.2f} {ref_r / fast_r:8.1f}×")
+        print(f"reflectance {name} prepared, float32     {op_r:14.2f} {ref_r:13.2f} {ref_r / op_r:8.1f}×")
+        print(f"reflectance {name} prepared, uint16      {op16_r:14.2f} {ref_r:13.2f} {ref_r / op16_r:8.1f}×")
         total_fast += fast_r
+        total_op += op_r
         total_ref += ref_r
-        both = fast + fast_r
+        both = fast + op_r
         print(
-            f"demosaic + reflectance {name}             {both:14.2f} {ref + ref_r:13.2f} {(ref + ref_r) / both:8.1f}×"
+            f"demosaic + prepared reflectance {name}    {both:14.2f} {ref + ref_r:13.2f} {(ref + ref_r) / both:8.1f}×"
         )
     print(
-        f"native VNIR+SWIR reflectance: {1e3 / total_fast:.0f} frames/s (plain formula: {1e3 / total_ref:.0f} frames/s)"
+        f"native VNIR+SWIR reflectance: prepared {1e3 / total_op:.0f} frames/s, one-shot {1e3 / total_fast:.0f} "
+        f"frames/s (plain formula: {1e3 / total_ref:.0f} frames/s); load average {os.getloadavg()[0]:.1f}"
     )
 
 

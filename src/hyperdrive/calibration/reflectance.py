@@ -81,8 +81,7 @@ def _abs_max(a: NDArray[Any]) -> float:
     """Largest |value| ignoring NaN (inf counts), 0 for an empty array."""
     if a.size == 0:
         return 0.0
-    with np.errstate(invalid="ignore"):
-        return float(np.max(np.abs(a), initial=0.0, where=~np.isnan(a)))
+    return float(np.fmax.reduce(np.abs(a).ravel(), initial=0.0))
 
 
 def _finish(num: NDArray[np.float64], den: NDArray[np.float64], mask: NDArray[np.uint8]) -> NDArray[np.float32]:
@@ -140,31 +139,40 @@ def reflectance_gain(
     k = denominator_dark_scale / saturation_count
     chunks = _chunks(w.shape[0], int(np.prod(w.shape[1:])))
     n = max((sl.stop - sl.start for sl in chunks), default=0) * int(np.prod(w.shape[1:]))
-    den_buf = np.empty(n, dtype=np.float64)
-    d_buf = np.empty(n, dtype=np.float64)
-    w_buf = np.empty(n, dtype=np.float64)
+    # float32 references give a float32 gain computed in float32 (its rounding is that of the inputs');
+    # anything wider, or scale factors outside float32's comfortable range, is computed in float64
+    narrow = {np.dtype(np.float32), np.dtype(np.float16), np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.int16)}
+    wide = not (np.dtype(dark_counts.dtype) in narrow and w.dtype in narrow and 1e-30 < a < 1e30 and abs(k) < 1e30)
+    ct = np.float64 if wide else np.float32
+    den_buf = np.empty(n, dtype=ct)
+    d_buf = np.empty(n, dtype=ct)
+    w_buf = np.empty(n, dtype=ct)
     ok_buf = np.empty(n, dtype=bool)
     tmp_buf = np.empty(n, dtype=bool)
+    a_c, k_c, eps = ct(a), ct(-k), ct(DENOMINATOR_EPS)
     # every operation on one dtype: mixed-dtype ufuncs go through NumPy's slow buffered casting
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         for sl in chunks:
             dk, wc = dark_counts[sl], w[sl]
             den = den_buf[: dk.size].reshape(dk.shape)
-            w64 = w_buf[: dk.size].reshape(dk.shape)
+            wcc = w_buf[: dk.size].reshape(dk.shape)
             ok = ok_buf[: dk.size].reshape(dk.shape)
             tmp = tmp_buf[: dk.size].reshape(dk.shape)
-            np.copyto(w64, wc, casting="unsafe")
-            d64 = d_buf[: dk.size].reshape(dk.shape)
-            np.copyto(d64, dk, casting="unsafe")
-            np.multiply(d64, -k, out=den)
-            den += w64
+            dkc = d_buf[: dk.size].reshape(dk.shape)
+            np.copyto(wcc, wc, casting="unsafe")
+            np.copyto(dkc, dk, casting="unsafe")
+            np.multiply(dkc, k_c, out=den)
+            den += wcc
             # den > eps is False for NaN and small; den < inf rejects a +inf white (a −inf dark is already out)
-            np.greater(den, DENOMINATOR_EPS, out=ok)
-            np.less(den, np.inf, out=tmp)
+            np.greater(den, eps, out=ok)
+            np.less(den, ct(np.inf), out=tmp)
             ok &= tmp
-            np.divide(a, den, out=den)
             g = gain[sl]
-            np.copyto(g, den, casting="same_kind")  # beyond float32 → inf; the kernel makes it NaN
+            if wide:
+                np.divide(a_c, den, out=den)
+                np.copyto(g, den, casting="same_kind")  # beyond float32 → inf; the kernel makes it NaN
+            else:
+                np.divide(a_c, den, out=g)
             np.logical_not(ok, out=tmp)
             np.copyto(g, np.float32(np.nan), where=tmp)
             if mask is not None:
@@ -308,8 +316,9 @@ class ReflectanceOperator:
         self._t_ms: float | None = None
         self._gain: NDArray[np.float32] | None = None
         self._mask: NDArray[np.uint8] | None = None
-        self._gain_bound = 0.0
-        self._dark_bound = _abs_max(self._dark32)
+        # max |g| and max |dark| decide whether integer input can overflow float32; computed when first needed
+        self._gain_bound: float | None = None
+        self._dark_bound: float | None = None
 
     def gain(self, integration_time_ms: float, *, with_mask: bool = False) -> tuple[NDArray[np.float32], Any]:
         """``(g, mask)`` of :func:`reflectance_gain` for frames taken at ``integration_time_ms`` [ms].
@@ -328,7 +337,7 @@ class ReflectanceOperator:
                 return_mask=with_mask,
             )
             self._t_ms = t
-            self._gain_bound = _abs_max(self._gain)
+            self._gain_bound = None
         return self._gain, self._mask
 
     def __call__(
@@ -369,6 +378,8 @@ class ReflectanceOperator:
             if self._dark64 is None:
                 self._dark64 = self._dark.astype(np.float64, copy=False)
             dark = self._dark64
+        if raw.dtype.kind != "f" and (self._gain_bound is None or self._dark_bound is None):
+            self._gain_bound, self._dark_bound = _abs_max(g), _abs_max(self._dark32)
         res, mask = apply_reflectance_gain(
             raw,
             dark,
