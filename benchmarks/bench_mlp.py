@@ -15,6 +15,7 @@ Run ``python benchmarks/bench_mlp.py`` (a few minutes) or ``--quick`` (well unde
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import statistics
 import time
@@ -44,6 +45,24 @@ def _data(n_samples: int, n_pixels: int, bands: int, seed: int) -> tuple[np.ndar
     y = gain[:, :, None] * level[None, None, :] ** gamma[:, None, None]
     x = (x - x.mean(axis=0)) / x.std(axis=0)
     return x.astype(np.float32), y.astype(np.float32)
+
+
+def _training_flop_per_sample(bands: int) -> int:
+    """Multiply-adds ×2 of one training sample of one pixel: forward, weight gradients, and input
+    gradients of every layer but the first (scikit-learn computes the same products)."""
+    sizes = (bands, *HIDDEN, bands)
+    macs = [i * o for i, o in itertools.pairwise(sizes)]
+    return 2 * (2 * sum(macs) + sum(macs[1:]))
+
+
+def _sgemm_rate(size: int = 2048) -> float:
+    """Measured float32 GEMM rate [GFLOP/s] with torch's default threads: the machine's practical peak."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(5):
+        a @ b
+    return 5 * 2 * size**3 / (time.perf_counter() - start) / 1e9
 
 
 def bench_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pixels: int) -> float:
@@ -91,11 +110,14 @@ def bench_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pix
     ours_per_pixel = (time.perf_counter() - start) / tile_pixels
     assert int(fit.epochs.min()) == epochs
     ratio = sk_per_pixel / ours_per_pixel
+    flop = _training_flop_per_sample(24) * n_samples * epochs  # per pixel
     print(
         f"training, {n_samples} samples × {epochs} epochs, batch {BATCH}:\n"
         f"  scikit-learn MLPRegressor  {sk_per_pixel * 1e3:9.3f} ms/pixel  ({sklearn_pixels} pixels)\n"
         f"  hyperdrive batched tile    {ours_per_pixel * 1e3:9.3f} ms/pixel  ({tile_pixels} pixels)\n"
-        f"  speed-up                   {ratio:9.1f}×   (target ≥ 20×)"
+        f"  speed-up                   {ratio:9.1f}×   (target ≥ 20×)\n"
+        f"  arithmetic rate            scikit-learn {flop / sk_per_pixel / 1e9:.1f} GFLOP/s, "
+        f"hyperdrive {flop / ours_per_pixel / 1e9:.1f} GFLOP/s, large SGEMM on this machine {_sgemm_rate():.0f} GFLOP/s"
     )
     return ratio
 

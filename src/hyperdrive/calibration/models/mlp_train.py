@@ -49,7 +49,7 @@ ADAM_BETA2 = 0.999
 ADAM_EPS = 1e-8
 #: pixels stepped together on the CPU (see ``benchmarks/bench_mlp.py``): large enough that the
 #: per-op cost of torch is spread over many pixels, small enough that a step's buffers stay in L2
-CPU_CHUNK_PIXELS = 64
+CPU_CHUNK_PIXELS = 32
 #: compact the active-pixel tensors once this fraction of them has stopped
 COMPACT_FRACTION = 0.1
 
@@ -234,6 +234,8 @@ class _ChunkTrainer:
         self.n_train = int(x_train.shape[0])
         self.batch = max(1, min(batch_size, self.n_train))
         self.step = 0
+        self.grads = _FlatParams(self.shapes, n, self.device)
+        self.bufs = _StepBuffers(self.shapes, n, self.batch, self.device)
 
     # -- one epoch ----------------------------------------------------------------------------------
     def epoch(self, *, want_loss: bool) -> torch.Tensor | None:
@@ -248,8 +250,10 @@ class _ChunkTrainer:
         y_full.copy_(y_sh[:, : n_full * batch].view(p, n_full, batch, n_out).permute(1, 0, 3, 2))
         x_sh = self.x_train.index_select(0, order)
         sq_sh = self.t_sq.index_select(1, order)
-        grads = _FlatParams(self.shapes, p, dev)
-        bufs = _StepBuffers(self.shapes, p, batch, dev)
+        if self.grads.n != p:  # allocated once per chunk size (again after a compaction)
+            self.grads = _FlatParams(self.shapes, p, dev)
+            self.bufs = _StepBuffers(self.shapes, p, batch, dev)
+        grads, bufs = self.grads, self.bufs
         total = torch.zeros(p, dtype=torch.float64, device=dev) if want_loss else None
         starts = list(range(0, n, batch))
         for i, start in enumerate(starts):
@@ -264,7 +268,7 @@ class _ChunkTrainer:
             grad_out, loss = loss_gradient(
                 acts[-1], yb, sq_sh[:, start:stop], alpha=self.alpha, want_loss=want_loss, out=b.grad_out
             )
-            backward(self.theta.views[: self.n_layers], acts, xb, grad_out, out=grads.views)
+            backward(self.theta.views[: self.n_layers], acts, xb, grad_out, out=grads.views, hidden=b.grad_hidden)
             if total is not None and loss is not None:
                 total += loss.double() * (stop - start)
             self.step += 1
@@ -357,6 +361,7 @@ class _StepBuffers:
         n_layers = len(shapes) // 2
         self.acts = [torch.empty((n, s[0], batch), dtype=torch.float32, device=device) for s in shapes[:n_layers]]
         self.grad_out = torch.empty_like(self.acts[-1])
+        self.grad_hidden = [torch.empty_like(a) for a in self.acts[:-1]]
 
 
 def forward_cached(
@@ -461,6 +466,7 @@ def backward(
     grad_out: torch.Tensor,
     *,
     out: list[torch.Tensor] | None = None,
+    hidden: list[torch.Tensor] | None = None,
 ) -> list[torch.Tensor]:
     """Parameter gradients (weights then biases) from the output pre-activation gradient.
 
@@ -469,10 +475,11 @@ def backward(
     weights : list of (P, out_k, in_k) tensors
     acts : list of (P, out_k, n) ReLU outputs from :func:`forward_cached`
     x : (n, n_in) shared inputs
-    grad_out : (P, n_out, n) gradient at the output pre-activation (overwritten by hidden gradients
-        only in the temporaries, never in place)
+    grad_out : (P, n_out, n) gradient at the output pre-activation (not modified)
     out : list of tensors shaped like the weights then the biases, optional
         Buffers the gradients are written into.
+    hidden : list of tensors shaped like ``acts[:-1]``, optional
+        Buffers for the gradients at the hidden layers (fresh buffers every step cost page faults).
 
     Returns
     -------
@@ -490,7 +497,7 @@ def backward(
         torch.sum(g, dim=2, out=out[n_layers + k])
         # a contiguous transposed copy of the (small) weights: bmm on the transposed view writes a
         # transposed result and copies it back, which costs more than the product itself
-        g = torch.bmm(weights[k].transpose(1, 2).contiguous(), g)
+        g = torch.bmm(weights[k].transpose(1, 2).contiguous(), g, out=None if hidden is None else hidden[k - 1])
         torch.ops.aten.threshold_backward.grad_input(g, acts[k - 1], 0.0, grad_input=g)
     n_pixels, h1, n = g.shape
     torch.mm(g.view(n_pixels * h1, n), x, out=out[0].view(n_pixels * h1, x.shape[1]))
