@@ -4,7 +4,9 @@ Targets on 2 cores: registration ≤ 100 ms per frame (the 10 Hz camera rate); i
 (paper: 30 ms on a CPU for the indices). Baselines run in the same process:
 
 * registration: per-band ``cv2.warpPerspective`` of all 33 bands into the full RGB frame, then the
-  common-area crop (what a straightforward script does per frame);
+  common-area crop (what a straightforward script does per frame); the memory floor is a plain
+  ``np.copyto`` of a cube of the output's size (222 MB at full scale), and the Registrar's
+  warp methods, thread counts and ``output_scale=0.5`` are timed side by side;
 * indices: plain NumPy on a C-contiguous (band-interleaved) cube and ``skimage.filters.threshold_otsu``.
 
 Usage: ``python benchmarks/bench_terrain.py [--quick]``.
@@ -13,6 +15,7 @@ Usage: ``python benchmarks/bench_terrain.py [--quick]``.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from collections.abc import Callable
 
@@ -41,7 +44,7 @@ def best_ms(fn: Callable[[], object], repeats: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
-    ap.add_argument("--threads", type=int, default=2, help="OpenCV threads (the target machine has 2 cores)")
+    ap.add_argument("--threads", type=int, default=2, help="OpenCV's own threads (the target machine has 2 cores)")
     args = ap.parse_args()
     repeats = 3 if args.quick else 10
     cv2.setNumThreads(args.threads)
@@ -54,7 +57,6 @@ def main() -> None:
     reg = Registrar(vnir.shape, swir.shape, RGB_SHAPE)
     setup_ms = 1e3 * (time.perf_counter() - t0)
     r0, r1, c0, c1 = reg.box
-    reg_bip = Registrar(vnir.shape, swir.shape, RGB_SHAPE, layout="bip")
 
     def baseline_register() -> np.ndarray:
         size = (RGB_SHAPE[1], RGB_SHAPE[0])
@@ -62,15 +64,37 @@ def main() -> None:
         bands += [cv2.warpPerspective(np.ascontiguousarray(swir[..., k]), h_s, size) for k in range(9)]
         return np.stack(bands, axis=2)[r0:r1, c0:c1]
 
-    t_reg = best_ms(lambda: reg(vnir, swir), repeats)
-    buffer = reg(vnir, swir).cube
-    t_reg_reuse = best_ms(lambda: reg(vnir, swir, out=buffer), repeats)
-    t_reg_bip = best_ms(lambda: reg_bip(vnir, swir), repeats)
-    t_base = best_ms(baseline_register, max(1, repeats // 3))
+    def floor(shape: tuple[int, int, int]) -> float:
+        dst = np.empty((shape[2], shape[0], shape[1]), np.float32)
+        src = np.ones_like(dst)
+        return best_ms(lambda: np.copyto(dst, src), repeats)
+
+    print(f"load average {os.getloadavg()[0]:.1f} (2-core machine shared with other jobs)")
     print(f"registered cube {reg.output_shape}, box {reg.box}; Registrar set-up (once) {setup_ms:.0f} ms")
-    print(f"registration per frame: Registrar bsq {t_reg:.1f} ms (reusing the output buffer {t_reg_reuse:.1f} ms), "
-          f"bip {t_reg_bip:.1f} ms; baseline per-band warpPerspective {t_base:.1f} ms "
-          f"→ {t_base / t_reg_reuse:.1f}× faster (target ≤ 100 ms)")  # fmt: skip
+    t_floor = floor(reg.output_shape)
+    buffer = reg(vnir, swir).cube
+    t_reg = best_ms(lambda: reg(vnir, swir, out=buffer), repeats)
+    t_alloc = best_ms(lambda: reg(vnir, swir), repeats)
+    print(f"  memory floor (np.copyto of {reg.output_shape} float32): {t_floor:.1f} ms")
+    print(f"  Registrar default (perspective, {reg._engine.threads} threads, output reused): {t_reg:.1f} ms "
+          f"= {t_reg / t_floor:.1f}× the floor; new output cube each call {t_alloc:.1f} ms")  # fmt: skip
+    for method in ("perspective", "float-maps", "fixed-maps"):
+        for threads in (1, 2):
+            r = Registrar(vnir.shape, swir.shape, RGB_SHAPE, method=method, threads=threads)
+            b = r(vnir, swir).cube
+            t = best_ms(lambda r=r, b=b: r(vnir, swir, out=b), repeats)
+            print(f"    method {method:11s} threads {threads}: {t:6.1f} ms")
+    reg_bip = Registrar(vnir.shape, swir.shape, RGB_SHAPE, layout="bip")
+    print(f"    layout bip (new C-contiguous cube each call): {best_ms(lambda: reg_bip(vnir, swir), repeats):.1f} ms")
+    half = Registrar(vnir.shape, swir.shape, RGB_SHAPE, output_scale=0.5)
+    hb = half(vnir, swir).cube
+    t_half = best_ms(lambda: half(vnir, swir, out=hb), repeats)
+    t_half_floor = floor(half.output_shape)
+    print(f"  output_scale=0.5 → {half.output_shape}: {t_half:.1f} ms (floor {t_half_floor:.1f} ms, "
+          f"{t_half / t_half_floor:.1f}×)")  # fmt: skip
+    t_base = best_ms(baseline_register, max(1, repeats // 3))
+    print(f"  baseline per-band warpPerspective into the full frame + crop: {t_base:.1f} ms "
+          f"→ Registrar {t_base / t_reg:.0f}× faster (target ≤ 100 ms)")  # fmt: skip
 
     # a terrain-only loop needs 4 bands (NDVI 669/899 nm, SMC 1299/1122 nm): register just those
     wl_v, wl_s = reg.wavelength_nm[:24], reg.wavelength_nm[24:]

@@ -182,12 +182,15 @@ class TileEngine:
         self, sources: list[list[tuple[int, int, Any, Any]]], out: NDArray[np.float32], r: int, planes: bool
     ) -> None:
         h = min(self.tile_rows, self.rows - r)
+        # band planes are written in place; a band-interleaved output gets tile-local planes first,
+        # interleaved at the end of the tile by one transposing copy (cache-resident)
+        target, rr = (out, r) if planes else (self._scratch("tile", (self.bands, h, self.cols)), 0)
         for cam, dest, groups in zip(self.cameras, self.dest, sources, strict=True):
             for s, e, part, weight in groups:
                 ch = 1 if part.ndim == 2 else part.shape[2]
                 shape = (h, self.cols) if ch == 1 else (h, self.cols, ch)
-                direct = planes and ch == 1 and weight is None
-                scr = out[dest[s], r : r + h] if direct else self._scratch("v", shape)
+                direct = ch == 1 and weight is None
+                scr = target[dest[s], rr : rr + h] if direct else self._scratch("v", shape)
                 cam.tile(part, r, h, scr)
                 if direct:
                     continue
@@ -198,26 +201,17 @@ class TileEngine:
                         np.divide(scr, w, out=scr)
                     # NaN when less than half of the interpolation weight came from finite pixels
                     np.copyto(scr, np.float32(np.nan), where=w < 0.5)
-                self._deliver(scr, out, dest[s:e], r, h, planes)
+                self._deliver(scr, target, dest[s:e], rr, h)
+        if not planes:
+            np.copyto(out[r : r + h], target.transpose(1, 2, 0))
 
     def _deliver(
-        self, scr: NDArray[np.float32], out: NDArray[np.float32], dest: NDArray[np.intp], r: int, h: int, planes: bool
+        self, scr: NDArray[np.float32], planes: NDArray[np.float32], dest: NDArray[np.intp], r: int, h: int
     ) -> None:
-        n = dest.size
         if scr.ndim == 2:
-            if planes:
-                out[dest[0], r : r + h] = scr
-            else:
-                out[r : r + h, :, dest[0]] = scr
+            planes[dest[0], r : r + h] = scr
             return
-        if planes:
-            targets = [out[d, r : r + h] for d in dest]
-            if scr.shape[2] > n:
-                targets.append(self._scratch("pad", (h, self.cols)))
-            cv2.split(scr, targets)
-            return
-        if n > 1 and np.all(np.diff(dest) == 1):
-            out[r : r + h, :, dest[0] : dest[0] + n] = scr[..., :n]
-        else:
-            for q, d in enumerate(dest):
-                out[r : r + h, :, d] = scr[..., q]
+        targets = [planes[d, r : r + h] for d in dest]
+        if scr.shape[2] > dest.size:
+            targets.append(self._scratch("pad", (h, self.cols)))
+        cv2.split(scr, targets)
