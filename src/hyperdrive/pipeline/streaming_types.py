@@ -48,11 +48,13 @@ class CalibratedFrame:
     camera_skew_ns : int or None
         SWIR minus VNIR frame timestamp of a pair [ns].
     registered : (rows, cols, bands) float32 or None
-        Registered VIS–SWIR cube (needs both cameras and a registrar).
+        Registered VIS–SWIR cube (needs both cameras and a registrar; None with
+        ``register_cube=False``; a recycled buffer with ``registered_buffers > 0``).
     registered_wavelength_nm : (bands,) array or None [nm]
     maps : dict name → (rows, cols) array
-        Terrain maps (index values and boolean masks) on the registered cube, else on each cube
-        whose bands cover the index (``"<camera>/<name>"`` keys for single cubes).
+        Terrain maps (index values and boolean masks) in the registered crop — from the registered
+        cube, or with ``register_cube=False`` computed on the native cubes and then registered —
+        else on each single cube whose bands cover the index (``"<camera>/<name>"`` keys).
     exposure : dict camera → ExposureSuggestion
         Suggested next integration time (only when the white was regenerated).
     """
