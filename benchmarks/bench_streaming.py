@@ -15,6 +15,7 @@ and end, and the frame accounting.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import tempfile
@@ -153,7 +154,9 @@ def soak(n_frames: int, rng: np.random.Generator) -> None:
         return SimpleNamespace(cube=np.concatenate([v[:6, :8], s], axis=2), wavelength_nm=wl)
 
     cal = Calibrator(mv, ms, registrar=toy, max_queue=8, max_skew_ns=30 * MS)
+    gc.collect()  # the throughput section's cubes must not count against the soak
     rss0 = _rss_mb()
+    rss_marks = []
     tracemalloc.start()
     n_out, pushed = 0, 0
     marks = []
@@ -170,6 +173,7 @@ def soak(n_frames: int, rng: np.random.Generator) -> None:
             n_out += sum(1 for _ in cal.poll())
         if k % max(1, n_frames // 40) == 0:
             marks.append(tracemalloc.get_traced_memory()[0])
+            rss_marks.append(round(_rss_mb()))
     n_out += sum(1 for _ in cal.flush())
     current, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
@@ -177,7 +181,8 @@ def soak(n_frames: int, rng: np.random.Generator) -> None:
     lost = s.received - (s.calibrated + s.dropped_queue + s.dropped_no_spectrum + s.pending)
     print(f"\nsoak: {pushed} frames pushed, {n_out} captures out, stats {s}")
     print(f"  unaccounted frames: {lost}")
-    print(f"  traced memory at 5 % steps [kB]: {[m // 1024 for m in marks]}")
+    print(f"  traced memory at 2.5 % steps [kB]: {[m // 1024 for m in marks]}")
+    print(f"  RSS at the same steps [MB]: {rss_marks}")
     print(f"  traced now {current / 1024:.0f} kB, peak {peak / 1024:.0f} kB; RSS {rss0:.0f} MB → {_rss_mb():.0f} MB")
 
 
