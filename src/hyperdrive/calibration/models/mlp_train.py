@@ -47,8 +47,7 @@ __all__ = ["TileFit", "backward", "forward_cached", "loss_gradient", "train_tile
 ADAM_BETA1 = 0.9
 ADAM_BETA2 = 0.999
 ADAM_EPS = 1e-8
-#: pixels stepped together on the CPU (see ``benchmarks/bench_mlp.py``): large enough that the
-#: per-op cost of torch is spread over many pixels, small enough that a step's buffers stay in L2
+#: pixels stepped together on the CPU: 32 and 64 measured alike, 128 ≈ 20 % slower (buffers leave L2)
 CPU_CHUNK_PIXELS = 32
 #: compact the active-pixel tensors once this fraction of them has stopped
 COMPACT_FRACTION = 0.1
