@@ -26,12 +26,20 @@ app = typer.Typer(
 EXIT_USER_ERROR = 2
 
 
+_registered = False
+
+
 def _register_commands() -> None:
-    # imported here so that `import hyperdrive.cli` stays cheap for helpers that reuse `app`
+    # imported here so that `import hyperdrive.cli` stays cheap for helpers that reuse `app`;
+    # done once per process, however often `run` is called (tests call it many times)
+    global _registered
+    if _registered:
+        return
     from hyperdrive.cli import calibration, data, demo, simulate, terrain
 
     for module in (calibration, simulate, data, terrain, demo):
         module.register(app)
+    _registered = True
 
 
 def run(argv: Sequence[str] | None = None) -> int:
