@@ -154,3 +154,13 @@ def test_model_errors(rng: np.random.Generator, tmp_path: Path) -> None:
         load_moisture_models(bad)
     with pytest.raises(ModelFileError, match="no such"):
         load_moisture_models(tmp_path / "missing.json")
+
+
+def test_linear_quantiles_match_numpy() -> None:
+    from hyperdrive.terrain.moisture import _linear_quantiles
+
+    values = np.random.default_rng(3).random((257, 5))
+    levels = (np.arange(100) + 0.5) / 100
+    np.testing.assert_allclose(
+        _linear_quantiles(values, levels), np.quantile(values, levels, axis=0), rtol=0, atol=1e-12
+    )

@@ -60,11 +60,21 @@ def _pair_indices(pixels: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def _linear_quantiles(values: NDArray[np.float64], levels: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.quantile(values, levels, axis=0)`` (linear method) from one sort instead of a partition per level."""
+    ordered = np.sort(values, axis=0)
+    pos = levels * (len(ordered) - 1)
+    lo = np.floor(pos).astype(np.intp)
+    hi = np.minimum(lo + 1, len(ordered) - 1)
+    frac = (pos - lo)[:, None]
+    return np.asarray(ordered[lo] * (1.0 - frac) + ordered[hi] * frac)
+
+
 def _quantile(wet: NDArray[np.float64], dry: NDArray[np.float64]) -> NDArray[np.float64]:
     n = min(len(wet), len(dry))
     levels = (np.arange(n) + 0.5) / n
-    qw = np.quantile(_pair_indices(wet), levels, axis=0)
-    qd = np.quantile(_pair_indices(dry), levels, axis=0)
+    qw = _linear_quantiles(_pair_indices(wet), levels)
+    qd = _linear_quantiles(_pair_indices(dry), levels)
     return np.asarray(np.sqrt(np.mean((qw - qd) ** 2, axis=0)))
 
 
