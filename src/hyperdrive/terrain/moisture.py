@@ -66,7 +66,7 @@ def _linear_quantiles(values: NDArray[np.float64], levels: NDArray[np.float64]) 
     pos = levels * (len(ordered) - 1)
     lo = np.floor(pos).astype(np.intp)
     hi = np.minimum(lo + 1, len(ordered) - 1)
-    frac = (pos - lo)[:, None]
+    frac = (pos - lo).reshape((-1,) + (1,) * (ordered.ndim - 1))
     return np.asarray(ordered[lo] * (1.0 - frac) + ordered[hi] * frac)
 
 
