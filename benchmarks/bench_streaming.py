@@ -181,7 +181,7 @@ def soak(n_frames: int, rng: np.random.Generator) -> None:
     lost = s.received - (s.calibrated + s.dropped_queue + s.dropped_no_spectrum + s.pending)
     print(f"\nsoak: {pushed} frames pushed, {n_out} captures out, stats {s}")
     print(f"  unaccounted frames: {lost}")
-    print(f"  traced memory at 2.5 % steps [kB]: {[m // 1024 for m in marks]}")
+    print(f"  traced memory at 5 % steps [kB]: {[m // 1024 for m in marks]}")
     print(f"  RSS at the same steps [MB]: {rss_marks}")
     print(f"  traced now {current / 1024:.0f} kB, peak {peak / 1024:.0f} kB; RSS {rss0:.0f} MB → {_rss_mb():.0f} MB")
 
