@@ -107,8 +107,7 @@ def reflectance_gain(
     ``g = (t_s / D) / (W − I_dark / D · k)`` with ``k = denominator_dark_scale`` (``t_s`` for eq. 19
     as the paper writes it; 1 for a dark level that does not grow with integration time, as the
     streaming calibrator uses). NaN where the denominator is ≤ :data:`DENOMINATOR_EPS` or an input
-    is not finite. Computed in float64 (cast to float32 at the end), once per white reference and
-    integration time.
+    is not finite. Float32 references are computed in float32, wider ones in float64.
 
     Parameters
     ----------
@@ -218,7 +217,7 @@ def apply_reflectance_gain(
     return_mask : bool
         Build the reason mask (costs extra passes; off on the fast path).
     gain_bound, dark_bound : float, optional
-        Precomputed max |g| (NaN ignored) and max |dark| (see :func:`_abs_max`); computed when omitted.
+        Precomputed max |g| and max |dark| (NaN ignored); computed when omitted.
 
     Returns
     -------
@@ -321,10 +320,7 @@ class ReflectanceOperator:
         self._dark_bound: float | None = None
 
     def gain(self, integration_time_ms: float, *, with_mask: bool = False) -> tuple[NDArray[np.float32], Any]:
-        """``(g, mask)`` of :func:`reflectance_gain` for frames taken at ``integration_time_ms`` [ms].
-
-        The mask (uint8) is built only with ``with_mask``, else it may be None.
-        """
+        """``(g, mask)`` of :func:`reflectance_gain` at ``integration_time_ms`` [ms]; mask None unless ``with_mask``."""
         t = _positive(integration_time_ms, "integration_time_ms")
         if self._t_ms != t or self._gain is None or (with_mask and self._mask is None):
             ts = self.base_integration_time_ms / t
