@@ -52,12 +52,20 @@ class FakeModel:
 
 
 def reference_reflectance(
-    raw, dark, white, *, saturation_count, integration_time_ms, base_integration_time_ms, return_mask=False
+    raw,
+    dark,
+    white,
+    *,
+    saturation_count,
+    integration_time_ms,
+    base_integration_time_ms,
+    return_mask=False,
+    dark_scaling="paper",
 ):
-    """Eq. 19 written out plainly (independent of the library)."""
+    """Eq. 19 written out plainly (independent of the library); ``fixed``: the dark does not scale."""
     scale = base_integration_time_ms / integration_time_ms
     num = (raw / saturation_count - dark / saturation_count) * scale
-    den = white - dark / saturation_count
+    den = white - (scale if dark_scaling == "paper" else 1.0) * dark / saturation_count
     with np.errstate(divide="ignore", invalid="ignore"):
         out = np.where(den > 0, num / den, np.nan).astype(np.float32)
     mask = np.where(raw >= saturation_count, 1, 0).astype(np.uint8) | np.where(den > 0, 0, 2).astype(np.uint8)
@@ -72,7 +80,8 @@ def _raw_for(model, refl, spectrum, t_spec, t_cam=1.0):
     white = model.predict(spectrum, t_spec)
     model.calls -= 1
     base = model.preprocessing.camera_base_integration_time_ms
-    return ((refl * (white - dark) * (t_cam / base) + dark) * d).astype(np.float32)
+    ts = base / t_cam
+    return ((refl * (white - ts * dark) / ts + dark) * d).astype(np.float32)  # inverse of eq. 19 ("paper")
 
 
 def _dataset(tmp_path, rng, models, *, n=4):
@@ -339,6 +348,25 @@ def test_default_reflectance_matches_reference(tmp_path, rng, models):
     assert summary.done == 2
     rec = load_cube_npz(out / "SWIR_REFLECTANCE" / "bagA_0.npz")
     np.testing.assert_allclose(rec.cube, truth[("bagA_0", "swir")], atol=REFL_ATOL)
+
+
+def test_dark_scaling_option_reaches_the_equation_and_manifest(tmp_path, rng, models):
+    root, truth = _dataset(tmp_path, rng, models, n=1)
+    runs = {}
+    for option in ("paper", "fixed"):
+        out = tmp_path / option
+        calibrate_run(root, out_dir=out, vnir_model=models["vnir"], swir_model=models["swir"], dark_scaling=option)
+        runs[option] = load_cube_npz(out / "VNIR_REFLECTANCE" / "bagA_0.npz").cube
+        assert json.loads((out / MANIFEST_NAME).read_text())["config"]["dark_scaling"] == option
+        expected = _run(root, tmp_path / f"ref-{option}", models, dark_scaling=option)
+        assert expected.done == 2
+        np.testing.assert_allclose(
+            runs[option], load_cube_npz(tmp_path / f"ref-{option}" / "VNIR_REFLECTANCE" / "bagA_0.npz").cube, atol=1e-5
+        )
+    np.testing.assert_allclose(runs["paper"], truth[("bagA_0", "vnir")], atol=REFL_ATOL)
+    assert np.max(np.abs(runs["fixed"] - runs["paper"])) > 1e-4  # exposure ≠ base: the dark term differs
+    with pytest.raises(InputError, match="dark_scaling must be one of"):
+        calibrate_run(root, out_dir=tmp_path / "x", vnir_model=models["vnir"], dark_scaling="linear")
 
 
 def test_cli_calibrate_errors(tmp_path, capsys):

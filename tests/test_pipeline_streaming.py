@@ -55,10 +55,17 @@ VNIR_WL = np.linspace(670, 950, 6)
 SWIR_WL = np.linspace(1120, 1660, 4)
 
 
-def _frame(model: FakeWhite, refl: np.ndarray, spectrum_level: float, t_ms: float) -> np.ndarray:
-    """Raw counts whose exact reflectance is ``refl`` under ``spectrum_level`` (inverse of eq. 13)."""
+def _frame(
+    model: FakeWhite, refl: np.ndarray, spectrum_level: float, t_ms: float, dark_scaling: str = "paper"
+) -> np.ndarray:
+    """Raw counts whose exact reflectance is ``refl`` under ``spectrum_level`` (inverse of eq. 19).
+
+    R = (raw/D − d)·t_s / (W − k·d) with t_s = t_base/t and k = t_s ("paper") or 1 ("fixed").
+    """
+    ts = model.base_ms / t_ms
+    k = ts if dark_scaling == "paper" else 1.0
     white = model.gain * (spectrum_level / 1000.0) + model.dark
-    norm = model.dark + refl * (white - model.dark) * (t_ms / model.base_ms)
+    norm = model.dark + refl * (white - k * model.dark) / ts
     return (norm * model.saturation).astype(np.float32)
 
 
@@ -86,6 +93,38 @@ def test_reflectance_recovered_exactly_and_white_reused(rng: np.random.Generator
     assert "vnir" in out[0].exposure
     assert "vnir/ndvi" in out[0].maps
     assert "vnir/vegetation" in out[0].maps
+
+
+@pytest.mark.parametrize("dark_scaling", ["paper", "fixed"])
+def test_dark_scaling_options_each_exact_for_their_dark_model(rng: np.random.Generator, dark_scaling: str) -> None:
+    m = _model(rng, (3, 4, 6), VNIR_WL)
+    refl = rng.uniform(0.1, 0.9, (3, 4, 6)).astype(np.float32)
+    raw = _frame(m, refl, 1000.0, 4.0, dark_scaling)
+    results = {}
+    for option in ("paper", "fixed"):
+        cal = Calibrator(m, dark_scaling=option)
+        cal.push_spectrum("vis-nir", np.full(16, 500.0), 0, 0.5)
+        cal.push_frame("vnir", raw, 0, 4.0)
+        (res,) = cal.flush()
+        results[option] = res.reflectance["vnir"]
+    np.testing.assert_allclose(results[dark_scaling], refl, atol=1e-4)
+    other = "fixed" if dark_scaling == "paper" else "paper"
+    assert np.max(np.abs(results[other] - refl)) > 1e-3  # t = base / 2.5: the two equations differ
+    # the batch equation with the same option gives the same cube
+    from hyperdrive.calibration.reflectance import reflectance
+
+    batch = reflectance(
+        raw,
+        m.dark * m.saturation,
+        m.gain + m.dark,
+        saturation_count=m.saturation,
+        integration_time_ms=4.0,
+        base_integration_time_ms=m.base_ms,
+        dark_scaling=dark_scaling,
+    )
+    np.testing.assert_allclose(batch, results[dark_scaling], atol=1e-5)
+    with pytest.raises(InputError, match="dark_scaling"):
+        Calibrator(m, dark_scaling="linear")
 
 
 def test_white_regenerated_when_spectrum_changes(rng: np.random.Generator) -> None:

@@ -15,6 +15,7 @@ Invalid pixels come back NaN (never ±inf) and, with ``return_mask=True``, a uin
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Literal, overload
 
 import numpy as np
@@ -23,12 +24,14 @@ from numpy.typing import ArrayLike, NDArray
 from hyperdrive.errors import InputError
 
 __all__ = [
+    "DARK_SCALINGS",
     "DENOMINATOR_EPS",
     "INVALID_DENOMINATOR",
     "INVALID_INPUT",
     "INVALID_SATURATED",
     "ReflectanceOperator",
     "apply_reflectance_gain",
+    "dark_denominator_scale",
     "minmax_reflectance",
     "reflectance",
     "reflectance_gain",
@@ -42,6 +45,25 @@ INVALID_DENOMINATOR = np.uint8(2)
 INVALID_INPUT = np.uint8(4)
 #: smallest usable denominator [normalized counts for eq. 19, counts for eq. 1]
 DENOMINATOR_EPS = 1e-6
+
+#: How the dark level follows integration time: name → factor k applied to the dark term of the
+#: denominator as a function of t_s = t_base / t_new. ``"paper"`` is eq. 19 as printed (the dark is
+#: scaled by t_s like the frame: exact when the dark was captured at the frame's integration time and
+#: grows in proportion to it); ``"fixed"`` treats the dark as a bias that does not depend on
+#: integration time (exact for bias-dominated sensors at millisecond exposures), so the
+#: denominator subtracts the dark unscaled. Both are identical when t_new = t_base.
+DARK_SCALINGS: dict[str, Callable[[float], float]] = {
+    "paper": lambda ts: ts,
+    "fixed": lambda ts: 1.0,
+}
+
+
+def dark_denominator_scale(dark_scaling: str, ts: float) -> float:
+    """Factor k of the denominator's dark term for ``dark_scaling`` (see :data:`DARK_SCALINGS`)."""
+    try:
+        return DARK_SCALINGS[dark_scaling](ts)
+    except KeyError:
+        raise InputError(f"dark_scaling must be one of {sorted(DARK_SCALINGS)}, got {dark_scaling!r}") from None
 
 
 #: elements per processing chunk: the temporaries of one chunk stay in the CPU cache
@@ -284,6 +306,8 @@ class ReflectanceOperator:
         D_I [counts].
     base_integration_time_ms : float
         Base integration time of the white model [ms].
+    dark_scaling : {"paper", "fixed"}
+        How the dark term follows integration time (:data:`DARK_SCALINGS`).
 
     Examples
     --------
@@ -300,7 +324,10 @@ class ReflectanceOperator:
         *,
         saturation_count: float,
         base_integration_time_ms: float,
+        dark_scaling: str = "paper",
     ) -> None:
+        dark_denominator_scale(dark_scaling, 1.0)  # validates the name
+        self.dark_scaling = dark_scaling
         w = _numeric(np.asarray(white), "white")
         if w.ndim != 3:
             raise InputError(f"white must be a (rows, cols, bands) cube, got shape {w.shape}")
@@ -329,7 +356,7 @@ class ReflectanceOperator:
                 self._white,
                 saturation_count=self.saturation_count,
                 scale=ts,
-                denominator_dark_scale=ts,
+                denominator_dark_scale=dark_denominator_scale(self.dark_scaling, ts),
                 return_mask=with_mask,
             )
             self._t_ms = t
@@ -400,6 +427,7 @@ def reflectance(
     integration_time_ms: float,
     base_integration_time_ms: float,
     return_mask: Literal[False] = False,
+    dark_scaling: str = ...,
 ) -> NDArray[np.float32]: ...
 @overload
 def reflectance(
@@ -411,6 +439,7 @@ def reflectance(
     integration_time_ms: float,
     base_integration_time_ms: float,
     return_mask: Literal[True],
+    dark_scaling: str = ...,
 ) -> tuple[NDArray[np.float32], NDArray[np.uint8]]: ...
 def reflectance(
     camera_counts: ArrayLike,
@@ -421,6 +450,7 @@ def reflectance(
     integration_time_ms: float,
     base_integration_time_ms: float,
     return_mask: bool = False,
+    dark_scaling: str = "paper",
 ) -> NDArray[np.float32] | tuple[NDArray[np.float32], NDArray[np.uint8]]:
     """Reflectance cube from a raw cube and a predicted white reference (paper eq. 19).
 
@@ -440,6 +470,9 @@ def reflectance(
         Base integration time of the white model [ms].
     return_mask : bool
         Also return the uint8 invalid-pixel bit mask.
+    dark_scaling : {"paper", "fixed"}
+        ``"paper"`` (default): eq. 19 as printed, dark × t_s in numerator and denominator;
+        ``"fixed"``: the dark is a bias independent of integration time (:data:`DARK_SCALINGS`).
 
     Returns
     -------
@@ -462,7 +495,11 @@ def reflectance(
     if w.shape != raw.shape:
         raise InputError(f"white must have the cube's shape {raw.shape}, got {w.shape}")
     op = ReflectanceOperator(
-        camera_dark_counts, w, saturation_count=saturation_count, base_integration_time_ms=base_integration_time_ms
+        camera_dark_counts,
+        w,
+        saturation_count=saturation_count,
+        base_integration_time_ms=base_integration_time_ms,
+        dark_scaling=dark_scaling,
     )
     return op(raw, integration_time_ms=integration_time_ms, return_mask=return_mask)
 

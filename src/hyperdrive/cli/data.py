@@ -84,6 +84,9 @@ def calibrate_command(
     bag_format: Annotated[
         str, typer.Option("--bag-format", help="ros1 (.bag) | rosbag2 (ROS 2 folder, sqlite3) | ros2-mcap")
     ] = "ros1",
+    dark_scaling: Annotated[
+        str, typer.Option("--dark-scaling", help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)")
+    ] = "paper",
 ) -> int:
     """Calibrate recorded frames into reflectance cubes (+ manifest.json)."""
     from hyperdrive.pipeline.batch import calibrate_run
@@ -102,6 +105,7 @@ def calibrate_command(
         spectrum=spectrum,
         bag_out=bag_out,
         bag_format=bag_format,
+        dark_scaling=dark_scaling,
     )
     typer.echo(str(summary))
     for warning in summary.warnings:

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive._util import progress
+from hyperdrive.calibration.reflectance import dark_denominator_scale
 from hyperdrive.errors import ConfigurationError, HyperdriveError, InputError
 from hyperdrive.io.errors import FrameError
 from hyperdrive.io.npzio import CubeRecord
@@ -100,6 +101,7 @@ def _calibrate_item(
     darks: dict[str, NDArray[np.float32]],
     t_cam_override: float | None,
     manifest: Manifest,
+    dark_scaling: str,
 ) -> tuple[CubeRecord, dict[str, Any]]:
     pre = model.preprocessing
     cube = item.load_cube()
@@ -134,6 +136,7 @@ def _calibrate_item(
         integration_time_ms=float(t_cam),
         base_integration_time_ms=float(pre.camera_base_integration_time_ms),
         return_mask=True,
+        dark_scaling=dark_scaling,
     )
     refl = np.asarray(refl, dtype=np.float32)
     info = {
@@ -181,6 +184,7 @@ def calibrate_run(
     reflectance_fn: Callable[..., Any] | None = None,
     bag_out: str | Path | None = None,
     bag_format: str = "ros1",
+    dark_scaling: str = "paper",
     show_progress: bool = True,
 ) -> RunSummary:
     """Calibrate every camera frame of a recording into reflectance cubes (eq. 19).
@@ -208,7 +212,7 @@ def calibrate_run(
         Topic-name hints for bags.
     reflectance_fn : callable, optional
         Reflectance equation with the signature of
-        :func:`hyperdrive.calibration.reflectance.reflectance` (default).
+        :func:`hyperdrive.calibration.reflectance.reflectance` (default), including ``dark_scaling``.
     bag_out : str or Path, optional
         Also write every reflectance cube of the output folder as ``hyper_drive/DataCube``
         messages with the input timestamps to this bag (replaced when the run completes), on
@@ -216,6 +220,10 @@ def calibrate_run(
         :func:`~hyperdrive.pipeline.outputs.reflectance_topic`).
     bag_format : {"ros1", "rosbag2", "ros2-sqlite3", "ros2-mcap"}
         ``ros1``: a ``.bag`` file; the others a ROS 2 bag folder (``rosbag2`` = sqlite3).
+    dark_scaling : {"paper", "fixed"}
+        How the dark term follows integration time
+        (:data:`hyperdrive.calibration.reflectance.DARK_SCALINGS`); ``"paper"`` is eq. 19 as printed.
+        The streaming :class:`~hyperdrive.pipeline.streaming.Calibrator` has the same option and default.
     show_progress : bool
 
     Returns
@@ -228,6 +236,7 @@ def calibrate_run(
     """
     if format not in FORMATS:
         raise ConfigurationError(f"unknown output format {format!r}; choose one of {sorted(FORMATS)}")
+    dark_denominator_scale(dark_scaling, 1.0)  # validates the name
     if not (np.isfinite(spectrum_tolerance) and spectrum_tolerance >= 0):
         raise InputError(f"spectrum_tolerance={spectrum_tolerance} must be finite and ≥ 0")
     for name, value in (("vnir", vnir_integration_time_ms), ("swir", swir_integration_time_ms)):
@@ -253,6 +262,7 @@ def calibrate_run(
         "spectrum_tolerance": float(spectrum_tolerance),
         "vnir_integration_time_ms": vnir_integration_time_ms,
         "swir_integration_time_ms": swir_integration_time_ms,
+        "dark_scaling": dark_scaling,
         "models": {cam: {"model": m[1], "fingerprint": m[2]} for cam, m in models.items() if m[0] is not None},
     }
     config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
@@ -308,7 +318,9 @@ def calibrate_run(
                     raise ConfigurationError(
                         f"frame {item.frame}: has a {item.camera.upper()} cube but no --{item.camera}-model was given"
                     )
-                record, info = _calibrate_item(item, model, whites, fn, darks, overrides.get(item.camera), manifest)
+                record, info = _calibrate_item(
+                    item, model, whites, fn, darks, overrides.get(item.camera), manifest, dark_scaling
+                )
                 target = out / f"{item.camera.upper()}_REFLECTANCE" / item.frame
                 files = FORMATS[format](target, record)
             except HyperdriveError as exc:

@@ -1,4 +1,4 @@
-"""The cached white reference of one streamed camera and the per-frame reflectance it gives (eq. 13).
+"""The cached white reference of one streamed camera and the per-frame reflectance it gives (eq. 19).
 
 The white is predicted afresh only when the spectrum features move by more than a tolerance; for
 each white and integration time the per-pixel gain ``g = (t_s/D) / (W − I_dark/D)`` is computed
@@ -13,7 +13,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive.calibration.reflectance import _abs_max, apply_reflectance_gain, reflectance_gain
+from hyperdrive.calibration.reflectance import (
+    _abs_max,
+    apply_reflectance_gain,
+    dark_denominator_scale,
+    reflectance_gain,
+)
 from hyperdrive.errors import InputError
 from hyperdrive.pipeline.streaming_types import WhiteModelLike
 
@@ -21,7 +26,7 @@ __all__ = ["WhiteState"]
 
 
 class WhiteState:
-    """Cached white reference of one camera and the factors of eq. 13 derived from it.
+    """Cached white reference of one camera and the factors of eq. 19 derived from it.
 
     Parameters
     ----------
@@ -30,9 +35,13 @@ class WhiteState:
         ``camera_base_integration_time_ms`` [ms] and ``camera_dark_norm`` (normalized dark, eq. 9).
     camera : str
         Camera name (for messages).
+    dark_scaling : {"paper", "fixed"}
+        How the dark term follows integration time (``calibration.reflectance.DARK_SCALINGS``).
     """
 
-    def __init__(self, model: WhiteModelLike, camera: str) -> None:
+    def __init__(self, model: WhiteModelLike, camera: str, *, dark_scaling: str = "paper") -> None:
+        dark_denominator_scale(dark_scaling, 1.0)  # validates the name
+        self.dark_scaling = dark_scaling
         self.model = model
         self.camera = camera
         pp = model.preprocessing
@@ -87,7 +96,7 @@ class WhiteState:
                 self.white,
                 saturation_count=self.saturation,
                 scale=self.base_ms / t_ms,
-                denominator_dark_scale=1.0,  # eq. 13: the dark level does not scale with integration time
+                denominator_dark_scale=dark_denominator_scale(self.dark_scaling, self.base_ms / t_ms),
                 return_mask=False,
             )
             self._gain = (t_ms, g, _abs_max(g))
@@ -96,7 +105,9 @@ class WhiteState:
     def reflectance(
         self, raw: NDArray[Any], t_ms: float, *, out: NDArray[np.float32] | None = None
     ) -> NDArray[np.float32]:
-        """Eq. 13: ((I_raw/D_I − I_dark/D_I)·t_base/t_new) / (f(S) − I_dark/D_I), NaN where saturated/invalid.
+        """Eq. 19: ((I_raw/D_I − I_dark/D_I)·t_base/t_new) / (f(S) − k·I_dark/D_I), NaN where saturated/invalid.
+
+        k = t_base/t_new for ``dark_scaling="paper"``, 1 for ``"fixed"``.
 
         Parameters
         ----------

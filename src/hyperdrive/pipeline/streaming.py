@@ -123,6 +123,9 @@ class Calibrator:
         Register and compute maps on one worker thread; at most two captures wait for it, so
         ``poll`` blocks (backpressure) rather than queueing without bound. Results keep their order.
         Call :meth:`close` (or use the calibrator as a context manager) to stop the thread.
+    dark_scaling : {"paper", "fixed"}
+        How the dark term follows integration time (``calibration.reflectance.DARK_SCALINGS``);
+        the same default as :func:`hyperdrive.calibration.reflectance.reflectance` and ``calibrate``.
     """
 
     def __init__(
@@ -142,6 +145,7 @@ class Calibrator:
         register_cube: bool = True,
         registered_buffers: int = 0,
         background: bool = False,
+        dark_scaling: str = "paper",
     ) -> None:
         models = {name: m for name, m in (("vnir", vnir_model), ("swir", swir_model)) if m is not None}
         if not models:
@@ -155,7 +159,7 @@ class Calibrator:
             raise InputError(f"max_queue and max_spectra must be ≥ 1, got {max_queue} and {max_spectra}")
         if max_skew_ns < 0:
             raise InputError(f"max_skew_ns must be ≥ 0, got {max_skew_ns}")
-        self._white = {cam: WhiteState(m, cam) for cam, m in models.items()}
+        self._white = {cam: WhiteState(m, cam, dark_scaling=dark_scaling) for cam, m in models.items()}
         self._spectrometer = {cam: PAIRINGS[cam] for cam in models}
         self._n_pixels = {PAIRINGS[cam]: getattr(m.preprocessing, "n_pixels", None) for cam, m in models.items()}
         self._registrar = registrar
