@@ -9,7 +9,7 @@ Prints, for full-size VNIR (215×407×24) and SWIR (168×211×9) models:
 * MLR training time and peak traced memory on a synthetic VNIR campaign written to a temporary
   zarr store, streamed (default 160 samples; ``--quick`` 32; ``--paper`` 2500 ≈ 10 GB on disk).
 
-Usage: ``python benchmarks/bench_white_models.py [--quick | --paper]``
+Usage: ``python benchmarks/bench_white_models.py [--quick | --paper] [--campaign PATH] [--no-inference]``
 """
 
 from __future__ import annotations
@@ -130,30 +130,38 @@ def _write_campaign(path: Path, n_samples: int, rows: int, cols: int, bands: int
     writer.close()
 
 
-def bench_training(n_samples: int) -> None:
+def paper_scale_campaign(path: Path, n_samples: int) -> Path:
+    """Write (or reuse, when ``path`` already holds one) a synthetic full-size VNIR campaign."""
     rows, cols, bands, n_px = SENSORS["VNIR"]
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "bench.zarr"
-        t = time.perf_counter()
-        _write_campaign(path, n_samples, rows, cols, bands, n_px)
-        print(
-            f"\nsynthetic VNIR campaign: {n_samples} samples × {rows}×{cols}×{bands} uint16 "
-            f"({n_samples * rows * cols * bands * 2 / 1e9:.2f} GB raw) written in {time.perf_counter() - t:.1f} s"
-        )
+    if path.exists():
         campaign = open_campaign(path)
-        for augment in (False, True):
-            tracemalloc.start()
-            t = time.perf_counter()
-            model = train_white_model(campaign, "mlr", augment=augment, show_progress=False)
-            elapsed = time.perf_counter() - t
-            peak = tracemalloc.get_traced_memory()[1]
-            tracemalloc.stop()
-            rows_fit = model.metrics["n_train_rows"]
-            print(
-                f"MLR fit (augment={augment!s:5}, {rows_fit} training rows): {elapsed:6.1f} s, "
-                f"peak traced memory {peak / 2**30:.2f} GiB; "
-                f"scaled to 2500 samples: ≈{elapsed * 2500 / n_samples:.0f} s"
-            )
+        print(f"\nreusing {path}: {campaign.n_samples} samples × {'×'.join(map(str, campaign.cube_shape))}")
+        return path
+    t = time.perf_counter()
+    _write_campaign(path, n_samples, rows, cols, bands, n_px)
+    print(
+        f"\nsynthetic VNIR campaign: {n_samples} samples × {rows}×{cols}×{bands} uint16 "
+        f"({n_samples * rows * cols * bands * 2 / 1e9:.2f} GB raw) written in {time.perf_counter() - t:.1f} s"
+    )
+    return path
+
+
+def bench_training(path: Path) -> None:
+    campaign = open_campaign(path)
+    n_samples = campaign.n_samples
+    for augment in (False, True):
+        tracemalloc.start()
+        t = time.perf_counter()
+        model = train_white_model(campaign, "mlr", augment=augment, show_progress=False)
+        elapsed = time.perf_counter() - t
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        rows_fit = model.metrics["n_train_rows"]
+        print(
+            f"MLR fit (augment={augment!s:5}, {n_samples} samples, {rows_fit} training rows): {elapsed:6.1f} s, "
+            f"peak traced memory {peak / 2**30:.2f} GiB; "
+            f"scaled to 2500 samples: ≈{elapsed * 2500 / n_samples:.0f} s"
+        )
 
 
 def main() -> None:
@@ -161,10 +169,19 @@ def main() -> None:
     size = parser.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="small run (32 training samples)")
     size.add_argument("--paper", action="store_true", help="paper-scale campaign (2500 samples, ~10 GB disk)")
+    parser.add_argument(
+        "--campaign", type=Path, help="keep the synthetic campaign here (reused when it exists) instead of a temp dir"
+    )
+    parser.add_argument("--no-inference", action="store_true", help="training benchmark only")
     args = parser.parse_args()
     n_samples = 32 if args.quick else 2500 if args.paper else 160
-    bench_inference(repeats=5 if args.quick else 20, sample_pixels=100 if args.quick else 400)
-    bench_training(n_samples)
+    if not args.no_inference:
+        bench_inference(repeats=5 if args.quick else 20, sample_pixels=100 if args.quick else 400)
+    if args.campaign is not None:
+        bench_training(paper_scale_campaign(args.campaign, n_samples))
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        bench_training(paper_scale_campaign(Path(tmp) / "bench.zarr", n_samples))
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hyperdrive.calibration import reflectance as refl_mod
+from hyperdrive.calibration import gain as refl_mod
 from hyperdrive.calibration.reflectance import (
     DENOMINATOR_EPS,
     INVALID_DENOMINATOR,

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive._util import progress
-from hyperdrive.calibration.reflectance import dark_denominator_scale
+from hyperdrive.calibration.gain import dark_denominator_scale
 from hyperdrive.errors import ConfigurationError, HyperdriveError, InputError
 from hyperdrive.io.errors import FrameError
 from hyperdrive.io.npzio import CubeRecord

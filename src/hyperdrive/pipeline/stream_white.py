@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive.calibration.reflectance import (
+from hyperdrive.calibration.gain import (
     _abs_max,
     apply_reflectance_gain,
     dark_denominator_scale,
