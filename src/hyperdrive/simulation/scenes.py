@@ -17,7 +17,7 @@ between binned grids is ``H_b = S_b⁻¹ · H · S_b`` (:func:`binned_homography
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cache
 from importlib import resources
 from typing import Any, NamedTuple, Protocol
@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.simulation.shapes import Ellipse, NoiseField, RotatedRect
 
 __all__ = [
     "HOMOGRAPHY_FILES",
@@ -194,88 +195,6 @@ def common_area(margin: float = 40.0) -> tuple[float, float, float, float]:
         x0, x1 = max(x0, px[0], px[2]), min(x1, px[1], px[3])
         y0, y1 = max(y0, py[0], py[1]), min(y1, py[2], py[3])
     return x0 + margin, y0 + margin, x1 - margin, y1 - margin
-
-
-@dataclass(frozen=True)
-class NoiseField:
-    """Smooth random field: a sum of plane waves, evaluable at any point, unit variance.
-
-    Attributes
-    ----------
-    kx, ky : (n,) ndarray
-        Wave vectors [rad / pixel].
-    phase : (n,) ndarray
-        Phases [rad].
-    """
-
-    kx: _Array = field(repr=False)
-    ky: _Array = field(repr=False)
-    phase: _Array = field(repr=False)
-
-    @classmethod
-    def random(cls, rng: np.random.Generator, *, wavelength_px: tuple[float, float], n_terms: int = 6) -> NoiseField:
-        """Draw a field whose waves have wavelengths in ``wavelength_px`` [native RGB pixels]."""
-        wavelength = rng.uniform(*wavelength_px, size=n_terms)
-        angle = rng.uniform(0.0, np.pi, size=n_terms)
-        k = 2.0 * np.pi / wavelength
-        return cls(k * np.cos(angle), k * np.sin(angle), rng.uniform(0.0, 2.0 * np.pi, size=n_terms))
-
-    def __call__(self, x: NDArray[np.floating[Any]], y: NDArray[np.floating[Any]]) -> NDArray[np.float32]:
-        # float32: SIMD sine is ~9× faster; phases stay accurate to 1e-4 rad over the scene
-        xf, yf = np.asarray(x, dtype=np.float32), np.asarray(y, dtype=np.float32)
-        out = np.zeros(np.broadcast(xf, yf).shape, dtype=np.float32)
-        for kx, ky, ph in zip(self.kx, self.ky, self.phase, strict=True):
-            out += np.sin(np.float32(kx) * xf + np.float32(ky) * yf + np.float32(ph))
-        return np.asarray(out * np.float32(np.sqrt(2.0 / max(len(self.kx), 1))))
-
-
-@dataclass(frozen=True)
-class RotatedRect:
-    """A rectangle of half-sizes ``half_w`` × ``half_h`` [pixels] around (cx, cy), rotated by ``angle_deg``."""
-
-    cx: float
-    cy: float
-    half_w: float
-    half_h: float
-    angle_deg: float = 0.0
-
-    def local(self, x: _Array, y: _Array) -> tuple[_Array, _Array]:
-        """Coordinates in the rectangle's frame, in units of its half-sizes (inside: both in [-1, 1])."""
-        a = np.deg2rad(self.angle_deg)
-        dx, dy = x - self.cx, y - self.cy
-        u = (np.cos(a) * dx + np.sin(a) * dy) / self.half_w
-        v = (-np.sin(a) * dx + np.cos(a) * dy) / self.half_h
-        return u, v
-
-    def contains(self, x: _Array, y: _Array) -> NDArray[np.bool_]:
-        u, v = self.local(x, y)
-        return np.asarray((np.abs(u) <= 1.0) & (np.abs(v) <= 1.0))
-
-    @property
-    def radius(self) -> float:
-        """Radius of the circumscribed circle [pixels]."""
-        return float(np.hypot(self.half_w, self.half_h))
-
-
-@dataclass(frozen=True)
-class Ellipse:
-    """An ellipse with a wavy outline (``wobble``: relative amplitude of a 3-lobed ripple)."""
-
-    cx: float
-    cy: float
-    rx: float
-    ry: float
-    angle_deg: float = 0.0
-    wobble: float = 0.0
-    wobble_phase: float = 0.0
-
-    def contains(self, x: _Array, y: _Array) -> NDArray[np.bool_]:
-        a = np.deg2rad(self.angle_deg)
-        dx, dy = x - self.cx, y - self.cy
-        u = (np.cos(a) * dx + np.sin(a) * dy) / self.rx
-        v = (-np.sin(a) * dx + np.cos(a) * dy) / self.ry
-        r = 1.0 + self.wobble * np.sin(3.0 * np.arctan2(v, u) + self.wobble_phase)
-        return np.asarray(u * u + v * v <= r * r)
 
 
 class SceneSample(NamedTuple):
