@@ -99,6 +99,11 @@ def test_calibrate_store_by_frame_identical(client, tmp_path: Path, rng) -> None
     np.testing.assert_array_equal(a, b)
     # the white target seen by the camera is the white reference: reflectance ≈ 1
     assert abs(float(np.nanmedian(a)) - 1.0) < 0.05
+    fixed = calibrate_store_distributed(
+        model_path, path, tmp_path / "f.zarr", chunk=6, client=client, dark_scaling="fixed"
+    )
+    ref_fixed = calibrate_store(model_path, path, tmp_path / "rf.zarr", chunk=20, dark_scaling="fixed")
+    np.testing.assert_array_equal(zarr.open_array(fixed, mode="r")[:], zarr.open_array(ref_fixed, mode="r")[:])
 
 
 def test_map_tasks_in_process_and_errors(tmp_path: Path) -> None:
@@ -111,5 +116,7 @@ def test_map_tasks_in_process_and_errors(tmp_path: Path) -> None:
         assert c is None
     with pytest.raises(InputError, match="cannot open as a zarr store"):
         calibrate_store_distributed("m.npz", tmp_path / "missing.zarr", tmp_path / "o.zarr")
+    with pytest.raises(InputError, match="dark_scaling must be one of"):
+        calibrate_store_distributed("m.npz", tmp_path / "missing.zarr", tmp_path / "o.zarr", dark_scaling="x")
     with pytest.raises(InputError, match="chunk must be"):
         calibrate_store_distributed("m.npz", tmp_path / "missing.zarr", tmp_path / "o.zarr", chunk=0)

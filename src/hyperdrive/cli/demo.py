@@ -69,6 +69,9 @@ def register(app: typer.Typer) -> None:
         workers: int | None = typer.Option(None, "--workers"),
         scheduler: str | None = typer.Option(None, "--scheduler"),
         chunk: int = typer.Option(16, "--chunk", help="Frames per task."),
+        dark_scaling: str = typer.Option(
+            "paper", "--dark-scaling", help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)"
+        ),
     ) -> None:
         """Reflectance of every frame of each store, partitioned by frame, written as zarr."""
         from hyperdrive.pipeline.distributed import calibrate_store_distributed, dask_client
@@ -77,5 +80,5 @@ def register(app: typer.Typer) -> None:
         with dask_client(workers=workers, scheduler=scheduler) as client:
             for store in stores:
                 target = out / f"{store.name.removesuffix('.zarr')}.reflectance.zarr"
-                calibrate_store_distributed(model, store, target, chunk=chunk, client=client)
+                calibrate_store_distributed(model, store, target, chunk=chunk, client=client, dark_scaling=dark_scaling)
                 typer.echo(f"{store} -> {target}")

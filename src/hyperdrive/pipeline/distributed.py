@@ -204,7 +204,7 @@ def fit_mlr_distributed(
     return model
 
 
-def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: int) -> int:
+def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: int, dark_scaling: str = "paper") -> int:
     import xarray as xr
 
     from hyperdrive.calibration.models import load_white_model
@@ -217,7 +217,7 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
     spectra = np.asarray(ds["spectrometer_counts"].isel(sample=sl).values, dtype=np.float64)
     t_cam = np.asarray(ds["camera_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
     t_spec = np.asarray(ds["spectrometer_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
-    state = _WhiteState(model, str(getattr(model.preprocessing, "camera", "camera")))
+    state = _WhiteState(model, str(getattr(model.preprocessing, "camera", "camera")), dark_scaling=dark_scaling)
     refl = np.empty(counts.shape, dtype=np.float32)
     for k in range(counts.shape[0]):
         state.update(spectra[k], float(t_spec[k]), 0.0)
@@ -228,9 +228,16 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
     return stop - start
 
 
-def calibrate_store(model: str | Path, store: str | Path, out: str | Path, *, chunk: int = DEFAULT_FRAME_CHUNK) -> Path:
+def calibrate_store(
+    model: str | Path,
+    store: str | Path,
+    out: str | Path,
+    *,
+    chunk: int = DEFAULT_FRAME_CHUNK,
+    dark_scaling: str = "paper",
+) -> Path:
     """Single-process reference of :func:`calibrate_store_distributed`."""
-    return calibrate_store_distributed(model, store, out, chunk=chunk)
+    return calibrate_store_distributed(model, store, out, chunk=chunk, dark_scaling=dark_scaling)
 
 
 def calibrate_store_distributed(
@@ -242,8 +249,9 @@ def calibrate_store_distributed(
     workers: int | None = None,
     scheduler: str | None = None,
     client: Any = None,
+    dark_scaling: str = "paper",
 ) -> Path:
-    """Reflectance (eq. 13) of every frame of a recorded store, partitioned by frame, into zarr.
+    """Reflectance (eq. 19) of every frame of a recorded store, partitioned by frame, into zarr.
 
     Parameters
     ----------
@@ -260,6 +268,9 @@ def calibrate_store_distributed(
         Frames per task [frames].
     workers, scheduler, client :
         See :func:`dask_client`.
+    dark_scaling : {"paper", "fixed"}
+        How the dark term follows integration time
+        (:data:`hyperdrive.calibration.gain.DARK_SCALINGS`), as for ``calibrate_run``.
 
     Returns
     -------
@@ -269,8 +280,11 @@ def calibrate_store_distributed(
     import xarray as xr
     import zarr
 
+    from hyperdrive.calibration.gain import dark_denominator_scale
+
     if chunk < 1:
         raise InputError(f"chunk must be ≥ 1 frame, got {chunk}")
+    dark_denominator_scale(dark_scaling, 1.0)  # validates the name
     store_p, out_p = Path(store), Path(out)
     try:
         ds = xr.open_zarr(store_p, chunks=None, consolidated=False)
@@ -283,7 +297,7 @@ def calibrate_store_distributed(
     if out_p.exists():
         raise InputError(f"{out_p}: already exists; remove it or choose another output")
     zarr.open_array(out_p, mode="w", shape=(n, rows, cols, bands), chunks=(chunk, rows, cols, bands), dtype="f4")
-    args = [(str(model), str(store_p), str(out_p), s, min(s + chunk, n)) for s in range(0, n, chunk)]
+    args = [(str(model), str(store_p), str(out_p), s, min(s + chunk, n), dark_scaling) for s in range(0, n, chunk)]
     with contextlib.ExitStack() as stack:
         if client is None:
             client = stack.enter_context(dask_client(workers=workers, scheduler=scheduler))
