@@ -163,6 +163,36 @@ def test_predict_validates_and_matches_features(campaign) -> None:
         model.predict(spec, 0.0)
 
 
+def test_model_reflectance_shorthand_uses_model_references(campaign) -> None:
+    from hyperdrive.calibration.reflectance import reflectance
+
+    model = train_white_model(campaign, "mlr", show_progress=False)
+    pp = model.preprocessing
+    spec = campaign.load_small("spectrometer_counts")[0]
+    white = model.predict(spec, float(campaign.load_small("spectrometer_integration_time_ms")[0]))
+    base = float(pp.camera_base_integration_time_ms)
+    dark = pp.camera_dark_norm * np.float32(pp.camera_saturation_count)
+    # a cube that is the white itself at the base time has reflectance 1 everywhere
+    raw_white = white * np.float32(pp.camera_saturation_count)
+    np.testing.assert_allclose(model.reflectance(raw_white, white), 1.0, atol=1e-4)
+    raw = np.asarray(campaign.dataset["camera_counts"][1].values, dtype=np.float32)
+    for option in ("paper", "fixed"):
+        got, mask = model.reflectance(raw, white, integration_time_ms=2 * base, dark_scaling=option, return_mask=True)
+        want = reflectance(
+            raw,
+            dark,
+            white,
+            saturation_count=pp.camera_saturation_count,
+            integration_time_ms=2 * base,
+            base_integration_time_ms=base,
+            dark_scaling=option,
+        )
+        np.testing.assert_array_equal(got, want)
+        assert mask.shape == raw.shape
+    with pytest.raises(InputError, match="white must have"):
+        model.reflectance(raw, white[:-1])
+
+
 def test_train_records_split_and_is_seeded(campaign) -> None:
     a = train_white_model(campaign, "mlr", seed=4, show_progress=False)
     b = train_white_model(campaign, "mlr", seed=4, show_progress=False)

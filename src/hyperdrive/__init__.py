@@ -24,6 +24,7 @@ _LAZY: dict[str, str] = {
     "load_spectrometer": "hyperdrive.sensors.spectrometer",
     "SpectrometerModel": "hyperdrive.sensors.spectrometer",
     "demosaic": "hyperdrive.sensors.mosaic",
+    "read_raw_frame": "hyperdrive.io.rawframe",
     "open_campaign": "hyperdrive.io.campaign",
     "CampaignWriter": "hyperdrive.io.campaign",
     "train_white_model": "hyperdrive.calibration.models",
@@ -32,6 +33,7 @@ _LAZY: dict[str, str] = {
     "register": "hyperdrive.registration",
     "ndvi": "hyperdrive.terrain",
     "normalized_difference": "hyperdrive.terrain",
+    "vegetation_mask": "hyperdrive.terrain",
     "Calibrator": "hyperdrive.pipeline",
 }
 

@@ -301,6 +301,55 @@ class WhiteModel(ABC):
         x = self.preprocessing.features(s[None, :], np.asarray([t]))
         return self.predict_features(x)[0]
 
+    def reflectance(
+        self,
+        camera_counts: ArrayLike,
+        white: ArrayLike,
+        *,
+        integration_time_ms: float | None = None,
+        dark_scaling: str = "paper",
+        return_mask: bool = False,
+    ) -> Any:
+        """Eq. 19 for one raw cube of this model's camera, with the model's dark, saturation and base time.
+
+        Shorthand for :func:`hyperdrive.calibration.reflectance.reflectance` with
+        ``camera_dark_counts = camera_dark_norm · D_I``, ``saturation_count = D_I`` and
+        ``base_integration_time_ms`` of the model.
+
+        Parameters
+        ----------
+        camera_counts : (rows, cols, bands) array_like
+            Raw (demosaiced) cube [counts].
+        white : (rows, cols, bands) array_like
+            White reference from :meth:`predict` [normalized counts].
+        integration_time_ms : float, optional
+            The cube's integration time [ms]; default: the model's base time.
+        dark_scaling : {"paper", "fixed"}
+            How the dark term follows integration time (:data:`hyperdrive.calibration.gain.DARK_SCALINGS`).
+        return_mask : bool
+            Also return the uint8 invalid-pixel mask.
+
+        Returns
+        -------
+        (rows, cols, bands) ndarray of float32 [reflectance, unitless], NaN where invalid
+            (and the mask with ``return_mask=True``).
+        """
+        from hyperdrive.calibration.reflectance import reflectance
+
+        pp = self.preprocessing
+        base = float(pp.camera_base_integration_time_ms)
+        dark = np.asarray(pp.camera_dark_norm, dtype=np.float32) * np.float32(pp.camera_saturation_count)
+        return reflectance(
+            camera_counts,
+            dark,
+            white,
+            saturation_count=float(pp.camera_saturation_count),
+            integration_time_ms=base if integration_time_ms is None else float(integration_time_ms),
+            base_integration_time_ms=base,
+            return_mask=bool(return_mask),  # type: ignore[call-overload]
+            dark_scaling=dark_scaling,
+        )
+
     @abstractmethod
     def to_arrays(self) -> dict[str, NDArray[Any]]:
         """Parameters to store (name → array; names are plain identifiers)."""
