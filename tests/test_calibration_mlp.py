@@ -236,6 +236,35 @@ def test_predict_features_matches_numpy_loop_over_pixels(fitted, rng) -> None:
     np.testing.assert_allclose(pred, expected.transpose(2, 0, 1, 3), atol=FLOAT32_ATOL, rtol=1e-5)
 
 
+def test_one_sample_path_matches_numpy_loop_and_batched_path(fitted, rng) -> None:
+    model, _, _ = fitted
+    x = rng.uniform(0.1, 1.0, (1, BANDS)).astype(np.float32)
+    one = model.predict_features(x)  # the pixel-last single-sample path
+    expected = np.stack([[_numpy_forward_pixel(model, r, c, x) for c in range(COLS)] for r in range(ROWS)])
+    np.testing.assert_allclose(one, expected.transpose(2, 0, 1, 3), atol=FLOAT32_ATOL, rtol=1e-5)
+    two = model.predict_features(np.concatenate([x, x]))  # the batched bmm path
+    np.testing.assert_allclose(one[0], two[0], atol=FLOAT32_ATOL, rtol=1e-5)
+
+
+@pytest.mark.parametrize(("chunk", "workers"), [(7, 1), (5, 2), (1000, 2)])
+def test_predict_one_equals_predict_chunked_for_any_chunking(rng, chunk: int, workers: int) -> None:
+    sizes = (6, 5, 4, 6)
+    n_pixels = 23  # ragged last chunk
+    gen = torch.Generator().manual_seed(1)
+    weights = [torch.randn(n_pixels, o, i, generator=gen) for i, o in itertools.pairwise(sizes)]
+    biases = [torch.randn(n_pixels, o, generator=gen) for o in sizes[1:]]
+    x = torch.from_numpy(rng.standard_normal(6).astype(np.float32))
+    ref = mlp_core.predict_chunked(weights, biases, x[None], chunk_pixels=4, workers=1)
+    got = mlp_core.predict_one(
+        weights, biases, mlp_core.pixel_last(weights, biases), x, chunk_pixels=chunk, workers=workers
+    )
+    assert got.shape == ref.shape == (1, n_pixels, 6)
+    torch.testing.assert_close(got, ref, atol=1e-5, rtol=1e-5)
+    # one layer only: nothing in the pixel-last part
+    single = mlp_core.predict_one(weights[:1], biases[:1], mlp_core.pixel_last(weights[:1], biases[:1]), x)
+    torch.testing.assert_close(single, mlp_core.predict_chunked(weights[:1], biases[:1], x[None]))
+
+
 def test_batched_forward_equals_torch_sequential_per_pixel(rng) -> None:
     sizes = (BANDS, 24, 10, 10, BANDS)
     weights, biases = mlp_core.init_params(5, sizes, generator=torch.Generator().manual_seed(0))

@@ -71,6 +71,8 @@ _SINGLE_THREAD_WORK = 4_000_000
 STORE_TILE_ROWS = 64
 #: pixels per inference work item
 _PREDICT_CHUNK_PIXELS = 2048
+#: pixels per task of the one-sample path (pixel-last layers: longer rows stream better) [pixels]
+_PREDICT_ONE_CHUNK_PIXELS = 8192
 #: a feature whose training standard deviation is below this is only centred, not scaled
 _MIN_SCALE = 1e-8
 
@@ -204,6 +206,7 @@ class MLPWhiteModel(WhiteModel):
         self._tw = [torch.from_numpy(w).view(n_pix, w.shape[2], w.shape[3]) for w in self.weights]
         self._tb = [torch.from_numpy(b).view(n_pix, b.shape[2]) for b in self.biases]
         self._n_params = sum(w.size + b.size for w, b in zip(self.weights, self.biases, strict=True))
+        self._later: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None  # built on first one-sample predict
 
     @property
     def layer_sizes(self) -> tuple[int, ...]:
@@ -240,13 +243,26 @@ class MLPWhiteModel(WhiteModel):
         # worker threads on single-threaded ops instead of torch's intra-op threads: they never wait
         # for each other, which on a loaded machine is the difference between 0.1 s and 0.7 s
         with _torch_threads(1):
-            out = mlp_core.predict_chunked(
-                self._tw,
-                self._tb,
-                torch.from_numpy(np.ascontiguousarray(xs)),
-                chunk_pixels=_PREDICT_CHUNK_PIXELS,
-                workers=workers,
-            )
+            if arr.shape[0] == 1:
+                # one white reference (the robot's case): layers 2… in the pixel-last layout
+                if self._later is None:
+                    self._later = mlp_core.pixel_last(self._tw, self._tb)
+                out = mlp_core.predict_one(
+                    self._tw,
+                    self._tb,
+                    self._later,
+                    torch.from_numpy(np.ascontiguousarray(xs[0])),
+                    chunk_pixels=_PREDICT_ONE_CHUNK_PIXELS,
+                    workers=workers,
+                )
+            else:
+                out = mlp_core.predict_chunked(
+                    self._tw,
+                    self._tb,
+                    torch.from_numpy(np.ascontiguousarray(xs)),
+                    chunk_pixels=_PREDICT_CHUNK_PIXELS,
+                    workers=workers,
+                )
         return out.numpy().reshape(arr.shape[0], rows, cols, bands)
 
     # -- storage ------------------------------------------------------------------------------------

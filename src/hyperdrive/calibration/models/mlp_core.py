@@ -31,7 +31,16 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-__all__ = ["forward", "forward_numpy", "init_params", "pixel_loss", "predict_chunked", "spectral_angle"]
+__all__ = [
+    "forward",
+    "forward_numpy",
+    "init_params",
+    "pixel_last",
+    "pixel_loss",
+    "predict_chunked",
+    "predict_one",
+    "spectral_angle",
+]
 
 #: cosines are clamped to ±COS_CLAMP before arccos: the derivative of arccos is infinite at ±1
 COS_CLAMP = 1.0 - 1e-6
@@ -192,6 +201,72 @@ def predict_chunked(
         for w, b in zip(weights[1:], biases[1:], strict=True):
             h = torch.relu_(torch.baddbmm(b[start:stop, :, None], w[start:stop], h))
         out[:, start:stop, :] = h.permute(2, 0, 1)
+
+    starts = range(0, n_pixels, chunk_pixels)
+    if workers > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(run, starts))
+    else:
+        for start in starts:
+            run(start)
+    return out
+
+
+def pixel_last(
+    weights: list[torch.Tensor], biases: list[torch.Tensor]
+) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Copies of layers 2… in the pixel-last layout ``(in_k, out_k, n_pixels)`` / ``(out_k, n_pixels)``.
+
+    For a single sample every later layer is a per-pixel matrix–vector product; in this layout it
+    is ``in_k`` fused multiply-adds over contiguous ``(out_k, pixels)`` rows, which runs at memory
+    speed, where ``bmm`` over tiny matrices is 2–3× slower than reading the weights.
+    """
+    return (
+        [w.permute(2, 1, 0).contiguous() for w in weights[1:]],
+        [b.T.contiguous() for b in biases[1:]],
+    )
+
+
+@torch.no_grad()
+def predict_one(
+    weights: list[torch.Tensor],
+    biases: list[torch.Tensor],
+    later: tuple[list[torch.Tensor], list[torch.Tensor]],
+    x: torch.Tensor,
+    *,
+    chunk_pixels: int = 8192,
+    workers: int = 1,
+) -> torch.Tensor:
+    """Inference for one sample ``x (n_in,)``; same result as :func:`predict_chunked` (to rounding).
+
+    Parameters
+    ----------
+    weights, biases : as in :func:`forward` (only the first layer is read)
+    later : the output of :func:`pixel_last` for the same parameters
+    x : (n_in,) tensor
+    chunk_pixels, workers : as in :func:`predict_chunked`
+
+    Returns
+    -------
+    (1, n_pixels, n_out) float32 tensor
+    """
+    w0, b0 = weights[0], biases[0]
+    n_pixels, h1, n_in = w0.shape
+    wt, bt = later
+    n_out = bt[-1].shape[0] if bt else h1
+    out = torch.empty((1, n_pixels, n_out), dtype=torch.float32, device=x.device)
+
+    def run(start: int) -> None:
+        stop = min(n_pixels, start + chunk_pixels)
+        n = stop - start
+        h = torch.addmv(b0[start:stop].reshape(-1), w0[start:stop].reshape(n * h1, n_in), x).view(n, h1)
+        h = torch.relu_(h).T  # (h1, n)
+        for w, b in zip(wt, bt, strict=True):
+            acc = b[:, start:stop].clone()
+            for i in range(w.shape[0]):
+                acc.addcmul_(w[i, :, start:stop], h[i])
+            h = torch.relu_(acc)
+        out[0, start:stop, :] = h.T
 
     starts = range(0, n_pixels, chunk_pixels)
     if workers > 1 and len(starts) > 1:
