@@ -120,3 +120,26 @@ def test_map_tasks_in_process_and_errors(tmp_path: Path) -> None:
         calibrate_store_distributed("m.npz", tmp_path / "missing.zarr", tmp_path / "o.zarr", dark_scaling="x")
     with pytest.raises(InputError, match="chunk must be"):
         calibrate_store_distributed("m.npz", tmp_path / "missing.zarr", tmp_path / "o.zarr", chunk=0)
+
+
+def test_cli_fit_and_calibrate_distributed_on_a_local_cluster(tmp_path: Path, rng) -> None:
+    from hyperdrive.calibration.models import load_white_model, train_white_model
+    from hyperdrive.cli import run
+
+    path = _campaign(tmp_path / "c.zarr", rng, n=20)
+    model_path = tmp_path / "m.npz"
+    rc = run(["fit-distributed", str(path), "--out", str(model_path), "--workers", "2"])
+    assert rc == 0
+    rc = run(["fit-distributed", str(path), "--out", str(tmp_path / "t.npz"), "--tile-rows", "3", "--tile-cols", "4"])
+    assert rc == 0
+    single = train_white_model(path, "mlr", show_progress=False)
+    for p in (model_path, tmp_path / "t.npz"):
+        np.testing.assert_array_equal(load_white_model(p).to_arrays()["weights"], single.to_arrays()["weights"])
+    out = tmp_path / "refl"
+    argv = ["calibrate-distributed", str(model_path), str(path), "--out", str(out), "--workers", "2"]
+    assert run([*argv, "--dark-scaling", "fixed"]) == 0
+    import zarr
+
+    refl = zarr.open_array(out / "c.reflectance.zarr", mode="r")[:]
+    assert refl.shape == (20, *SHAPE)
+    assert abs(float(np.nanmedian(refl)) - 1.0) < 0.05

@@ -47,7 +47,8 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Model file to write."),
         workers: int | None = typer.Option(None, "--workers", help="Start a local cluster of N processes."),
         scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
-        tile: int = typer.Option(64, "--tile", help="Pixel tile edge per task [px]."),
+        tile_rows: int = typer.Option(64, "--tile-rows", help="Pixel tile height per task [px]."),
+        tile_cols: int = typer.Option(128, "--tile-cols", help="Pixel tile width per task [px]."),
         split: str = typer.Option("random", "--split", help="random | by-day | none"),
         no_augment: bool = typer.Option(False, "--no-augment", help="Disable augmentation."),
         seed: int = typer.Option(0, "--seed"),
@@ -56,7 +57,7 @@ def register(app: typer.Typer) -> None:
         from hyperdrive.pipeline.distributed import fit_mlr_distributed
 
         fit_mlr_distributed(
-            campaign, split=split, augment=not no_augment, seed=seed, tile_rows=tile, tile_cols=tile,
+            campaign, split=split, augment=not no_augment, seed=seed, tile_rows=tile_rows, tile_cols=tile_cols,
             workers=workers, scheduler=scheduler, out=out,
         )  # fmt: skip
         typer.echo(f"model: {out}")

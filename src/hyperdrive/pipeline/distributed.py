@@ -40,8 +40,9 @@ __all__ = [
     "pixel_tiles",
 ]
 
-#: default pixel-tile size of the distributed MLR fit [pixels]
-DEFAULT_TILE = 64
+#: default pixel tile (rows, cols) of the distributed MLR fit [pixels]: one campaign-store chunk
+#: (``CampaignWriter`` writes 64 × 128 pixel chunks), so no task decompresses another's data
+DEFAULT_TILE = (64, 128)
 #: default frames per calibration task [frames]
 DEFAULT_FRAME_CHUNK = 16
 _FRAME_VARS = ("camera_counts", "spectrometer_counts", "camera_integration_time_ms", "spectrometer_integration_time_ms")
@@ -90,7 +91,7 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> 
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # a free port: never collides with another cluster on 8787
         silence_logs=logging.ERROR,
     )
     client = Client(cluster)
@@ -143,8 +144,8 @@ def fit_mlr_distributed(
     augment: bool = True,
     seed: int = 0,
     block: int | None = None,
-    tile_rows: int = DEFAULT_TILE,
-    tile_cols: int = DEFAULT_TILE,
+    tile_rows: int = DEFAULT_TILE[0],
+    tile_cols: int = DEFAULT_TILE[1],
     workers: int | None = None,
     scheduler: str | None = None,
     client: Any = None,
