@@ -214,6 +214,13 @@ def test_registry_and_train_errors(campaign) -> None:
         train_white_model(campaign, "mlr", device="tpu")
     with pytest.raises(ConfigurationError, match="unknown white model"):
         train_white_model(campaign, "svm")
+    # a misspelt option is refused before any work, naming what the method accepts
+    with pytest.raises(ConfigurationError, match=r"unknown mlp option\(s\) max_epoch; mlp accepts: .*max_epochs"):
+        train_white_model(campaign, "mlp", max_epoch=3)
+    with pytest.raises(ConfigurationError, match=r"unknown mlr option\(s\) max_rank; mlr accepts: block"):
+        train_white_model(campaign, "mlr", max_rank=4)
+    assert "max_rank" in WHITE_MODELS["lowrank"].options
+    assert "seed" not in WHITE_MODELS["mlp"].options  # seed and device are train_white_model's own parameters
 
 
 def test_importing_mlr_does_not_import_torch() -> None:

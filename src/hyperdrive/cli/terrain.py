@@ -182,7 +182,6 @@ def _register_run(
     names = sorted(set(fv) & set(fs))
     if not names:
         raise FileFormatError(f"{run}: no frame has both a VNIR and a SWIR reflectance cube")
-    (out / "REGISTERED").mkdir(parents=True, exist_ok=True)
     registrars: dict[tuple[Any, ...], Registrar] = {}
     done: dict[str, Any] = {}
     for name in progress(names, total=len(names), description="registering"):
@@ -203,6 +202,7 @@ def _register_run(
         if rgb_dir is not None and (rgb_dir / f"{name}.jpg").is_file():
             image = _read_rgb(rgb_dir / f"{name}.jpg")
         res = registrars[key](v, s, rgb=image)
+        (out / "REGISTERED").mkdir(parents=True, exist_ok=True)  # only once a frame registered: no empty folder
         written = _save_record(
             out / "REGISTERED" / name, res.cube, res.wavelength_nm, units, {"box": list(res.box)}, fmt
         )

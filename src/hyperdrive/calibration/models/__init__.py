@@ -68,6 +68,10 @@ def train_white_model(
     if device not in DEVICES:
         raise ConfigurationError(f"unknown device {device!r}; choose one of {', '.join(DEVICES)}")
     cls = WHITE_MODELS[method]
+    unknown = sorted(set(config) - cls.options)
+    if unknown:
+        known = ", ".join(sorted(cls.options)) or "none"
+        raise ConfigurationError(f"unknown {method} option(s) {', '.join(unknown)}; {method} accepts: {known}")
     campaign = campaign_or_path if isinstance(campaign_or_path, Campaign) else open_campaign(campaign_or_path)
     start = time.perf_counter()
     preprocessing = Preprocessing.from_campaign(campaign)

@@ -231,6 +231,8 @@ class WhiteModel(ABC):
     """
 
     kind: ClassVar[str]
+    #: names of the method options ``train_white_model(..., **config)`` accepts for this kind
+    options: ClassVar[frozenset[str]] = frozenset()
 
     def __init__(
         self,

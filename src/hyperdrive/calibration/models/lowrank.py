@@ -66,6 +66,7 @@ class LowRankWhiteModel(WhiteModel):
     """
 
     kind = "lowrank"
+    options = frozenset(DEFAULTS) - {"seed"}
 
     def __init__(
         self,

@@ -167,6 +167,7 @@ class MLPWhiteModel(WhiteModel):
     """
 
     kind: ClassVar[str] = "mlp"
+    options: ClassVar[frozenset[str]] = frozenset(DEFAULT_CONFIG) - {"device", "seed"}
 
     def __init__(
         self,

@@ -259,6 +259,7 @@ class MLRWhiteModel(WhiteModel):
     """
 
     kind = "mlr"
+    options = frozenset({"block"})
 
     def __init__(
         self,
