@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -163,6 +164,17 @@ def spectral_angle(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return torch.arccos((dot / norms).clamp(-COS_CLAMP, COS_CLAMP))
 
 
+def _over_chunks(run: Callable[[int], None], n_pixels: int, chunk_pixels: int, workers: int) -> None:
+    """Call ``run(start)`` for every chunk start, on ``workers`` threads when there is more than one chunk."""
+    starts = range(0, n_pixels, chunk_pixels)
+    if workers > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(run, starts))
+    else:
+        for start in starts:
+            run(start)
+
+
 @torch.no_grad()
 def predict_chunked(
     weights: list[torch.Tensor],
@@ -202,13 +214,7 @@ def predict_chunked(
             h = torch.relu_(torch.baddbmm(b[start:stop, :, None], w[start:stop], h))
         out[:, start:stop, :] = h.permute(2, 0, 1)
 
-    starts = range(0, n_pixels, chunk_pixels)
-    if workers > 1 and len(starts) > 1:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            list(pool.map(run, starts))
-    else:
-        for start in starts:
-            run(start)
+    _over_chunks(run, n_pixels, chunk_pixels, workers)
     return out
 
 
@@ -268,11 +274,5 @@ def predict_one(
             h = torch.relu_(acc)
         out[0, start:stop, :] = h.T
 
-    starts = range(0, n_pixels, chunk_pixels)
-    if workers > 1 and len(starts) > 1:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            list(pool.map(run, starts))
-    else:
-        for start in starts:
-            run(start)
+    _over_chunks(run, n_pixels, chunk_pixels, workers)
     return out
