@@ -114,8 +114,14 @@ def throughput(drive: dict[str, Any], n: int, rng: np.random.Generator) -> None:
     half = Registrar(vs[:2], ss[:2], drive["rgb_shape"], drive["homographies"], output_scale=0.5)
     print(f"\nfull-size VNIR {vs} + SWIR {ss} → registered {full.output_shape} (0.5 scale: {half.output_shape})")
     print(f"load average before: {os.getloadavg()[0]:.1f} (2-core machine shared with other jobs)")
+
+    def fresh(v: np.ndarray, s: np.ndarray) -> Any:  # no output_shape: a new 222 MB cube every capture
+        return full(v, s)
+
     modes: list[tuple[str, dict[str, Any]]] = [
-        ("full cube, new 222 MB cube per capture (default)", {"registrar": full}),
+        ("full cube, new 222 MB cube per capture (before)", {"registrar": fresh}),
+        ("full cube, default (safe recycling)", {"registrar": full}),
+        ("full cube, default, background worker", {"registrar": full, "background": True}),
         ("full cube, 3 recycled cubes", {"registrar": full, "registered_buffers": 3}),
         ("full cube, 3 recycled cubes, background worker", {"registrar": full, "registered_buffers": 3, "background": True}),
         ("full cube at output_scale=0.5, 3 recycled", {"registrar": half, "registered_buffers": 3}),

@@ -361,9 +361,9 @@ def _registrar_pair(rng: np.random.Generator):
     return mv, ms, reg
 
 
-def _drive(cal: Calibrator, mv: FakeWhite, ms: FakeWhite, rng: np.random.Generator, n: int) -> list:
+def _drive(cal: Calibrator, mv: FakeWhite, ms: FakeWhite, rng: np.random.Generator, n: int, start: int = 0) -> list:
     out = []
-    for k in range(n):
+    for k in range(start, start + n):
         t = k * 100 * MS
         rv = rng.uniform(0.1, 0.9, mv.gain.shape).astype(np.float32)
         rs = rng.uniform(0.1, 0.9, ms.gain.shape).astype(np.float32)
@@ -427,6 +427,37 @@ def test_background_worker_and_recycled_buffers_match_sync(rng: np.random.Genera
     np.testing.assert_array_equal(rec[-1].registered, sync[-1].registered)
     with pytest.raises(InputError, match="registered_buffers"):
         Calibrator(mv, registered_buffers=-1)
+
+
+def test_default_recycling_never_overwrites_kept_results(rng: np.random.Generator) -> None:
+    mv, ms, reg = _registrar_pair(rng)
+
+    def fresh(v, s, out=None):  # no output_shape: the calibrator never hands it a buffer
+        assert out is None
+        return reg(v, s)
+
+    truth = _drive(Calibrator(mv, ms, registrar=fresh), mv, ms, np.random.default_rng(9), 6)
+    cal = Calibrator(mv, ms, registrar=reg)
+    kept = _drive(cal, mv, ms, np.random.default_rng(9), 6)  # every result held
+    assert cal._pool.reused == 0
+    for i, (a, b) in enumerate(zip(kept, truth, strict=True)):
+        assert a.registered is not None
+        np.testing.assert_array_equal(a.registered, b.registered)
+        for c in kept[:i]:
+            assert not np.shares_memory(a.registered, c.registered)
+    # results dropped as they come: their cubes are written again, and every result is still right
+    cal = Calibrator(mv, ms, registrar=reg)
+    gen = np.random.default_rng(9)
+    last = None
+    for k in range(6):
+        (last,) = _drive(cal, mv, ms, gen, 1, start=k)
+        np.testing.assert_array_equal(last.registered, truth[k].registered)
+    assert cal._pool.reused >= 4
+    # a view the caller keeps pins its cube too
+    view = last.registered[..., 0]
+    del last
+    (nxt,) = _drive(cal, mv, ms, gen, 1, start=6)
+    assert not np.shares_memory(view, nxt.registered)
 
 
 def test_background_worker_error_reaches_the_caller(rng: np.random.Generator) -> None:

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.pipeline.exposure import suggest_integration_time
+from hyperdrive.pipeline.stream_buffers import CubePool
 from hyperdrive.pipeline.stream_maps import STREAM_INDICES, TerrainMaps, normalized_difference_nearest, otsu_mask
 from hyperdrive.pipeline.stream_white import WhiteState
 from hyperdrive.pipeline.stream_worker import ResultWorker
@@ -116,9 +117,10 @@ class Calibrator:
         False: compute the indices on the native cubes and register only the maps (``.registered``
         is None); needs a :class:`~hyperdrive.registration.Registrar`. The fast mode.
     registered_buffers : int
-        0 (default): a new registered cube per capture. N > 0: recycle N cubes (a hyperdrive
-        ``Registrar`` writes into them with ``out=``), so a result's ``.registered`` is
-        overwritten N captures later — copy it to keep it longer [cubes].
+        0 (default): safe recycling, where a registered cube is reused only once no result or view
+        references it, so results you keep are never overwritten. N > 0: recycle N cubes in turn, so
+        a result's ``.registered`` is overwritten N captures later; copy it to keep it longer
+        (:mod:`~hyperdrive.pipeline.stream_buffers`) [cubes].
     background : bool
         Register and compute maps on one worker thread; at most two captures wait for it, so
         ``poll`` blocks (backpressure) rather than queueing without bound. Results keep their order.
@@ -172,9 +174,7 @@ class Calibrator:
         self.indices = tuple(indices)
         self.suggest_exposure = suggest_exposure
         self.register_cube = bool(register_cube)
-        self._buffers: list[NDArray[np.float32]] = []
-        self._n_buffers = int(registered_buffers)
-        self._next_buffer = 0
+        self._pool = CubePool(int(registered_buffers))
         self.background = bool(background)
         self._worker: ResultWorker[list[_Done], CalibratedFrame] | None = (
             ResultWorker(self._result, max_in_flight=_MAX_IN_FLIGHT) if self.background else None
@@ -467,17 +467,11 @@ class Calibrator:
         return wl
 
     def _buffer(self) -> NDArray[np.float32] | None:
-        """The next recycled registered cube (``registered_buffers``), None to allocate."""
+        """The cube to register into (:class:`~hyperdrive.pipeline.stream_buffers.CubePool`), None to allocate."""
         shape = getattr(self._registrar, "output_shape", None)
-        if self._n_buffers == 0 or shape is None or getattr(self._registrar, "layout", "bsq") != "bsq":
+        if shape is None or getattr(self._registrar, "layout", "bsq") != "bsq":
             return None
-        if len(self._buffers) < self._n_buffers:
-            rows, cols, bands = shape
-            self._buffers.append(np.moveaxis(np.empty((bands, rows, cols), dtype=np.float32), 0, 2))
-            return self._buffers[-1]
-        buf = self._buffers[self._next_buffer]
-        self._next_buffer = (self._next_buffer + 1) % self._n_buffers
-        return buf
+        return self._pool.get(shape)
 
 
 def _frame_ts(parts: list[_Done], camera: str) -> int:
