@@ -49,7 +49,8 @@ class CalibratedFrame:
         SWIR minus VNIR frame timestamp of a pair [ns].
     registered : (rows, cols, bands) float32 or None
         Registered VIS–SWIR cube (needs both cameras and a registrar; None with
-        ``register_cube=False``; a recycled buffer with ``registered_buffers > 0``).
+        ``register_cube=False``). Its memory is recycled once nothing references it (default), or
+        N captures later with ``registered_buffers=N`` (copy it to keep it).
     registered_wavelength_nm : (bands,) array or None [nm]
     maps : dict name → (rows, cols) array
         Terrain maps (index values and boolean masks) in the registered crop — from the registered
