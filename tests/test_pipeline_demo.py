@@ -86,6 +86,21 @@ def test_demo_rejects_unknown_preset(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert "unknown demo preset 'nope'" in capsys.readouterr().err
     with pytest.raises(ConfigurationError, match="unknown demo preset"):
         run_demo(tmp_path / "y", preset="huge")
+    with pytest.raises(ConfigurationError, match="unknown device 'tpu'"):
+        run_demo(tmp_path / "y", preset="tiny", device="tpu")
+
+
+def test_demo_cuda_without_cuda_is_one_line_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert run(["demo", "--out", str(tmp_path / "x"), "--preset", "tiny", "--device", "cuda"]) == 2
+    err = capsys.readouterr().err
+    assert "no CUDA device" in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "x").exists()  # refused before anything is written
 
 
 def test_target_masks_drop_edges_and_shadow() -> None:

@@ -29,11 +29,12 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("hyperdrive-demo"), "--out", help="Output folder."),
         preset: str = typer.Option("demo", "--preset", help="tiny | demo | paper"),
         seed: int = typer.Option(0, "--seed", help="Seed of every simulation and training."),
+        device: str = typer.Option("cpu", "--device", help="cpu | cuda: where the per-pixel MLPs train."),
     ) -> None:
         """Simulate, train, evaluate, calibrate a drive, map terrain and write report.html under OUT."""
         from hyperdrive.pipeline.demo import run_demo
 
-        result = run_demo(out, preset=preset, seed=seed, show_progress=True)
+        result = run_demo(out, preset=preset, seed=seed, show_progress=True, device=device)
         s = result.summary
         typer.echo(f"demo finished in {sum(result.stage_seconds.values()):.1f} s")
         for key in _SUMMARY_KEYS:

@@ -115,7 +115,12 @@ STAGES: dict[str, Callable[[DemoState], Any]] = {
 
 
 def run_demo(
-    out: str | Path = "hyperdrive-demo", *, preset: str = "demo", seed: int = 0, show_progress: bool = True
+    out: str | Path = "hyperdrive-demo",
+    *,
+    preset: str = "demo",
+    seed: int = 0,
+    show_progress: bool = True,
+    device: str = "cpu",
 ) -> DemoResult:
     """Run every stage of the demo and write its outputs under ``out``.
 
@@ -129,6 +134,9 @@ def run_demo(
         Seeds every simulation and training; same seed → same numbers.
     show_progress : bool
         One status line per stage on stderr (plus the library's progress bars).
+    device : {"cpu", "cuda"}
+        Where the per-pixel MLPs train (``train_white_model(device=...)``); ``"cuda"`` makes the
+        ``paper`` preset practical (its MLP trainings take hours on 2 CPU cores).
 
     Returns
     -------
@@ -141,11 +149,20 @@ def run_demo(
     """
     if preset not in MLP_MAX_EPOCHS:
         raise ConfigurationError(f"unknown demo preset {preset!r}; choose one of {sorted(MLP_MAX_EPOCHS)}")
+    if device not in ("cpu", "cuda"):
+        raise ConfigurationError(f"unknown device {device!r}; choose cpu or cuda")
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigurationError(
+                "device 'cuda' was requested but torch sees no CUDA device (CPU-only build or no GPU); use --device cpu"
+            )
     from rich.console import Console
 
     out_p = Path(out)
     out_p.mkdir(parents=True, exist_ok=True)
-    st = DemoState(out_p, preset, int(seed), show_progress)
+    st = DemoState(out_p, preset, int(seed), show_progress, device)
     seconds: dict[str, float] = {}
     report = out_p / "report.html"
     console = Console(stderr=True, quiet=not show_progress)

@@ -55,6 +55,8 @@ class DemoState:
     preset: str
     seed: int
     show_progress: bool
+    #: torch device of the MLP trainings ("cpu" or "cuda")
+    device: str = "cpu"
     campaigns: dict[str, Path] = field(default_factory=dict)
     models: dict[tuple[str, str], Any] = field(default_factory=dict)
     model_paths: dict[tuple[str, str], Path] = field(default_factory=dict)
@@ -94,7 +96,9 @@ def stage_models(st: DemoState) -> None:
     for cam in CAMERAS:
         for method in METHODS:
             config: dict[str, Any] = {"max_epochs": MLP_MAX_EPOCHS[st.preset]} if method == "mlp" else {}
-            model = train_white_model(st.campaigns[cam], method, seed=st.seed, show_progress=st.show_progress, **config)
+            model = train_white_model(
+                st.campaigns[cam], method, seed=st.seed, device=st.device, show_progress=st.show_progress, **config
+            )
             st.model_paths[(cam, method)] = Path(model.save(st.out / "models" / f"{cam}_{method}.npz"))
             st.models[(cam, method)] = model
 
@@ -176,7 +180,9 @@ def _select(st: DemoState, cam: str, campaign: Any) -> str:
     scores: dict[str, float] = {}
     for method in METHODS:
         config: dict[str, Any] = {"max_epochs": MLP_MAX_EPOCHS[st.preset]} if method == "mlp" else {}
-        model = train_white_model(campaign, method, split="by-day", seed=st.seed, show_progress=False, **config)
+        model = train_white_model(
+            campaign, method, split="by-day", seed=st.seed, device=st.device, show_progress=False, **config
+        )
         ev = evaluate_white_model(model, campaign, subset="test")
         errs = ev.truth if ev.truth is not None else ev.noisy
         scores[method] = float(errs.mse)
