@@ -7,9 +7,10 @@ activations, so everything that is not one of those is removed from the loop:
 * the parameters of a chunk of pixels live in **one flat float32 buffer** (one contiguous block per
   layer weight/bias, each ``(n_pixels, …)``), and so do their gradients and the two Adam moments: one
   Adam step is seven element-wise ops on four flat tensors, whatever the number of layers;
-* every activation, gradient and target buffer of a step is **preallocated** and written with ``out=``;
-* each epoch's shuffled targets are written **batch-major**, ``(n_batches, n_pixels, n_out, batch)``,
-  so that the targets of a mini-batch are one contiguous, cache-resident block;
+* every activation and gradient buffer of a step is **preallocated** and written with ``out=``;
+* each epoch's targets are shuffled by **one gather** of the ``(n_pixels·n_out, n_train)`` rows, and a
+  mini-batch reads its targets as a view (``batch`` contiguous samples per row) of the result;
+* the hidden-layer gradients of the backward pass reuse activation buffers it no longer reads;
 * the first layer's input is shared by all pixels, so its forward pass is one GEMM
   ``(n_pixels·h₁, n_in) @ (n_in, batch)`` and its weight gradient one GEMM ``(n_pixels·h₁, batch) @ (batch, n_in)``;
   the later, block-diagonal layers are one ``bmm`` each with the batch as the long, contiguous dimension.
@@ -23,6 +24,7 @@ has stopped, so the work shrinks as pixels converge.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from concurrent.futures import ThreadPoolExecutor
@@ -228,8 +230,9 @@ class _ChunkTrainer:
         self.m1 = _FlatParams(self.shapes, n, self.device)
         self.m2 = _FlatParams(self.shapes, n, self.device)
         self.x_train = x_train
-        self.y_rows = y_train.transpose(1, 2).contiguous()  # (P, n, B): one spectrum per row, for shuffling
-        self.t_sq = self.y_rows.square().sum(dim=2)  # (P, n): |target|² of every training spectrum
+        self.y_cols = y_train.contiguous()  # (P, B, n): one band of every sample per row, for shuffling
+        # (P, n): |target|² of every training spectrum, summed over contiguous rows as it always was
+        self.t_sq = y_train.transpose(1, 2).contiguous().square_().sum(dim=2)
         self.n_train = int(x_train.shape[0])
         self.batch = max(1, min(batch_size, self.n_train))
         self.step = 0
@@ -243,10 +246,9 @@ class _ChunkTrainer:
         p, n_out = self.theta.n, self.shapes[self.n_layers - 1][0]
         order = torch.randperm(n, generator=self.generator).to(dev)
         n_full = n // batch
-        # batch-major targets: the targets of one mini-batch are one contiguous block
-        y_sh = self.y_rows.index_select(1, order)  # (P, n, B)
-        y_full = torch.empty((n_full, p, n_out, batch), dtype=torch.float32, device=dev)
-        y_full.copy_(y_sh[:, : n_full * batch].view(p, n_full, batch, n_out).permute(1, 0, 3, 2))
+        # one gather per epoch into the layout the steps read: a mini-batch's targets are the view
+        # y_sh[:, :, start:stop], contiguous rows of ``batch`` samples
+        y_sh = self.y_cols.view(p * n_out, n).index_select(1, order).view(p, n_out, n)
         x_sh = self.x_train.index_select(0, order)
         sq_sh = self.t_sq.index_select(1, order)
         if self.grads.n != p:  # allocated once per chunk size (again after a compaction)
@@ -257,11 +259,9 @@ class _ChunkTrainer:
         starts = list(range(0, n, batch))
         for i, start in enumerate(starts):
             stop = min(n, start + batch)
-            if i < n_full:
-                yb, b = y_full[i], bufs
-            else:  # the short last batch (scikit-learn keeps it too)
-                yb = y_sh[:, start:stop].transpose(1, 2).contiguous()
-                b = _StepBuffers(self.shapes, p, stop - start, dev)
+            yb = y_sh[:, :, start:stop]
+            # the short last batch (scikit-learn keeps it too) gets its own buffers
+            b = bufs if i < n_full else _StepBuffers(self.shapes, p, stop - start, dev)
             xb = x_sh[start:stop]
             acts = forward_cached(self.theta.views[: self.n_layers], self.theta.views[self.n_layers :], xb, out=b.acts)
             grad_out, loss = loss_gradient(
@@ -278,8 +278,9 @@ class _ChunkTrainer:
         """One Adam update on the flat buffers (``torch.optim.Adam``'s arithmetic)."""
         m1, m2 = self.m1.flat, self.m2.flat
         m1.lerp_(grad, 1.0 - ADAM_BETA1)  # β₁·m + (1 − β₁)·g
-        m2.mul_(ADAM_BETA2).addcmul_(grad, grad, value=1.0 - ADAM_BETA2)
-        denom = torch.sqrt(m2, out=grad).div_(math.sqrt(1.0 - ADAM_BETA2**self.step)).add_(ADAM_EPS)
+        m2.mul_(_const(ADAM_BETA2, grad.dtype, grad.device)).addcmul_(grad, grad, value=1.0 - ADAM_BETA2)
+        denom = torch.sqrt(m2, out=grad).div_(math.sqrt(1.0 - ADAM_BETA2**self.step))
+        denom.add_(_const(ADAM_EPS, grad.dtype, grad.device))
         self.theta.flat.addcdiv_(m1, denom, value=-self.lr / (1.0 - ADAM_BETA1**self.step))
 
     # -- training with early stopping ----------------------------------------------------------------
@@ -341,7 +342,7 @@ class _ChunkTrainer:
             if n_alive <= (1.0 - COMPACT_FRACTION) * active.shape[0]:
                 keep = torch.nonzero(alive).squeeze(1)
                 self.theta, self.m1, self.m2 = (t.select(keep) for t in (self.theta, self.m1, self.m2))
-                self.y_rows = self.y_rows[keep].contiguous()
+                self.y_cols = self.y_cols[keep].contiguous()
                 self.t_sq = self.t_sq[keep].contiguous()
                 if yv_work is not None:
                     yv_work = yv_work[keep].contiguous()
@@ -360,7 +361,31 @@ class _StepBuffers:
         n_layers = len(shapes) // 2
         self.acts = [torch.empty((n, s[0], batch), dtype=torch.float32, device=device) for s in shapes[:n_layers]]
         self.grad_out = torch.empty_like(self.acts[-1])
-        self.grad_hidden = [torch.empty_like(a) for a in self.acts[:-1]]
+        self.grad_hidden = _hidden_plan(self.acts, self.grad_out)
+
+
+def _hidden_plan(acts: list[torch.Tensor], grad_out: torch.Tensor) -> list[torch.Tensor]:
+    """Buffers for :func:`backward`'s hidden-layer gradients, carved out of buffers no longer read.
+
+    ``backward`` computes ``hidden[k-1]`` at layer ``k`` (from the last layer down) from ``hidden[k]``
+    (``grad_out`` at the last layer) and ``acts[k-1]``; from then on it reads neither ``acts[k…]``
+    nor ``grad_out``, nor any earlier ``hidden``. Reusing those keeps a step's buffers smaller (in cache).
+    """
+    n_layers = len(acts)
+    bases = [*acts, grad_out]
+    base_of: list[int] = [0] * (n_layers - 1)
+    hidden: list[torch.Tensor] = [grad_out] * (n_layers - 1)
+    for k in range(n_layers - 1, 0, -1):
+        busy = {*range(k), n_layers if k == n_layers - 1 else base_of[k]}
+        need = acts[k - 1].numel()
+        free = [j for j in range(len(bases)) if j not in busy and bases[j].numel() >= need]
+        if free:
+            base_of[k - 1] = min(free, key=lambda j: bases[j].numel())
+        else:
+            bases.append(torch.empty_like(acts[k - 1]))
+            base_of[k - 1] = len(bases) - 1
+        hidden[k - 1] = bases[base_of[k - 1]].view(-1)[:need].view(acts[k - 1].shape)
+    return hidden
 
 
 def forward_cached(
@@ -439,23 +464,38 @@ def loss_gradient(
     if alpha == 0.0:
         torch.sub(pred, target, out=grad).mul_(c_mse)
     else:
+        # the per-spectrum (P, n) coefficients are a few dozen tiny ops, so each is written to avoid
+        # temporaries and Python-number operands (each costs a conversion op): the arithmetic is
+        # exactly that of ``norms = sqrt(clamp(|p|²|t|²))``, ``cos = dot / norms``, …, below
+        dd = (pred.dtype, pred.device)
         torch.mul(pred, target, out=grad)
-        dot = grad.sum(dim=1)
+        cos = grad.sum(dim=1)  # the dot product, divided in place below
         torch.mul(pred, pred, out=grad)
         p_sq = grad.sum(dim=1)
-        norms = torch.sqrt((p_sq * target_sq).clamp_min(NORM_EPS**2))
-        cos = dot / norms
+        pt = p_sq * target_sq
+        norms = pt.clamp_min(NORM_EPS**2).sqrt_()
+        cos.div_(norms)
         clamped = cos.clamp(-COS_CLAMP, COS_CLAMP)
-        live = (cos.abs() <= COS_CLAMP) & (p_sq * target_sq >= NORM_EPS**2)
+        # |cos| <= COS_CLAMP exactly where the clamp leaves cos unchanged (false for NaN in both)
+        live = torch.eq(clamped, cos).logical_and_(pt >= NORM_EPS**2)
         # d arccos(c)/d pred = −(1 − c²)^(−½) · (target/norms − c·pred/|pred|²)
-        k = torch.where(live, -(alpha / n) * torch.rsqrt(1.0 - clamped.square()), 0.0)
-        a = (c_mse - k * cos / p_sq.clamp_min(NORM_EPS**2))[:, None, :]
-        b = (k / norms - c_mse)[:, None, :]
-        torch.mul(pred, a, out=grad).addcmul_(b, target)
+        r = torch.mul(clamped, clamped)
+        torch.sub(_const(1.0, *dd), r, out=r).rsqrt_().mul_(_const(-(alpha / n), *dd))
+        k = torch.where(live, r, _const(0.0, *dd))
+        a = torch.mul(k, cos).div_(p_sq.clamp_min_(NORM_EPS**2))
+        torch.sub(_const(c_mse, *dd), a, out=a)
+        b = k.div_(norms).sub_(_const(c_mse, *dd))
+        torch.mul(pred, a[:, None, :], out=grad).addcmul_(b[:, None, :], target)
         if loss is not None:
             loss = loss + alpha * torch.arccos(clamped).mean(dim=1)
     torch.ops.aten.threshold_backward.grad_input(grad, pred, 0.0, grad_input=grad)
     return grad, loss
+
+
+@functools.lru_cache(maxsize=64)
+def _const(value: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """A 0-dim tensor holding ``value`` (read only): an operand of that dtype needs no conversion."""
+    return torch.tensor(value, dtype=dtype, device=device)
 
 
 def backward(
@@ -474,11 +514,15 @@ def backward(
     weights : list of (P, out_k, in_k) tensors
     acts : list of (P, out_k, n) ReLU outputs from :func:`forward_cached`
     x : (n, n_in) shared inputs
-    grad_out : (P, n_out, n) gradient at the output pre-activation (not modified)
+    grad_out : (P, n_out, n) gradient at the output pre-activation (not modified unless ``hidden``
+        shares its memory)
     out : list of tensors shaped like the weights then the biases, optional
         Buffers the gradients are written into.
     hidden : list of tensors shaped like ``acts[:-1]``, optional
         Buffers for the gradients at the hidden layers (fresh buffers every step cost page faults).
+        ``hidden[k-1]`` is written at layer ``k``, after the last read of ``acts[k…]``, of
+        ``grad_out`` (for ``k`` below the last layer) and of ``hidden[k+1…]``, so it may share
+        memory with those (as :class:`_StepBuffers` arranges); ``grad_out`` is then overwritten.
 
     Returns
     -------
