@@ -27,6 +27,7 @@ __all__ = [
     "INVALID_INPUT",
     "INVALID_SATURATED",
     "apply_reflectance_gain",
+    "check_dark_scaling",
     "dark_denominator_scale",
     "reflectance_gain",
 ]
@@ -52,12 +53,16 @@ DARK_SCALINGS: dict[str, Callable[[float], float]] = {
 }
 
 
+def check_dark_scaling(dark_scaling: str) -> str:
+    """``dark_scaling`` itself if it names an entry of :data:`DARK_SCALINGS`; InputError otherwise."""
+    if dark_scaling not in DARK_SCALINGS:
+        raise InputError(f"dark_scaling must be one of {sorted(DARK_SCALINGS)}, got {dark_scaling!r}")
+    return dark_scaling
+
+
 def dark_denominator_scale(dark_scaling: str, ts: float) -> float:
     """Factor k of the denominator's dark term for ``dark_scaling`` (see :data:`DARK_SCALINGS`)."""
-    try:
-        return DARK_SCALINGS[dark_scaling](ts)
-    except KeyError:
-        raise InputError(f"dark_scaling must be one of {sorted(DARK_SCALINGS)}, got {dark_scaling!r}") from None
+    return DARK_SCALINGS[check_dark_scaling(dark_scaling)](ts)
 
 
 #: elements per processing chunk: the temporaries of one chunk stay in the CPU cache

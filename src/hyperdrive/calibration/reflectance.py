@@ -32,6 +32,7 @@ from hyperdrive.calibration.gain import (
     _numeric,
     _positive,
     apply_reflectance_gain,
+    check_dark_scaling,
     dark_denominator_scale,
     reflectance_gain,
 )
@@ -89,7 +90,7 @@ class ReflectanceOperator:
         base_integration_time_ms: float,
         dark_scaling: str = "paper",
     ) -> None:
-        dark_denominator_scale(dark_scaling, 1.0)  # validates the name
+        check_dark_scaling(dark_scaling)
         self.dark_scaling = dark_scaling
         w = _numeric(np.asarray(white), "white")
         if w.ndim != 3:

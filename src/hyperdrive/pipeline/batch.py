@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive._util import progress
-from hyperdrive.calibration.gain import dark_denominator_scale
+from hyperdrive.calibration.gain import check_dark_scaling
 from hyperdrive.errors import ConfigurationError, HyperdriveError, InputError
 from hyperdrive.io.errors import FrameError
 from hyperdrive.io.npzio import CubeRecord
@@ -124,10 +124,8 @@ def _calibrate_item(
         t_cam = float(pre.camera_base_integration_time_ms)
         manifest.assume(f"{item.camera} camera integration time not recorded: model base {t_cam} ms")
     white, reused = whites.get(item.camera, model, spectrum, float(t_spec))
-    if item.camera not in darks:
-        darks[item.camera] = (
-            np.asarray(pre.camera_dark_norm, np.float32) * np.float32(pre.camera_saturation_count)
-        ).astype(np.float32)
+    if item.camera not in darks:  # models here are duck-typed: only camera_dark_norm is required
+        darks[item.camera] = np.asarray(pre.camera_dark_norm, np.float32) * np.float32(pre.camera_saturation_count)
     refl, mask = reflectance_fn(
         cube,
         darks[item.camera],
@@ -236,7 +234,7 @@ def calibrate_run(
     """
     if format not in FORMATS:
         raise ConfigurationError(f"unknown output format {format!r}; choose one of {sorted(FORMATS)}")
-    dark_denominator_scale(dark_scaling, 1.0)  # validates the name
+    check_dark_scaling(dark_scaling)
     if not (np.isfinite(spectrum_tolerance) and spectrum_tolerance >= 0):
         raise InputError(f"spectrum_tolerance={spectrum_tolerance} must be finite and ≥ 0")
     for name, value in (("vnir", vnir_integration_time_ms), ("swir", swir_integration_time_ms)):

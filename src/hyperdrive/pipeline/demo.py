@@ -149,15 +149,14 @@ def run_demo(
     """
     if preset not in MLP_MAX_EPOCHS:
         raise ConfigurationError(f"unknown demo preset {preset!r}; choose one of {sorted(MLP_MAX_EPOCHS)}")
-    if device not in ("cpu", "cuda"):
-        raise ConfigurationError(f"unknown device {device!r}; choose cpu or cuda")
-    if device == "cuda":
-        import torch
+    from hyperdrive.calibration.models import DEVICES
 
-        if not torch.cuda.is_available():
-            raise ConfigurationError(
-                "device 'cuda' was requested but torch sees no CUDA device (CPU-only build or no GPU); use --device cpu"
-            )
+    if device not in DEVICES:
+        raise ConfigurationError(f"unknown device {device!r}; choose one of {', '.join(DEVICES)}")
+    if device == "cuda":
+        from hyperdrive.calibration.models.mlp import require_cuda
+
+        require_cuda()  # before anything is simulated or written
     from rich.console import Console
 
     out_p = Path(out)

@@ -281,11 +281,11 @@ def calibrate_store_distributed(
     import xarray as xr
     import zarr
 
-    from hyperdrive.calibration.gain import dark_denominator_scale
+    from hyperdrive.calibration.gain import check_dark_scaling
 
     if chunk < 1:
         raise InputError(f"chunk must be ≥ 1 frame, got {chunk}")
-    dark_denominator_scale(dark_scaling, 1.0)  # validates the name
+    check_dark_scaling(dark_scaling)
     store_p, out_p = Path(store), Path(out)
     try:
         ds = xr.open_zarr(store_p, chunks=None, consolidated=False)

@@ -1,7 +1,7 @@
 """The cached white reference of one streamed camera and the per-frame reflectance it gives (eq. 19).
 
 The white is predicted afresh only when the spectrum features move by more than a tolerance; for
-each white and integration time the per-pixel gain ``g = (t_s/D) / (W − I_dark/D)`` is computed
+each white and integration time the per-pixel gain ``g = (t_s/D) / (W − k·I_dark/D)`` is computed
 once (float64, then float32), so a frame costs ``(I_raw − I_dark) · g`` — two float32 passes in
 cache-sized chunks (:func:`hyperdrive.calibration.reflectance.apply_reflectance_gain`).
 """
@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from hyperdrive.calibration.gain import (
     _abs_max,
     apply_reflectance_gain,
+    check_dark_scaling,
     dark_denominator_scale,
     reflectance_gain,
 )
@@ -40,7 +41,7 @@ class WhiteState:
     """
 
     def __init__(self, model: WhiteModelLike, camera: str, *, dark_scaling: str = "paper") -> None:
-        dark_denominator_scale(dark_scaling, 1.0)  # validates the name
+        check_dark_scaling(dark_scaling)
         self.dark_scaling = dark_scaling
         self.model = model
         self.camera = camera

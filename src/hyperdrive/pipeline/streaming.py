@@ -10,8 +10,8 @@ terrain maps (NDVI, its Otsu vegetation mask, the soil-moisture index).
 
 Speed (see the README's "Performance" section): reflectance is a prepared per-pixel gain
 (:mod:`.stream_white`); ``register_cube=False`` computes the indices on the native cubes and
-registers only those maps (:mod:`.stream_maps`); ``registered_buffers`` recycles the registered
-cubes instead of allocating 222 MB per capture; ``background=True`` registers and computes the
+registers only those maps (:mod:`.stream_maps`); registered cubes are recycled
+(:mod:`.stream_buffers`) instead of allocating 222 MB per capture; ``background=True`` registers and computes the
 maps on a worker thread (bounded hand-off) while the caller pairs and calibrates the next frames.
 
 Frames wait in one bounded queue. When it is full the *oldest* waiting frame is dropped and

@@ -120,6 +120,11 @@ class Preprocessing:
         r, c, b = self.camera_dark_norm.shape
         return int(r), int(c), int(b)
 
+    @property
+    def camera_dark_counts(self) -> NDArray[np.float32]:
+        """The camera dark reference in raw counts, ``camera_dark_norm · D_I`` (rows, cols, bands) float32 [counts]."""
+        return np.asarray(self.camera_dark_norm, np.float32) * np.float32(self.camera_saturation_count)
+
     def features(
         self, spectrometer_counts: ArrayLike, spectrometer_integration_time_ms: ArrayLike
     ) -> NDArray[np.float32]:
@@ -340,10 +345,9 @@ class WhiteModel(ABC):
 
         pp = self.preprocessing
         base = float(pp.camera_base_integration_time_ms)
-        dark = np.asarray(pp.camera_dark_norm, dtype=np.float32) * np.float32(pp.camera_saturation_count)
         return reflectance(
             camera_counts,
-            dark,
+            pp.camera_dark_counts,
             white,
             saturation_count=float(pp.camera_saturation_count),
             integration_time_ms=base if integration_time_ms is None else float(integration_time_ms),

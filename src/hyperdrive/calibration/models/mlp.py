@@ -44,7 +44,7 @@ from hyperdrive.errors import ConfigurationError, InputError
 if TYPE_CHECKING:
     from hyperdrive.calibration.training import TrainingData
 
-__all__ = ["DEFAULT_CONFIG", "MLPWhiteModel", "resolve_config"]
+__all__ = ["DEFAULT_CONFIG", "MLPWhiteModel", "require_cuda", "resolve_config"]
 
 #: training options read by :meth:`MLPWhiteModel.fit` and their defaults
 DEFAULT_CONFIG: dict[str, Any] = {
@@ -123,12 +123,18 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
     device = cfg["device"]
     if device not in ("cpu", "cuda"):
         raise ConfigurationError(f"mlp option 'device' must be 'cpu' or 'cuda', got {device!r}")
-    if device == "cuda" and not torch.cuda.is_available():
+    if device == "cuda":
+        require_cuda()
+    return cfg
+
+
+def require_cuda() -> None:
+    """Raise ConfigurationError unless torch sees a CUDA device."""
+    if not torch.cuda.is_available():
         raise ConfigurationError(
             "device 'cuda' was requested but torch sees no CUDA device (CPU-only build or no GPU); "
             "use device='cpu' (--device cpu)"
         )
-    return cfg
 
 
 @contextlib.contextmanager
