@@ -213,7 +213,8 @@ def test_early_stopping_triggers_and_keeps_the_best_weights() -> None:
     kept_b = [torch.from_numpy(a) for a in fit.biases]
     kept = float(mlp_core.pixel_loss(mlp_core.forward(kept_w, kept_b, xv), yv, alpha=0.1)[0])
     assert kept == pytest.approx(min(history), rel=1e-6)
-    assert fit.best_loss[0] == pytest.approx(min(history), rel=1e-6)
+    # the CPU engine accumulates its loss in float64, pixel_loss in float32
+    assert fit.best_loss[0] == pytest.approx(min(history), rel=2e-5)
     assert kept < history[-1]  # the last epoch was worse: the best weights were restored
     # the stopping rule: the last `patience` epochs brought no improvement ≥ min_delta over the earlier best
     assert min(history[-opts["patience"] :]) > min(history[: -opts["patience"]]) - opts["min_delta"]
@@ -366,8 +367,8 @@ def test_hand_written_gradients_match_autograd(rng) -> None:
         torch.testing.assert_close(g, e, rtol=1e-9, atol=1e-12)
 
 
-@pytest.mark.parametrize("chunk_pixels", [2, 5])
-def test_fused_training_steps_equal_autograd_with_torch_adam(rng, chunk_pixels: int) -> None:
+@pytest.mark.parametrize(("engine", "chunk_pixels"), [("torch", 2), ("torch", 5), ("lanes", None)])
+def test_fused_training_steps_equal_autograd_with_torch_adam(rng, engine: str, chunk_pixels: int | None) -> None:
     """Three full-batch steps of train_tile equal autograd + torch.optim.Adam on the summed pixel losses."""
     n_pixels, n, lr = 5, 30, 1e-2
     sizes = (BANDS, 24, 10, 10, BANDS)
@@ -376,6 +377,7 @@ def test_fused_training_steps_equal_autograd_with_torch_adam(rng, chunk_pixels: 
     fit = mlp_train.train_tile(
         x, y, None, None, hidden=(24, 10, 10), alpha=0.1, lr=lr, max_epochs=3, patience=10, min_delta=0.0,
         batch_size=n, generator=torch.Generator().manual_seed(7), early_stopping=False, chunk_pixels=chunk_pixels,
+        engine=engine,
     )  # fmt: skip
     # the same initial weights as train_tile draws them
     weights, biases = mlp_core.init_params(

@@ -34,6 +34,7 @@ import torch
 from numpy.typing import NDArray
 
 from hyperdrive.calibration.models.mlp_core import OUTPUT_WEIGHT_SCALE, forward, init_params, pixel_loss
+from hyperdrive.calibration.models.mlp_cpu import LaneFit, train_tile_lanes
 from hyperdrive.calibration.models.mlp_step import StepBuffers, backward, const_tensor, forward_cached, loss_gradient
 
 __all__ = ["TileFit", "backward", "forward_cached", "loss_gradient", "train_tile"]
@@ -46,6 +47,8 @@ ADAM_EPS = 1e-8
 CPU_CHUNK_PIXELS = 32
 #: compact the active-pixel tensors once this fraction of them has stopped
 COMPACT_FRACTION = 0.1
+#: training engines of :func:`train_tile`
+ENGINES = frozenset({"auto", "lanes", "torch"})
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,7 @@ def train_tile(
     early_stopping: bool = True,
     chunk_pixels: int | None = None,
     workers: int = 1,
+    engine: str = "auto",
 ) -> TileFit:
     """Train one independent network per pixel of a tile (loss: paper eq. 18).
 
@@ -114,9 +118,15 @@ def train_tile(
         epochs, so that a chunk's buffers stay in the CPU cache (default :data:`CPU_CHUNK_PIXELS`
         on the CPU, the whole tile on a GPU).
     workers : int
-        Threads that train chunks concurrently (torch releases the GIL inside its kernels). Each
+        Threads that train concurrently (the kernels release the GIL). With the torch engine each
         chunk's ops are too small to split across threads, so on the CPU run with
         ``torch.set_num_threads(1)`` and ``workers`` = number of cores.
+    engine : {"auto", "lanes", "torch"}
+        ``"lanes"``: the fused CPU kernels of :mod:`~hyperdrive.calibration.models.mlp_kernels`
+        (16 pixels per SIMD vector); ``"torch"``: batched torch ops (:class:`_ChunkTrainer`), the
+        only engine on a GPU; ``"auto"``: lanes on the CPU, torch elsewhere. Both draw the same
+        initial weights and the same per-epoch shuffles (one order for every pixel of the tile),
+        and agree to float32 rounding.
 
     Returns
     -------
@@ -135,14 +145,38 @@ def train_tile(
         output_bias=y_train.mean(dim=2).cpu(),
         output_weight_scale=OUTPUT_WEIGHT_SCALE,
     )
+    # one shuffle generator seed for the whole tile: every pixel sees the same mini-batches, as the
+    # paper's scikit-learn models with one random_state do, whichever engine, chunk or lane trains it
+    shuffle_seed = int(torch.randint(0, 2**62, (1,), generator=generator))
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {sorted(ENGINES)}, got {engine!r}")
+    if engine == "lanes" and device.type != "cpu":
+        raise ValueError(f"the lanes engine runs on the CPU; targets are on {device.type} (use engine='torch')")
+    has_val = x_val is not None and y_val is not None and y_val.shape[2] > 0
+    if engine == "lanes" or (engine == "auto" and device.type == "cpu"):
+        lane_fit = train_tile_lanes(
+            x_train.numpy(),
+            y_train.numpy(),
+            x_val.numpy() if has_val and x_val is not None else None,
+            y_val.numpy() if has_val and y_val is not None else None,
+            weights,
+            biases,
+            alpha=alpha,
+            lr=lr,
+            max_epochs=max_epochs,
+            patience=patience,
+            min_delta=min_delta,
+            batch_size=batch_size,
+            shuffle=torch.Generator().manual_seed(shuffle_seed),
+            early_stopping=early_stopping,
+            workers=workers,
+            compact_fraction=COMPACT_FRACTION,
+        )
+        return _tile_fit_from_lanes(lane_fit, sizes)
     params = [p.to(device) for p in (*weights, *biases)]
     if chunk_pixels is None:
         chunk_pixels = CPU_CHUNK_PIXELS if device.type == "cpu" else n_pixels
-    has_val = x_val is not None and y_val is not None and y_val.shape[2] > 0
     bounds = [(start, min(n_pixels, start + chunk_pixels)) for start in range(0, n_pixels, chunk_pixels)]
-    # one generator per chunk, seeded in order from ``generator``: results do not depend on which
-    # worker thread trains which chunk, or when
-    seeds = torch.randint(0, 2**62, (len(bounds),), generator=generator).tolist()
 
     def train(i: int) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor]:
         sl = slice(*bounds[i])
@@ -153,7 +187,7 @@ def train_tile(
             alpha=alpha,
             lr=lr,
             batch_size=batch_size,
-            generator=torch.Generator().manual_seed(int(seeds[i])),
+            generator=torch.Generator().manual_seed(shuffle_seed),
         ).run(
             x_val if has_val else None,
             y_val[sl].contiguous() if has_val and y_val is not None else None,
@@ -176,6 +210,23 @@ def train_tile(
         epochs=torch.cat([part[1] for part in parts]).cpu().numpy(),
         best_loss=torch.cat([part[2] for part in parts]).cpu().numpy(),
         stopped_early=torch.cat([part[3] for part in parts]).cpu().numpy(),
+    )
+
+
+def _tile_fit_from_lanes(fit: LaneFit, sizes: tuple[int, ...]) -> TileFit:
+    """Split the lane engine's per-pixel parameter rows into the ``mlp_core`` weight/bias arrays."""
+    n_pixels = fit.params.shape[0]
+    weights, biases = [], []
+    start = 0
+    for fan_in, fan_out in itertools.pairwise(sizes):
+        weights.append(
+            np.ascontiguousarray(fit.params[:, start : start + fan_out * fan_in].reshape(n_pixels, fan_out, fan_in))
+        )
+        start += fan_out * fan_in
+        biases.append(np.ascontiguousarray(fit.params[:, start : start + fan_out]))
+        start += fan_out
+    return TileFit(
+        weights=weights, biases=biases, epochs=fit.epochs, best_loss=fit.best_loss, stopped_early=fit.stopped
     )
 
 
