@@ -2,9 +2,11 @@
 
 1. Training speed per pixel: scikit-learn ``MLPRegressor(hidden_layer_sizes=(24, 10, 10),
    activation="relu", solver="adam")`` fitted pixel by pixel (a sample of pixels) against
-   :func:`hyperdrive.calibration.models.mlp_train.train_tile` on one tile, on the same data, the same
-   mini-batch size and the same number of epochs, early stopping off for both. (Ours also evaluates
-   the SAM term of the loss, which scikit-learn does not.) Target: ≥ 20× faster per pixel.
+   :func:`hyperdrive.calibration.models.mlp_train.train_tile` on one tile with both engines (the
+   fused CPU "lanes" kernels, the default on the CPU, and the batched torch ops used on a GPU), on
+   the same data, the same mini-batch size and the same number of epochs, early stopping off for
+   all. (Ours also evaluates the SAM term of the loss, which scikit-learn does not.) Target: ≥ 20×
+   faster per pixel.
 2. Inference time for one white reference of a full-size VNIR (215×407×24) and SWIR (168×211×9)
    model: :meth:`MLPWhiteModel.predict_features` against scikit-learn predicting pixel by pixel (timed
    on a sample of pixels and scaled to the full image). Target: ≤ 60 ms for VNIR (paper: 5.34 s).
@@ -65,10 +67,10 @@ def _sgemm_rate(size: int = 2048) -> float:
     return 5 * 2 * size**3 / (time.perf_counter() - start) / 1e9
 
 
-def bench_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pixels: int) -> float:
-    x, y = _data(n_samples, tile_pixels, 24, seed=0)
+def _sklearn_per_pixel(x: np.ndarray, y: np.ndarray, *, epochs: int, pixels: range) -> float:
+    """Seconds per pixel for scikit-learn's MLPRegressor, exactly ``epochs`` epochs per pixel."""
     start = time.perf_counter()
-    for p in range(sklearn_pixels):
+    for p in pixels:
         reg = MLPRegressor(
             hidden_layer_sizes=HIDDEN,
             activation="relu",
@@ -84,15 +86,17 @@ def bench_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pix
             warnings.simplefilter("ignore", ConvergenceWarning)
             reg.fit(x, y[p].T)
         assert reg.n_iter_ == epochs
-    sk_per_pixel = (time.perf_counter() - start) / sklearn_pixels
+    return (time.perf_counter() - start) / len(pixels)
 
-    xt, yt = torch.from_numpy(x), torch.from_numpy(y)
+
+def _hyperdrive_per_pixel(x: np.ndarray, y: np.ndarray, *, epochs: int, engine: str) -> float:
+    """Seconds per pixel for :func:`mlp_train.train_tile` on all pixels of ``y``, threads as ``MLPWhiteModel.fit``."""
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as MLPWhiteModel.fit does: single-threaded ops, one chunk per worker
+    torch.set_num_threads(1)  # single-threaded ops, one chunk (torch) or group share (lanes) per worker
     start = time.perf_counter()
     fit = mlp_train.train_tile(
-        xt,
-        yt,
+        torch.from_numpy(x),
+        torch.from_numpy(y),
         None,
         None,
         hidden=HIDDEN,
@@ -105,19 +109,47 @@ def bench_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pix
         generator=torch.Generator().manual_seed(0),
         early_stopping=False,
         workers=threads,
+        engine=engine,
     )
+    elapsed = time.perf_counter() - start
     torch.set_num_threads(threads)
-    ours_per_pixel = (time.perf_counter() - start) / tile_pixels
     assert int(fit.epochs.min()) == epochs
-    ratio = sk_per_pixel / ours_per_pixel
+    return elapsed / y.shape[0]
+
+
+def bench_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pixels: int, rounds: int) -> float:
+    """Per-pixel training time of scikit-learn and both engines, in interleaved rounds (best of each).
+
+    The machine's speed drifts between runs, so each round times all three back to back; the ratio
+    reported is of the per-round bests. The torch engine runs on a quarter of the tile (its time per
+    pixel does not depend on the tile size beyond one 32-pixel chunk per thread).
+    """
+    x, y = _data(n_samples, tile_pixels, 24, seed=0)
+    _hyperdrive_per_pixel(x, y[:32], epochs=1, engine="lanes")  # compile or load the kernels
+    sk, lanes, torch_engine = [], [], []
+    for r in range(rounds):
+        sk.append(_sklearn_per_pixel(x, y, epochs=epochs, pixels=range(r * sklearn_pixels, (r + 1) * sklearn_pixels)))
+        lanes.append(_hyperdrive_per_pixel(x, y, epochs=epochs, engine="lanes"))
+        torch_engine.append(_hyperdrive_per_pixel(x, y[: max(64, tile_pixels // 4)], epochs=epochs, engine="torch"))
+    best_sk, best_lanes, best_torch = min(sk), min(lanes), min(torch_engine)
+    ratio = best_sk / best_lanes
     flop = _training_flop_per_sample(24) * n_samples * epochs  # per pixel
+
+    def row(name: str, times: list[float], note: str) -> str:
+        each = " ".join(f"{t * 1e3:.2f}" for t in times)
+        return f"  {name:27s}{min(times) * 1e3:9.3f} ms/pixel  (rounds: {each}; {note})"
+
     print(
-        f"training, {n_samples} samples × {epochs} epochs, batch {BATCH}:\n"
-        f"  scikit-learn MLPRegressor  {sk_per_pixel * 1e3:9.3f} ms/pixel  ({sklearn_pixels} pixels)\n"
-        f"  hyperdrive batched tile    {ours_per_pixel * 1e3:9.3f} ms/pixel  ({tile_pixels} pixels)\n"
-        f"  speed-up                   {ratio:9.1f}×   (target ≥ 20×)\n"
-        f"  arithmetic rate            scikit-learn {flop / sk_per_pixel / 1e9:.1f} GFLOP/s, "
-        f"hyperdrive {flop / ours_per_pixel / 1e9:.1f} GFLOP/s, large SGEMM on this machine {_sgemm_rate():.0f} GFLOP/s"
+        f"training, {n_samples} samples × {epochs} epochs, batch {BATCH}, {rounds} interleaved rounds:\n"
+        + row("scikit-learn MLPRegressor", sk, f"{sklearn_pixels} pixels per round")
+        + "\n"
+        + row("hyperdrive, lanes engine", lanes, f"{tile_pixels} pixels, the CPU default")
+        + "\n"
+        + row("hyperdrive, torch engine", torch_engine, f"{max(64, tile_pixels // 4)} pixels, the GPU path")
+        + "\n"
+        f"  speed-up, lanes            {ratio:9.1f}×   (target ≥ 20×; torch engine {best_sk / best_torch:.1f}×)\n"
+        f"  arithmetic rate            scikit-learn {flop / best_sk / 1e9:.1f} GFLOP/s, lanes {flop / best_lanes / 1e9:.1f}, "
+        f"torch {flop / best_torch / 1e9:.1f} GFLOP/s; large SGEMM on this machine {_sgemm_rate():.0f} GFLOP/s"
     )
     return ratio
 
@@ -181,11 +213,11 @@ def main() -> None:
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs")
     if args.quick:
-        bench_training(n_samples=400, epochs=5, tile_pixels=512, sklearn_pixels=4)
+        bench_training(n_samples=400, epochs=5, tile_pixels=512, sklearn_pixels=4, rounds=1)
         for name in SENSORS:
             bench_inference(name, repeats=5, sklearn_pixels=200)
     else:
-        bench_training(n_samples=2000, epochs=20, tile_pixels=2048, sklearn_pixels=10)
+        bench_training(n_samples=2000, epochs=20, tile_pixels=2048, sklearn_pixels=10, rounds=3)
         for name in SENSORS:
             bench_inference(name, repeats=20, sklearn_pixels=1000)
 

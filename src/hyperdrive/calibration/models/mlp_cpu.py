@@ -60,10 +60,15 @@ def _lane_targets(y: NDArray[np.float32], pixels: NDArray[np.int64]) -> tuple[ND
     n_groups = pixels.shape[0] // LANES
     _, n_out, n = y.shape
     out = np.empty((n_groups, n, n_out, LANES), np.float32)
+    t_sq = np.empty((n_groups, n, LANES), np.float32)
     for g in range(n_groups):
-        out[g] = y[pixels[g * LANES : (g + 1) * LANES]].transpose(2, 1, 0)
-    # |t|² summed over bands in float32, as the torch trainer sums it
-    return out, np.einsum("gnjl,gnjl->gnl", out, out, dtype=np.float32)
+        lanes = pixels[g * LANES : (g + 1) * LANES]
+        contiguous = bool(np.all(np.diff(lanes) == 1))
+        # a slice reads the (strided) tile in place; padding or repacked lanes need a gather
+        out[g] = (y[lanes[0] : lanes[-1] + 1] if contiguous else y[lanes]).transpose(2, 1, 0)
+        # |t|² summed over bands in float32, as the torch trainer sums it
+        np.einsum("njl,njl->nl", out[g], out[g], out=t_sq[g])
+    return out, t_sq
 
 
 class _Groups:

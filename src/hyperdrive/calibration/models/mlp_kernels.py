@@ -8,9 +8,9 @@ pixels keeps its parameters in one flat float32 vector, layer after layer, weigh
     W_k : (out_k, in_k, LANES)      b_k : (out_k, LANES)
 
 and a training step (forward, the loss gradient of paper eq. 18, backward, Adam) runs as one fused
-loop, ``BLOCK`` = 8 samples at a time so that every weight loaded serves 8 samples. Nothing leaves
-the cache between the forward and the backward pass of a block, and the mini-batch targets are read
-in place through the shuffle order (no per-epoch gather). The torch trainer
+loop, ``BLOCK`` = 8 samples at a time so that every weight loaded serves 8 samples. A block's
+activations stay in L1 between its forward and backward pass, and the mini-batch targets are read in
+place through the shuffle order (no per-epoch gather), the next block's rows prefetched into L2. The torch trainer
 (:mod:`~hyperdrive.calibration.models.mlp_train`) spends most of its time in element-wise passes and
 op dispatch between small matrix products; here those passes are fused into the products.
 
@@ -18,7 +18,8 @@ Each lane runs exactly the same instruction sequence whatever its neighbours hol
 result does not depend on which group, or which lane, it is trained in.
 
 Two numba settings matter for speed and are applied to these kernels only: array arguments are
-declared non-aliasing (every caller passes distinct buffers) so that LLVM keeps accumulators in
+declared non-aliasing (every caller passes distinct buffers: the kernels allocate their own
+scratch, and :mod:`mlp_cpu` one array per state) so that LLVM keeps accumulators in
 registers, and LLVM's SLP vectoriser (off by default in numba) is enabled while they compile, so the
 fully unrolled lane loops become vector instructions. Compiled code is cached on disk.
 """
@@ -32,8 +33,11 @@ from typing import Any
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils, types
 from numba.core import config as numba_config
 from numba.core.compiler import Compiler
+from numba.extending import intrinsic
 
 from hyperdrive.calibration.models.mlp_core import COS_CLAMP, NORM_EPS
 
@@ -66,6 +70,44 @@ def _jit(**options: Any) -> Any:
 
 L = LANES
 S = BLOCK
+#: bytes between cache lines
+_LINE = 64
+
+
+def _prefetch_l2_typing(typingctx: Any, array: Any, row: Any, byte: Any) -> Any:
+    """Hint the CPU to fetch the cache line at ``byte`` bytes into row ``row`` of ``array`` into L2.
+
+    The mini-batch rows come in shuffled order, so the hardware prefetcher cannot see the next
+    sample's targets coming; fetching them one block ahead hides the memory latency.
+    """
+    if not isinstance(array, types.Array):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        stride = cgutils.unpack_tuple(builder, ary.strides)[0]
+        i64, i32 = ir.IntType(64), ir.IntType(32)
+        offset = builder.add(builder.mul(args[1], stride), args[2])
+        address = builder.inttoptr(builder.add(builder.ptrtoint(ary.data, i64), offset), ir.IntType(8).as_pointer())
+        fnty = ir.FunctionType(ir.VoidType(), [ir.IntType(8).as_pointer(), i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        # read, locality 2 (keep in L2), data cache
+        builder.call(fn, [address, ir.Constant(i32, 0), ir.Constant(i32, 2), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return types.void(array, row, byte), codegen
+
+
+_prefetch_l2: Any = intrinsic(_prefetch_l2_typing)
+
+
+@_jit()
+def _prefetch_rows(y, order, first):
+    """Prefetch the target rows of the block starting at ``order[first]`` (nothing past the epoch)."""
+    row_bytes = y.shape[1] * y.shape[2] * 4
+    for q in range(first, min(first + S, order.shape[0])):
+        for byte in range(0, row_bytes, _LINE):
+            _prefetch_l2(y, order[q], byte)
 
 
 @_jit()
@@ -293,6 +335,7 @@ def batch_gradient(theta, x, y, t_sq, order, start, stop, sizes, alpha, want_los
     c_sam = np.float32(-alpha / (stop - start))
     grad[:] = 0.0
     for first in range(start, stop, S):
+        _prefetch_rows(y, order, first + S)
         _gather_block(order, first, stop, x, xb, ids, weight)
         _forward_block(theta, sizes, starts, xb, acts, acc)
         out = acts[n_act - n_out :]
