@@ -55,19 +55,32 @@ def unpack_params(groups: NDArray[np.float32]) -> NDArray[np.float32]:
     return np.ascontiguousarray(groups.reshape(g, -1, LANES).transpose(0, 2, 1).reshape(g * LANES, -1))
 
 
-def _lane_targets(y: NDArray[np.float32], pixels: NDArray[np.int64]) -> tuple[NDArray, NDArray]:
-    """Targets ``(P, n_out, n)`` → per group ``(G, n, n_out, LANES)`` and their ``|t|²`` ``(G, n, LANES)``."""
+def _lane_targets(
+    y: NDArray[np.float32], pixels: NDArray[np.int64], pool: ThreadPoolExecutor | None = None, workers: int = 1
+) -> tuple[NDArray, NDArray]:
+    """Targets ``(P, n_out, n)`` → per group ``(G, n, n_out, LANES)`` and their ``|t|²`` ``(G, n, LANES)``.
+
+    With a ``pool``, ``workers`` of its threads copy interleaved groups (NumPy releases the GIL while
+    copying).
+    """
     n_groups = pixels.shape[0] // LANES
     _, n_out, n = y.shape
     out = np.empty((n_groups, n, n_out, LANES), np.float32)
     t_sq = np.empty((n_groups, n, LANES), np.float32)
-    for g in range(n_groups):
-        lanes = pixels[g * LANES : (g + 1) * LANES]
-        contiguous = bool(np.all(np.diff(lanes) == 1))
-        # a slice reads the (strided) tile in place; padding or repacked lanes need a gather
-        out[g] = (y[lanes[0] : lanes[-1] + 1] if contiguous else y[lanes]).transpose(2, 1, 0)
-        # |t|² summed over bands in float32, as the torch trainer sums it
-        np.einsum("njl,njl->nl", out[g], out[g], out=t_sq[g])
+
+    def copy(groups: range) -> None:
+        for g in groups:
+            lanes = pixels[g * LANES : (g + 1) * LANES]
+            contiguous = bool(np.all(np.diff(lanes) == 1))
+            # a slice reads the (strided) tile in place; padding or repacked lanes need a gather
+            out[g] = (y[lanes[0] : lanes[-1] + 1] if contiguous else y[lanes]).transpose(2, 1, 0)
+            # |t|² summed over bands in float32, as the torch trainer sums it
+            np.einsum("njl,njl->nl", out[g], out[g], out=t_sq[g])
+
+    if pool is None or workers == 1:
+        copy(range(n_groups))
+    else:
+        list(pool.map(copy, [range(w, n_groups, workers) for w in range(workers)]))
     return out, t_sq
 
 
@@ -149,44 +162,45 @@ def train_tile_lanes(
     n_groups = math.ceil(n_pixels / LANES)
     pixels = np.minimum(np.arange(n_groups * LANES), n_pixels - 1)
     live = np.arange(n_groups * LANES) < n_pixels
-    x = np.ascontiguousarray(x_train, dtype=np.float32)
-    y, t_sq = _lane_targets(y_train, pixels)
-    has_val = early_stopping and x_val is not None and y_val is not None and y_val.shape[2] > 0
-    xv, yv, tv_sq = None, None, None
-    if has_val:
-        assert x_val is not None
-        assert y_val is not None
-        xv = np.ascontiguousarray(x_val, dtype=np.float32)
-        yv, tv_sq = _lane_targets(y_val, pixels)
-    state = _Groups(pack_params(weights, biases, pixels), y, t_sq, yv, tv_sq, pixels, live)
-    batch = max(1, min(batch_size, n))
-    steps_per_epoch = math.ceil(n / batch)
-    want_train_loss = early_stopping and not has_val
+    workers = max(1, workers)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        x = np.ascontiguousarray(x_train, dtype=np.float32)
+        y, t_sq = _lane_targets(y_train, pixels, pool, workers)
+        has_val = early_stopping and x_val is not None and y_val is not None and y_val.shape[2] > 0
+        xv, yv, tv_sq = None, None, None
+        if has_val:
+            assert x_val is not None
+            assert y_val is not None
+            xv = np.ascontiguousarray(x_val, dtype=np.float32)
+            yv, tv_sq = _lane_targets(y_val, pixels, pool, workers)
+        state = _Groups(pack_params(weights, biases, pixels), y, t_sq, yv, tv_sq, pixels, live)
+        batch = max(1, min(batch_size, n))
+        steps_per_epoch = math.ceil(n / batch)
+        want_train_loss = early_stopping and not has_val
 
-    best = unpack_params(state.theta)[:n_pixels].copy()
-    best_loss = np.full(n_pixels, math.inf)
-    ref_loss = np.full(n_pixels, math.inf)
-    wait = np.zeros(n_pixels, np.int64)
-    epochs = np.zeros(n_pixels, np.int64)
-    stopped = np.zeros(n_pixels, bool)
+        best = unpack_params(state.theta)[:n_pixels].copy()
+        best_loss = np.full(n_pixels, math.inf)
+        ref_loss = np.full(n_pixels, math.inf)
+        wait = np.zeros(n_pixels, np.int64)
+        epochs = np.zeros(n_pixels, np.int64)
+        stopped = np.zeros(n_pixels, bool)
 
-    def run(epoch: int, order: NDArray[np.int64], share: range) -> NDArray[np.float64]:
-        losses = np.zeros((len(share), LANES))
-        for i, g in enumerate(share):
-            if not state.live[g].any():
-                continue
-            loss = losses[i] if want_train_loss else np.zeros(LANES)
-            train_epoch(state.theta[g], state.m1[g], state.m2[g], x, state.y[g], state.t_sq[g], order, sizes,
-                        batch, alpha, lr, epoch * steps_per_epoch, want_train_loss, loss)  # fmt: skip
-            if state.yv is not None and state.tv_sq is not None:
-                eval_loss(state.theta[g], xv, state.yv[g], state.tv_sq[g], sizes, alpha, losses[i])
-        return losses
+        def run(epoch: int, order: NDArray[np.int64], share: range) -> NDArray[np.float64]:
+            losses = np.zeros((len(share), LANES))
+            for i, g in enumerate(share):
+                if not state.live[g].any():
+                    continue
+                loss = losses[i] if want_train_loss else np.zeros(LANES)
+                train_epoch(state.theta[g], state.m1[g], state.m2[g], x, state.y[g], state.t_sq[g], order, sizes,
+                            batch, alpha, lr, epoch * steps_per_epoch, want_train_loss, loss)  # fmt: skip
+                if state.yv is not None and state.tv_sq is not None:
+                    eval_loss(state.theta[g], xv, state.yv[g], state.tv_sq[g], sizes, alpha, losses[i])
+            return losses
 
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         for epoch in range(max_epochs):
             order = torch.randperm(n, generator=shuffle).numpy()
             n_sched = state.theta.shape[0]
-            shares = [range(w, n_sched, max(1, workers)) for w in range(max(1, workers))]
+            shares = [range(w, n_sched, workers) for w in range(workers)]
             parts = list(pool.map(run, [epoch] * len(shares), [order] * len(shares), shares))
             live_pix = state.pixels[state.live]
             epochs[live_pix] += 1
