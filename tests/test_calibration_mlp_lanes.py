@@ -168,3 +168,21 @@ def test_train_tile_refuses_an_unknown_engine() -> None:
     with pytest.raises(ValueError, match="engine must be one of"):
         mlp_train.train_tile(x, y, None, None, hidden=(4,), max_epochs=1, generator=torch.Generator(), engine="fast",
                              **OPTS)  # fmt: skip
+
+
+@pytest.mark.parametrize("validation", [True, False])
+def test_results_do_not_depend_on_the_sweep_length(monkeypatch: pytest.MonkeyPatch, validation: bool) -> None:
+    """Groups train several epochs in a row; the schedule must not change any pixel's result."""
+    x, y = _problem(150, 21, 24, 24, seed=6)
+    xv, yv = _problem(30, 21, 24, 24, seed=7) if validation else (None, None)
+    fits = []
+    for sweep in (1, 3, 7):
+        monkeypatch.setattr(mlp_cpu, "SWEEP_EPOCHS", sweep)
+        fits.append(mlp_train.train_tile(x, y, xv, yv, hidden=(24, 10, 10), max_epochs=200, workers=2,
+                                         generator=torch.Generator().manual_seed(4), engine="lanes", **OPTS))  # fmt: skip
+    assert fits[0].stopped_early.all()
+    for other in fits[1:]:
+        for a, b in zip((*fits[0].weights, *fits[0].biases), (*other.weights, *other.biases), strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(fits[0].epochs, other.epochs)
+        np.testing.assert_array_equal(fits[0].best_loss, other.best_loss)

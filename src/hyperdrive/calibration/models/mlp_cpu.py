@@ -2,11 +2,13 @@
 
 The same training as :class:`mlp_train._ChunkTrainer` (Adam on ``MSE + α·SAM``, per-pixel early
 stopping with the best weights kept), organised for the lane kernels: pixels are packed
-``LANES`` to a *group*, every epoch each worker thread runs whole epochs of its groups (the kernels
-release the GIL), and a group leaves the schedule once all its pixels have stopped. When stopped
-pixels leave at least :data:`~mlp_train.COMPACT_FRACTION` of the scheduled lanes idle, the
-still-training pixels are repacked into fewer groups. A pixel's arithmetic does not depend on its
-group or lane, so packing never changes a result.
+``LANES`` to a *group*, and each worker thread trains its groups one after another, every group
+:data:`SWEEP_EPOCHS` epochs in a row with its early-stopping bookkeeping after each (the kernels
+release the GIL; pixels are independent, so no group waits for another). A group drops out once all
+its pixels have stopped; between sweeps, when stopped pixels leave at least
+:data:`~mlp_train.COMPACT_FRACTION` of the scheduled lanes idle, the still-training pixels are
+repacked into fewer groups. A pixel's arithmetic does not depend on its group, its lane or the
+sweep length, so none of this changes a result.
 """
 
 from __future__ import annotations
@@ -21,7 +23,11 @@ from numpy.typing import NDArray
 
 from hyperdrive.calibration.models.mlp_kernels import LANES, kernels
 
-__all__ = ["LaneFit", "train_tile_lanes"]
+__all__ = ["SWEEP_EPOCHS", "LaneFit", "train_tile_lanes"]
+
+#: epochs a group trains in a row before the next group (its targets stay in cache; 3 measured
+#: ≈ 8 % faster than one epoch of every group in turn); repacking happens between sweeps
+SWEEP_EPOCHS = 3
 
 
 @dataclass(frozen=True)
@@ -185,47 +191,50 @@ def train_tile_lanes(
         epochs = np.zeros(n_pixels, np.int64)
         stopped = np.zeros(n_pixels, bool)
 
-        def run(epoch: int, order: NDArray[np.int64], share: range) -> NDArray[np.float64]:
-            losses = np.zeros((len(share), LANES))
-            for i, g in enumerate(share):
-                if not state.live[g].any():
-                    continue
-                loss = losses[i] if want_train_loss else np.zeros(LANES)
-                train_epoch(state.theta[g], state.m1[g], state.m2[g], x, state.y[g], state.t_sq[g], order, sizes,
-                            batch, alpha, lr, epoch * steps_per_epoch, want_train_loss, loss)  # fmt: skip
-                if state.yv is not None and state.tv_sq is not None:
-                    eval_loss(state.theta[g], xv, state.yv[g], state.tv_sq[g], sizes, alpha, losses[i])
-            return losses
+        def monitor(g: int, loss: NDArray[np.float64]) -> None:
+            """Early-stopping bookkeeping of group ``g`` after an epoch with per-lane ``loss``."""
+            lanes = np.nonzero(state.live[g])[0]
+            pix = state.pixels[g, lanes]
+            cur = loss[lanes]
+            better = cur < best_loss[pix]
+            if better.any():
+                best[pix[better]] = unpack_params(state.theta[g : g + 1])[lanes[better]]
+                best_loss[pix[better]] = cur[better]
+            improved = cur < ref_loss[pix] - min_delta
+            ref_loss[pix[improved]] = cur[improved]
+            wait[pix] = np.where(improved, 0, wait[pix] + 1)
+            done = wait[pix] >= patience
+            stopped[pix[done]] = True
+            state.live[g, lanes[done]] = False
 
-        for epoch in range(max_epochs):
-            order = torch.randperm(n, generator=shuffle).numpy()
+        def sweep(share: range, first_epoch: int, orders: list[NDArray[np.int64]]) -> None:
+            """Train each group of ``share`` through the sweep's epochs, one group after another."""
+            for g in share:
+                for e, order in enumerate(orders):
+                    if not state.live[g].any():
+                        break
+                    loss = np.zeros(LANES)
+                    train_epoch(state.theta[g], state.m1[g], state.m2[g], x, state.y[g], state.t_sq[g], order,
+                                sizes, batch, alpha, lr, (first_epoch + e) * steps_per_epoch, want_train_loss,
+                                loss)  # fmt: skip
+                    epochs[state.pixels[g][state.live[g]]] += 1
+                    if not early_stopping:
+                        continue
+                    if state.yv is not None and state.tv_sq is not None:
+                        eval_loss(state.theta[g], xv, state.yv[g], state.tv_sq[g], sizes, alpha, loss)
+                    else:
+                        loss /= n
+                    monitor(g, loss)
+
+        epoch = 0
+        while epoch < max_epochs:
+            orders = [
+                torch.randperm(n, generator=shuffle).numpy() for _ in range(min(SWEEP_EPOCHS, max_epochs - epoch))
+            ]
             n_sched = state.theta.shape[0]
             shares = [range(w, n_sched, workers) for w in range(workers)]
-            parts = list(pool.map(run, [epoch] * len(shares), [order] * len(shares), shares))
-            live_pix = state.pixels[state.live]
-            epochs[live_pix] += 1
-            if not early_stopping:
-                continue
-            current = np.empty((n_sched, LANES))
-            for share, part in zip(shares, parts, strict=True):
-                current[list(share)] = part
-            if want_train_loss:
-                current /= n
-            cur = current[state.live]
-            better = cur < best_loss[live_pix]
-            if better.any():
-                g_idx, l_idx = np.nonzero(state.live)
-                groups, k = np.unique(g_idx[better], return_inverse=True)  # only groups with an improvement
-                best[live_pix[better]] = unpack_params(state.theta[groups])[k * LANES + l_idx[better]]
-                best_loss[live_pix[better]] = cur[better]
-            improved = cur < ref_loss[live_pix] - min_delta
-            ref_loss[live_pix[improved]] = cur[improved]
-            wait[live_pix] = np.where(improved, 0, wait[live_pix] + 1)
-            done = wait[live_pix] >= patience
-            if done.any():
-                stopped[live_pix[done]] = True
-                g_idx, l_idx = np.nonzero(state.live)
-                state.live[g_idx[done], l_idx[done]] = False
+            list(pool.map(sweep, shares, [epoch] * workers, [orders] * workers))
+            epoch += len(orders)
             n_live = int(state.live.sum())
             if n_live == 0:
                 break
