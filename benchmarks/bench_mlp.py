@@ -89,14 +89,15 @@ def _sklearn_per_pixel(x: np.ndarray, y: np.ndarray, *, epochs: int, pixels: ran
     return (time.perf_counter() - start) / len(pixels)
 
 
-def _hyperdrive_per_pixel(x: np.ndarray, y: np.ndarray, *, epochs: int, engine: str) -> float:
+def _hyperdrive_per_pixel(x: np.ndarray, y: np.ndarray, *, epochs: int, engine: str, device: str = "cpu") -> float:
     """Seconds per pixel for :func:`mlp_train.train_tile` on all pixels of ``y``, threads as ``MLPWhiteModel.fit``."""
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # single-threaded ops, one chunk (torch) or group share (lanes) per worker
+    on_cpu = device == "cpu"
+    torch.set_num_threads(1 if on_cpu else threads)  # CPU: single-threaded ops, one chunk or group share per worker
     start = time.perf_counter()
     fit = mlp_train.train_tile(
-        torch.from_numpy(x),
-        torch.from_numpy(y),
+        torch.from_numpy(x).to(device),
+        torch.from_numpy(y).to(device),
         None,
         None,
         hidden=HIDDEN,
@@ -108,9 +109,11 @@ def _hyperdrive_per_pixel(x: np.ndarray, y: np.ndarray, *, epochs: int, engine: 
         batch_size=BATCH,
         generator=torch.Generator().manual_seed(0),
         early_stopping=False,
-        workers=threads,
+        workers=threads if on_cpu else 1,
         engine=engine,
     )
+    if not on_cpu:
+        torch.cuda.synchronize()
     elapsed = time.perf_counter() - start
     torch.set_num_threads(threads)
     assert int(fit.epochs.min()) == epochs
@@ -152,6 +155,27 @@ def bench_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pix
         f"torch {flop / best_torch / 1e9:.1f} GFLOP/s; large SGEMM on this machine {_sgemm_rate():.0f} GFLOP/s"
     )
     return ratio
+
+
+def bench_cuda_training(*, n_samples: int, epochs: int, tile_pixels: int, sklearn_pixels: int, rounds: int) -> float:
+    """The torch engine on the GPU (a whole tile per chunk, the data moved there first) against
+    scikit-learn and the CPU lanes engine, per pixel, best of interleaved rounds."""
+    x, y = _data(n_samples, tile_pixels, 24, seed=0)
+    _hyperdrive_per_pixel(x, y[:64], epochs=1, engine="torch", device="cuda")  # CUDA context, kernels
+    _hyperdrive_per_pixel(x, y[:32], epochs=1, engine="lanes")
+    sk, gpu, lanes = [], [], []
+    for r in range(rounds):
+        sk.append(_sklearn_per_pixel(x, y, epochs=epochs, pixels=range(r * sklearn_pixels, (r + 1) * sklearn_pixels)))
+        gpu.append(_hyperdrive_per_pixel(x, y, epochs=epochs, engine="torch", device="cuda"))
+        lanes.append(_hyperdrive_per_pixel(x, y[:2048], epochs=epochs, engine="lanes"))
+    print(
+        f"training on {torch.cuda.get_device_name()}, {n_samples} samples × {epochs} epochs, batch {BATCH}:\n"
+        f"  scikit-learn MLPRegressor  {min(sk) * 1e3:9.3f} ms/pixel  ({sklearn_pixels} pixels per round, CPU)\n"
+        f"  torch engine on CUDA       {min(gpu) * 1e3:9.3f} ms/pixel  ({tile_pixels} pixels, one chunk)\n"
+        f"  lanes engine on the CPU    {min(lanes) * 1e3:9.3f} ms/pixel  (2048 pixels)\n"
+        f"  speed-up, CUDA             {min(sk) / min(gpu):9.1f}×   (lanes on the CPU {min(sk) / min(lanes):.1f}×)"
+    )
+    return min(sk) / min(gpu)
 
 
 def _random_model(rows: int, cols: int, bands: int) -> MLPWhiteModel:
@@ -210,8 +234,19 @@ def bench_inference(name: str, *, repeats: int, sklearn_pixels: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller sizes (well under a minute)")
+    parser.add_argument("--cuda", action="store_true", help="also time training on the GPU (torch engine)")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs")
+    if args.cuda:
+        if not torch.cuda.is_available():
+            raise SystemExit("--cuda: torch sees no CUDA device")
+        bench_cuda_training(
+            n_samples=2000,
+            epochs=20,
+            tile_pixels=2048 if args.quick else 16384,
+            sklearn_pixels=10,
+            rounds=1 if args.quick else 3,
+        )
     if args.quick:
         bench_training(n_samples=400, epochs=5, tile_pixels=512, sklearn_pixels=4, rounds=1)
         for name in SENSORS:
