@@ -78,7 +78,7 @@ def _lane_targets(
         for g in groups:
             lanes = pixels[g * LANES : (g + 1) * LANES]
             contiguous = bool(np.all(np.diff(lanes) == 1))
-            # a slice reads the (strided) tile in place; padding or repacked lanes need a gather
+            # a slice reads the (strided) tile in place; the padded last group needs a gather
             out[g] = (y[lanes[0] : lanes[-1] + 1] if contiguous else y[lanes]).transpose(2, 1, 0)
             # |t|² summed over bands in float32, as the torch trainer sums it
             np.einsum("njl,njl->nl", out[g], out[g], out=t_sq[g])

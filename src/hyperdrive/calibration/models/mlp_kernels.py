@@ -146,15 +146,32 @@ def _forward(w, b, src, dst, acc):
 
 
 @_jit()
-def _backward(w, gw, gb, delta, src, dsrc, acc):
-    """Accumulate ``gw += δ·srcᵀ``, ``gb += Σ_s δ`` and write ``dsrc = (wᵀδ) ⊙ [src > 0]``."""
-    n_out, n_in = w.shape[0], w.shape[1]
-    for j in range(n_out):
+def _bias_gradient(gb, delta):
+    """``gb += Σ_s δ`` for one block; gb (out, L), delta (out, S, L)."""
+    for j in range(delta.shape[0]):
         for lane in range(L):
             t = gb[j, lane]
             for s in range(S):
                 t += delta[j, s, lane]
             gb[j, lane] = t
+
+
+@_jit()
+def _squared_error(out, y, s, lane, row):
+    """``Σ_j (out[j, s, lane] − y[row, j, lane])²`` in float64: one sample's squared error in one lane."""
+    e = 0.0
+    for j in range(out.shape[0]):
+        d = out[j, s, lane] - y[row, j, lane]
+        e += d * d
+    return e
+
+
+@_jit()
+def _backward(w, gw, gb, delta, src, dsrc, acc):
+    """Accumulate ``gw += δ·srcᵀ``, ``gb += Σ_s δ`` and write ``dsrc = (wᵀδ) ⊙ [src > 0]``."""
+    n_out, n_in = w.shape[0], w.shape[1]
+    _bias_gradient(gb, delta)
+    for j in range(n_out):
         for i in range(n_in):
             for lane in range(L):
                 t = gw[j, i, lane]
@@ -178,12 +195,8 @@ def _backward(w, gw, gb, delta, src, dsrc, acc):
 def _backward_input(gw, gb, delta, xb):
     """First layer: only the parameter gradients (the inputs need none)."""
     n_out, n_in = gw.shape[0], gw.shape[1]
+    _bias_gradient(gb, delta)
     for j in range(n_out):
-        for lane in range(L):
-            t = gb[j, lane]
-            for s in range(S):
-                t += delta[j, s, lane]
-            gb[j, lane] = t
         for i in range(n_in):
             for lane in range(L):
                 t = gw[j, i, lane]
@@ -239,10 +252,7 @@ def _loss_gradient(out, delta, y, t_sq, ids, weight, c_mse, c_sam, alpha, want_l
             row = ids[s]
             if weight[s] > 0:
                 for lane in range(L):
-                    se = 0.0
-                    for j in range(n_out):
-                        d = out[j, s, lane] - y[row, j, lane]
-                        se += d * d
+                    se = _squared_error(out, y, s, lane, row)
                     loss[lane] += se / n_out + alpha * math.acos(dot[s * L + lane])
     for j in range(n_out):
         for s in range(S):
@@ -412,11 +422,7 @@ def eval_loss(theta, x, y, t_sq, sizes, alpha, loss):
             if weight[s] > 0:
                 row = ids[s]
                 for lane in range(L):
-                    e = 0.0
-                    for j in range(n_out):
-                        d = out[j, s, lane] - y[row, j, lane]
-                        e += d * d
-                    se[lane] += e
+                    se[lane] += _squared_error(out, y, s, lane, row)
                     norms = math.sqrt(max(p_sq[s * L + lane] * t_sq[row, lane], _EPS_SQ))
                     angle[lane] += math.acos(min(max(dot[s * L + lane] / norms, -_CLAMP), _CLAMP))
     for lane in range(L):
