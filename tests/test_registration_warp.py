@@ -156,7 +156,8 @@ def test_registrar_matches_register_and_is_reusable(rng: np.random.Generator) ->
     v = rng.random((53, 101, 24)).astype(np.float32)
     s = rng.random((42, 52, 9)).astype(np.float32)
     out1 = reg(v, s)
-    np.testing.assert_array_equal(out1.cube, register(v, s, (513, 616), hs).cube)
+    # same maps and weights; OpenCV/NumPy releases may fuse a multiply-add differently (1 ulp)
+    np.testing.assert_allclose(out1.cube, register(v, s, (513, 616), hs).cube, rtol=1e-6, atol=1e-7)
     out2 = reg(v * 2, s * 2)
     np.testing.assert_allclose(out2.cube, 2 * out1.cube, rtol=1e-5)
     assert reg.output_shape == out1.cube.shape
