@@ -16,6 +16,7 @@ sample. Samples are generated and appended in blocks: memory does not grow with 
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import zlib
@@ -35,10 +36,19 @@ from hyperdrive.simulation.materials import material_reflectance
 from hyperdrive.simulation.presets import Preset, get_preset
 from hyperdrive.simulation.sensors import REFERENCE_INTEGRATION_TIME_MS, CameraSimulator, SpectrometerSimulator
 
-__all__ = ["CAMERA_TARGET", "SIMULATOR_VERSION", "SPECTROMETER_TILE", "Plane", "simulate_campaign"]
+__all__ = [
+    "CAMERA_TARGET",
+    "SIMULATOR_VERSION",
+    "SPECTROMETER_TILE",
+    "TRIGGER_JITTER_MS",
+    "Plane",
+    "campaign_days",
+    "occluder_sky_view",
+    "simulate_campaign",
+]
 
 #: Version of the simulation physics, recorded in every store (bump when outputs change).
-SIMULATOR_VERSION = "1.0"
+SIMULATOR_VERSION = "2.0"
 
 
 @dataclass(frozen=True)
@@ -63,10 +73,35 @@ class Plane:
     ground_albedo: float = 0.0
 
 
-#: camera white target: tilted 10° to the south, most of the sky visible
-CAMERA_TARGET = Plane(tilt_deg=10.0, azimuth_deg=180.0, sky_view=0.9, ground_albedo=0.2)
-#: spectrometer tile: flat under the fibre ferrule (4 cm above), which hides part of the sky
-SPECTROMETER_TILE = Plane(tilt_deg=0.0, azimuth_deg=0.0, sky_view=0.55)
+def occluder_sky_view(radius_m: float, height_m: float) -> float:
+    """Sky view of a point under a centred disc occluder: ``1 − r² / (r² + h²)`` [0–1].
+
+    The cosine-weighted (irradiance) share of the hemisphere hidden by a disc of radius ``r`` [m]
+    held ``h`` [m] above the point is ``sin² θ`` with ``tan θ = r / h``.
+    """
+    if not (radius_m >= 0 and height_m > 0 and np.isfinite(radius_m) and np.isfinite(height_m)):
+        raise ConfigurationError(f"occluder radius must be ≥ 0 m and height > 0 m, got {radius_m}, {height_m}")
+    return float(1.0 - radius_m**2 / (radius_m**2 + height_m**2))
+
+
+#: fibre ferrule above the spectrometer tile (paper Sec. III-B: "ferrules offset 4 cm above") [m]
+FERRULE_HEIGHT_M = 0.04
+#: radius of what hides the sky above the tile: an SMA905 connector nut and its holder, ≈ 10 mm across [m]
+FERRULE_OCCLUDER_RADIUS_M = 0.005
+#: distance of the camera head from the campaign panel: a 25 cm panel fills the 25° field of view [m]
+CAMERA_TARGET_DISTANCE_M = 0.125 / np.tan(np.radians(12.5))
+#: the 250 × 82 mm sensor housing (paper Sec. III-A) seen from the panel: view factor A / (π d²) [0–1]
+CAMERA_HOUSING_VIEW = 0.250 * 0.082 / (np.pi * CAMERA_TARGET_DISTANCE_M**2)
+
+#: camera white target of the campaign: laid flat (drive reflectance is relative to a horizontal white,
+#: as the recording how-to asks), the sensor head above it hides ≈ 2 % of the sky
+CAMERA_TARGET = Plane(tilt_deg=0.0, azimuth_deg=180.0, sky_view=round(1.0 - CAMERA_HOUSING_VIEW, 4), ground_albedo=0.2)
+#: spectrometer tile: flat under its fibre ferrule, which hides 1.5 % of the sky (:func:`occluder_sky_view`)
+SPECTROMETER_TILE = Plane(
+    tilt_deg=0.0, azimuth_deg=0.0, sky_view=round(occluder_sky_view(FERRULE_OCCLUDER_RADIUS_M, FERRULE_HEIGHT_M), 4)
+)
+#: random trigger offset between a camera frame and its spectrometer reading, ± [ms] (the drive's)
+TRIGGER_JITTER_MS = 20.0
 
 
 def _rng(seed: int, *parts: str | int) -> np.random.Generator:
@@ -102,8 +137,16 @@ class _DayPlan:
 _WARMTH_C = {"clear": 12.0, "hazy": 9.0, "wet": 4.0}
 
 
+def _warmth_c(key: str, day: sun.Day) -> float:
+    """Housing warm-up over the day [°C]: the built-in days' values, else from the cloud cover."""
+    if key in _WARMTH_C:
+        return _WARMTH_C[key]
+    return float(np.clip(12.0 - 1.6 * day.weather.cloud_mean, 3.0, 12.0))
+
+
 def _plan_day(
     day_key: str,
+    day: sun.Day,
     n: int,
     preset: Preset,
     cam: CameraSimulator,
@@ -113,15 +156,22 @@ def _plan_day(
     site: sun.Site,
     camera_time_ms: float,
     spectrometer_time_ms: float,
+    target: Plane,
+    tile: Plane,
 ) -> _DayPlan:
-    day = sun.DAYS[day_key]
     rng = _rng(seed, "campaign-day", day_key)
     hours = _sample_hours(preset, n, rng)
     times = day.time_ns(hours, site=site)
     clouds = sun.CloudProcess.from_weather(day.weather, seed=zlib.crc32(f"{seed}:{day_key}".encode()))
-    spectrum = sun.solar_spectrum(times, site=site, weather=day.weather, cloud=clouds)
+    # each device sees the light at the middle of its own exposure; the spectrometer's trigger is
+    # offset by up to ±TRIGGER_JITTER_MS, so a passing cloud edge can fall between the two
+    jitter_ns = np.round(rng.uniform(-TRIGGER_JITTER_MS, TRIGGER_JITTER_MS, size=n) * 1e6).astype(np.int64)
+    cam_mid = times + np.int64(round(camera_time_ms * 5e5))
+    spec_mid = times + jitter_ns + np.int64(round(spectrometer_time_ms * 5e5))
+    spectrum = sun.solar_spectrum(cam_mid, site=site, weather=day.weather, cloud=clouds)
+    spec_spectrum = sun.solar_spectrum(spec_mid, site=site, weather=day.weather, cloud=clouds)
     white = material_reflectance("spectralon")
-    tgt, tile = CAMERA_TARGET, SPECTROMETER_TILE
+    tgt = target
     e_cam = sun.irradiance_on_plane(
         spectrum,
         tilt_deg=tgt.tilt_deg,
@@ -130,13 +180,13 @@ def _plan_day(
         ground_albedo=tgt.ground_albedo,
     )
     e_spec = sun.irradiance_on_plane(
-        spectrum,
+        spec_spectrum,
         tilt_deg=tile.tilt_deg,
         azimuth_deg=tile.azimuth_deg,
         sky_view=tile.sky_view,
         ground_albedo=tile.ground_albedo,
     )
-    temperature = _temperature_c(hours, _WARMTH_C.get(day_key, 8.0), rng)
+    temperature = _temperature_c(hours, _warmth_c(day_key, day), rng)
     band_signal = cam.band_signal(e_cam, white, camera_time_ms)
     spec_rng = _rng(seed, "campaign-spectrometer", day_key)
     readings = np.stack(
@@ -171,6 +221,9 @@ def simulate_campaign(
     overwrite: bool = False,
     show_progress: bool = True,
     site: sun.Site = sun.BOSTON,
+    days: dict[str, sun.Day] | None = None,
+    camera_target: Plane = CAMERA_TARGET,
+    spectrometer_tile: Plane = SPECTROMETER_TILE,
 ) -> Path:
     """Write a simulated calibration campaign store.
 
@@ -192,6 +245,14 @@ def simulate_campaign(
         Progress bar on stderr.
     site : Site
         Location of the campaign.
+    days : dict of str → Day, optional
+        The campaign days (key → date and weather); default: the preset's
+        (:func:`~hyperdrive.simulation.presets.preset_days`). Their records are stored in the
+        ``days_json`` attribute so that drives can be simulated on the same days.
+    camera_target : Plane
+        Geometry of the white panel the camera images (:data:`CAMERA_TARGET`).
+    spectrometer_tile : Plane
+        Geometry of the spectrometer's tile (:data:`SPECTROMETER_TILE`); the drive uses the same.
 
     Returns
     -------
@@ -214,9 +275,28 @@ def simulate_campaign(
     spec = SpectrometerSimulator(spec_model, unit_seed=unit_seed)
     t_cam = REFERENCE_INTEGRATION_TIME_MS[camera]
     t_spec = spec_model.default_integration_time_ms
+    from hyperdrive.simulation.presets import preset_days
+    from hyperdrive.simulation.weather import day_to_dict
+
+    the_days = preset_days(p) if days is None else dict(days)
+    if not the_days:
+        raise ConfigurationError("a campaign needs at least one day")
     plans = [
-        _plan_day(key, n, p, cam, spec, seed=seed, site=site, camera_time_ms=t_cam, spectrometer_time_ms=t_spec)
-        for key, n in zip(p.days, _split(p.n_samples, len(p.days)), strict=True)
+        _plan_day(
+            key,
+            the_days[key],
+            n,
+            p,
+            cam,
+            spec,
+            seed=seed,
+            site=site,
+            camera_time_ms=t_cam,
+            spectrometer_time_ms=t_spec,
+            target=camera_target,
+            tile=spectrometer_tile,
+        )  # fmt: skip
+        for key, n in zip(the_days, _split(p.n_samples, len(the_days)), strict=True)
         if n > 0
     ]
     dark_rng = _rng(seed, "campaign-dark")
@@ -241,15 +321,19 @@ def simulate_campaign(
         "seed": int(seed),
         "unit_seed": int(unit_seed),
         "binning": int(p.binning),
-        "days": list(p.days),
+        "days": list(the_days),
+        "days_json": json.dumps({k: day_to_dict(d) for k, d in the_days.items()}),
         "site": site.name,
         "site_latitude_deg": site.latitude_deg,
         "site_longitude_deg": site.longitude_deg,
         "site_altitude_m": site.altitude_m,
-        "camera_target_tilt_deg": CAMERA_TARGET.tilt_deg,
-        "camera_target_sky_view": CAMERA_TARGET.sky_view,
-        "spectrometer_tile_tilt_deg": SPECTROMETER_TILE.tilt_deg,
-        "spectrometer_tile_sky_view": SPECTROMETER_TILE.sky_view,
+        "camera_target_tilt_deg": camera_target.tilt_deg,
+        "camera_target_azimuth_deg": camera_target.azimuth_deg,
+        "camera_target_sky_view": camera_target.sky_view,
+        "camera_target_ground_albedo": camera_target.ground_albedo,
+        "spectrometer_tile_tilt_deg": spectrometer_tile.tilt_deg,
+        "spectrometer_tile_sky_view": spectrometer_tile.sky_view,
+        "trigger_jitter_ms": TRIGGER_JITTER_MS,
         "camera_dark_time_ns": [d.dark_time_ns for d in plans for _ in range(p.n_dark)],
     }
     tmp = target.with_name(f".{target.name}.partial-{os.getpid()}")
@@ -342,3 +426,16 @@ def campaign_summary(path: str | Path, seconds: float) -> str:
         f"wrote {c.path}: {c.n_samples} samples of {rows}×{cols}×{bands} ({c.camera} + {c.spectrometer}) "
         f"in {seconds:.1f} s"
     )
+
+
+def campaign_days(campaign: object) -> dict[str, sun.Day]:
+    """The days of a simulated campaign (opened :class:`~hyperdrive.io.campaign.Campaign` or its path)."""
+    from hyperdrive.io.campaign import Campaign, open_campaign
+    from hyperdrive.simulation.weather import day_from_dict
+
+    c = campaign if isinstance(campaign, Campaign) else open_campaign(campaign)  # type: ignore[arg-type]
+    raw = c.dataset.attrs.get("days_json")
+    if raw is None:  # stores of simulator 1.x: built-in days by key
+        keys = [str(k) for k in c.dataset.attrs.get("days", [])]
+        return {k: sun.DAYS[k] for k in keys if k in sun.DAYS}
+    return {k: day_from_dict(v) for k, v in json.loads(str(raw)).items()}

@@ -71,6 +71,10 @@ class Frame:
     metadata: dict[str, Any]
     raw: dict[str, NDArray[np.float32]] = field(default_factory=dict)
     raw_headers: dict[str, RawFrameHeader] = field(default_factory=dict)
+    #: oracle white (flat 100 % white under the frame's global light, pixel gain included, no dark) [counts]
+    white: dict[str, NDArray[np.float32]] = field(default_factory=dict)
+    #: expected dark of the frame (its exposure and temperature) [counts]
+    dark: dict[str, NDArray[np.float32]] = field(default_factory=dict)
 
 
 def raw_frame_path(out: str | Path, name: str, camera: str) -> Path:
@@ -164,6 +168,9 @@ def write_frame(out: Path, frame: Frame) -> None:
         save_npy(truth / f"{n}_{c}_reflectance.npy", frame.reflectance[c])
         save_npy(truth / f"{n}_{c}_moisture.npy", frame.moisture[c])
         save_npy(truth / f"{n}_{c}_shadow.npy", frame.shadow[c])
+        if c in frame.white:
+            save_npy(truth / f"{n}_{c}_white.npy", frame.white[c])
+            save_npy(truth / f"{n}_{c}_dark.npy", frame.dark[c])
     for c, pixels in frame.raw.items():
         write_raw_frame(raw_frame_path(out, n, c), pixels, frame.raw_headers[c])
 

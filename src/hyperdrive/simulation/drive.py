@@ -26,6 +26,9 @@ Output folder (``<name>`` = ``<bag name>_<index:04d>``)::
     TRUTH/<name>_{vnir,swir}_reflectance.npy       float32 true band reflectance (footprint mean)
     TRUTH/<name>_{vnir,swir}_moisture.npy          float32 [%], NaN unless soil/sand
     TRUTH/<name>_{vnir,swir}_shadow.npy            bool, majority of the footprint in shadow
+    TRUTH/<name>_{vnir,swir}_white.npy             float32 oracle white: a flat 100 % white under the
+                                                   frame's global light, pixel gain included, no dark [counts]
+    TRUTH/<name>_{vnir,swir}_dark.npy              float32 expected dark of the frame [counts]
     drive.json                        preset, seeds, frame names, homographies (native and binned)
     RAW/<name>_{vnir,swir}.raw(.xml) raw sensor frames + vendor sidecars (``raw=True``, binning 1 only;
                                       :mod:`~hyperdrive.simulation.rawsensor`)
@@ -75,6 +78,7 @@ from hyperdrive.simulation.scenes import (
     make_drive_scene,
 )
 from hyperdrive.simulation.sensors import REFERENCE_INTEGRATION_TIME_MS, CameraSimulator, SpectrometerSimulator
+from hyperdrive.simulation.weather import day_to_dict
 
 __all__ = [
     "BAG_NAME",
@@ -267,8 +271,13 @@ class Renderer:
         rng: np.random.Generator,
         site: sun.Site = sun.BOSTON,
         raw_rng: np.random.Generator | None = None,
+        tile: Any = None,
+        attitude_deg: tuple[float, float] = (0.0, 0.0),
     ) -> Frame:
         """Render one frame of ``scene`` at ``time_ns`` [ns since epoch, UTC].
+
+        ``tile`` is the spectrometer tile's :class:`~hyperdrive.simulation.campaign.Plane` (default
+        the campaign's); ``attitude_deg`` the robot's (pitch, roll) [deg], which tilts the tile.
 
         ``raw_rng`` draws the noise of the raw-frame pixels the cube lacks (renderers with ``raw``);
         ``rng`` everything else, so a frame's other files do not depend on ``raw``.
@@ -302,20 +311,18 @@ class Renderer:
         spec_offset_ns = int(rng.integers(-20_000_000, 20_000_001))
         spec_time = int(time_ns) + spec_offset_ns
         spec_sun = sun.solar_spectrum(np.int64(spec_time), site=site, weather=weather, cloud=cloud)
-        from hyperdrive.simulation.campaign import SPECTROMETER_TILE as TILE
+        from hyperdrive.simulation.campaign import SPECTROMETER_TILE
 
-        # the tile rides on the robot: the same geometry as in the campaign, turned with the heading
-        tile = sun.irradiance_on_plane(
-            spec_sun,
-            tilt_deg=TILE.tilt_deg,
-            azimuth_deg=float(np.mod(TILE.azimuth_deg + scene.heading_deg, 360.0)),
-            sky_view=TILE.sky_view,
-            ground_albedo=TILE.ground_albedo,
+        plane = SPECTROMETER_TILE if tile is None else tile
+        # the tile rides on the robot: the campaign geometry, turned with the heading, tilted by the attitude
+        tilt, facing = _tilted_plane(plane.tilt_deg, plane.azimuth_deg, scene.heading_deg, *attitude_deg)
+        tile_e = sun.irradiance_on_plane(
+            spec_sun, tilt_deg=tilt, azimuth_deg=facing, sky_view=plane.sky_view, ground_albedo=weather.ground_albedo
         )
         white = material_reflectance("spectralon")
         spec_times = {c: float(self.spectrometers[c].spectrometer.default_integration_time_ms) for c in CAMERAS}
         readings = [
-            self.spectrometers[c].measure(tile, spec_times[c], rng=rng, reflectance=white, temperature_c=temperature)
+            self.spectrometers[c].measure(tile_e, spec_times[c], rng=rng, reflectance=white, temperature_c=temperature)
             for c in CAMERAS
         ]
         metadata = {
@@ -336,7 +343,18 @@ class Renderer:
             "sun_azimuth_deg": round(float(spectrum.azimuth_deg), 4),
             "cloud_optical_depth": round(float(spectrum.cloud_optical_depth), 6),
             "heading_deg": round(float(scene.heading_deg), 4),
+            "pitch_deg": round(float(attitude_deg[0]), 4),
+            "roll_deg": round(float(attitude_deg[1]), 4),
             "weather": weather.name,
+        }
+        # the oracle's white and dark: a flat 100 % white under the frame's global light, noise-free
+        ghi = spectrum.global_horizontal
+        oracle = {
+            c: (
+                (self.cameras[c].pixel_gain * self.cameras[c].band_signal(ghi, 1.0, times[c])).astype(np.float32),
+                (self.cameras[c].dark_offset * self.cameras[c].dark_scale(times[c], temperature)).astype(np.float32),
+            )
+            for c in CAMERAS
         }
         gen = raw_rng if raw_rng is not None else np.random.default_rng(_seed(time_ns, "drive-raw"))
         raw, headers = raw_frames(self.raw_sensors, full_signal, counts, times, time_ns, temperature, gen)
@@ -353,7 +371,33 @@ class Renderer:
             metadata=metadata,
             raw=raw,
             raw_headers=headers,
+            white={c: v[0] for c, v in oracle.items()},
+            dark={c: v[1] for c, v in oracle.items()},
         )
+
+
+def _tilted_plane(
+    tilt_deg: float, azimuth_deg: float, heading_deg: float, pitch_deg: float, roll_deg: float
+) -> tuple[float, float]:
+    """Tilt and facing azimuth [deg] of a plane mounted on a robot heading ``heading_deg``, pitched and rolled.
+
+    The plane's normal (tilt β towards ``azimuth_deg`` in the robot frame, 0 = forward) is turned by roll
+    about the forward axis and pitch (nose up positive) about the right axis, then by the heading
+    (clockwise from north).
+    """
+    b, g = np.radians(tilt_deg), np.radians(azimuth_deg)
+    n = np.array([np.sin(b) * np.cos(g), np.sin(b) * np.sin(g), np.cos(b)])  # forward, right, up
+    p, r = np.radians(pitch_deg), np.radians(roll_deg)
+    roll = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    pitch = np.array([[np.cos(p), 0, -np.sin(p)], [0, 1, 0], [np.sin(p), 0, np.cos(p)]])
+    f, rt, up = pitch @ roll @ n
+    tilt = float(np.degrees(np.arccos(np.clip(up, -1.0, 1.0))))
+    facing = float(np.mod(np.degrees(np.arctan2(rt, f)) + heading_deg, 360.0)) if tilt > 1e-9 else 0.0
+    return tilt, facing
+
+
+#: standard deviation of the robot's pitch and roll over a drive (off-road UGV on a field) [deg]
+DRIVE_ATTITUDE_STD_DEG = 2.0
 
 
 def preset_binning(preset: str) -> int:
@@ -363,8 +407,10 @@ def preset_binning(preset: str) -> int:
     return int(get_preset(preset).binning)
 
 
-def get_day(day: str) -> sun.Day:
-    """A built-in day of :data:`~hyperdrive.simulation.sun.DAYS` (weather and date)."""
+def get_day(day: str | sun.Day) -> sun.Day:
+    """A built-in day of :data:`~hyperdrive.simulation.sun.DAYS` (weather and date), or ``day`` itself."""
+    if isinstance(day, sun.Day):
+        return day
     if day not in sun.DAYS:
         raise ConfigurationError(f"unknown day {day!r}; choose one of {sorted(sun.DAYS)}")
     return sun.DAYS[day]
@@ -378,12 +424,14 @@ def simulate_drive(
     seed: int = 0,
     unit_seed: int = 0,
     start_time: int | None = None,
-    day: str = "clear",
+    day: str | sun.Day = "clear",
     frame_interval_s: float = 60.0,
     bag_name: str = BAG_NAME,
     raw: bool = False,
     overwrite: bool = False,
     show_progress: bool = True,
+    spectrometer_tile: Any = None,
+    attitude_std_deg: float = DRIVE_ATTITUDE_STD_DEG,
 ) -> Path:
     """Simulate a field drive and write it in the HYPER DRIVE labeled-dataset layout.
 
@@ -401,8 +449,9 @@ def simulate_drive(
         Camera and spectrometer units; use the campaign's value to drive the calibrated unit.
     start_time : int, optional
         Timestamp of frame 0 [ns since epoch, UTC]; default 10:30 local on ``day``.
-    day : str
-        Weather of a built-in day (:data:`~hyperdrive.simulation.sun.DAYS`).
+    day : str or Day
+        A built-in day (:data:`~hyperdrive.simulation.sun.DAYS`) or any :class:`~hyperdrive.simulation.sun.Day`
+        (e.g. a campaign's, :func:`~hyperdrive.simulation.campaign.campaign_days`).
     frame_interval_s : float
         Time between labeled frames [s] (> 0); the sun moves over the drive.
     bag_name : str
@@ -415,6 +464,11 @@ def simulate_drive(
         Write into a non-empty folder.
     show_progress : bool
         Progress bar on stderr.
+    spectrometer_tile : Plane, optional
+        Geometry of the spectrometer tile (default the campaign's ``SPECTROMETER_TILE``).
+    attitude_std_deg : float
+        Standard deviation of the robot's pitch and roll per frame [deg] (≥ 0); they tilt the tile
+        and are recorded in the metadata (``pitch_deg``, ``roll_deg``), as an IMU would.
 
     Returns
     -------
@@ -432,7 +486,10 @@ def simulate_drive(
         raise InputError(f"frame_interval_s must be finite and > 0 s, got {frame_interval_s}")
     if not bag_name or any(ch in bag_name for ch in "/\\ "):
         raise InputError(f"bag_name {bag_name!r} must be non-empty without slashes or spaces")
+    if not (np.isfinite(attitude_std_deg) and attitude_std_deg >= 0):
+        raise InputError(f"attitude_std_deg must be finite and ≥ 0 deg, got {attitude_std_deg}")
     the_day = get_day(day)
+    day_name = day if isinstance(day, str) else the_day.weather.name
     binning = preset_binning(preset)
     t0 = int(the_day.time_ns(10.5)) if start_time is None else int(start_time)
     renderer = Renderer(binning=binning, unit_seed=unit_seed, preset=preset, raw=raw)
@@ -446,9 +503,11 @@ def simulate_drive(
         )
         rng = np.random.default_rng(_seed(seed, i, "drive-noise"))
         raw_rng = np.random.default_rng(_seed(seed, i, "drive-raw")) if raw else None
+        att = np.random.default_rng(_seed(seed, i, "drive-attitude")).normal(0.0, attitude_std_deg, size=2)
         frame = renderer.render(
-            scene, names[i], t0 + i * step_ns, weather=the_day.weather, cloud=cloud, rng=rng, raw_rng=raw_rng
-        )
+            scene, names[i], t0 + i * step_ns, weather=the_day.weather, cloud=cloud, rng=rng, raw_rng=raw_rng,
+            tile=spectrometer_tile, attitude_deg=(float(att[0]), float(att[1])),
+        )  # fmt: skip
         write_frame(path, frame)
     write_manifest(
         path,
@@ -456,9 +515,14 @@ def simulate_drive(
         kind="drive",
         bag_name=bag_name,
         seed=seed,
-        day=day,
+        day=day_name,
         start_time_ns=t0,
         names=names,
-        extra={"frame_interval_s": float(frame_interval_s), "raw_frames": bool(raw)},
+        extra={
+            "frame_interval_s": float(frame_interval_s),
+            "raw_frames": bool(raw),
+            "day_record": day_to_dict(the_day),
+            "attitude_std_deg": float(attitude_std_deg),
+        },
     )
     return path

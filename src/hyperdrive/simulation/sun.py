@@ -107,6 +107,8 @@ class Weather:
         Correlation time of the cloud process [s].
     ground_albedo : float
         Broadband ground albedo seen by tilted planes [0–1].
+    cloud_step_s : float
+        Grid step of the exact cloud-process sampling [s]; a few seconds resolve passing cumulus.
     """
 
     name: str
@@ -117,6 +119,7 @@ class Weather:
     cloud_variability: float = 0.0
     cloud_timescale_s: float = 1200.0
     ground_albedo: float = 0.2
+    cloud_step_s: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -256,7 +259,11 @@ class CloudProcess:
     def from_weather(cls, weather: Weather, *, seed: int) -> CloudProcess:
         """The cloud process of a :class:`Weather` (its ``cloud_*`` fields)."""
         return cls(
-            seed, mean=weather.cloud_mean, variability=weather.cloud_variability, timescale_s=weather.cloud_timescale_s
+            seed,
+            mean=weather.cloud_mean,
+            variability=weather.cloud_variability,
+            timescale_s=weather.cloud_timescale_s,
+            step_s=weather.cloud_step_s,
         )
 
     def _path(self, day: int) -> NDArray[np.float64]:
