@@ -295,7 +295,7 @@ def simulate_campaign(
             spectrometer_time_ms=t_spec,
             target=camera_target,
             tile=spectrometer_tile,
-        )  # fmt: skip
+        )
         for key, n in zip(the_days, _split(p.n_samples, len(the_days)), strict=True)
         if n > 0
     ]
