@@ -11,6 +11,7 @@ import pytest
 from sklearn.linear_model import LinearRegression
 
 from conftest import SKLEARN_ATOL, SKLEARN_RTOL
+from hyperdrive.calibration.augment import AugmentConfig
 from hyperdrive.calibration.models import WHITE_MODELS, Preprocessing, train_white_model
 from hyperdrive.calibration.models.lowrank import LowRankWhiteModel
 from hyperdrive.calibration.models.mlr import MLRWhiteModel, mlr_sufficient_statistics, solve_mlr
@@ -122,7 +123,8 @@ def test_solve_mlr_rank_deficient_and_errors(rng: np.random.Generator) -> None:
 
 def test_lowrank_beats_augmented_mlr_and_is_smaller(campaign) -> None:
     low = train_white_model(campaign, "lowrank", show_progress=False, seed=2)
-    mlr = train_white_model(campaign, "mlr", show_progress=False, seed=2)
+    # the paper's MLR: independent input/output scales and band zeroing
+    mlr = train_white_model(campaign, "mlr", show_progress=False, seed=2, augment=AugmentConfig(mode="paper"))
     data = TrainingData(campaign, low.preprocessing, split="random", seed=2, augment=False)
     x, y = _stack(data, "test")
     mse_low = np.mean((low.predict_features(x) - y) ** 2)
@@ -172,9 +174,11 @@ def test_model_reflectance_shorthand_uses_model_references(campaign) -> None:
     white = model.predict(spec, float(campaign.load_small("spectrometer_integration_time_ms")[0]))
     base = float(pp.camera_base_integration_time_ms)
     dark = pp.camera_dark_norm * np.float32(pp.camera_saturation_count)
-    # a cube that is the white itself at the base time has reflectance 1 everywhere
+    # a cube that is the white itself at the base time has the white target's certified reflectance
     raw_white = white * np.float32(pp.camera_saturation_count)
-    np.testing.assert_allclose(model.reflectance(raw_white, white), 1.0, atol=1e-4)
+    assert pp.white_reflectance is not None
+    np.testing.assert_allclose(model.reflectance(raw_white, white), 0.99, atol=1e-4)
+    np.testing.assert_allclose(pp.white_reflectance, 0.99)
     raw = np.asarray(campaign.dataset["camera_counts"][1].values, dtype=np.float32)
     for option in ("paper", "fixed"):
         got, mask = model.reflectance(raw, white, integration_time_ms=2 * base, dark_scaling=option, return_mask=True)
@@ -186,6 +190,7 @@ def test_model_reflectance_shorthand_uses_model_references(campaign) -> None:
             integration_time_ms=2 * base,
             base_integration_time_ms=base,
             dark_scaling=option,
+            white_reflectance=pp.white_reflectance,
         )
         np.testing.assert_array_equal(got, want)
         assert mask.shape == raw.shape

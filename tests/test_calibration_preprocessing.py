@@ -100,7 +100,7 @@ def test_split_none_and_errors() -> None:
 
 
 def test_augmentation_plan_statistics() -> None:
-    plan = plan_augmentation(2000, 8, config=AugmentConfig(), seed=7)
+    plan = plan_augmentation(2000, 8, config=AugmentConfig(mode="paper"), seed=7)
     assert plan.source.tolist()[:6] == [0, 0, 0, 1, 1, 1]
     assert plan.input_factor.shape == (6000, 8)
     zero_in, zero_out = plan.input_factor == 0, plan.output_factor == 0
@@ -111,16 +111,33 @@ def test_augmentation_plan_statistics() -> None:
     assert scale_in.max() <= 1.1
     # input and output scales are independent draws
     assert abs(np.corrcoef(plan.input_factor.max(axis=1), plan.output_factor.max(axis=1))[0, 1]) < 0.1
-    again = plan_augmentation(2000, 8, config=AugmentConfig(), seed=7)
+    again = plan_augmentation(2000, 8, config=AugmentConfig(mode="paper"), seed=7)
     assert np.array_equal(again.output_factor, plan.output_factor)
     off = plan_augmentation(5, 3, config=AugmentConfig(enabled=False), seed=0)
     assert off.replicas == 1
     assert np.all(off.input_factor == 1)
 
 
+def test_common_augmentation_scales_input_and_output_alike() -> None:
+    plan = plan_augmentation(500, 6, config=AugmentConfig(), seed=3)
+    assert plan.input_factor.shape == (1500, 6)
+    np.testing.assert_array_equal(plan.input_factor, plan.output_factor)
+    assert np.all(plan.input_factor > 0)  # no band zeroed
+    # one factor per replica, shared by all bands, within ±10 %
+    np.testing.assert_array_equal(plan.input_factor, plan.input_factor[:, :1].repeat(6, axis=1))
+    assert plan.input_factor.min() >= 0.9
+    assert plan.input_factor.max() <= 1.1
+    assert plan.input_factor.std() > 0.03
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"replicas": 0}, "replicas"), ({"scale": 1.5}, "scale"), ({"zero_probability": -0.1}, "zero_probability")],
+    [
+        ({"replicas": 0}, "replicas"),
+        ({"scale": 1.5}, "scale"),
+        ({"zero_probability": -0.1}, "zero_probability"),
+        ({"mode": "wild"}, "mode"),
+    ],
 )
 def test_augment_config_errors(kwargs: dict, match: str) -> None:
     with pytest.raises(InputError, match=match):

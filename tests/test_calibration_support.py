@@ -28,6 +28,7 @@ def make_campaign(
     nonlinear: float = 0.0,
     vary_times: bool = False,
     truth: bool = True,
+    mix_noise: float = 0.1,
 ):
     """Write a campaign whose white cubes are ``gain · (A x) + dark`` in counts; return it opened."""
     rng = np.random.default_rng(seed)
@@ -38,7 +39,7 @@ def make_campaign(
     gain = (1.0 - 0.8 * rad2)[:, :, None] * rng.uniform(0.9, 1.1, (rows, cols, bands))
     dark_off = rng.uniform(20, 40, (rows, cols, bands))
     spec_dark = rng.uniform(300, 500, n_pixels)
-    mix = np.eye(bands) + 0.1 * rng.normal(size=(bands, bands))
+    mix = np.eye(bands) + mix_noise * rng.normal(size=(bands, bands))
     cam_dark = np.stack([np.round(dark_off + rng.normal(0, 1, dark_off.shape)) for _ in range(5)])
     spec_darks = np.stack([np.round(spec_dark + rng.normal(0, 5, n_pixels)) for _ in range(5)])
     attrs = {

@@ -1,6 +1,17 @@
-"""Training-data augmentation of the paper (Sec. "Data Augmentation & Processing"), seeded.
+"""Training-data augmentation, seeded: a physically consistent default and the paper's.
 
-Every training sample is replicated ``replicas`` (3) times. Each replica gets
+Two modes (:data:`AUGMENT_MODES`):
+
+``"common"`` (default, ours)
+    Each replica scales input and output by the *same* factor ``1 + U(−scale, scale)``: brighter or
+    dimmer light scales the spectrometer reading and the white cube alike, so the replicas stay on
+    the true mapping. No band is zeroed. The paper's independent scales and zeroing create samples that
+    no illumination can produce; measured on held-out days they double MLR's error (9.9 → 20.9 %
+    VNIR, issue 10).
+``"paper"``
+    The paper's (Sec. "Data Augmentation & Processing"), described below.
+
+In ``"paper"`` mode every training sample is replicated ``replicas`` (3) times. Each replica gets
 
 * an input scale ``1 + U(−scale, scale)`` and, drawn independently, an output scale
   ``1 + U(−scale, scale)`` (the paper prints U(−0.1, 1.0); its text says ±10 %, so U(−0.1, 0.1));
@@ -26,7 +37,10 @@ from numpy.typing import NDArray
 
 from hyperdrive.errors import InputError
 
-__all__ = ["AugmentConfig", "AugmentPlan", "plan_augmentation"]
+__all__ = ["AUGMENT_MODES", "AugmentConfig", "AugmentPlan", "plan_augmentation"]
+
+#: augmentation modes: one common input/output scale (default), or the paper's independent scales + zeroing
+AUGMENT_MODES = ("common", "paper")
 
 
 @dataclass(frozen=True)
@@ -42,15 +56,20 @@ class AugmentConfig:
     scale : float
         Half-width of the uniform scale noise [fraction], in [0, 1).
     zero_probability : float
-        Probability that a band index is zeroed in a replica, in [0, 1).
+        Probability that a band index is zeroed in a replica, in [0, 1) (``"paper"`` mode only).
+    mode : {"common", "paper"}
+        :data:`AUGMENT_MODES`.
     """
 
     enabled: bool = True
     replicas: int = 3
     scale: float = 0.1
     zero_probability: float = 0.1
+    mode: str = "common"
 
     def __post_init__(self) -> None:
+        if self.mode not in AUGMENT_MODES:
+            raise InputError(f"unknown augmentation mode {self.mode!r}; choose one of {', '.join(AUGMENT_MODES)}")
         if self.replicas < 1:
             raise InputError(f"augmentation replicas must be ≥ 1, got {self.replicas}")
         if not 0.0 <= self.scale < 1.0:
@@ -121,8 +140,12 @@ def plan_augmentation(n_samples: int, n_bands: int, *, config: AugmentConfig, se
     n_aug = n_samples * config.replicas
     source = np.repeat(np.arange(n_samples, dtype=np.int64), config.replicas)
     scale_in = 1.0 + rng.uniform(-config.scale, config.scale, size=(n_aug, 1))
-    scale_out = 1.0 + rng.uniform(-config.scale, config.scale, size=(n_aug, 1))
-    keep = (rng.random((n_aug, n_bands)) >= config.zero_probability).astype(np.float64)
+    if config.mode == "common":
+        scale_out = scale_in
+        keep = np.ones((n_aug, n_bands))
+    else:
+        scale_out = 1.0 + rng.uniform(-config.scale, config.scale, size=(n_aug, 1))
+        keep = (rng.random((n_aug, n_bands)) >= config.zero_probability).astype(np.float64)
     return AugmentPlan(
         source,
         (scale_in * keep).astype(np.float32),

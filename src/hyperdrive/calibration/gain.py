@@ -122,6 +122,7 @@ def reflectance_gain(
     scale: float,
     denominator_dark_scale: float,
     return_mask: bool = True,
+    white_reflectance: ArrayLike | None = None,
 ) -> tuple[NDArray[np.float32], NDArray[np.uint8] | None]:
     """Per-pixel factor ``g`` with ``R = (I_raw − I_dark) · g`` (eq. 19 rearranged), and its reason mask.
 
@@ -144,6 +145,9 @@ def reflectance_gain(
         Factor k of the dark term in the denominator [unitless].
     return_mask : bool
         Also build the reason mask (else None).
+    white_reflectance : float or (bands,) array_like, optional
+        Certified reflectance ρ of the white target the model learned [unitless]: ``g`` is multiplied
+        by it, so that R = ρ · (I − D)/(W − D). None: 1 (the paper's eq. 11).
 
     Returns
     -------
@@ -200,6 +204,8 @@ def reflectance_gain(
                 m = mask[sl]
                 m[~finite] = INVALID_INPUT
                 m[finite & ~ok] = INVALID_DENOMINATOR
+    if white_reflectance is not None:
+        gain *= np.asarray(white_reflectance, dtype=np.float64).astype(np.float32)
     return gain, mask
 
 

@@ -72,6 +72,8 @@ class ReflectanceOperator:
         Base integration time of the white model [ms].
     dark_scaling : {"paper", "fixed"}
         How the dark term follows integration time (:data:`DARK_SCALINGS`).
+    white_reflectance : float or (bands,) array_like, optional
+        Certified reflectance of the white target behind ``white`` [unitless]; R is multiplied by it.
 
     Examples
     --------
@@ -89,9 +91,11 @@ class ReflectanceOperator:
         saturation_count: float,
         base_integration_time_ms: float,
         dark_scaling: str = "paper",
+        white_reflectance: ArrayLike | None = None,
     ) -> None:
         check_dark_scaling(dark_scaling)
         self.dark_scaling = dark_scaling
+        self.white_reflectance = _white_reflectance(white_reflectance, int(np.shape(white)[-1]))
         w = _numeric(np.asarray(white), "white")
         if w.ndim != 3:
             raise InputError(f"white must be a (rows, cols, bands) cube, got shape {w.shape}")
@@ -122,6 +126,7 @@ class ReflectanceOperator:
                 scale=ts,
                 denominator_dark_scale=dark_denominator_scale(self.dark_scaling, ts),
                 return_mask=with_mask,
+                white_reflectance=self.white_reflectance,
             )
             self._t_ms = t
             self._gain_bound = None
@@ -192,6 +197,7 @@ def reflectance(
     base_integration_time_ms: float,
     return_mask: Literal[False] = False,
     dark_scaling: str = ...,
+    white_reflectance: ArrayLike | None = ...,
 ) -> NDArray[np.float32]: ...
 @overload
 def reflectance(
@@ -204,6 +210,7 @@ def reflectance(
     base_integration_time_ms: float,
     return_mask: Literal[True],
     dark_scaling: str = ...,
+    white_reflectance: ArrayLike | None = ...,
 ) -> tuple[NDArray[np.float32], NDArray[np.uint8]]: ...
 def reflectance(
     camera_counts: ArrayLike,
@@ -215,6 +222,7 @@ def reflectance(
     base_integration_time_ms: float,
     return_mask: bool = False,
     dark_scaling: str = "paper",
+    white_reflectance: ArrayLike | None = None,
 ) -> NDArray[np.float32] | tuple[NDArray[np.float32], NDArray[np.uint8]]:
     """Reflectance cube from a raw cube and a predicted white reference (paper eq. 19).
 
@@ -237,6 +245,9 @@ def reflectance(
     dark_scaling : {"paper", "fixed"}
         ``"paper"`` (default): eq. 19 as printed, dark × t_s in numerator and denominator;
         ``"fixed"``: the dark is a bias independent of integration time (:data:`DARK_SCALINGS`).
+    white_reflectance : float or (bands,) array_like, optional
+        Certified reflectance ρ of the white target the model learned [unitless]; R is multiplied by
+        it (``model.preprocessing.white_reflectance``). None: 1, eq. 19 as printed.
 
     Returns
     -------
@@ -264,8 +275,20 @@ def reflectance(
         saturation_count=saturation_count,
         base_integration_time_ms=base_integration_time_ms,
         dark_scaling=dark_scaling,
+        white_reflectance=white_reflectance,
     )
     return op(raw, integration_time_ms=integration_time_ms, return_mask=return_mask)
+
+
+def _white_reflectance(value: ArrayLike | None, bands: int) -> NDArray[np.float64] | None:
+    if value is None:
+        return None
+    rho = np.asarray(value, dtype=np.float64)
+    if rho.ndim > 1 or (rho.ndim == 1 and rho.shape != (bands,)):
+        raise InputError(f"white_reflectance must be a scalar or ({bands},) per band, got shape {rho.shape}")
+    if not np.all(np.isfinite(rho) & (rho > 0) & (rho <= 1.5)):
+        raise InputError(f"white_reflectance must be finite values in (0, 1.5], got {rho}")
+    return np.broadcast_to(rho, (bands,)).copy()
 
 
 def minmax_reflectance(

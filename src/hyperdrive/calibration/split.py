@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
 
-__all__ = ["SPLITS", "SUBSETS", "SplitIndices", "split_samples"]
+__all__ = ["SPLITS", "SUBSETS", "SplitIndices", "leave_day_out", "sample_days", "split_samples"]
 
 #: names of the subsets
 SUBSETS = ("train", "val", "test")
@@ -153,3 +153,38 @@ def split_samples(time_ns: ArrayLike, *, kind: str = "random", seed: int = 0) ->
     t = t.astype(np.int64)
     train, val, test = (np.sort(a).astype(np.int64) for a in func(t, int(seed)))
     return SplitIndices(kind, int(seed), train, val, test)
+
+
+def sample_days(time_ns: ArrayLike) -> NDArray[np.int64]:
+    """UTC day number of every sample (days since the epoch), the unit of the by-day splits."""
+    return np.floor_divide(np.asarray(time_ns, dtype=np.int64), _NS_PER_DAY)
+
+
+def leave_day_out(time_ns: ArrayLike, test_day: int, *, seed: int = 0) -> SplitIndices:
+    """Hold out one whole UTC day as the test set; validate on another whole day, train on the rest.
+
+    Parameters
+    ----------
+    time_ns : (n_samples,) array_like of int
+        Sample timestamps [ns since epoch, UTC].
+    test_day : int
+        UTC day number to hold out (:func:`sample_days`).
+    seed : int
+        Picks the validation day among the others (seeded). With fewer than 3 days the validation
+        set is empty (models then validate on training data, as with ``"none"``).
+
+    Returns
+    -------
+    SplitIndices
+        ``kind="leave-day-out"``.
+    """
+    day = sample_days(time_ns)
+    days = np.unique(day)
+    if int(test_day) not in days:
+        raise InputError(f"UTC day {test_day} holds no sample; choose one of {days.tolist()}")
+    others = days[days != int(test_day)]
+    val_days = others[np.random.default_rng(seed).permutation(others.size)[:1]] if others.size >= 2 else others[:0]
+    test = np.flatnonzero(day == int(test_day))
+    val = np.flatnonzero(np.isin(day, val_days))
+    train = np.flatnonzero(~np.isin(day, np.concatenate([[int(test_day)], val_days])))
+    return SplitIndices("leave-day-out", int(seed), train, val, test)

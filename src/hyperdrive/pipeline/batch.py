@@ -126,6 +126,7 @@ def _calibrate_item(
     white, reused = whites.get(item.camera, model, spectrum, float(t_spec))
     if item.camera not in darks:  # models here are duck-typed: only camera_dark_norm is required
         darks[item.camera] = np.asarray(pre.camera_dark_norm, np.float32) * np.float32(pre.camera_saturation_count)
+    rho = getattr(pre, "white_reflectance", None)  # certified reflectance of the model's white target
     refl, mask = reflectance_fn(
         cube,
         darks[item.camera],
@@ -135,6 +136,7 @@ def _calibrate_item(
         base_integration_time_ms=float(pre.camera_base_integration_time_ms),
         return_mask=True,
         dark_scaling=dark_scaling,
+        **({} if rho is None else {"white_reflectance": rho}),
     )
     refl = np.asarray(refl, dtype=np.float32)
     info = {

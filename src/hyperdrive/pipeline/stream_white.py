@@ -99,6 +99,7 @@ class WhiteState:
                 scale=self.base_ms / t_ms,
                 denominator_dark_scale=dark_denominator_scale(self.dark_scaling, self.base_ms / t_ms),
                 return_mask=False,
+                white_reflectance=getattr(self.model.preprocessing, "white_reflectance", None),
             )
             self._gain = (t_ms, g, _abs_max(g))
         return self._gain[1]

@@ -382,13 +382,13 @@ def _tilted_plane(
     """Tilt and facing azimuth [deg] of a plane mounted on a robot heading ``heading_deg``, pitched and rolled.
 
     The plane's normal (tilt β towards ``azimuth_deg`` in the robot frame, 0 = forward) is turned by roll
-    about the forward axis and pitch (nose up positive) about the right axis, then by the heading
-    (clockwise from north).
+    (right side down positive) about the forward axis and pitch (nose up positive) about the right axis,
+    then by the heading (clockwise from north).
     """
     b, g = np.radians(tilt_deg), np.radians(azimuth_deg)
     n = np.array([np.sin(b) * np.cos(g), np.sin(b) * np.sin(g), np.cos(b)])  # forward, right, up
     p, r = np.radians(pitch_deg), np.radians(roll_deg)
-    roll = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    roll = np.array([[1, 0, 0], [0, np.cos(r), np.sin(r)], [0, -np.sin(r), np.cos(r)]])
     pitch = np.array([[np.cos(p), 0, -np.sin(p)], [0, 1, 0], [np.sin(p), 0, np.cos(p)]])
     f, rt, up = pitch @ roll @ n
     tilt = float(np.degrees(np.arccos(np.clip(up, -1.0, 1.0))))

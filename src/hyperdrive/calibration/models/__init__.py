@@ -15,6 +15,8 @@ from hyperdrive.calibration.augment import AugmentConfig
 from hyperdrive.calibration.models.base import Preprocessing, WhiteModel
 from hyperdrive.calibration.models.fileformat import load_white_model
 from hyperdrive.calibration.models.registry import WHITE_MODELS
+from hyperdrive.calibration.preprocessing import DEFAULT_WHITE_REFLECTANCE
+from hyperdrive.calibration.split import SplitIndices
 from hyperdrive.errors import ConfigurationError
 from hyperdrive.io.campaign import Campaign, open_campaign
 
@@ -28,11 +30,13 @@ def train_white_model(
     campaign_or_path: Campaign | str | Path,
     method: str,
     *,
-    split: str = "random",
+    split: str | SplitIndices = "random",
     augment: bool | AugmentConfig = True,
     seed: int = 0,
     device: str = "cpu",
     show_progress: bool = True,
+    features: str | None = None,
+    white_reflectance: Any = DEFAULT_WHITE_REFLECTANCE,
     **config: Any,
 ) -> WhiteModel:
     """Train a white-reference model on a campaign.
@@ -43,16 +47,24 @@ def train_white_model(
         An opened campaign or the path of its zarr store.
     method : str
         Registry name: ``"mlr"``, ``"mlp"`` or ``"lowrank"``.
-    split : str
-        ``"random"`` (80/10/10), ``"by-day"`` or ``"none"`` (:mod:`~hyperdrive.calibration.split`).
+    split : str or SplitIndices
+        ``"random"`` (80/10/10), ``"by-day"`` or ``"none"`` (:mod:`~hyperdrive.calibration.split`), or
+        explicit indices (e.g. :func:`~hyperdrive.calibration.split.leave_day_out`).
     augment : bool or AugmentConfig
-        Paper augmentation of the training subset (:mod:`~hyperdrive.calibration.augment`).
+        Augmentation of the training subset (:mod:`~hyperdrive.calibration.augment`): True → one common
+        input/output scale (default mode), ``AugmentConfig(mode="paper")`` → the paper's.
     seed : int
         Seeds split, augmentation and model initialisation; same seed → identical model.
     device : str
         ``"cpu"`` or ``"cuda"`` (used by ``mlp``).
     show_progress : bool
         Progress bars on stderr.
+    features : {"nearest", "response"}, optional
+        Spectrometer features (:data:`~hyperdrive.calibration.preprocessing.FEATURE_KINDS`); default the
+        method's own (``default_features`` of its class: the paper's ``"nearest"`` for mlr, mlp, lowrank).
+    white_reflectance : float, (n_bands,) array_like, str/Path of a certificate CSV, or None
+        Certified reflectance of the campaign's white target (0.99 Spectralon by default; a path is read
+        by :func:`~hyperdrive.calibration.wavelengths.certified_reflectance`); None: 1 (the paper).
     **config
         Method options (e.g. ``block``, ``max_rank``), stored in the model's config.
 
@@ -74,7 +86,13 @@ def train_white_model(
         raise ConfigurationError(f"unknown {method} option(s) {', '.join(unknown)}; {method} accepts: {known}")
     campaign = campaign_or_path if isinstance(campaign_or_path, Campaign) else open_campaign(campaign_or_path)
     start = time.perf_counter()
-    preprocessing = Preprocessing.from_campaign(campaign)
+    if isinstance(white_reflectance, str | Path):
+        from hyperdrive.calibration.wavelengths import certified_reflectance
+
+        white_reflectance = certified_reflectance(white_reflectance, campaign.band_wavelength_nm)
+    preprocessing = Preprocessing.from_campaign(
+        campaign, features=features or cls.default_features, white_reflectance=white_reflectance
+    )
     data = TrainingData(campaign, preprocessing, split=split, augment=augment, seed=seed)
     full_config = {
         **config,

@@ -26,198 +26,19 @@ Writing a new model (e.g. ``mlp``)::
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hyperdrive.calibration.normalize import dark_reference
-from hyperdrive.calibration.wavelengths import nearest_indices
+from hyperdrive.calibration.preprocessing import Preprocessing
 from hyperdrive.errors import InputError
 
 if TYPE_CHECKING:
     from hyperdrive.calibration.training import TrainingData
-    from hyperdrive.io.campaign import Campaign
 
 __all__ = ["Preprocessing", "WhiteModel"]
-
-#: dark captures read at once when computing the dark reference
-_DARK_BLOCK = 16
-
-
-@dataclass(frozen=True, eq=False)
-class Preprocessing:
-    """Constants that turn a raw spectrum into features, stored inside every model file.
-
-    Attributes
-    ----------
-    camera, spectrometer : str
-        Device names.
-    band_wavelength_nm : (n_bands,) ndarray
-        Camera band centres [nm].
-    spectrometer_wavelength_nm : (n_pixels,) ndarray
-        Spectrometer pixel centres [nm].
-    mapping_index : (n_bands,) ndarray of int64
-        Spectrometer pixel nearest to each camera band (eqs. 6–7).
-    camera_saturation_count, spectrometer_saturation_count : float
-        D_I and D_S [counts] (eq. 8).
-    camera_base_integration_time_ms, spectrometer_base_integration_time_ms : float
-        t_base of each device [ms] (eq. 12).
-    camera_dark_norm : (rows, cols, bands) ndarray of float32
-        ``min over camera darks / D_I`` [unitless] (eq. 10).
-    spectrometer_dark_norm : (n_pixels,) ndarray of float32
-        ``min over spectrometer darks / D_S`` [unitless] (eq. 9).
-    """
-
-    camera: str
-    spectrometer: str
-    band_wavelength_nm: NDArray[np.float64]
-    spectrometer_wavelength_nm: NDArray[np.float64]
-    mapping_index: NDArray[np.int64]
-    camera_saturation_count: float
-    spectrometer_saturation_count: float
-    camera_base_integration_time_ms: float
-    spectrometer_base_integration_time_ms: float
-    camera_dark_norm: NDArray[np.float32]
-    spectrometer_dark_norm: NDArray[np.float32]
-
-    def __post_init__(self) -> None:
-        nb, npx = self.band_wavelength_nm.shape[0], self.spectrometer_wavelength_nm.shape[0]
-        problems = []
-        if self.mapping_index.shape != (nb,) or np.any(self.mapping_index < 0) or np.any(self.mapping_index >= npx):
-            problems.append(f"mapping_index must be ({nb},) ints in [0, {npx})")
-        if self.camera_dark_norm.ndim != 3 or self.camera_dark_norm.shape[2] != nb:
-            problems.append(f"camera_dark_norm must be (rows, cols, {nb}), got {self.camera_dark_norm.shape}")
-        if self.spectrometer_dark_norm.shape != (npx,):
-            problems.append(f"spectrometer_dark_norm must be ({npx},), got {self.spectrometer_dark_norm.shape}")
-        for name in (
-            "camera_saturation_count",
-            "spectrometer_saturation_count",
-            "camera_base_integration_time_ms",
-            "spectrometer_base_integration_time_ms",
-        ):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                problems.append(f"{name} must be finite and > 0, got {v}")
-        if problems:
-            raise InputError("invalid preprocessing: " + "; ".join(problems))
-
-    @property
-    def n_bands(self) -> int:
-        """Number of camera bands (= number of features)."""
-        return int(self.band_wavelength_nm.shape[0])
-
-    @property
-    def n_pixels(self) -> int:
-        """Number of spectrometer pixels."""
-        return int(self.spectrometer_wavelength_nm.shape[0])
-
-    @property
-    def cube_shape(self) -> tuple[int, int, int]:
-        """(rows, cols, bands) of the white reference."""
-        r, c, b = self.camera_dark_norm.shape
-        return int(r), int(c), int(b)
-
-    @property
-    def camera_dark_counts(self) -> NDArray[np.float32]:
-        """The camera dark reference in raw counts, ``camera_dark_norm · D_I`` (rows, cols, bands) float32 [counts]."""
-        return np.asarray(self.camera_dark_norm, np.float32) * np.float32(self.camera_saturation_count)
-
-    def features(
-        self, spectrometer_counts: ArrayLike, spectrometer_integration_time_ms: ArrayLike
-    ) -> NDArray[np.float32]:
-        """Model features from raw spectra (eqs. 8–9, 12, 19).
-
-        ``max(0, S/D_S − S_dark/D_S) · (t_base,S / t_S)`` sampled at ``mapping_index``.
-
-        Parameters
-        ----------
-        spectrometer_counts : (..., n_pixels) array_like
-            Raw spectra [counts].
-        spectrometer_integration_time_ms : (...) array_like
-            Their integration times [ms], broadcast against the leading dims.
-
-        Returns
-        -------
-        (..., n_bands) ndarray of float32
-        """
-        s = np.asarray(spectrometer_counts, dtype=np.float32)[..., self.mapping_index]
-        t = np.asarray(spectrometer_integration_time_ms, dtype=np.float32)
-        d_s = np.float32(self.spectrometer_saturation_count)
-        dark = self.spectrometer_dark_norm[self.mapping_index]
-        z = np.maximum(s / d_s - dark, np.float32(0.0))
-        scale = np.float32(self.spectrometer_base_integration_time_ms) / t
-        return (z * scale[..., None]).astype(np.float32, copy=False)
-
-    @classmethod
-    def from_campaign(cls, campaign: Campaign) -> Preprocessing:
-        """Derive the constants from a campaign (darks streamed; base times = median integration times)."""
-        ds = campaign.dataset
-        mapping = nearest_indices(campaign.spectrometer_wavelength_nm, campaign.band_wavelength_nm)
-        var = ds["camera_dark_counts"]
-        n_dark = int(ds.sizes["camera_dark_sample"])
-        cam_min: NDArray[np.float32] | None = None
-        for start in range(0, n_dark, _DARK_BLOCK):
-            block = dark_reference(np.asarray(var.isel(camera_dark_sample=slice(start, start + _DARK_BLOCK)).values))
-            cam_min = block if cam_min is None else np.minimum(cam_min, block)
-        assert cam_min is not None
-        spec_min = dark_reference(campaign.load_small("spectrometer_dark_counts"))
-        d_i, d_s = campaign.camera_saturation_count, campaign.spectrometer_saturation_count
-        return cls(
-            camera=campaign.camera,
-            spectrometer=campaign.spectrometer,
-            band_wavelength_nm=campaign.band_wavelength_nm,
-            spectrometer_wavelength_nm=campaign.spectrometer_wavelength_nm,
-            mapping_index=mapping,
-            camera_saturation_count=d_i,
-            spectrometer_saturation_count=d_s,
-            camera_base_integration_time_ms=float(
-                np.median(campaign.load_small("camera_integration_time_ms").astype(np.float64))
-            ),
-            spectrometer_base_integration_time_ms=float(
-                np.median(campaign.load_small("spectrometer_integration_time_ms").astype(np.float64))
-            ),
-            camera_dark_norm=(cam_min / np.float32(d_i)).astype(np.float32),
-            spectrometer_dark_norm=(spec_min / np.float32(d_s)).astype(np.float32),
-        )
-
-    # -- storage (used by fileformat) ---------------------------------------------------------------
-    def to_metadata(self) -> dict[str, Any]:
-        """JSON-able scalars and small vectors (the dark references go to :meth:`to_arrays`)."""
-        return {
-            "camera": self.camera,
-            "spectrometer": self.spectrometer,
-            "band_wavelength_nm": [float(v) for v in self.band_wavelength_nm],
-            "spectrometer_wavelength_nm": [float(v) for v in self.spectrometer_wavelength_nm],
-            "mapping_index": [int(v) for v in self.mapping_index],
-            "camera_saturation_count": self.camera_saturation_count,
-            "spectrometer_saturation_count": self.spectrometer_saturation_count,
-            "camera_base_integration_time_ms": self.camera_base_integration_time_ms,
-            "spectrometer_base_integration_time_ms": self.spectrometer_base_integration_time_ms,
-        }
-
-    def to_arrays(self) -> dict[str, NDArray[Any]]:
-        """The dark references."""
-        return {"camera_dark_norm": self.camera_dark_norm, "spectrometer_dark_norm": self.spectrometer_dark_norm}
-
-    @classmethod
-    def from_metadata(cls, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> Preprocessing:
-        """Inverse of :meth:`to_metadata` + :meth:`to_arrays` (raises KeyError/TypeError/ValueError)."""
-        return cls(
-            camera=str(meta["camera"]),
-            spectrometer=str(meta["spectrometer"]),
-            band_wavelength_nm=np.asarray(meta["band_wavelength_nm"], dtype=np.float64),
-            spectrometer_wavelength_nm=np.asarray(meta["spectrometer_wavelength_nm"], dtype=np.float64),
-            mapping_index=np.asarray(meta["mapping_index"], dtype=np.int64),
-            camera_saturation_count=float(meta["camera_saturation_count"]),
-            spectrometer_saturation_count=float(meta["spectrometer_saturation_count"]),
-            camera_base_integration_time_ms=float(meta["camera_base_integration_time_ms"]),
-            spectrometer_base_integration_time_ms=float(meta["spectrometer_base_integration_time_ms"]),
-            camera_dark_norm=np.asarray(arrays["camera_dark_norm"], dtype=np.float32),
-            spectrometer_dark_norm=np.asarray(arrays["spectrometer_dark_norm"], dtype=np.float32),
-        )
 
 
 class WhiteModel(ABC):
@@ -238,6 +59,8 @@ class WhiteModel(ABC):
     kind: ClassVar[str]
     #: names of the method options ``train_white_model(..., **config)`` accepts for this kind
     options: ClassVar[frozenset[str]] = frozenset()
+    #: spectrometer features this kind trains on unless asked otherwise ("nearest": the paper's eqs. 6–7)
+    default_features: ClassVar[str] = "nearest"
 
     def __init__(
         self,
@@ -317,7 +140,8 @@ class WhiteModel(ABC):
         dark_scaling: str = "paper",
         return_mask: bool = False,
     ) -> Any:
-        """Eq. 19 for one raw cube of this model's camera, with the model's dark, saturation and base time.
+        """Eq. 19 for one raw cube of this model's camera, with the model's dark, saturation, base time and
+        the certified reflectance of its white target.
 
         Shorthand for :func:`hyperdrive.calibration.reflectance.reflectance` with
         ``camera_dark_counts = camera_dark_norm · D_I``, ``saturation_count = D_I`` and
@@ -354,6 +178,7 @@ class WhiteModel(ABC):
             base_integration_time_ms=base,
             return_mask=bool(return_mask),  # type: ignore[call-overload]
             dark_scaling=dark_scaling,
+            white_reflectance=pp.white_reflectance,
         )
 
     @abstractmethod

@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from hyperdrive.calibration.models.base import WhiteModel
 from hyperdrive.calibration.models.lowrank import LowRankWhiteModel
 from hyperdrive.calibration.models.mlr import MLRWhiteModel
+from hyperdrive.calibration.models.physical import PhysicalWhiteModel
 from hyperdrive.errors import ConfigurationError
 
 __all__ = ["WHITE_MODELS", "UnknownModelError"]
@@ -78,8 +79,8 @@ class _WhiteModelRegistry(dict[str, type[WhiteModel]]):
             return default
 
 
-#: name → model class ("mlp" imported lazily from hyperdrive.calibration.models.mlp)
+#: name → model class ("physical" is ours: gain × response-weighted irradiance; "mlp" imported lazily from hyperdrive.calibration.models.mlp)
 WHITE_MODELS: dict[str, type[WhiteModel]] = _WhiteModelRegistry(
-    {"mlr": MLRWhiteModel, "lowrank": LowRankWhiteModel},
+    {"mlr": MLRWhiteModel, "lowrank": LowRankWhiteModel, "physical": PhysicalWhiteModel},
     {"mlp": "hyperdrive.calibration.models.mlp:MLPWhiteModel"},
 )

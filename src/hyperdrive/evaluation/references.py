@@ -1,0 +1,183 @@
+"""White references to score side by side: the models and the simple baselines a user would pick instead.
+
+Every calibrator maps one frame (:class:`FrameData`) to a reflectance cube (rows, cols, bands) float32
+[unitless]. The baselines (:data:`BASELINES`):
+
+``static``
+    Eq. 1 with one fixed white capture of the campaign (the training capture nearest noon), scaled by
+    integration time (eq. 12): what a user without a spectrometer does.
+``ratio``
+    The static white scaled per band by the ratio of the spectrometer's nearest pixel (eqs. 6–7) now
+    and at the capture: the simplest use of the on-board spectrometer.
+``ratio-weighted``
+    As ``ratio`` with features weighted by each camera band's XML response
+    (:func:`~hyperdrive.calibration.wavelengths.response_weights`).
+``oracle``
+    The simulator's true white (a flat 100 % white under the frame's light) and true dark: the floor
+    that noise, mixed pixels and the truth definition leave (simulated recordings only).
+
+The white target's certified reflectance (``preprocessing.white_reflectance``) multiplies every
+result except the oracle's, whose white is a perfect reflector.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hyperdrive.calibration.preprocessing import Preprocessing
+from hyperdrive.errors import InputError
+
+__all__ = ["BASELINES", "CampaignCapture", "FrameData", "baseline_calibrators", "model_calibrator", "noon_capture"]
+
+#: baseline names, in report order
+BASELINES = ("static", "ratio", "ratio-weighted", "oracle")
+
+Calibrator = Callable[["FrameData"], NDArray[np.float32]]
+
+
+@dataclass(frozen=True)
+class FrameData:
+    """What a calibrator needs of one camera frame.
+
+    Attributes
+    ----------
+    name, camera : str
+    counts : (rows, cols, bands) ndarray of float32
+        Raw cube [counts].
+    integration_time_ms : float
+        Camera exposure [ms].
+    spectrum : (n_pixels,) ndarray of float64
+        Raw spectrum of the paired spectrometer [counts].
+    spectrometer_integration_time_ms : float [ms]
+    oracle_white, oracle_dark : (rows, cols, bands) ndarray of float32 or None
+        True white signal (no dark) and true dark of the frame [counts] (simulated frames only).
+    """
+
+    name: str
+    camera: str
+    counts: NDArray[np.float32]
+    integration_time_ms: float
+    spectrum: NDArray[np.float64]
+    spectrometer_integration_time_ms: float
+    oracle_white: NDArray[np.float32] | None = None
+    oracle_dark: NDArray[np.float32] | None = None
+
+
+@dataclass(frozen=True)
+class CampaignCapture:
+    """One white capture of a campaign with its spectrum (the static white of eq. 1).
+
+    Attributes
+    ----------
+    sample : int
+        Campaign sample index.
+    counts : (rows, cols, bands) ndarray of float64 [counts]
+    integration_time_ms : float [ms]
+    spectrum : (n_pixels,) ndarray of float64 [counts]
+    spectrometer_integration_time_ms : float [ms]
+    """
+
+    sample: int
+    counts: NDArray[np.float64]
+    integration_time_ms: float
+    spectrum: NDArray[np.float64]
+    spectrometer_integration_time_ms: float
+
+
+def noon_capture(campaign: Any, candidates: NDArray[np.int64], *, utc_offset_h: float = -4.0) -> CampaignCapture:
+    """The capture among ``candidates`` (campaign sample indices) closest to local noon.
+
+    ``utc_offset_h`` is the site's clock offset [h] (Boston summer time −4).
+    """
+    idx = np.asarray(candidates, dtype=np.int64)
+    if idx.size == 0:
+        raise InputError("no campaign samples to take a static white from; train on at least one day")
+    t = campaign.time_ns[idx]
+    hours = ((t // 10**9 + round(utc_offset_h * 3600)) % 86400) / 3600.0
+    k = int(idx[int(np.argmin(np.abs(hours - 12.0)))])
+    return CampaignCapture(
+        k,
+        np.asarray(campaign.dataset["camera_counts"].isel(sample=k).values, dtype=np.float64),
+        float(campaign.load_small("camera_integration_time_ms")[k]),
+        np.asarray(campaign.load_small("spectrometer_counts")[k], dtype=np.float64),
+        float(campaign.load_small("spectrometer_integration_time_ms")[k]),
+    )
+
+
+def model_calibrator(model: Any) -> Calibrator:
+    """A white model's production path: ``predict`` the white, then ``model.reflectance`` (eq. 13)."""
+
+    def calibrate(frame: FrameData) -> NDArray[np.float32]:
+        white = model.predict(frame.spectrum, frame.spectrometer_integration_time_ms)
+        return np.asarray(model.reflectance(frame.counts, white, integration_time_ms=frame.integration_time_ms))
+
+    return calibrate
+
+
+def _scaled(
+    pre: Preprocessing, capture: CampaignCapture, frame: FrameData, band_factor: NDArray[np.float64] | float
+) -> NDArray[np.float32]:
+    """``ρ · (I − D) / ((W − D) · t_I / t_W · band_factor)`` with the preprocessing's dark D."""
+    dark = pre.camera_dark_counts.astype(np.float64)
+    scale = frame.integration_time_ms / capture.integration_time_ms * np.asarray(band_factor, dtype=np.float64)
+    den = (capture.counts - dark) * scale
+    num = (frame.counts.astype(np.float64) - dark) * pre.white_reflectance_or_one
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(den > 1e-6, num / den, np.nan)
+    saturated = frame.counts >= pre.camera_saturation_count
+    out[saturated] = np.nan
+    return out.astype(np.float32)
+
+
+def _ratio(pre: Preprocessing, capture: CampaignCapture) -> Calibrator:
+    ref = pre.features(capture.spectrum[None, :], np.asarray([capture.spectrometer_integration_time_ms]))[0]
+    ref = np.maximum(ref.astype(np.float64), 1e-12)
+
+    def calibrate(frame: FrameData) -> NDArray[np.float32]:
+        now = pre.features(frame.spectrum[None, :], np.asarray([frame.spectrometer_integration_time_ms]))[0]
+        return _scaled(pre, capture, frame, now.astype(np.float64) / ref)
+
+    return calibrate
+
+
+def _oracle(frame: FrameData) -> NDArray[np.float32]:
+    if frame.oracle_white is None or frame.oracle_dark is None:
+        raise InputError(
+            f"frame {frame.name}: no oracle white/dark (TRUTH/*_white.npy); only simulated drives have one"
+        )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = (frame.counts.astype(np.float64) - frame.oracle_dark) / frame.oracle_white
+    return np.where(frame.oracle_white > 1e-6, out, np.nan).astype(np.float32)
+
+
+def baseline_calibrators(
+    pre: Preprocessing, capture: CampaignCapture, weighted: Preprocessing, *, oracle: bool = True
+) -> dict[str, Calibrator]:
+    """The baselines of :data:`BASELINES` for one camera.
+
+    Parameters
+    ----------
+    pre : Preprocessing
+        Nearest-pixel preprocessing of the campaign (dark, saturation, certified reflectance).
+    capture : CampaignCapture
+        The static white capture (:func:`noon_capture`).
+    weighted : Preprocessing
+        The same campaign's response-weighted preprocessing (``features="response"``).
+    oracle : bool
+        Include the oracle (needs frames with ``oracle_white``).
+    """
+    nearest = pre if pre.feature_weights is None else dataclasses.replace(pre, feature_weights=None)
+    out: dict[str, Calibrator] = {
+        "static": lambda frame: _scaled(pre, capture, frame, 1.0),
+        "ratio": _ratio(nearest, capture),
+        "ratio-weighted": _ratio(weighted, capture),
+    }
+    if oracle:
+        out["oracle"] = _oracle
+    return out

@@ -1,0 +1,72 @@
+"""Seeded weather generator and the documented campaign geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.simulation.campaign import CAMERA_TARGET, SPECTROMETER_TILE, occluder_sky_view
+from hyperdrive.simulation.drive import _tilted_plane
+from hyperdrive.simulation.presets import preset_days
+from hyperdrive.simulation.sun import CloudProcess
+from hyperdrive.simulation.weather import day_from_dict, day_to_dict, generate_days, resolve_days
+
+
+def test_generated_days_are_seeded_and_hold_every_sky_type() -> None:
+    a, b = generate_days(6, seed=3), generate_days(6, seed=3)
+    assert list(a) == list(b)
+    assert [d.weather for d in a.values()] == [d.weather for d in b.values()]
+    assert list(generate_days(6, seed=4).values()) != list(a.values())
+    skies = {k.rsplit("-", 1)[1] for k in a}
+    assert skies == {"clear", "broken", "overcast"}
+    dates = [d.date for d in a.values()]
+    assert dates == sorted(dates)
+    assert len(set(dates)) == 6
+    over = [d.weather for k, d in a.items() if k.endswith("overcast")]
+    assert all(w.cloud_mean >= 8.0 for w in over)
+    broken = [d.weather for k, d in a.items() if k.endswith("broken")]
+    assert all(w.cloud_step_s <= 2.0 for w in broken)  # cloud edges on the scale of seconds
+    with pytest.raises(InputError, match="positive"):
+        generate_days(0)
+
+
+def test_day_records_round_trip_and_presets() -> None:
+    day = next(iter(generate_days(3, seed=0).values()))
+    assert day_from_dict(day_to_dict(day)) == day
+    with pytest.raises(InputError, match="malformed"):
+        day_from_dict({"date": "x"})
+    assert list(preset_days("tiny")) == ["clear", "hazy", "wet"]
+    demo = preset_days("demo")
+    assert len(demo) >= 5
+    assert any(k.endswith("overcast") for k in demo)
+    with pytest.raises(ConfigurationError, match="unknown day"):
+        resolve_days(("monday",), 0, seed=0)
+
+
+def test_broken_cloud_process_resolves_seconds() -> None:
+    day = next(d for k, d in generate_days(6, seed=0).items() if k.endswith("broken"))
+    clouds = CloudProcess.from_weather(day.weather, seed=1)
+    t = day.time_ns(12.0) + np.arange(0, 60) * 10**9
+    tau = clouds.optical_depth(t)
+    assert np.std(np.diff(np.log(tau))) > 0.01  # τ changes second to second
+
+
+def test_geometry_defaults_follow_the_hardware() -> None:
+    # ferrule 4 cm above the tile, 5 mm occluder: 1 − 25/(25 + 1600)
+    assert SPECTROMETER_TILE.sky_view == pytest.approx(1.0 - 25.0 / 1625.0, abs=1e-4)
+    assert occluder_sky_view(0.0, 0.04) == 1.0
+    assert CAMERA_TARGET.tilt_deg == 0.0
+    assert 0.95 < CAMERA_TARGET.sky_view < 1.0
+    with pytest.raises(ConfigurationError):
+        occluder_sky_view(0.01, 0.0)
+
+
+def test_tilted_plane_composes_attitude_and_heading() -> None:
+    assert _tilted_plane(0.0, 0.0, 90.0, 0.0, 0.0) == (0.0, 0.0)
+    tilt, facing = _tilted_plane(0.0, 0.0, 90.0, 5.0, 0.0)  # nose up 5°: the plane faces backwards
+    assert tilt == pytest.approx(5.0)
+    assert facing == pytest.approx(270.0)
+    tilt, facing = _tilted_plane(0.0, 0.0, 0.0, 0.0, 3.0)  # right side down 3°: faces right (east heading north)
+    assert tilt == pytest.approx(3.0)
+    assert facing == pytest.approx(90.0)
