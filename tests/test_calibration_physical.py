@@ -113,5 +113,7 @@ def test_leave_day_out_split() -> None:
     assert len(set(sample_days(t[s.val]))) == 1
     assert not set(s.train) & (set(s.val) | set(s.test))
     assert s.train.size + s.val.size + s.test.size == t.size
-    with pytest.raises(InputError, match="holds no sample"):
+    with pytest.raises(InputError, match="hold no sample"):
         leave_day_out(t, 1)
+    both = leave_day_out(t, [int(days[0]), int(days[4])], seed=0)
+    assert set(sample_days(t[both.test])) == {days[0], days[4]}

@@ -11,9 +11,9 @@ import pytest
 
 from hyperdrive.cli import run
 from hyperdrive.errors import ConfigurationError
+from hyperdrive.evaluation import BASELINES, target_masks
 from hyperdrive.io.npzio import load_cube_npz
 from hyperdrive.pipeline.demo import DEMO_FRAMES, METHODS, STAGES, run_demo
-from hyperdrive.pipeline.demo_terrain import target_masks
 from test_report import CHROMIUM, render_in_chromium
 
 
@@ -52,18 +52,31 @@ def test_demo_writes_everything(demo_run: tuple[Path, str]) -> None:
     assert all(np.isfinite(r["mse"]) and r["mse"] >= 0 for r in table)
     s = data["summary"]
     assert set(s["best_model"]) == {"vnir", "swir"}
-    for cam, method in s["best_model"].items():  # the best model has the lowest noise-free MSE
-        rows = [r for r in table if r["sensor"] == cam and r["against"] == "noise-free white"]
-        assert min(rows, key=lambda r: r["mse"])["method"] == method
+    for cam, method in s["best_model"].items():  # the best model has the lowest MSE on the validation day
+        rows = [r for r in s["selection"] if r["sensor"] == cam]
+        assert min(rows, key=lambda r: r["val_day_mse"])["method"] == method
+    # the drives happen on days no model trained on
+    assert s["held_out_days"]
+    assert not set(s["held_out_days"]) & set(s["training_days"])
     n = DEMO_FRAMES["tiny"]
-    assert s["calibrate_drive"] == {"done": 2 * n, "failed": 0, "dropped": 0}
+    for day in s["held_out_days"]:
+        assert s[f"calibrate_drive_{day}"] == {"done": 2 * n, "failed": 0, "dropped": 0}
+    acc = s["held_out_accuracy"]
+    for cam in ("vnir", "swir"):
+        assert set(acc[cam]) == set(METHODS) | set(BASELINES)
+        assert set(acc[cam]["static"]["per_day_pct"]) == set(s["held_out_days"])
+        # the oracle floor is the lowest error of all
+        assert acc[cam]["oracle"]["mean_abs_band_error_pct"] == min(
+            v["mean_abs_band_error_pct"] for v in acc[cam].values()
+        )
     assert s["calibrate_testbed"]["done"] == 6
     assert len(data["vegetation"]) == n
     assert 0.0 <= s["ndvi_iou_calibrated"] <= 1.0
     assert 0.0 <= s["ndvi_iou_raw"] <= 1.0
     assert np.isfinite(s["moisture_r2"])
-    assert {r["method"] for r in data["targets"]} == {"calibrated", "min-max"}
-    refl = sorted((out / "calibrated" / "drive" / "VNIR_REFLECTANCE").glob("*.npz"))
+    assert {r["method"] for r in data["targets"]} == set(METHODS) | set(BASELINES)
+    assert {r["day"] for r in data["targets"]} == set(s["held_out_days"])
+    refl = sorted((out / "calibrated" / "drive" / s["held_out_days"][0] / "VNIR_REFLECTANCE").glob("*.npz"))
     assert len(refl) == n
     cube = load_cube_npz(refl[0]).cube
     assert cube.dtype == np.float32
@@ -76,8 +89,9 @@ def test_demo_writes_everything(demo_run: tuple[Path, str]) -> None:
 
 def test_demo_cli_prints_summary_and_report_path(demo_run: tuple[Path, str]) -> None:
     out, stdout = demo_run
-    assert "ndvi_iou_calibrated" in stdout
-    assert "moisture_r2" in stdout
+    assert "reflectance error on days the models never saw" in stdout
+    assert "vegetation mask overlap" in stdout
+    assert "soil moisture fit" in stdout
     assert stdout.strip().splitlines()[-1] == f"report: {(out / 'report.html').resolve()}"
 
 

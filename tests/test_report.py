@@ -29,13 +29,10 @@ def _sections(rng: np.random.Generator) -> list[Section]:
         Figure(F.radial_profile_figure({"mlr": (r, 1e-4 * (1 + r))}), "radial"),
         Figure(F.white_spectra_figure(wl, box_mean[0], {"mlr": box_mean[1]}), "white"),
         Figure(
-            F.targets_figure(
-                np.arange(5.0),
-                {"spectralon": {"calibrated": np.full(5, 0.98), "min-max": np.linspace(0.7, 1.2, 5)}},
-                truth={"spectralon": 0.99},
-            ),
-            "targets",
+            F.accuracy_figure({"vnir": {"mlr": {"mean": 0.03}, "static": {"mean": 0.3}, "oracle": {"mean": 0.01}}}),
+            "accuracy",
         ),
+        Figure(F.band_error_figure(wl, {"mlr": np.full(8, 0.02), "oracle": np.full(8, 0.01)}), "bands"),
         Figure(
             F.ndvi_figure(rng.random((6, 8, 3)), ndvi, ndvi, ndvi > 0, ndvi > 0.1, ndvi > 0, iou_raw=0.5, iou_cal=1.0)
         ),
@@ -77,7 +74,7 @@ def test_render_escapes_and_embeds(rng: np.random.Generator, tmp_path: Path) -> 
     assert "Report &lt;demo&gt;" in text
     assert "a &lt; b" in text
     assert "moisture &lt;fit&gt; &amp; more" in text
-    assert text.count('src="data:image/png;base64,') == 6
+    assert text.count('src="data:image/png;base64,') == 7
     # nothing external: every src/href is a data URI or an in-page anchor
     for ref in re.findall(r'(?:src|href)="([^"]*)"', text):
         assert ref.startswith(("data:", "#")), ref

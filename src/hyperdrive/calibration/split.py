@@ -20,15 +20,16 @@ Indices are sorted ascending within each subset so that subsets stream in store 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
 
-__all__ = ["SPLITS", "SUBSETS", "SplitIndices", "leave_day_out", "sample_days", "split_samples"]
+__all__ = ["SPLITS", "SUBSETS", "SplitIndices", "day_number", "leave_day_out", "sample_days", "split_samples"]
 
 #: names of the subsets
 SUBSETS = ("train", "val", "test")
@@ -155,20 +156,27 @@ def split_samples(time_ns: ArrayLike, *, kind: str = "random", seed: int = 0) ->
     return SplitIndices(kind, int(seed), train, val, test)
 
 
+def day_number(date: Any) -> int:
+    """UTC day number (days since the epoch) of a calendar date (:class:`datetime.date`)."""
+    import datetime as dt
+
+    return int(dt.datetime(date.year, date.month, date.day, tzinfo=dt.UTC).timestamp()) // 86400
+
+
 def sample_days(time_ns: ArrayLike) -> NDArray[np.int64]:
     """UTC day number of every sample (days since the epoch), the unit of the by-day splits."""
     return np.floor_divide(np.asarray(time_ns, dtype=np.int64), _NS_PER_DAY)
 
 
-def leave_day_out(time_ns: ArrayLike, test_day: int, *, seed: int = 0) -> SplitIndices:
-    """Hold out one whole UTC day as the test set; validate on another whole day, train on the rest.
+def leave_day_out(time_ns: ArrayLike, test_day: int | Sequence[int], *, seed: int = 0) -> SplitIndices:
+    """Hold out whole UTC days as the test set; validate on another whole day, train on the rest.
 
     Parameters
     ----------
     time_ns : (n_samples,) array_like of int
         Sample timestamps [ns since epoch, UTC].
-    test_day : int
-        UTC day number to hold out (:func:`sample_days`).
+    test_day : int or sequence of int
+        UTC day number(s) to hold out (:func:`sample_days`).
     seed : int
         Picks the validation day among the others (seeded). With fewer than 3 days the validation
         set is empty (models then validate on training data, as with ``"none"``).
@@ -180,11 +188,13 @@ def leave_day_out(time_ns: ArrayLike, test_day: int, *, seed: int = 0) -> SplitI
     """
     day = sample_days(time_ns)
     days = np.unique(day)
-    if int(test_day) not in days:
-        raise InputError(f"UTC day {test_day} holds no sample; choose one of {days.tolist()}")
-    others = days[days != int(test_day)]
+    held = np.atleast_1d(np.asarray(test_day, dtype=np.int64))
+    missing = [int(d) for d in held if d not in days]
+    if missing:
+        raise InputError(f"UTC day(s) {missing} hold no sample; choose from {days.tolist()}")
+    others = days[~np.isin(days, held)]
     val_days = others[np.random.default_rng(seed).permutation(others.size)[:1]] if others.size >= 2 else others[:0]
-    test = np.flatnonzero(day == int(test_day))
+    test = np.flatnonzero(np.isin(day, held))
     val = np.flatnonzero(np.isin(day, val_days))
-    train = np.flatnonzero(~np.isin(day, np.concatenate([[int(test_day)], val_days])))
+    train = np.flatnonzero(~np.isin(day, np.concatenate([held, val_days])))
     return SplitIndices("leave-day-out", int(seed), train, val, test)

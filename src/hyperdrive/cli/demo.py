@@ -6,20 +6,6 @@ from pathlib import Path
 
 import typer
 
-#: key numbers printed after the demo (``DemoResult.summary`` keys)
-_SUMMARY_KEYS = (
-    "best_model",
-    "registered_shape",
-    "ndvi_iou_raw",
-    "ndvi_iou_calibrated",
-    "moisture_r2",
-    "moisture_class_accuracy",
-    "vnir_spectralon_calibrated_mean_rel_error_max",
-    "vnir_spectralon_min-max_mean_rel_error_max",
-    "swir_spectralon_calibrated_mean_rel_error_max",
-    "swir_spectralon_min-max_mean_rel_error_max",
-)
-
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
@@ -33,13 +19,12 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Simulate, train, evaluate, calibrate a drive, map terrain and write report.html under OUT."""
         from hyperdrive.pipeline.demo import run_demo
+        from hyperdrive.report.demo_report import plain_summary
 
         result = run_demo(out, preset=preset, seed=seed, show_progress=True, device=device)
-        s = result.summary
         typer.echo(f"demo finished in {sum(result.stage_seconds.values()):.1f} s")
-        for key in _SUMMARY_KEYS:
-            if s.get(key) is not None:
-                typer.echo(f"  {key}: {s[key]}")
+        for label, value in plain_summary(result.summary):
+            typer.echo(f"  {label}: {value}")
         typer.echo(f"report: {result.report.resolve()}")
 
     @app.command("fit-distributed")

@@ -104,12 +104,6 @@ def summarize(rows: list[dict[str, Any]], methods: list[str]) -> dict[str, Any]:
     return out
 
 
-def _day_number(day: Any) -> int:
-    import datetime as dt
-
-    return int((dt.datetime(day.date.year, day.date.month, day.date.day, tzinfo=dt.UTC).timestamp()) // 86400)
-
-
 def leave_one_day_out(
     out: str | Path,
     *,
@@ -159,7 +153,7 @@ def leave_one_day_out(
     """
     from hyperdrive.calibration.models import WHITE_MODELS, train_white_model
     from hyperdrive.calibration.preprocessing import Preprocessing
-    from hyperdrive.calibration.split import leave_day_out
+    from hyperdrive.calibration.split import day_number, leave_day_out
     from hyperdrive.io.campaign import open_campaign
     from hyperdrive.simulation.campaign import campaign_days, simulate_campaign
     from hyperdrive.simulation.drive import simulate_drive
@@ -192,7 +186,7 @@ def leave_one_day_out(
         calibrators: dict[str, dict[str, Any]] = {}
         for cam in CAMERAS:
             c = opened[cam]
-            split = leave_day_out(c.time_ns, _day_number(day), seed=seed)
+            split = leave_day_out(c.time_ns, day_number(day.date), seed=seed)
             cal: dict[str, Any] = {}
             for m in methods:
                 model = train_white_model(

@@ -24,16 +24,18 @@ __all__ = [
     "METHODS",
     "MIN_VEGETATION_FRACTION",
     "MLP_MAX_EPOCHS",
-    "TARGETS",
     "DemoState",
+    "held_out_days",
 ]
 
-METHODS = ("mlr", "mlp", "lowrank")
+METHODS = ("mlr", "mlp", "lowrank", "physical")
 CAMERAS = ("vnir", "swir")
 #: MLP epoch cap per preset (the paper's 1000 only at paper scale) [epochs]
 MLP_MAX_EPOCHS: dict[str, int] = {"tiny": 15, "demo": 60, "paper": 1000}
-#: drive frames per preset [frames]
-DEMO_FRAMES: dict[str, int] = {"tiny": 4, "demo": 12, "paper": 24}
+#: drive frames per held-out day, per preset [frames]
+DEMO_FRAMES: dict[str, int] = {"tiny": 2, "demo": 6, "paper": 12}
+#: methods trained by the demo: the paper's three and ours
+METHODS_ALL = ("mlr", "mlp", "lowrank", "physical")
 #: local clock time of the first and the last drive frame [h]: the light changes over the day
 DRIVE_HOURS = (7.5, 17.0)
 #: NDVI truth: every vegetation material (dry vegetation still has NDVI ≈ 0.3, above bare ground)
@@ -41,8 +43,6 @@ VEGETATION = ("vegetation_healthy", "vegetation_stressed", "vegetation_dry")
 #: frames with less (or more) vegetation than this share are left out of the IoU mean: binary Otsu
 #: always splits two classes, so on a frame without vegetation its IoU means nothing
 MIN_VEGETATION_FRACTION = 0.05
-#: reflectance targets checked over the day
-TARGETS = ("spectralon", "checker_grey_1", "checker_grey_3", "checker_grey_6")
 #: testbed classes from the probe means [%] (as ``hyperdrive moisture fit``)
 DRY_MAX_PCT, SATURATED_MIN_PCT = 8.0, 40.0
 
@@ -65,6 +65,11 @@ class DemoState:
     selection: list[dict[str, Any]] = field(default_factory=list)
     figures: dict[str, Any] = field(default_factory=dict)
     drive: Path | None = None
+    #: held-out day → its drive recording (``drive`` is the first)
+    drives: dict[str, Path] = field(default_factory=dict)
+    #: the days held out of training (drives happen on them)
+    held_out: list[str] = field(default_factory=list)
+    splits: dict[str, Any] = field(default_factory=dict)
     testbed: Path | None = None
     calibrated: dict[str, Path] = field(default_factory=dict)
     registrars: dict[str, Any] = field(default_factory=dict)
@@ -77,9 +82,23 @@ def _json(path: Path) -> Any:
     return json.loads(path.read_text(encoding="utf-8"))
 
 
+def held_out_days(days: list[str]) -> list[str]:
+    """The days the demo holds out of training: an overcast day (when there is one) and, with five days or
+    more, the last other day; at least two days are left to train and to validate on."""
+    overcast = [d for d in days if d.endswith("overcast") or d == "wet"]
+    other = [d for d in days if d not in overcast]
+    held = [overcast[0]] if overcast else other[-1:]
+    if len(days) >= 5 and overcast and other:
+        held.append(other[-1])
+    return held
+
+
 def stage_campaigns(st: DemoState) -> None:
-    """Simulate one calibration campaign per camera (same unit as the drive: ``unit_seed=0``)."""
-    from hyperdrive.simulation.campaign import simulate_campaign
+    """Simulate one calibration campaign per camera (same unit as the drive: ``unit_seed=0``) and pick
+    the held-out days; every model trains without them, and the drives happen on them."""
+    from hyperdrive.calibration.split import day_number, leave_day_out
+    from hyperdrive.io.campaign import open_campaign
+    from hyperdrive.simulation.campaign import campaign_days, simulate_campaign
 
     for k, cam in enumerate(CAMERAS):
         path = st.out / "campaigns" / f"{cam}.zarr"
@@ -87,18 +106,26 @@ def stage_campaigns(st: DemoState) -> None:
             path, camera=cam, preset=st.preset, seed=st.seed + k, overwrite=True, show_progress=st.show_progress
         )
         st.campaigns[cam] = path
+    days = campaign_days(open_campaign(st.campaigns["vnir"]))
+    st.held_out = held_out_days(list(days))
+    for cam in CAMERAS:
+        c = open_campaign(st.campaigns[cam])
+        st.splits[cam] = leave_day_out(c.time_ns, [day_number(days[d].date) for d in st.held_out], seed=st.seed)
+    st.summary["held_out_days"] = list(st.held_out)
+    st.summary["training_days"] = [d for d in days if d not in st.held_out]
 
 
 def stage_models(st: DemoState) -> None:
-    """Train mlr, mlp (epochs capped per preset) and lowrank for both cameras; save them."""
+    """Train every method for both cameras without the held-out days (one other day validates); save them."""
     from hyperdrive.calibration.models import train_white_model
 
     for cam in CAMERAS:
         for method in METHODS:
             config: dict[str, Any] = {"max_epochs": MLP_MAX_EPOCHS[st.preset]} if method == "mlp" else {}
             model = train_white_model(
-                st.campaigns[cam], method, seed=st.seed, device=st.device, show_progress=st.show_progress, **config
-            )
+                st.campaigns[cam], method, split=st.splits[cam], seed=st.seed, device=st.device,
+                show_progress=st.show_progress, **config,
+            )  # fmt: skip
             st.model_paths[(cam, method)] = Path(model.save(st.out / "models" / f"{cam}_{method}.npz"))
             st.models[(cam, method)] = model
 
@@ -113,10 +140,10 @@ def _noon_test_sample(model: Any, campaign: Any) -> int:
 
 
 def stage_evaluate(st: DemoState) -> None:
-    """Table III for every model (noisy held-out cubes and noise-free white); pick each camera's model.
+    """Table III for every model on the held-out days (noisy cubes and noise-free white); pick each camera's model.
 
-    The calibration model of each camera is chosen by :func:`_select` (held-out-day error), not by
-    Table III: on the random split lowrank wins, but it generalizes worst to an unseen day.
+    The model used by ``calibrate`` is the one with the lowest noise-free error on the *validation* day
+    (a training-side day, never a drive day), so choosing it does not peek at the days it is scored on.
     """
     from hyperdrive.calibration.evaluate import evaluate_white_model
     from hyperdrive.calibration.metrics import radial_profile
@@ -168,52 +195,52 @@ def stage_evaluate(st: DemoState) -> None:
 
 
 def _select(st: DemoState, cam: str, campaign: Any) -> str:
-    """The method whose copy trained without one whole day predicts that day's noise-free white best.
-
-    A random split leaves test samples minutes away from training samples, so Table III rewards
-    interpolation; a field drive happens on another day. The held-out-day error (``split="by-day"``)
-    measures what calibration of a drive needs: generalization to unseen conditions.
-    """
+    """The method with the lowest noise-free (else recorded) MSE on the validation day."""
     from hyperdrive.calibration.evaluate import evaluate_white_model
-    from hyperdrive.calibration.models import train_white_model
 
     scores: dict[str, float] = {}
     for method in METHODS:
-        config: dict[str, Any] = {"max_epochs": MLP_MAX_EPOCHS[st.preset]} if method == "mlp" else {}
-        model = train_white_model(
-            campaign, method, split="by-day", seed=st.seed, device=st.device, show_progress=False, **config
-        )
-        ev = evaluate_white_model(model, campaign, subset="test")
+        ev = evaluate_white_model(st.models[(cam, method)], campaign, subset="val")
         errs = ev.truth if ev.truth is not None else ev.noisy
         scores[method] = float(errs.mse)
-        st.selection.append({"sensor": cam, "method": method, "held_out_day_mse": scores[method],
-                             "held_out_day_sam": float(errs.sam), "n_samples": ev.n_samples})  # fmt: skip
+        st.selection.append({"sensor": cam, "method": method, "val_day_mse": scores[method],
+                             "val_day_sam": float(errs.sam), "n_samples": ev.n_samples})  # fmt: skip
     return min(scores, key=lambda m: scores[m])
 
 
 def stage_simulate(st: DemoState) -> None:
-    """A field drive spread over the day and the soil-moisture testbed, same camera units."""
-    from hyperdrive.simulation.drive import get_day, simulate_drive
+    """A field drive on every held-out day (07:30–17:00, the light changes) and the soil-moisture testbed."""
+    from hyperdrive.io.campaign import open_campaign
+    from hyperdrive.simulation.campaign import campaign_days
+    from hyperdrive.simulation.drive import simulate_drive
     from hyperdrive.simulation.testbed import simulate_testbed
 
     frames = DEMO_FRAMES[st.preset]
-    day = "clear"
-    t0 = int(get_day(day).time_ns(DRIVE_HOURS[0]))
+    days = campaign_days(open_campaign(st.campaigns["vnir"]))
     interval = 3600.0 * (DRIVE_HOURS[1] - DRIVE_HOURS[0]) / max(frames - 1, 1)
-    st.drive = simulate_drive(
-        st.out / "drive", frames=frames, preset=st.preset, seed=st.seed, start_time=t0, day=day,
-        frame_interval_s=interval, overwrite=True, show_progress=st.show_progress,
-    )  # fmt: skip
+    for k, key in enumerate(st.held_out):
+        day = days[key]
+        st.drives[key] = simulate_drive(
+            st.out / "drives" / key, frames=frames, preset=st.preset, seed=st.seed + k,
+            start_time=int(day.time_ns(DRIVE_HOURS[0])), day=day, frame_interval_s=interval, overwrite=True,
+            show_progress=st.show_progress,
+        )  # fmt: skip
+    st.drive = st.drives[st.held_out[0]]
     st.testbed = simulate_testbed(
         st.out / "testbed", preset=st.preset, seed=st.seed, overwrite=True, show_progress=st.show_progress
     )
+
+
+def recordings(st: DemoState) -> list[tuple[str, Path]]:
+    """``(name, folder)`` of every drive recording (``drive/<day>``) of the demo."""
+    return [(f"drive/{k}", v) for k, v in st.drives.items()]
 
 
 def stage_calibrate(st: DemoState) -> None:
     """``calibrate_run`` on the drive and the testbed with the best model of each camera."""
     from hyperdrive.pipeline.batch import calibrate_run
 
-    for name, src in (("drive", st.drive), ("testbed", st.testbed)):
+    for name, src in [*recordings(st), ("testbed", st.testbed)]:
         out = st.out / "calibrated" / name
         run = calibrate_run(
             src,
@@ -223,7 +250,11 @@ def stage_calibrate(st: DemoState) -> None:
             show_progress=st.show_progress,
         )
         st.calibrated[name] = out
-        st.summary[f"calibrate_{name}"] = {"done": run.done, "failed": run.failed, "dropped": run.dropped}
+        st.summary[f"calibrate_{name.replace('/', '_')}"] = {
+            "done": run.done,
+            "failed": run.failed,
+            "dropped": run.dropped,
+        }
         if run.failed or run.dropped:
             st.notes.setdefault("calibrate", []).extend(run.warnings)
 
@@ -245,11 +276,12 @@ def stage_register(st: DemoState) -> None:
 
     assert st.drive is not None
     assert st.testbed is not None
-    for name, folder in (("drive", st.drive), ("testbed", st.testbed)):
+    for name, folder in [*recordings(st), ("testbed", st.testbed)]:
         st.registrars[name] = _registrar(folder)
-    reg = st.registrars["drive"]
+    name0 = recordings(st)[0][0]
+    reg = st.registrars[name0]
     first = _json(st.drive / "drive.json")["frames"][0]
-    cubes = load_calibrated(st, "drive", first)
+    cubes = load_calibrated(st, name0, first)
     res = reg(cubes["vnir"], cubes["swir"])
     save_cube_npz(
         st.out / "registered" / f"{first}.npz",

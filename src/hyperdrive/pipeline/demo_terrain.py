@@ -3,11 +3,9 @@
 * ``vegetation`` — every drive frame registered twice (calibrated reflectance and raw counts),
   NDVI + binary Otsu (:func:`~hyperdrive.terrain.vegetation_iou`) against the true vegetation on
   the RGB grid.
-* ``targets`` — Spectralon and grey tiles of every frame on the native camera grids
-  (:func:`~hyperdrive.terrain.check_targets`), calibrated vs naive min–max (eq. 1,
-  :func:`~hyperdrive.terrain.min_max_normalize`) with **one fixed white reference**: the campaign's
-  white-target capture nearest noon on its first (clear) day, scaled by integration time (eq. 12).
-  Its dark is the model's, so the two differ only in the white reference.
+* ``targets`` — Spectralon and grey tiles of every frame of the held-out days on the native camera
+  grids, per band against the true reflectance, for every model beside the baselines (static white,
+  spectrometer ratio, response-weighted ratio) and the oracle (:mod:`hyperdrive.evaluation`).
 * ``moisture`` — the soil testbed (calibrated, registered): band-pair search (eq. 15), regression
   on the probe means, dry / moist / saturated classes (:func:`~hyperdrive.terrain.fit_moisture_model`).
 """
@@ -23,20 +21,21 @@ from numpy.typing import NDArray
 from hyperdrive.pipeline.demo_stages import (
     CAMERAS,
     DRY_MAX_PCT,
+    METHODS,
     MIN_VEGETATION_FRACTION,
     SATURATED_MIN_PCT,
-    TARGETS,
     VEGETATION,
     DemoState,
     _json,
     load_calibrated,
     load_raw,
+    recordings,
 )
 
 #: pixels per testbed box used by the band-pair search and the fit (seeded subsample) [pixels]
 MOISTURE_PIXELS = 1500
 
-__all__ = ["fixed_white", "stage_moisture", "stage_targets", "stage_vegetation", "target_masks"]
+__all__ = ["stage_moisture", "stage_targets", "stage_vegetation"]
 
 
 def _materials(folder: Path) -> dict[str, int]:
@@ -57,31 +56,31 @@ def stage_vegetation(st: DemoState) -> None:
     """NDVI + Otsu on registered calibrated and raw cubes of every drive frame; IoU against truth."""
     from hyperdrive.terrain import vegetation_iou
 
-    assert st.drive is not None
-    reg = st.registrars["drive"]
-    ids = _materials(st.drive)
-    veg = [ids[v] for v in VEGETATION]
-    r0, r1, c0, c1 = reg.box
     maps = st.out / "maps"
     maps.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     shown = False
-    for frame in _json(st.drive / "drive.json")["frames"]:
-        meta = _json(st.drive / "METADATA" / f"{frame}.json")
-        truth = np.isin(np.load(st.drive / "TRUTH" / f"{frame}_rgb_labels.npy")[r0:r1, c0:c1], veg)
-        cal, raw = load_calibrated(st, "drive", frame), load_raw(st.drive, frame)
+    frames = [(name, folder, f) for name, folder in recordings(st) for f in _json(folder / "drive.json")["frames"]]
+    for name, folder, frame in frames:
+        reg = st.registrars[name]
+        r0, r1, c0, c1 = reg.box
+        veg = [_materials(folder)[v] for v in VEGETATION]
+        meta = _json(folder / "METADATA" / f"{frame}.json")
+        truth = np.isin(np.load(folder / "TRUTH" / f"{frame}_rgb_labels.npy")[r0:r1, c0:c1], veg)
+        cal, raw = load_calibrated(st, name, frame), load_raw(folder, frame)
         i_cal, s_cal = vegetation_iou(reg(cal["vnir"], cal["swir"]).cube, reg.wavelength_nm, truth)
         i_raw, s_raw = vegetation_iou(reg(raw["vnir"], raw["swir"]).cube, reg.wavelength_nm, truth)
         fraction = float(truth.mean())
         scored = MIN_VEGETATION_FRACTION <= fraction <= 1.0 - MIN_VEGETATION_FRACTION
         rows.append(
-            {"frame": frame, "hour": _hour(meta), "vegetation_fraction": fraction, "scored": scored,
+            {"frame": frame, "day": name.split("/", 1)[1], "hour": _hour(meta), "vegetation_fraction": fraction, "scored": scored,
              "iou_calibrated": i_cal, "iou_raw": i_raw,
              "otsu_calibrated": s_cal.threshold, "otsu_raw": s_raw.threshold}
         )  # fmt: skip
-        np.savez_compressed(maps / f"{frame}_ndvi.npz", ndvi=s_cal.ndvi, vegetation=s_cal.mask, box_rgb=reg.box)
+        np.savez_compressed(maps / f"{name.split('/', 1)[1]}_{frame}_ndvi.npz", ndvi=s_cal.ndvi, vegetation=s_cal.mask,
+                            box_rgb=reg.box)  # fmt: skip
         if scored and not shown:
-            st.figures["ndvi"] = (_rgb(st.drive, frame, reg.box), s_raw.ndvi, s_cal.ndvi, s_raw.mask, s_cal.mask,
+            st.figures["ndvi"] = (_rgb(folder, frame, reg.box), s_raw.ndvi, s_cal.ndvi, s_raw.mask, s_cal.mask,
                                   truth, i_raw, i_cal, frame)  # fmt: skip
             shown = True
     st.figures["ndvi_rows"] = rows
@@ -104,84 +103,47 @@ def _hour(meta: dict[str, Any]) -> float:
     return float(((int(meta["timestamp_ns"]) // 10**9 + round(BOSTON.utc_offset_h * 3600)) % 86400) / 3600.0)
 
 
-def target_masks(labels: NDArray[np.integer[Any]], shadow: NDArray[np.bool_], ids: dict[str, int]) -> dict[str, Any]:
-    """Pure, sunlit pixels of each target: its label eroded by one pixel (no mixed edge pixels)."""
-    from scipy import ndimage
-
-    masks = {}
-    for t in TARGETS:
-        m = ndimage.binary_erosion((labels == ids[t]) & ~shadow)
-        if m.sum() >= 1:
-            masks[t] = m
-    return masks
-
-
-def fixed_white(st: DemoState, camera: str) -> tuple[NDArray[np.float64], float, int]:
-    """The campaign's white capture nearest noon of its first day: (counts (rows, cols, bands), t [ms], sample)."""
-    from hyperdrive.io.campaign import open_campaign
-    from hyperdrive.simulation.sun import BOSTON
-
-    campaign = open_campaign(st.campaigns[camera])
-    t = campaign.time_ns
-    first_day = np.flatnonzero(t < t[0] + 14 * 3600 * 10**9)
-    hours = ((t[first_day] // 10**9 + round(BOSTON.utc_offset_h * 3600)) % 86400) / 3600.0
-    k = int(first_day[int(np.argmin(np.abs(hours - 12.0)))])
-    counts = np.asarray(campaign.dataset["camera_counts"].isel(sample=k).values, dtype=np.float64)
-    t_ms = float(campaign.load_small("camera_integration_time_ms")[k])
-    return counts, t_ms, k
-
-
 def stage_targets(st: DemoState) -> None:
-    """Spectralon / grey tiles per frame and camera: calibrated vs min–max with a fixed white."""
-    from hyperdrive.terrain import check_targets, min_max_normalize
+    """Spectralon and grey tiles of every held-out drive frame, per band against the truth, for every model
+    (trained without the held-out days) beside the baselines and the oracle (:mod:`hyperdrive.evaluation`)."""
+    from hyperdrive.calibration.preprocessing import Preprocessing
+    from hyperdrive.evaluation import (
+        BASELINES,
+        baseline_calibrators,
+        drive_frames,
+        model_calibrator,
+        noon_capture,
+        score_frame,
+        summarize,
+    )
+    from hyperdrive.io.campaign import open_campaign
 
-    assert st.drive is not None
-    ids = _materials(st.drive)
-    whites = {c: fixed_white(st, c) for c in CAMERAS}
-    st.summary["minmax_white"] = {c: {"campaign_sample": w[2], "integration_time_ms": w[1]} for c, w in whites.items()}
     rows: list[dict[str, Any]] = []
-    for frame in _json(st.drive / "drive.json")["frames"]:
-        meta = _json(st.drive / "METADATA" / f"{frame}.json")
-        cal, raw = load_calibrated(st, "drive", frame), load_raw(st.drive, frame)
-        for cam in CAMERAS:
-            pre = st.models[(cam, st.best[cam])].preprocessing
-            wl = np.asarray(pre.band_wavelength_nm, dtype=np.float64)
-            labels = np.load(st.drive / "TRUTH" / f"{frame}_{cam}_labels.npy")
-            shadow = np.load(st.drive / "TRUTH" / f"{frame}_{cam}_shadow.npy")
-            truth = np.load(st.drive / "TRUTH" / f"{frame}_{cam}_reflectance.npy")
-            masks = target_masks(labels, shadow, ids)
-            if not masks:
-                continue
-            known = {t: np.median(truth[m], axis=0) for t, m in masks.items()}
-            dark = np.asarray(pre.camera_dark_norm, dtype=np.float64) * pre.camera_saturation_count
-            white, t_white, _ = whites[cam]
-            t_frame = float(meta[f"{cam}_integration_time_ms"])
-            scaled = dark + (raw[cam] - dark) * (t_white / t_frame)  # eq. 12: counts linear in time
-            cubes = {"calibrated": cal[cam], "min-max": min_max_normalize(scaled, white, dark)}
-            for method, cube in cubes.items():
-                for t, rep in check_targets(cube, wl, masks, known).items():
-                    rel = np.abs(rep.deviation) / np.maximum(rep.known, 1e-6)
-                    rows.append(
-                        {"frame": frame, "hour": _hour(meta), "camera": cam, "target": t, "method": method,
-                         "n_pixels": rep.stats.n_pixels, "known_mean": float(rep.known.mean()),
-                         "mean": float(rep.stats.mean.mean()), "mean_rel_error": float(rel.mean()),
-                         "max_rel_error": float(rel.max()),
-                         "flat_pass": bool(rep.flatness[cam].passed) if cam in rep.flatness else None,
-                         "flat_max_dev": float(rep.flatness[cam].max_deviation) if cam in rep.flatness else None}
-                    )  # fmt: skip
-    st.figures["target_rows"] = rows
+    calibrators: dict[str, dict[str, Any]] = {}
     for cam in CAMERAS:
-        for method in ("calibrated", "min-max"):
-            sel = [r for r in rows if r["camera"] == cam and r["method"] == method]
-            for t in TARGETS:
-                errs = [r["mean_rel_error"] for r in sel if r["target"] == t]
-                if errs:
-                    st.summary[f"{cam}_{t}_{method}_mean_rel_error_max"] = float(max(errs))
-            spec = [r for r in sel if r["target"] == "spectralon" and r["flat_pass"] is not None]
-            if spec:
-                st.summary[f"{cam}_spectralon_{method}_flat_pass_frames"] = (
-                    f"{sum(r['flat_pass'] for r in spec)}/{len(spec)}"
-                )
+        c = open_campaign(st.campaigns[cam])
+        cal: dict[str, Any] = {m: model_calibrator(st.models[(cam, m)]) for m in METHODS}
+        capture = noon_capture(c, st.splits[cam].train)
+        cal.update(baseline_calibrators(Preprocessing.from_campaign(c), capture,
+                                        Preprocessing.from_campaign(c, features="response")))  # fmt: skip
+        calibrators[cam] = cal
+        st.summary.setdefault("static_white", {})[cam] = {"campaign_sample": capture.sample,
+                                                          "integration_time_ms": capture.integration_time_ms}  # fmt: skip
+    for day, folder in st.drives.items():
+        for cam in CAMERAS:
+            for frame, info in drive_frames(folder, cam):
+                rows.extend({"day": day, **r} for r in score_frame(frame, info, calibrators[cam]))
+    methods = [*METHODS, *BASELINES]
+    summary = summarize(rows, methods)
+    st.figures["target_rows"] = rows
+    st.figures["target_summary"] = summary
+    st.summary["held_out_accuracy"] = {
+        cam: {m: {"mean_abs_band_error_pct": 100 * v["mean"], "median_abs_band_error_pct": 100 * v["median"],
+                  "per_day_pct": {d: 100 * e for d, e in v["per_day_mean"].items()},
+                  "frames_all_bands_within_2pct": v["frames_all_bands_within_2pct"]}
+              for m, v in per.items()}
+        for cam, per in summary.items()
+    }  # fmt: skip
 
 
 def _box_pixels(st: DemoState, kind: str) -> tuple[list[tuple[NDArray[np.float32], float]], list[str], Any]:

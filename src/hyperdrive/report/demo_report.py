@@ -16,23 +16,7 @@ import numpy as np
 from hyperdrive.report import figures as F
 from hyperdrive.report.html import Figure, Section, Table
 
-__all__ = ["demo_sections", "summary_rows"]
-
-_SUMMARY_KEYS = (
-    "best_model",
-    "mlp_max_epochs",
-    "registered_shape",
-    "ndvi_iou_raw",
-    "ndvi_iou_calibrated",
-    "ndvi_frames_scored",
-    "moisture_r2",
-    "moisture_class_accuracy",
-    "vnir_spectralon_calibrated_mean_rel_error_max",
-    "vnir_spectralon_min-max_mean_rel_error_max",
-    "swir_spectralon_calibrated_mean_rel_error_max",
-    "swir_spectralon_min-max_mean_rel_error_max",
-    "demo_seconds_before_report",
-)
+__all__ = ["demo_sections", "plain_summary", "summary_rows"]
 
 
 def _fmt(v: Any) -> str:
@@ -41,10 +25,51 @@ def _fmt(v: Any) -> str:
     return v if isinstance(v, str) else json.dumps(v)
 
 
+def _pct(v: Any) -> str:
+    return "—" if v is None else f"{v:.1f} %"
+
+
+def _best_line(s: dict[str, Any], cam: str) -> tuple[str, str] | None:
+    acc = s.get("held_out_accuracy", {}).get(cam)
+    best = s.get("best_model", {}).get(cam)
+    if not acc or best not in acc:
+        return None
+    b = acc[best]
+    static, ratio = acc.get("static", {}), acc.get("ratio-weighted", {})
+    oracle = acc.get("oracle", {})
+    text = (
+        f"{_pct(b['mean_abs_band_error_pct'])} with {best} — static white {_pct(static.get('mean_abs_band_error_pct'))}, "
+        f"spectrometer ratio {_pct(ratio.get('mean_abs_band_error_pct'))}, truth floor (oracle) "
+        f"{_pct(oracle.get('mean_abs_band_error_pct'))}"
+    )
+    return (f"{cam.upper()} reflectance error on days the models never saw (mean per band)", text)
+
+
 def summary_rows(st: Any) -> list[tuple[str, str]]:
-    """(label, value) rows of the key numbers shown at the top of the report."""
-    rows = [("preset / seed", f"{st.preset} / {st.seed}")]
-    rows += [(k, _fmt(st.summary[k])) for k in _SUMMARY_KEYS if st.summary.get(k) is not None]
+    """(label, value) rows of the key numbers shown at the top of the report, in plain language with units."""
+    return [("preset / seed", f"{st.preset} / {st.seed}"), *plain_summary(st.summary)]
+
+
+def plain_summary(s: dict[str, Any]) -> list[tuple[str, str]]:
+    """(label, value) rows of a demo summary (``summary.json``'s ``summary``), plain language with units."""
+    rows: list[tuple[str, str]] = []
+    if s.get("held_out_days"):
+        rows.append(("days held out of training (the drives)", ", ".join(s["held_out_days"])))
+        rows.append(("days the models trained on", ", ".join(s.get("training_days", []))))
+    for cam in ("vnir", "swir"):
+        line = _best_line(s, cam)
+        if line:
+            rows.append(line)
+    if s.get("ndvi_iou_calibrated") is not None:
+        rows.append(("vegetation mask overlap with the truth (IoU), calibrated / raw counts",
+                     f"{s['ndvi_iou_calibrated']:.3f} / {_fmt(s.get('ndvi_iou_raw'))}"))  # fmt: skip
+    if s.get("moisture_r2") is not None:
+        rows.append(("soil moisture fit (R²) / moisture class accuracy",
+                     f"{s['moisture_r2']:.3f} / {100 * s.get('moisture_class_accuracy', float('nan')):.0f} %"))  # fmt: skip
+    if s.get("registered_shape"):
+        rows.append(("registered VIS–SWIR cube (rows × cols × bands)", " × ".join(map(str, s["registered_shape"]))))
+    if s.get("demo_seconds_before_report") is not None:
+        rows.append(("demo run time", f"{s['demo_seconds_before_report']:.0f} s"))
     return rows
 
 
@@ -55,27 +80,23 @@ def _table3(st: Any) -> Section:
             "bytes_per_pixel", "inference_ms", "train_s"]  # fmt: skip
     best = ", ".join(f"{c}: {m}" for c, m in st.best.items())
     return Section(
-        "Table III: white-reference models on held-out samples",
+        "Table III: white-reference models on the held-out days",
         paragraphs=[
             f"Preset {st.preset!r}, seed {st.seed}. Errors in normalized counts (MSE, MAE) and radians (SAM), "
             "σ over pixels, on the test split recorded at training time. 'noisy held-out cubes' is what the paper "
             "could measure; 'noise-free white' compares with the simulator's expected white, which no field "
             "experiment can observe.",
             f"MLP training is capped at {st.summary.get('mlp_max_epochs')} epochs in this preset (paper: 1000).",
-            "Model choice for the drive and the testbed: a copy of each model is trained without one whole day "
-            "(split='by-day') and scored on that day's noise-free white; the lowest error wins. A random split "
-            "keeps test samples minutes from training samples and rewards interpolation; a drive happens on "
-            f"another day. Chosen: {best}.",
+            "Every model trains without the held-out days (the drive days); one other day validates. The model "
+            "used for the drive and the testbed has the lowest noise-free error on that validation day, so the "
+            f"choice never looks at the drive days. Chosen: {best}.",
         ],
         tables=[
-            Table(cols, [[r[k] for k in keys] for r in st.table], caption="per method and sensor (random split)"),
+            Table(cols, [[r[k] for k in keys] for r in st.table], caption="per method and sensor, held-out days"),
             Table(
-                ["sensor", "method", "held-out-day MSE", "SAM [rad]", "samples"],
-                [
-                    [r["sensor"], r["method"], r["held_out_day_mse"], r["held_out_day_sam"], r["n_samples"]]
-                    for r in st.selection
-                ],
-                caption="model selection: trained without one day, scored on it",
+                ["sensor", "method", "validation-day MSE", "SAM [rad]", "samples"],
+                [[r["sensor"], r["method"], r["val_day_mse"], r["val_day_sam"], r["n_samples"]] for r in st.selection],
+                caption="model selection on the validation day",
             ),
         ],
     )
@@ -99,45 +120,36 @@ def _models_figures(st: Any) -> Section:
 
 
 def _targets(st: Any) -> Section | None:
-    rows = st.figures.get("target_rows")
-    if not rows:
+    summary = st.figures.get("target_summary")
+    if not summary:
         return None
-    figs = []
-    for cam in ("vnir", "swir"):
-        sel = [r for r in rows if r["camera"] == cam]
-        hours = sorted({r["hour"] for r in sel})
-        series: dict[str, dict[str, np.ndarray]] = {}
-        truth: dict[str, float] = {}
-        for t in sorted({r["target"] for r in sel}):
-            for method in ("calibrated", "min-max"):
-                by_hour = {r["hour"]: r["mean"] for r in sel if r["target"] == t and r["method"] == method}
-                series.setdefault(t, {})[method] = np.array([by_hour.get(h, np.nan) for h in hours])
-            truth[t] = float(np.mean([r["known_mean"] for r in sel if r["target"] == t]))
-        png = F.targets_figure(np.asarray(hours), series, truth=truth, title=f"{cam.upper()}, mean over bands")
-        figs.append(Figure(png, f"{cam}: target recovery over the day; thin lines: true reflectance"))
-    cols = ["camera", "target", "method", "frames", "mean |rel. error|", "worst frame", "flatness pass"]
-    table_rows = []
-    for cam in ("vnir", "swir"):
-        for t in sorted({r["target"] for r in rows}):
-            for method in ("calibrated", "min-max"):
-                sel = [r for r in rows if r["camera"] == cam and r["target"] == t and r["method"] == method]
-                if sel:
-                    err = [r["mean_rel_error"] for r in sel]
-                    flat = [r["flat_pass"] for r in sel if r["flat_pass"] is not None]
-                    table_rows.append([cam, t, method, len(sel), float(np.mean(err)), float(np.max(err)),
-                                       f"{sum(flat)}/{len(flat)}"])  # fmt: skip
-    white = st.summary.get("minmax_white", {})
+    figs = [Figure(F.accuracy_figure(summary, title="held-out days: Spectralon and grey tiles"),
+                   "mean absolute per-band error of each method (blue: white models, grey: baselines, green: oracle)")]  # fmt: skip
+    cols = ["camera", "method", "mean |error| [%]", "median [%]", "frames with every band within 2 %",
+            "flatness (median)", *[f"day {d}" for d in st.held_out]]  # fmt: skip
+    rows = []
+    for cam, per in summary.items():
+        for m, v in per.items():
+            rows.append([cam, m, 100 * v["mean"], 100 * v["median"], v["frames_all_bands_within_2pct"],
+                         v["flatness_median"], *[100 * v["per_day_mean"].get(d, float("nan")) for d in st.held_out]])  # fmt: skip
+        wl = np.asarray(st.models[(cam, st.best[cam])].preprocessing.band_wavelength_nm)
+        figs.append(Figure(F.band_error_figure(wl, {m: np.asarray(v["per_band_mean"]) for m, v in per.items()},
+                                               title=f"{cam.upper()}: error per band"),
+                           f"{cam}: mean absolute error per band [%]"))  # fmt: skip
     return Section(
-        "Spectralon and grey tiles over the day (Fig. 7)",
+        "Reflectance on days the models never saw: Spectralon and grey tiles (Fig. 7)",
         paragraphs=[
-            "Calibrated: spectrometer-driven white reference (eq. 19). Min–max: eq. 1 with one fixed white "
-            f"reference, the campaign's white-target capture nearest noon of its first day ({white}), scaled by "
-            "integration time (eq. 12); same dark as the calibrated path. Errors relative to the true band "
-            "reflectance of each target's pure sunlit pixels (label eroded by one pixel), mean over bands.",
-            "Flatness: the paper's claim 'VNIR within 5 % of the mean', 'SWIR within ±3 % (1195 nm excluded)' "
-            "checked on each frame's mean target spectrum (check_targets).",
+            "Every drive frame of the held-out days, calibrated by every white model (trained without those days) "
+            "and by the baselines a user would pick instead: 'static' — eq. 1 with one fixed white capture of the "
+            "campaign (the training capture nearest noon) scaled by integration time; 'ratio' — that white scaled "
+            "per band by the spectrometer's nearest pixel now vs then; 'ratio-weighted' — the same with the "
+            "spectrometer spectrum weighted by each band's XML response; 'oracle' — the simulator's true white and "
+            "dark, the floor the truth definition leaves (tilted targets, noise).",
+            "Error: |median reflectance of the target's pure sunlit pixels − true reflectance| / true reflectance, "
+            "per band, averaged over bands, targets (Spectralon, grey 1, grey 3) and frames. Flatness (the paper's "
+            "'within 5 % of the mean' test, which ignores the absolute level) is secondary.",
         ],
-        tables=[Table(cols, table_rows, caption="relative error of the mean target reflectance")],
+        tables=[Table(cols, rows, caption="held-out accuracy per method")],
         figures=figs,
         notes=st.notes.get("calibrate", []),
     )

@@ -23,11 +23,12 @@ from numpy.typing import NDArray
 
 __all__ = [
     "FIGURE_DPI",
+    "accuracy_figure",
+    "band_error_figure",
     "error_maps_figure",
     "moisture_figure",
     "ndvi_figure",
     "radial_profile_figure",
-    "targets_figure",
     "to_png",
     "white_spectra_figure",
 ]
@@ -118,39 +119,47 @@ def white_spectra_figure(
     return to_png(fig)
 
 
-def targets_figure(
-    hours: NDArray[np.floating[Any]],
-    series: Mapping[str, Mapping[str, NDArray[np.floating[Any]]]],
-    *,
-    truth: Mapping[str, float],
-    title: str = "",
-) -> bytes:
-    """Mean reflectance of reference targets over the day, calibrated vs naive min–max (eq. 1).
+def accuracy_figure(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], *, title: str = "") -> bytes:
+    """Held-out accuracy of every method per camera: mean absolute per-band error [%] as bars.
 
     Parameters
     ----------
-    hours : (n_frames,) array
-        Local time of each frame [h].
-    series : dict target → {method → (n_frames,) array}
-        Mean band reflectance of each target per frame [0–1], e.g.
-        ``{"spectralon": {"calibrated": ..., "min-max": ...}}``.
-    truth : dict target → float
-        Known reflectance of each target [0–1].
+    summary : dict camera → {method → {"mean": float, "median": float, ...}}
+        :func:`hyperdrive.evaluation.summarize` output (errors as fractions).
     """
-    fig, ax = plt.subplots(figsize=(6.0, 3.2))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, (target, by_method) in enumerate(series.items()):
-        c = colors[k % len(colors)]
-        for method, values in by_method.items():
-            style = "-" if method == "calibrated" else "--"
-            ax.plot(hours, values, style, color=c, marker=".", label=f"{target} {method}")
-        if target in truth:
-            ax.axhline(truth[target], color=c, lw=0.6, alpha=0.6)
-    ax.set_xlabel("local time [h]")
-    ax.set_ylabel("mean reflectance")
+    cams = list(summary)
+    methods = list(next(iter(summary.values()))) if summary else []
+    fig, axes = plt.subplots(1, max(len(cams), 1), figsize=(3.4 * max(len(cams), 1), 3.2), squeeze=False)
+    for ax, cam in zip(axes[0], cams, strict=False):
+        vals = [100.0 * summary[cam][m]["mean"] for m in methods if m in summary[cam]]
+        names = [m for m in methods if m in summary[cam]]
+        colors = ["#4c72b0" if m not in ("static", "ratio", "ratio-weighted", "oracle") else
+                  ("#999999" if m != "oracle" else "#55a868") for m in names]  # fmt: skip
+        ax.barh(names[::-1], vals[::-1], color=colors[::-1])
+        for y, v in enumerate(vals[::-1]):
+            ax.text(v, y, f" {v:.1f}", va="center", fontsize=7)
+        ax.set_xscale("log")
+        ax.set_xlabel("mean |error| per band [%] (log)")
+        ax.set_title(cam.upper(), fontsize=9)
+        ax.grid(alpha=0.3, axis="x")
+    fig.suptitle(title, fontsize=9)
+    return to_png(fig)
+
+
+def band_error_figure(
+    wavelength_nm: NDArray[np.floating[Any]], per_band: Mapping[str, NDArray[np.floating[Any]]], *, title: str = ""
+) -> bytes:
+    """Mean absolute error per band [%] of each method against wavelength [nm]."""
+    fig, ax = plt.subplots(figsize=(6.0, 3.0))
+    for method, values in per_band.items():
+        ax.plot(wavelength_nm, 100.0 * np.asarray(values), marker=".", label=method,
+                ls="--" if method in ("static", "ratio", "ratio-weighted", "oracle") else "-")  # fmt: skip
+    ax.set_yscale("log")
+    ax.set_xlabel("wavelength [nm]")
+    ax.set_ylabel("mean |error| [%]")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, ncol=3)
     return to_png(fig)
 
 
