@@ -134,7 +134,7 @@ def render_in_chromium(report: Path, tmp_path: Path) -> tuple[list[int], str]:
 def test_report_renders_in_chromium(rng: np.random.Generator, tmp_path: Path) -> None:
     report = write_report(tmp_path / "report.html", "Report", _sections(rng))
     widths, log = render_in_chromium(report, tmp_path)
-    assert len(widths) == 6
+    assert len(widths) == 7
     assert all(w > 0 for w in widths), widths
     assert "Uncaught" not in log
     assert "SyntaxError" not in log
