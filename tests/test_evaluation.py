@@ -80,3 +80,21 @@ def test_leave_one_day_out_end_to_end(tmp_path: Path) -> None:
                                      "swir": tmp_path / "lodo/campaigns/swir.zarr"}, show_progress=False)  # fmt: skip
     with pytest.raises(ConfigurationError, match="unknown white model"):
         leave_one_day_out(tmp_path / "y", methods=("nope",), show_progress=False)
+
+
+def test_heldout_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from hyperdrive.cli import run
+
+    out = tmp_path / "cli"
+    assert (
+        run(["heldout", str(out), "--preset", "tiny", "--frames", "1", "--days", "hazy", "--methods", "physical"]) == 0
+    )
+    text = capsys.readouterr().out
+    assert "held-out days" in text
+    assert "ratio-weighted" in text
+    assert json.loads((out / "heldout.json").read_text())["methods"][0] == "physical"
+    assert run(["heldout", str(tmp_path / "bad"), "--frames", "0"]) == 2
+    assert run(["heldout", str(tmp_path / "bad"), "--preset", "tiny", "--methods", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.count("hyperdrive: error:") == 2

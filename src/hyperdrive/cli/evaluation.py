@@ -1,0 +1,60 @@
+"""``hyperdrive heldout``: reflectance on days the models never saw (leave one day out), beside the baselines."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hyperdrive.errors import ConfigurationError
+
+
+def heldout(
+    out: Annotated[Path, typer.Argument(help="Output folder (campaigns, drives, heldout.json).")],
+    preset: Annotated[str, typer.Option("--preset", help="Simulation preset: tiny, demo or paper.")] = "demo",
+    methods: Annotated[str, typer.Option("--methods", help="Comma-separated white models.")] = "mlr,lowrank,physical",
+    frames: Annotated[int, typer.Option("--frames", help="Drive frames per held-out day (07:30–17:00).")] = 12,
+    days: Annotated[
+        str | None, typer.Option("--days", help="Comma-separated day keys to hold out (default all).")
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of simulations and trainings.")] = 0,
+    mlp_epochs: Annotated[int, typer.Option("--mlp-epochs", help="Epoch cap of mlp trainings.")] = 60,
+    device: Annotated[str, typer.Option("--device", help="cpu or cuda (mlp only).")] = "cpu",
+) -> None:
+    """Leave one day out: train without each day, drive on it, score Spectralon and grey tiles per band."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from hyperdrive.evaluation import leave_one_day_out
+
+    if frames < 1 or seed < 0 or mlp_epochs < 1:
+        raise ConfigurationError("--frames and --mlp-epochs must be ≥ 1 and --seed ≥ 0")
+    names = tuple(m.strip() for m in methods.split(",") if m.strip())
+    held = None if days is None else tuple(d.strip() for d in days.split(",") if d.strip())
+    report = leave_one_day_out(
+        out, preset=preset, seed=seed, methods=names, frames=frames, held_out=held,
+        method_options={"mlp": {"max_epochs": mlp_epochs}}, device=device, show_progress=True,
+    )  # fmt: skip
+    console = Console(file=sys.stdout, width=160)
+    day_keys = list(report.days)
+    for cam, per in report.summary.items():
+        table = Table(title=f"{cam.upper()}: mean |error| per band on held-out days [%] (Spectralon, grey 1, grey 3)")
+        for col in ("method", "mean", "median", "frames ±2 %", *day_keys):
+            table.add_column(col, justify="right")
+        for m, v in per.items():
+            table.add_row(
+                m,
+                f"{100 * v['mean']:.2f}",
+                f"{100 * v['median']:.2f}",
+                f"{v['frames_all_bands_within_2pct']:.2f}",
+                *[f"{100 * v['per_day_mean'].get(d, float('nan')):.2f}" for d in day_keys],
+            )
+        console.print(table)
+    typer.echo(f"wrote {Path(out) / 'heldout.json'}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``heldout`` to ``app``."""
+    app.command("heldout")(heldout)
