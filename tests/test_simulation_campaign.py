@@ -11,7 +11,8 @@ from hyperdrive.cli import run
 from hyperdrive.errors import CampaignError, ConfigurationError
 from hyperdrive.io.campaign import expected_white_counts, open_campaign
 from hyperdrive.sensors.camera import load_camera
-from hyperdrive.simulation.campaign import SIMULATOR_VERSION, simulate_campaign
+from hyperdrive.simulation.camera_physics import CAMERA_PHYSICS
+from hyperdrive.simulation.campaign import DARK_EXPOSURE_FACTORS, DARK_SESSIONS_PER_DAY, SIMULATOR_VERSION, simulate_campaign
 from hyperdrive.simulation.presets import PRESETS, get_preset
 from hyperdrive.simulation.sensors import CameraSimulator
 
@@ -92,8 +93,14 @@ def test_few_saturated_pixels_and_dynamic_range(name: str, vnir_store: Path, swi
     c = open_campaign(vnir_store if name == "vnir" else swir_store)
     counts = c.load_small("camera_counts")
     assert np.mean(counts >= c.camera_saturation_count) < MAX_SATURATED
-    level = counts.reshape(c.n_samples, -1).mean(axis=1) / c.camera_saturation_count
-    assert level.max() > 0.4  # full sun reached
+    # dark-subtracted level of the anchor band (SWIR: 1195 nm, the paper's 4.5 % at noon; VNIR: the brightest)
+    sim = CameraSimulator(load_camera(name), binning=8)
+    band = sim.anchor_band
+    dark = c.load_small("camera_dark_counts")[..., band].astype(np.float64).mean()
+    level = (counts[..., band].reshape(c.n_samples, -1).mean(axis=1) - dark) / c.camera_saturation_count
+    anchor = CAMERA_PHYSICS[name].anchor_fill
+    assert level.max() > 0.6 * anchor  # full sun reached (vignetting and the target's tilt take the rest)
+    assert level.max() < 1.1 * anchor  # and no brighter than the anchor says
     assert level.min() < 0.5 * level.max()  # low light too
 
 
@@ -105,13 +112,43 @@ def test_truth_reconstructs_mean_of_noisy_frames(swir_store: Path) -> None:
     np.testing.assert_array_equal(sim.pixel_gain, c.load_small("truth_pixel_gain"))
     signal = c.load_small("truth_band_signal")[sample]
     temp = float(c.load_small("truth_camera_temperature_c")[sample])
-    assert float(sim.dark_scale(1.0, temp)) == pytest.approx(float(c.load_small("truth_dark_scale")[sample]), rel=1e-6)
+    k = float(c.load_small("truth_dark_current_scale")[sample])
+    assert float(sim.dark_scale(1.0, temp)) == pytest.approx(k, rel=1e-6)
+    np.testing.assert_array_equal(c.load_small("truth_dark_scale"), 1.0)  # the bias is stable
+    np.testing.assert_array_equal(sim.dark_bias, c.load_small("truth_dark_offset"))
+    np.testing.assert_array_equal(sim.dark_current, c.load_small("truth_dark_current"))
     rng = np.random.default_rng(0)
     mean = np.mean([sim.expose(signal, 1.0, temperature_c=temp, rng=rng) for _ in range(200)], axis=0)
     np.testing.assert_allclose(mean, expected, rtol=MEAN_RTOL, atol=2.0)
     # the stored noisy frame scatters around the same expectation
     frame = c.load_small("camera_counts")[sample].astype(np.float64)
     assert abs((frame - expected).mean()) < 0.01 * expected.mean()
+
+
+def test_darks_cover_several_temperatures_and_exposures(swir_store: Path) -> None:
+    c = open_campaign(swir_store)
+    p = PRESETS["tiny"]
+    per_session = p.n_dark + len(DARK_EXPOSURE_FACTORS) - 1
+    n = len(p.days) * DARK_SESSIONS_PER_DAY * per_session
+    assert c.dataset.sizes["camera_dark_sample"] == n
+    t = c.camera_dark_integration_time_ms
+    temp = c.camera_dark_temperature_c
+    assert temp is not None and t.shape == temp.shape == (n,)
+    np.testing.assert_allclose(np.unique(t), sorted(1.0 * f for f in DARK_EXPOSURE_FACTORS))
+    assert np.ptp(temp) > 5.0  # cool mornings and warm middays
+    spec_temp = c.load_small("spectrometer_dark_temperature_c")
+    assert spec_temp.shape == (c.dataset.sizes["spectrometer_dark_sample"],)
+    np.testing.assert_array_equal(c.load_small("spectrometer_dark_integration_time_ms"), 50.0)
+    # longer and warmer darks read more: the dark current is in them
+    darks = c.load_small("camera_dark_counts").reshape(n, -1).mean(axis=1)
+    long_, short = t == t.max(), t == t.min()
+    assert darks[long_].mean() > darks[short].mean() + 50.0
+    warm = short & (temp > np.median(temp[short]))
+    assert darks[warm].mean() > darks[short & ~warm].mean()
+    # the stored conditions are the ones the frames were taken at
+    sim = CameraSimulator(load_camera("swir"), binning=8)
+    expected = np.array([sim.expected_dark(ti, te).mean() for ti, te in zip(t, temp, strict=True)])
+    np.testing.assert_allclose(darks, expected, rtol=0.01)
 
 
 def test_mapping_spectrometer_to_camera_is_not_a_constant_scale(vnir_store: Path) -> None:

@@ -18,7 +18,7 @@ from hyperdrive.simulation.dataset_writer import raw_frame_path
 from hyperdrive.simulation.drive import Renderer, _seed, simulate_drive
 from hyperdrive.simulation.rawsensor import RawSensor, position_weights
 from hyperdrive.simulation.scenes import make_drive_scene
-from hyperdrive.simulation.sensors import DARK_LEVEL, CameraSimulator
+from hyperdrive.simulation.sensors import CameraSimulator
 
 NAME = "sim_drive_0000"
 #: full sensor sizes (rows, cols) of the vendor XMLs
@@ -60,12 +60,16 @@ def test_demosaic_of_raw_frame_is_the_written_cube(raw_drive: Path, camera: str)
 @pytest.mark.parametrize("camera", ["vnir", "swir"])
 def test_border_cells_and_unselected_band_hold_plausible_counts(raw_drive: Path, camera: str) -> None:
     cam = load_camera(camera)
-    pixels = read_raw_frame(raw_frame_path(raw_drive, NAME, camera)).pixels
+    frame = read_raw_frame(raw_frame_path(raw_drive, NAME, camera))
+    pixels = frame.pixels
     assert np.all(np.rint(pixels) == pixels)
     assert pixels.min() >= 0
     assert pixels.max() <= cam.saturation_count
     full = mosaic_grid_cube(pixels, cam)
-    dark = DARK_LEVEL[camera] * cam.saturation_count
+    # the expected mean dark at the frame's exposure and temperature (bias + mean dark current)
+    sim = CameraSimulator(cam, binning=1)
+    h = frame.header
+    dark = float(sim.expected_dark(h.integration_time_ms, h.temperature_c).mean())
     for edge, inner in ((full[0], full[1]), (full[-1], full[-2]), (full[:, 0], full[:, 1]), (full[:, -1], full[:, -2])):
         ratio = edge.mean(axis=0) / inner.mean(axis=0)
         assert np.all((ratio > BORDER_RATIO[0]) & (ratio < BORDER_RATIO[1])), ratio
@@ -104,8 +108,10 @@ def test_fixed_patterns_and_weights_extend_the_unit() -> None:
     np.testing.assert_allclose(position_weights(sim, raw.selected), sim.weights, rtol=1e-12, atol=0)
     inner = (slice(1, -1), slice(1, -1), list(raw.selected))
     np.testing.assert_array_equal(raw.gain[inner], sim.pixel_gain)
-    np.testing.assert_array_equal(raw.dark[inner], sim.dark_offset)
-    assert raw.gain.shape == raw.dark.shape == (217, 409, 25)
+    np.testing.assert_array_equal(raw.bias[inner], sim.dark_bias)
+    np.testing.assert_array_equal(raw.current[inner], sim.dark_current)
+    assert raw.gain.shape == raw.bias.shape == raw.current.shape == (217, 409, 25)
+    assert raw.background_bias.shape == raw.background_current.shape == (1088, 2048)
     # the border continues the vignetting fall-off: corners darker than the centre
     assert raw.gain[0, 0].mean() < raw.gain[108, 204].mean()
     assert 0.5 < raw.gain[1:-1, 1:-1, 20].mean() / raw.gain[1:-1, 1:-1, 21].mean() < 1.5

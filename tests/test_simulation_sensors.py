@@ -9,8 +9,8 @@ from hyperdrive.errors import InputError
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import load_spectrometer
 from hyperdrive.simulation.materials import material_reflectance
+from hyperdrive.simulation.camera_physics import CAMERA_PHYSICS, dark_doubling_c
 from hyperdrive.simulation.sensors import (
-    CAMERA_NOON_FILL,
     REFERENCE_INTEGRATION_TIME_MS,
     SPECTROMETER_NOON_FILL,
     CameraSimulator,
@@ -39,9 +39,10 @@ def test_shapes_and_dtypes(vnir: CameraSimulator, swir: CameraSimulator) -> None
     for sim in (vnir, swir):
         assert sim.pixel_gain.shape == sim.shape
         assert sim.pixel_gain.dtype == np.float32
-        assert sim.dark_offset.shape == sim.shape
-        assert sim.dark_offset.dtype == np.float32
-        assert np.all(sim.dark_offset > 0)
+        for dark in (sim.dark_bias, sim.dark_current):
+            assert dark.shape == sim.shape
+            assert dark.dtype == np.float32
+            assert np.all(dark > 0)
 
 
 def test_full_resolution_shape() -> None:
@@ -52,7 +53,8 @@ def test_fixed_patterns_depend_only_on_unit(swir: CameraSimulator) -> None:
     again = CameraSimulator(load_camera("swir"), binning=8, unit_seed=1)
     other = CameraSimulator(load_camera("swir"), binning=8, unit_seed=2)
     assert np.array_equal(again.pixel_gain, swir.pixel_gain)
-    assert np.array_equal(again.dark_offset, swir.dark_offset)
+    assert np.array_equal(again.dark_bias, swir.dark_bias)
+    assert np.array_equal(again.dark_current, swir.dark_current)
     assert not np.array_equal(other.pixel_gain, swir.pixel_gain)
 
 
@@ -63,19 +65,23 @@ def test_vignetting_falls_towards_edges(vnir: CameraSimulator) -> None:
     corners = np.mean([g[0, 0], g[0, -1], g[-1, 0], g[-1, -1]])
     assert corners < 0.9 * centre
     assert 0.95 < centre < 1.05
-    # per band slightly different
+    # per band different (the measured SWIR white differs by band by up to ±0.1)
     ratio = vnir.pixel_gain[0, 0] / vnir.pixel_gain[r // 2, c // 2]
-    assert np.ptp(ratio) > 0.01
+    assert np.ptp(ratio) > 0.05
 
 
 def test_spectralon_noon_fill(vnir: CameraSimulator, swir: CameraSimulator) -> None:
+    """VNIR: brightest band at its anchor fill; SWIR: the 1195 nm band at the paper's 4.5 % (Sec. V-B)."""
     e = noon_reference_irradiance()
-    for name, sim in (("vnir", vnir), ("swir", swir)):
-        s = sim.band_signal(e, material_reflectance("spectralon"), REFERENCE_INTEGRATION_TIME_MS[name])
-        assert s.max() / sim.camera.saturation_count == pytest.approx(
-            CAMERA_NOON_FILL, rel=2e-3
-        )  # gain set at a flat 0.99
-        assert 0.7 <= s.max() / sim.camera.saturation_count <= 0.8
+    s = vnir.band_signal(e, material_reflectance("spectralon"), REFERENCE_INTEGRATION_TIME_MS["vnir"])
+    fill = s / vnir.camera.saturation_count
+    assert fill.max() == pytest.approx(CAMERA_PHYSICS["vnir"].anchor_fill, rel=2e-3)  # gain set at a flat 0.99
+    s = swir.band_signal(e, material_reflectance("spectralon"), REFERENCE_INTEGRATION_TIME_MS["swir"])
+    fill = s / swir.camera.saturation_count
+    band = int(np.argmin(np.abs(swir.camera.wavelength_nm - 1195.0)))
+    assert fill[band] == pytest.approx(0.045, rel=2e-3)
+    # the other bands follow the vendor responses: none is more than a few times brighter
+    assert 0.02 < fill.min() and fill.max() < 0.06
 
 
 def test_band_signal_linear_in_time_and_reflectance_and_broadcasts(swir: CameraSimulator) -> None:
@@ -109,9 +115,34 @@ def test_expose_mean_matches_expected_counts(swir: CameraSimulator, rng: np.rand
 
 
 def test_dark_grows_with_temperature_and_time(swir: CameraSimulator) -> None:
+    doubling = CAMERA_PHYSICS["swir"].dark_doubling_c
     assert swir.dark_scale(1.0, 25.0) == pytest.approx(1.0)
-    assert swir.dark_scale(1.0, 32.0) == pytest.approx(2.0)
-    assert swir.dark_scale(2.0, 25.0) > swir.dark_scale(1.0, 25.0)
+    assert swir.dark_scale(1.0, 25.0 + doubling) == pytest.approx(2.0)
+    assert swir.dark_scale(3.0, 25.0) == pytest.approx(3.0)  # linear in exposure
+    d1, d3 = swir.expected_dark(1.0), swir.expected_dark(3.0)
+    np.testing.assert_allclose(d3 - d1, 2.0 * swir.dark_current, rtol=1e-5)
+    # the bias is stable: an infinitely short exposure tends to it, at any temperature
+    np.testing.assert_allclose(swir.expected_dark(1e-9, 40.0), swir.dark_bias, rtol=1e-6)
+
+
+def test_dark_doubling_follows_the_physics() -> None:
+    """InGaAs: diffusion-limited, T³ exp(−Eg/kT), Eg 0.75 eV; Si: depletion generation, T^1.5 exp(−Eg(T)/2kT).
+
+    With Janesick's Varshni gap Eg(T) the silicon law's effective activation energy at 25 °C is
+    (Eg − T dEg/dT) / 2 = (1.125 + 0.079) / 2 = 0.60 eV.
+    """
+    assert CAMERA_PHYSICS["swir"].dark_doubling_c == pytest.approx(dark_doubling_c(0.75, 3.0), abs=0.05)
+    assert CAMERA_PHYSICS["vnir"].dark_doubling_c == pytest.approx(dark_doubling_c(0.60, 1.5), abs=0.1)
+    # the law itself, by a finite difference
+    k = 8.617333262e-5
+
+    def current(t: float) -> float:
+        return float((t + 273.15) ** 3 * np.exp(-0.75 / (k * (t + 273.15))))
+
+    d = dark_doubling_c(0.75, 3.0)
+    assert current(25.0 + d) / current(25.0) == pytest.approx(2.0, rel=0.02)  # the local rate, at 25 °C
+    with pytest.raises(InputError, match="activation_energy_ev"):
+        dark_doubling_c(0.0, 3.0)
 
 
 def test_saturation_clips(swir: CameraSimulator, rng: np.random.Generator) -> None:
@@ -130,8 +161,17 @@ def test_expose_seeded(swir: CameraSimulator) -> None:
 
 def test_low_light_uses_poisson(vnir: CameraSimulator, rng: np.random.Generator) -> None:
     dark = np.stack([vnir.dark_frame(0.5, rng=rng) for _ in range(32)])
-    expected = vnir.dark_offset * vnir.dark_scale(0.5)
+    expected = vnir.expected_dark(0.5)
     assert dark.mean() == pytest.approx(expected.mean(), rel=0.02)
+
+
+def test_bias_carries_no_shot_noise(swir: CameraSimulator, rng: np.random.Generator) -> None:
+    """The temporal noise of a short dark is read noise (+ the small dark-current shot noise), not √bias."""
+    frames = np.stack([swir.dark_frame(0.05, rng=rng) for _ in range(48)]).astype(np.float64)
+    temporal = float(np.median(frames.std(axis=0)))
+    shot_of_bias = float(np.sqrt(swir.dark_bias.mean() / swir.electrons_per_count))
+    assert temporal < 0.5 * shot_of_bias
+    assert temporal == pytest.approx(swir.read_noise_counts, rel=0.25)
 
 
 @pytest.mark.parametrize(("name", "camera"), [("vis-nir", "vnir"), ("nir", "swir")])

@@ -20,6 +20,13 @@ coord ``spectrometer_wavelength_nm`` (spectral_pixel,)                          
 attrs: ``camera``, ``spectrometer`` (names), ``camera_saturation_count``,
 ``spectrometer_saturation_count`` [counts].
 
+Optional dark metadata (:data:`OPTIONAL_DARK_VARIABLES`; written by the simulator, needed by
+:mod:`hyperdrive.calibration.dark` to model the dark in exposure and temperature):
+``camera_dark_integration_time_ms`` and ``camera_dark_temperature_c`` (camera_dark_sample,) [ms, °C],
+``spectrometer_dark_integration_time_ms`` and ``spectrometer_dark_temperature_c``
+(spectrometer_dark_sample,) [ms, °C]. Without them a store's darks are taken to be at the
+campaign's own integration time and an unknown temperature.
+
 Optional simulation ground truth (written by :mod:`hyperdrive.simulation`) lets evaluation compare
 predictions with the noise-free white reference:
 
@@ -28,9 +35,15 @@ predictions with the noise-free white reference:
 * ``truth_dark_offset (row, col, band)`` — expected dark counts at unit dark scale [counts]
 * ``truth_dark_scale (sample,)`` — dark growth with temperature and integration time [unitless]
 
+and, optionally, a dark current apart from the offset:
+
+* ``truth_dark_current (row, col, band)`` — dark current at 25 °C [counts/ms]
+* ``truth_dark_current_scale (sample,)`` — its multiplier, t · 2^((T − 25 °C)/doubling) [ms]
+
 so that the expected white in counts is
-``truth_pixel_gain * truth_band_signal[s] + truth_dark_offset * truth_dark_scale[s]``
-(:func:`expected_white_counts`). Any other ``truth_*`` variable is kept and ignored.
+``truth_pixel_gain * truth_band_signal[s] + truth_dark_offset * truth_dark_scale[s]
+(+ truth_dark_current * truth_dark_current_scale[s])`` (:func:`expected_white_counts`). Any other
+``truth_*`` variable is kept and ignored.
 
 Campaigns can be ~10 GB: :func:`open_campaign` never loads the counts; use
 :meth:`Campaign.sample_blocks` or :meth:`Campaign.pixel_tiles` to stream them.
@@ -49,6 +62,8 @@ from numpy.typing import ArrayLike, NDArray
 from hyperdrive.errors import CampaignError, InputError
 
 __all__ = [
+    "OPTIONAL_DARK_CURRENT_TRUTH",
+    "OPTIONAL_DARK_VARIABLES",
     "OPTIONAL_TRUTH_VARIABLES",
     "REQUIRED_ATTRS",
     "REQUIRED_VARIABLES",
@@ -78,6 +93,18 @@ OPTIONAL_TRUTH_VARIABLES: dict[str, tuple[str, ...]] = {
     "truth_pixel_gain": ("row", "col", "band"),
     "truth_dark_offset": ("row", "col", "band"),
     "truth_dark_scale": ("sample",),
+}
+#: Optional dark-current truth (both or neither), added to the expected white when present.
+OPTIONAL_DARK_CURRENT_TRUTH: dict[str, tuple[str, ...]] = {
+    "truth_dark_current": ("row", "col", "band"),
+    "truth_dark_current_scale": ("sample",),
+}
+#: Optional exposure and temperature of every dark capture [ms, °C].
+OPTIONAL_DARK_VARIABLES: dict[str, tuple[str, ...]] = {
+    "camera_dark_integration_time_ms": ("camera_dark_sample",),
+    "camera_dark_temperature_c": ("camera_dark_sample",),
+    "spectrometer_dark_integration_time_ms": ("spectrometer_dark_sample",),
+    "spectrometer_dark_temperature_c": ("spectrometer_dark_sample",),
 }
 _SAMPLE_VARS = (
     "camera_counts",
@@ -153,6 +180,21 @@ class Campaign:
         """True when the simulation ground truth needed by :func:`expected_white_counts` is present."""
         return all(name in self.dataset for name in OPTIONAL_TRUTH_VARIABLES)
 
+    @property
+    def camera_dark_integration_time_ms(self) -> NDArray[np.float64]:
+        """Exposure of every camera dark capture [ms]; the median sample time where the store has none."""
+        if "camera_dark_integration_time_ms" in self.dataset:
+            return np.asarray(self.dataset["camera_dark_integration_time_ms"].values, dtype=np.float64)
+        t = float(np.median(np.asarray(self.dataset["camera_integration_time_ms"].values, dtype=np.float64)))
+        return np.full(int(self.dataset.sizes["camera_dark_sample"]), t)
+
+    @property
+    def camera_dark_temperature_c(self) -> NDArray[np.float64] | None:
+        """Sensor temperature of every camera dark capture [°C]; None where the store has none."""
+        if "camera_dark_temperature_c" not in self.dataset:
+            return None
+        return np.asarray(self.dataset["camera_dark_temperature_c"].values, dtype=np.float64)
+
     def load_small(self, name: str) -> NDArray[np.generic]:
         """Load a (small) variable fully, e.g. integration times or spectrometer counts."""
         return np.asarray(self.dataset[name].values)
@@ -215,7 +257,12 @@ def expected_white_counts(
     scale = np.asarray(ds["truth_dark_scale"].isel(sample=sel).values, dtype=np.float32)
     gain = np.asarray(ds["truth_pixel_gain"].isel(row=rows, col=cols).values, dtype=np.float32)
     dark = np.asarray(ds["truth_dark_offset"].isel(row=rows, col=cols).values, dtype=np.float32)
-    return gain[None] * signal[:, None, None, :] + dark[None] * scale[:, None, None, None]
+    out = gain[None] * signal[:, None, None, :] + dark[None] * scale[:, None, None, None]
+    if all(name in ds for name in OPTIONAL_DARK_CURRENT_TRUTH):
+        current = np.asarray(ds["truth_dark_current"].isel(row=rows, col=cols).values, dtype=np.float32)
+        k = np.asarray(ds["truth_dark_current_scale"].isel(sample=sel).values, dtype=np.float32)
+        out += current[None] * k[:, None, None, None]
+    return out
 
 
 def _validate(ds: xr.Dataset, where: str) -> None:
@@ -225,7 +272,7 @@ def _validate(ds: xr.Dataset, where: str) -> None:
             problems.append(f"missing variable {name!r} {dims}")
         elif tuple(ds[name].dims) != dims:
             problems.append(f"{name!r} has dims {tuple(ds[name].dims)}, expected {dims}")
-    for name, dims in OPTIONAL_TRUTH_VARIABLES.items():
+    for name, dims in {**OPTIONAL_TRUTH_VARIABLES, **OPTIONAL_DARK_CURRENT_TRUTH, **OPTIONAL_DARK_VARIABLES}.items():
         if name in ds.variables and tuple(ds[name].dims) != dims:
             problems.append(f"{name!r} has dims {tuple(ds[name].dims)}, expected {dims}")
     for attr in REQUIRED_ATTRS:
@@ -245,10 +292,20 @@ def _validate(ds: xr.Dataset, where: str) -> None:
                 ok = False
             if not ok:
                 problems.append(f"attribute {attr!r} must be a positive number, got {ds.attrs[attr]!r}")
-        for name in ("camera_integration_time_ms", "spectrometer_integration_time_ms"):
+        for name in (
+            "camera_integration_time_ms",
+            "spectrometer_integration_time_ms",
+            "camera_dark_integration_time_ms",
+            "spectrometer_dark_integration_time_ms",
+        ):
+            if name not in ds.variables:
+                continue
             t = np.asarray(ds[name].values, dtype=np.float64)
             if not np.all(np.isfinite(t) & (t > 0)):
                 problems.append(f"{name!r} must be finite and > 0 ms everywhere")
+        for name in ("camera_dark_temperature_c", "spectrometer_dark_temperature_c"):
+            if name in ds.variables and not np.all(np.isfinite(np.asarray(ds[name].values, dtype=np.float64))):
+                problems.append(f"{name!r} must be finite everywhere [°C]")
         for name in ("band_wavelength_nm", "spectrometer_wavelength_nm"):
             w = np.asarray(ds[name].values, dtype=np.float64)
             if not (np.all(np.isfinite(w)) and np.all(np.diff(w) > 0)):
@@ -306,7 +363,9 @@ class CampaignWriter:
         Must hold ``camera``, ``spectrometer``, ``camera_saturation_count`` and
         ``spectrometer_saturation_count``; may hold anything JSON-serialisable.
     static_truth : dict of name → array, optional
-        ``truth_pixel_gain`` and ``truth_dark_offset`` (row, col, band).
+        ``truth_pixel_gain``, ``truth_dark_offset`` and optionally ``truth_dark_current`` (row, col, band).
+    dark_metadata : dict of name → array, optional
+        Any of :data:`OPTIONAL_DARK_VARIABLES`, one value per dark capture [ms, °C].
     sample_chunk : int
         Samples per zarr chunk along ``sample``.
 
@@ -325,6 +384,7 @@ class CampaignWriter:
         static_truth: dict[str, ArrayLike] | None = None,
         sample_chunk: int = 16,
         overwrite: bool = False,
+        dark_metadata: dict[str, ArrayLike] | None = None,
     ) -> None:
         self.path = Path(path)
         if self.path.exists() and not overwrite:
@@ -345,11 +405,21 @@ class CampaignWriter:
         self._chunk = int(sample_chunk)
         self._n = 0
         self._static: dict[str, ArrayLike] = dict(static_truth or {})
+        static_dims = {**OPTIONAL_TRUTH_VARIABLES, **OPTIONAL_DARK_CURRENT_TRUTH}
+        meta = dict(dark_metadata or {})
+        n_dark = {"camera_dark_sample": cam_dark.shape[0], "spectrometer_dark_sample": spec_dark.shape[0]}
+        for k, v in meta.items():
+            if k not in OPTIONAL_DARK_VARIABLES:
+                raise InputError(f"unknown dark metadata {k!r}; choose among {sorted(OPTIONAL_DARK_VARIABLES)}")
+            dim = OPTIONAL_DARK_VARIABLES[k][0]
+            if np.shape(v) != (n_dark[dim],):
+                raise InputError(f"{k} must hold one value per dark capture ({n_dark[dim]},), got {np.shape(v)}")
         self._base = xr.Dataset(
             {
                 "camera_dark_counts": (("camera_dark_sample", "row", "col", "band"), cam_dark),
                 "spectrometer_dark_counts": (("spectrometer_dark_sample", "spectral_pixel"), spec_dark),
-                **{k: (OPTIONAL_TRUTH_VARIABLES[k], np.asarray(v, dtype=np.float32)) for k, v in self._static.items()},
+                **{k: (static_dims[k], np.asarray(v, dtype=np.float32)) for k, v in self._static.items()},
+                **{k: (OPTIONAL_DARK_VARIABLES[k], np.asarray(v, dtype=np.float64)) for k, v in meta.items()},
             },
             coords={
                 "band_wavelength_nm": ("band", np.asarray(band_wavelength_nm, dtype=np.float64)),
@@ -386,7 +456,8 @@ class CampaignWriter:
         camera_integration_time_ms, spectrometer_integration_time_ms : (n,) arrays [ms]
         time_ns : (n,) int array [ns since epoch, UTC]
         truth : dict, optional
-            Per-sample truth: ``truth_band_signal (n, band)`` and ``truth_dark_scale (n,)``.
+            Per-sample truth: ``truth_band_signal (n, band)``, ``truth_dark_scale (n,)`` and optionally
+            ``truth_dark_current_scale (n,)``.
         """
         cam = np.asarray(camera_counts)
         spec = np.asarray(spectrometer_counts, dtype=np.float32)
@@ -408,7 +479,8 @@ class CampaignWriter:
             ),
         }
         for k, v in (truth or {}).items():
-            dims = OPTIONAL_TRUTH_VARIABLES.get(k, ("sample", *tuple(f"{k}_dim{i}" for i in range(np.ndim(v) - 1))))
+            known = {**OPTIONAL_TRUTH_VARIABLES, **OPTIONAL_DARK_CURRENT_TRUTH}
+            dims = known.get(k, ("sample", *tuple(f"{k}_dim{i}" for i in range(np.ndim(v) - 1))))
             data[k] = (dims, np.asarray(v, dtype=np.float32))
         times = np.asarray(time_ns, dtype=np.int64).astype("datetime64[ns]")
         # appending rewrites the group attributes, so every block carries them

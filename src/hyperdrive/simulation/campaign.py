@@ -7,8 +7,16 @@ see the same light: the camera's target is tilted towards the south and sees par
 the spectrometer's tile lies flat under its ferrule, which hides more of the sky, so the direct
 and diffuse shares differ and the spectrometer → camera mapping is not a single linear scale.
 
+Darks are recorded in :data:`DARK_SESSIONS_PER_DAY` capped sessions a day (before the first sample,
+at midday, after the last: the housing cool, warm, cooling), each at the Table I time
+(``preset.n_dark`` captures) and at the longer exposures of :data:`DARK_EXPOSURE_FACTORS` (one
+each), so that a dark model in exposure and temperature can be fitted
+(:mod:`hyperdrive.calibration.dark`); every capture's exposure and temperature is stored
+(``camera_dark_integration_time_ms``, ``camera_dark_temperature_c``, and the spectrometer's).
+
 The store follows :mod:`hyperdrive.io.campaign` and carries the ground truth
-(``truth_band_signal``, ``truth_pixel_gain``, ``truth_dark_offset``, ``truth_dark_scale``, plus
+(``truth_band_signal``, ``truth_pixel_gain``, ``truth_dark_offset`` (the bias), ``truth_dark_scale``
+(1: the bias is stable), ``truth_dark_current``, ``truth_dark_current_scale``, plus
 ``truth_camera_temperature_c`` and ``truth_cloud_optical_depth``) so that
 :func:`~hyperdrive.io.campaign.expected_white_counts` reconstructs the noise-free white of every
 sample. Samples are generated and appended in blocks: memory does not grow with the sample count.
@@ -35,10 +43,25 @@ from hyperdrive.simulation.materials import material_reflectance
 from hyperdrive.simulation.presets import Preset, get_preset
 from hyperdrive.simulation.sensors import REFERENCE_INTEGRATION_TIME_MS, CameraSimulator, SpectrometerSimulator
 
-__all__ = ["CAMERA_TARGET", "SIMULATOR_VERSION", "SPECTROMETER_TILE", "Plane", "simulate_campaign"]
+__all__ = [
+    "CAMERA_TARGET",
+    "DARK_EXPOSURE_FACTORS",
+    "DARK_SESSIONS_PER_DAY",
+    "SIMULATOR_VERSION",
+    "SPECTROMETER_TILE",
+    "Plane",
+    "simulate_campaign",
+]
 
 #: Version of the simulation physics, recorded in every store (bump when outputs change).
-SIMULATOR_VERSION = "1.0"
+#: 2.0: camera dark = stable bias + dark current fitted to the measured SWIR frame; vignetting and PRNU
+#: from the measured SWIR white; SWIR absolute sensitivity from the paper's 4.5 % at 1195 nm; darks at
+#: several temperatures and exposures.
+SIMULATOR_VERSION = "2.0"
+#: capped dark sessions a day: before the first sample, at midday and after the last
+DARK_SESSIONS_PER_DAY = 3
+#: exposures of every dark session, as multiples of the Table I time (1 first) [unitless]
+DARK_EXPOSURE_FACTORS: tuple[float, ...] = (1.0, 2.0, 5.0)
 
 
 @dataclass(frozen=True)
@@ -95,8 +118,8 @@ class _DayPlan:
     spectrometer_counts: NDArray[np.float32]  # (n, pixels)
     temperature_c: NDArray[np.float64]
     cloud: NDArray[np.float64]
-    dark_time_ns: int
-    dark_temperature_c: float
+    dark_time_ns: NDArray[np.int64]  # (DARK_SESSIONS_PER_DAY,)
+    dark_temperature_c: NDArray[np.float64]  # (DARK_SESSIONS_PER_DAY,)
 
 
 _WARMTH_C = {"clear": 12.0, "hazy": 9.0, "wet": 4.0}
@@ -145,15 +168,15 @@ def _plan_day(
             for i in range(n)
         ]
     )
-    dark_hour = preset.start_hour - 0.25
+    dark_hours = np.linspace(preset.start_hour - 0.25, preset.end_hour + 0.25, DARK_SESSIONS_PER_DAY)
     return _DayPlan(
         times,
         band_signal,
         readings,
         temperature,
         np.asarray(spectrum.cloud_optical_depth),
-        int(day.time_ns(dark_hour, site=site)),
-        float(_temperature_c(np.array([dark_hour]), 0.0, rng)[0]),
+        np.asarray(day.time_ns(dark_hours, site=site), dtype=np.int64).reshape(-1),
+        _temperature_c(dark_hours, _WARMTH_C.get(day_key, 8.0), rng),
     )
 
 
@@ -220,16 +243,19 @@ def simulate_campaign(
         if n > 0
     ]
     dark_rng = _rng(seed, "campaign-dark")
-    cam_dark = np.stack(
-        [
-            cam.dark_frame(t_cam, temperature_c=d.dark_temperature_c, rng=dark_rng)
-            for d in plans
-            for _ in range(p.n_dark)
-        ]
-    )
-    spec_dark = np.stack(
-        [spec.dark(t_spec, rng=dark_rng, temperature_c=d.dark_temperature_c) for d in plans for _ in range(p.n_dark)]
-    )
+    # (time, temperature, exposure) of every camera dark: per session n_dark at t_cam, one per longer exposure
+    sessions = [(int(d.dark_time_ns[j]), float(d.dark_temperature_c[j])) for d in plans for j in range(d.dark_time_ns.size)]
+    exposures = [t_cam] * p.n_dark + [t_cam * f for f in DARK_EXPOSURE_FACTORS[1:]]
+    cam_plan = [(time, temp, t) for time, temp in sessions for t in exposures]
+    cam_dark = np.stack([cam.dark_frame(t, temperature_c=temp, rng=dark_rng) for _, temp, t in cam_plan])
+    spec_plan = [(time, temp) for time, temp in sessions for _ in range(p.n_dark)]
+    spec_dark = np.stack([spec.dark(t_spec, rng=dark_rng, temperature_c=temp) for _, temp in spec_plan])
+    dark_metadata = {
+        "camera_dark_integration_time_ms": np.array([t for _, _, t in cam_plan]),
+        "camera_dark_temperature_c": np.array([temp for _, temp, _ in cam_plan]),
+        "spectrometer_dark_integration_time_ms": np.full(len(spec_plan), t_spec),
+        "spectrometer_dark_temperature_c": np.array([temp for _, temp in spec_plan]),
+    }
     attrs: dict[str, object] = {
         "camera": camera,
         "spectrometer": spec_model.name,
@@ -250,7 +276,7 @@ def simulate_campaign(
         "camera_target_sky_view": CAMERA_TARGET.sky_view,
         "spectrometer_tile_tilt_deg": SPECTROMETER_TILE.tilt_deg,
         "spectrometer_tile_sky_view": SPECTROMETER_TILE.sky_view,
-        "camera_dark_time_ns": [d.dark_time_ns for d in plans for _ in range(p.n_dark)],
+        "camera_dark_time_ns": [time for time, _, _ in cam_plan],
     }
     tmp = target.with_name(f".{target.name}.partial-{os.getpid()}")
     if tmp.exists():
@@ -264,8 +290,13 @@ def simulate_campaign(
             band_wavelength_nm=cam_model.wavelength_nm,
             spectrometer_wavelength_nm=spec_model.wavelength_nm,
             attrs=attrs,
-            static_truth={"truth_pixel_gain": cam.pixel_gain, "truth_dark_offset": cam.dark_offset},
+            static_truth={
+                "truth_pixel_gain": cam.pixel_gain,
+                "truth_dark_offset": cam.dark_bias,
+                "truth_dark_current": cam.dark_current,
+            },
             sample_chunk=p.block,
+            dark_metadata=dark_metadata,
         )
         _stream(writer, plans, cam, p, t_cam, t_spec, noise_rng, show_progress)
         writer.close()
@@ -303,7 +334,8 @@ def _stream(
             time_ns=np.asarray(buf["time"], dtype=np.int64),
             truth={
                 "truth_band_signal": np.stack(buf["signal"]),  # type: ignore[arg-type]
-                "truth_dark_scale": np.asarray(buf["scale"], dtype=np.float64),
+                "truth_dark_scale": np.ones(n),
+                "truth_dark_current_scale": np.asarray(buf["scale"], dtype=np.float64),
                 "truth_camera_temperature_c": np.asarray(buf["temp"], dtype=np.float64),
                 "truth_cloud_optical_depth": np.asarray(buf["cloud"], dtype=np.float64),
             },

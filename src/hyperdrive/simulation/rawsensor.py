@@ -7,15 +7,16 @@ so :class:`RawSensor` completes the unit with
 
 * band weights of every mosaic position, from the vendor responses with the same optics and photon
   weighting as :meth:`CameraSimulator._weights <hyperdrive.simulation.sensors.CameraSimulator>`;
-* fixed patterns of every (cell, position): the unit's own ``pixel_gain`` / ``dark_offset`` where the
-  cube has them; elsewhere the smooth vignetting of the nearest band in wavelength (5×5 mean of its
-  gain map), extended one cell outwards by linear extrapolation (the fall-off continues towards the
-  edges), times a fresh 1 % PRNU, and a fresh dark map of the camera's dark level and DSNU;
+* fixed patterns of every (cell, position): the unit's own ``pixel_gain`` / ``dark_bias`` /
+  ``dark_current`` where the cube has them; elsewhere the smooth vignetting of the nearest band in
+  wavelength (5×5 mean of its gain map), extended one cell outwards by linear extrapolation (the
+  fall-off continues towards the edges), times a fresh PRNU of the middle of the camera's range, and
+  fresh bias and dark-current maps of the camera's physics (hot and defect pixels included);
 * the same noise model (shot + read noise, quantisation, clipping) for every pixel.
 
 Sensor pixels outside the whole mosaic cells of the filter area (the last 3 rows and columns of the
 VNIR sensor, the first row/column and the last 1 of the SWIR sensor) see no filter of the pattern;
-they record dark counts (expected dark + noise).
+they record dark counts (bias + dark current + noise).
 
 :meth:`RawSensor.frame` puts the cube's own counts into the frame, so that
 ``demosaic(frame, camera)`` returns exactly the cube the simulator wrote.
@@ -32,13 +33,12 @@ from scipy import ndimage
 from hyperdrive.errors import InputError
 from hyperdrive.io.rawframe import RawFrameHeader, header_for
 from hyperdrive.sensors.mosaic import mosaic
-from hyperdrive.simulation.sensors import DARK_LEVEL, CameraSimulator
+from hyperdrive.simulation.camera_physics import dark_current_maps
+from hyperdrive.simulation.sensors import CameraSimulator
 from hyperdrive.simulation.sun import WAVELENGTH_NM
 
-__all__ = ["PRNU_SIGMA", "RawSensor", "position_weights", "raw_frames"]
+__all__ = ["RawSensor", "position_weights", "raw_frames"]
 
-#: photo-response non-uniformity of the completed pixels (as the cube pixels) [relative]
-PRNU_SIGMA = 0.01
 #: window of the mean that separates vignetting from PRNU [mosaic cells]
 _SMOOTH_CELLS = 5
 
@@ -87,11 +87,11 @@ class RawSensor:
         Mosaic positions the cube does not hold (VNIR: ``(20,)``; SWIR: none).
     extra_weights : (n_extra, n_wl) ndarray
         Band weights of ``extra`` (see :func:`position_weights`) [per sr].
-    gain, dark : (grid_rows, grid_cols, n_mosaic) float32 ndarray
+    gain, bias, current : (grid_rows, grid_cols, n_mosaic) float32 ndarray
         Fixed patterns of every mosaic cell and position, vendor band-index order
-        [unitless, counts at the reference time and 25 °C].
-    background_dark : (sensor_rows, sensor_cols) float32 ndarray
-        Expected dark of every sensor pixel (used outside the whole mosaic cells) [counts].
+        [unitless, counts, counts/ms at 25 °C].
+    background_bias, background_current : (sensor_rows, sensor_cols) float32 ndarray
+        Dark of every sensor pixel (used outside the whole mosaic cells) [counts, counts/ms at 25 °C].
 
     Examples
     --------
@@ -115,9 +115,9 @@ class RawSensor:
         self.extra_weights = position_weights(sim, self.extra)
         #: column of each mosaic position in a signal laid out as (cube bands, then extra)
         self.columns = np.argsort(np.array(self.selected + self.extra, dtype=np.int64))
-        self.gain, self.dark, self.background_dark = self._fixed_patterns()
+        self.gain, self.bias, self.current, self.background_bias, self.background_current = self._fixed_patterns()
 
-    def _fixed_patterns(self) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+    def _fixed_patterns(self) -> tuple[NDArray[np.float32], ...]:
         cam, sim = self.camera, self.sim
         rng = np.random.default_rng(_seed(sim.unit_seed, cam.name, "raw-fpn"))
         grid_rows, grid_cols = cam.mosaic_grid_shape
@@ -132,15 +132,15 @@ class RawSensor:
         pad = ((grid_rows - rows) // 2, (grid_cols - cols) // 2)
         widths = ((pad[0], grid_rows - rows - pad[0]), (pad[1], grid_cols - cols - pad[1]), (0, 0))
         smooth = np.pad(smooth, widths, mode="reflect", reflect_type="odd")
-        gain = (np.clip(smooth, 0.0, None) * (1.0 + PRNU_SIGMA * rng.standard_normal(smooth.shape))).astype(np.float32)
-        level = DARK_LEVEL.get(cam.name, 0.01) * cam.saturation_count
-        dark = (level * (0.7 + 0.3 * rng.gamma(8.0, 1.0 / 8.0, size=smooth.shape))).astype(np.float32)
+        prnu = float(np.mean(sim.physics.prnu_sigma_range))
+        gain = (np.clip(smooth, 0.0, None) * (1.0 + prnu * rng.standard_normal(smooth.shape))).astype(np.float32)
+        bias, current = dark_current_maps(sim.physics, smooth.shape, rng)
         inner = (slice(pad[0], pad[0] + rows), slice(pad[1], pad[1] + cols), list(self.selected))
         gain[inner] = sim.pixel_gain
-        dark[inner] = sim.dark_offset
-        sensor = (cam.sensor_rows, cam.sensor_cols)
-        background = (level * (0.7 + 0.3 * rng.gamma(8.0, 1.0 / 8.0, size=sensor))).astype(np.float32)
-        return gain, dark, background
+        bias[inner] = sim.dark_bias
+        current[inner] = sim.dark_current
+        background_bias, background_current = dark_current_maps(sim.physics, (cam.sensor_rows, cam.sensor_cols), rng)
+        return gain, bias, current, background_bias, background_current
 
     def extra_table(
         self, irradiance: NDArray[np.float64], reflectance: NDArray[np.float64], integration_time_ms: float
@@ -197,13 +197,14 @@ class RawSensor:
             )
         scale = np.float32(sim.dark_scale(integration_time_ms, temperature_c))
         per_position = signal[..., self.columns].astype(np.float32)
-        mean = np.maximum(self.gain * per_position + self.dark * scale, np.float32(0.0))
+        mean = np.maximum(self.gain * per_position + self.bias + self.current * scale, np.float32(0.0))
         # the simulator's own noise model (shot + read noise, quantisation, clipping)
-        counts = sim._noisy(mean, rng)
+        counts = sim._noisy(mean, self.bias, rng)
         rows, cols, _ = sim.shape
         r0, c0 = (expected[0] - rows) // 2, (expected[1] - cols) // 2
         counts[r0 : r0 + rows, c0 : c0 + cols, list(self.selected)] = cube_counts
-        background = sim._noisy(np.maximum(self.background_dark * scale, np.float32(0.0)), rng)
+        background_mean = self.background_bias + self.background_current * scale
+        background = sim._noisy(background_mean, self.background_bias, rng)
         return np.asarray(mosaic(counts, cam, dtype=np.float32, background=background), dtype=np.float32)
 
 

@@ -2,13 +2,16 @@
 
 Camera counts of pixel (r, c) in band b (unit-gain signal ``s_b``, see :meth:`CameraSimulator.band_signal`)::
 
-    counts = clip(round(g[r,c,b] · s_b + d[r,c,b] · k(t, T) + noise), 0, D_I)
+    counts = clip(round(g[r,c,b] · s_b + bias[r,c,b] + i[r,c,b] · k(t, T) + noise), 0, D_I)
 
-with ``g`` the fixed-pattern gain (vignetting × PRNU), ``d`` the dark map, ``k`` the dark growth
-with integration time t and temperature T (:meth:`CameraSimulator.dark_scale`), shot noise in
-electrons (Poisson below ``POISSON_BELOW_E`` electrons, its Gaussian limit above — same mean and
-variance, 20× faster on full frames) and Gaussian read noise. The fixed patterns depend only on
-(camera, binning, unit_seed): the campaign and every drive of one unit share them.
+with ``g`` the fixed-pattern gain (vignetting × PRNU), ``bias`` the stable offset, ``i`` the dark
+current at 25 °C and ``k = t · 2^((T − 25 °C) / doubling)`` its growth with integration time t and
+temperature T (:meth:`CameraSimulator.dark_scale`); the settings and their sources are in
+:mod:`hyperdrive.simulation.camera_physics`. Shot noise in electrons on signal + dark current (the
+bias is an electronic offset: no shot noise), Poisson below ``POISSON_BELOW_E`` electrons, its
+Gaussian limit above (same mean and variance, 20× faster on full frames), and Gaussian read noise.
+The fixed patterns depend only on (camera, binning, unit_seed): the campaign and every drive of one
+unit share them.
 
 Photon weighting: the vendor responses are quantum efficiencies, so the integrand carries the
 photon count per joule, ∝ λ (normalised as λ / 1000 nm).
@@ -25,6 +28,13 @@ from numpy.typing import ArrayLike, NDArray
 from hyperdrive.errors import InputError
 from hyperdrive.sensors.camera import CameraModel
 from hyperdrive.sensors.spectrometer import SpectrometerModel
+from hyperdrive.simulation.camera_physics import (
+    CAMERA_PHYSICS,
+    DARK_REFERENCE_TEMPERATURE_C,
+    CameraPhysics,
+    dark_current_maps,
+    gain_maps,
+)
 from hyperdrive.simulation.sun import DAYS, WAVELENGTH_NM, solar_spectrum
 
 __all__ = [
@@ -36,23 +46,19 @@ __all__ = [
 
 #: Table I camera integration times, at which the gains are set [ms]
 REFERENCE_INTEGRATION_TIME_MS: dict[str, float] = {"vnir": 0.5, "swir": 1.0}
-#: brightest band of Spectralon under full noon sun at the reference time [fraction of saturation]
-CAMERA_NOON_FILL = 0.75
 #: brightest spectrometer pixel at noon at its default integration time [fraction of saturation]
 SPECTROMETER_NOON_FILL = 0.65
-#: dark current doubles every this many degrees [°C]
-DARK_DOUBLING_C = 7.0
-#: share of the reference dark that is a fixed offset (does not grow with integration time)
-DARK_FIXED_SHARE = 0.6
+#: spectrometer dark current doubles every this many degrees [°C] (between InGaAs and Si, see camera_physics)
+SPECTROMETER_DARK_DOUBLING_C = 7.0
+#: share of the spectrometer's reference dark that is a fixed offset (does not grow with integration time)
+SPECTROMETER_DARK_FIXED_SHARE = 0.6
 #: shot noise is drawn exactly (Poisson) below this many electrons
 POISSON_BELOW_E = 50.0
-#: camera read noise [counts]
-READ_NOISE_COUNTS: dict[str, float] = {"vnir": 0.6, "swir": 2.5}
-#: dark level at the reference time and 25 °C [fraction of saturation]
-DARK_LEVEL: dict[str, float] = {"vnir": 0.008, "swir": 0.03}
 #: camera full-field angle across the columns (paper Sec. III: 25°) [deg]
 FIELD_OF_VIEW_DEG = 25.0
-_REFERENCE_TEMPERATURE_C = 25.0
+#: full-well capacity where the vendor XML gives none (the SWIR's): the VNIR's order of magnitude [e⁻]
+DEFAULT_FULL_WELL_E = 11000.0
+_REFERENCE_TEMPERATURE_C = DARK_REFERENCE_TEMPERATURE_C
 _SPECTRALON = 0.99
 
 
@@ -101,14 +107,19 @@ class CameraSimulator:
         Spatial decimation of the demosaiced cube: rows and cols are ``cube_shape() // binning``.
     unit_seed : int
         Identity of the unit: seeds the fixed-pattern maps.
+    physics : CameraPhysics, optional
+        Physical settings; default :data:`~hyperdrive.simulation.camera_physics.CAMERA_PHYSICS` of the
+        camera's name (the SWIR's for an unknown name).
 
     Attributes
     ----------
     shape : (rows, cols, bands)
     pixel_gain : (rows, cols, bands) float32 ndarray
         Vignetting × photo-response non-uniformity [unitless].
-    dark_offset : (rows, cols, bands) float32 ndarray
-        Expected dark at 25 °C and the reference integration time [counts].
+    dark_bias : (rows, cols, bands) float32 ndarray
+        Stable dark offset [counts].
+    dark_current : (rows, cols, bands) float32 ndarray
+        Dark current at 25 °C [counts/ms].
     gain_counts_per_unit : float
         Counts per unit of the photon-weighted band integral per ms [counts].
     electrons_per_count : float
@@ -124,26 +135,42 @@ class CameraSimulator:
     (21, 26, 9)
     """
 
-    def __init__(self, camera: CameraModel, *, binning: int = 1, unit_seed: int = 0) -> None:
+    def __init__(
+        self, camera: CameraModel, *, binning: int = 1, unit_seed: int = 0, physics: CameraPhysics | None = None
+    ) -> None:
         if int(binning) != binning or binning < 1:
             raise InputError(f"binning must be an integer ≥ 1, got {binning}")
         self.camera = camera
         self.binning = int(binning)
         self.unit_seed = int(unit_seed)
+        self.physics = physics if physics is not None else CAMERA_PHYSICS.get(camera.name, CAMERA_PHYSICS["swir"])
         rows, cols, bands = camera.cube_shape()
         if rows // self.binning < 1 or cols // self.binning < 1:
             raise InputError(f"binning {binning} leaves no pixels of the {rows}×{cols} cube")
         self.shape: tuple[int, int, int] = (rows // self.binning, cols // self.binning, bands)
         self.reference_integration_time_ms = REFERENCE_INTEGRATION_TIME_MS.get(camera.name, 1.0)
         self.weights = self._weights()
+        self.anchor_band = self._anchor_band()
         unit_noon = (noon_reference_irradiance() * _SPECTRALON) @ self.weights.T
         self.gain_counts_per_unit = float(
-            CAMERA_NOON_FILL * camera.saturation_count / (unit_noon.max() * self.reference_integration_time_ms)
+            self.physics.anchor_fill
+            * camera.saturation_count
+            / (unit_noon[self.anchor_band] * self.reference_integration_time_ms)
         )
-        full_well = camera.full_well_capacity_e or 11000.0
+        full_well = camera.full_well_capacity_e or DEFAULT_FULL_WELL_E
         self.electrons_per_count = float(full_well) / camera.saturation_count
-        self.read_noise_counts = READ_NOISE_COUNTS.get(camera.name, 1.0)
-        self.pixel_gain, self.dark_offset = self._fixed_patterns()
+        self.read_noise_counts = self.physics.read_noise_counts
+        rng = np.random.default_rng(_seed(self.unit_seed, self.camera.name, self.binning, "camera-fpn"))
+        self.pixel_gain = gain_maps(self.physics, self.shape, FIELD_OF_VIEW_DEG, rng)
+        self.dark_bias, self.dark_current = dark_current_maps(self.physics, self.shape, rng)
+
+    def _anchor_band(self) -> int:
+        """Band whose noon signal sets the absolute scale (nearest the physics' anchor wavelength)."""
+        wl = self.physics.anchor_wavelength_nm
+        if wl is None:
+            unit_noon = (noon_reference_irradiance() * _SPECTRALON) @ self.weights.T
+            return int(np.argmax(unit_noon))
+        return int(np.argmin(np.abs(self.camera.wavelength_nm - wl)))
 
     def _weights(self) -> NDArray[np.float64]:
         cam = self.camera
@@ -153,30 +180,6 @@ class CameraSimulator:
         resp = np.stack([_interp_on_grid(cam.sample_points_nm, r) for r in cam.responses])
         dlam = np.gradient(WAVELENGTH_NM)
         return np.asarray(resp * optics * (WAVELENGTH_NM / 1000.0) * dlam / np.pi)
-
-    def _fixed_patterns(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        rows, cols, bands = self.shape
-        rng = np.random.default_rng(_seed(self.unit_seed, self.camera.name, self.binning, "camera-fpn"))
-        # normalised image coordinates: the optical axis sits slightly off-centre in every unit
-        centre = rng.normal(0.0, 0.03, size=2)
-        y = (np.arange(rows) + 0.5) / rows * 2.0 - 1.0 - centre[0]
-        x = (np.arange(cols) + 0.5) / cols * 2.0 - 1.0 - centre[1]
-        aspect = rows / cols
-        tan_half = np.tan(np.radians(FIELD_OF_VIEW_DEG / 2.0))
-        tan_theta = tan_half * np.hypot(x[None, :], aspect * y[:, None])
-        cos_theta = 1.0 / np.sqrt(1.0 + tan_theta**2)
-        # cos⁴ law with a per-band exponent (longer wavelengths vignette a little more) + mechanical falloff
-        wl = self.camera.wavelength_nm
-        u = (wl - wl.mean()) / max(float(np.ptp(wl)), 1.0)
-        exponent = 4.0 * (1.0 + 0.25 * u + rng.normal(0.0, 0.03, size=bands))
-        r2 = (x[None, :] ** 2 + (aspect * y[:, None]) ** 2)[..., None]
-        vignetting = cos_theta[..., None] ** exponent * (1.0 - 0.08 * r2)
-        prnu = 1.0 + 0.01 * rng.standard_normal(self.shape)
-        gain = (vignetting * prnu).astype(np.float32)
-        level = DARK_LEVEL.get(self.camera.name, 0.01) * self.camera.saturation_count
-        dsnu = rng.gamma(8.0, 1.0 / 8.0, size=self.shape)  # mean 1, skewed: a few warm pixels
-        dark = (level * (0.7 + 0.3 * dsnu)).astype(np.float32)
-        return gain, dark
 
     def band_signal(
         self, irradiance: ArrayLike, reflectance: ArrayLike = 1.0, integration_time_ms: float = 1.0
@@ -209,9 +212,9 @@ class CameraSimulator:
     def dark_scale(
         self, integration_time_ms: ArrayLike, temperature_c: ArrayLike = 25.0
     ) -> float | NDArray[np.float64]:
-        """Dark growth relative to ``dark_offset`` [unitless]: expected dark = dark_offset × dark_scale.
+        """Multiplier of ``dark_current``: expected dark = dark_bias + dark_current × dark_scale [ms].
 
-        ``(f + (1 − f) · t / t_ref) · 2^((T − 25 °C) / 7 °C)`` with f the fixed (bias) share.
+        ``t · 2^((T − 25 °C) / dark_doubling_c)``: linear in the exposure, exponential in temperature.
 
         Parameters
         ----------
@@ -220,23 +223,26 @@ class CameraSimulator:
 
         Returns
         -------
-        float, or ndarray of the broadcast input shape
+        float, or ndarray of the broadcast input shape [ms]
         """
         t = np.asarray(integration_time_ms, dtype=np.float64)
         temp = np.asarray(temperature_c, dtype=np.float64)
         if not (np.all(np.isfinite(t) & (t > 0)) and np.all(np.isfinite(temp))):
             raise InputError("integration_time_ms must be > 0 ms and temperature_c finite")
-        growth = DARK_FIXED_SHARE + (1.0 - DARK_FIXED_SHARE) * t / self.reference_integration_time_ms
-        scale = np.asarray(growth * 2.0 ** ((temp - _REFERENCE_TEMPERATURE_C) / DARK_DOUBLING_C))
+        scale = np.asarray(t * 2.0 ** ((temp - _REFERENCE_TEMPERATURE_C) / self.physics.dark_doubling_c))
         return float(scale) if scale.ndim == 0 else scale
+
+    def expected_dark(self, integration_time_ms: float, temperature_c: float = 25.0) -> NDArray[np.float32]:
+        """``dark_bias + dark_current × dark_scale``, (rows, cols, bands) float32 [counts]."""
+        scale = np.float32(self.dark_scale(integration_time_ms, temperature_c))
+        return np.asarray(self.dark_bias + self.dark_current * scale, dtype=np.float32)
 
     def expected_counts(
         self, signal: ArrayLike, integration_time_ms: float, temperature_c: float = 25.0
     ) -> NDArray[np.float32]:
-        """``pixel_gain × signal + dark_offset × dark_scale`` for (rows, cols, bands) signal [counts]."""
+        """``pixel_gain × signal + expected_dark`` for (rows, cols, bands) signal [counts]."""
         s = np.asarray(signal, dtype=np.float32)
-        scale = np.float32(self.dark_scale(integration_time_ms, temperature_c))
-        return np.asarray(self.pixel_gain * s + self.dark_offset * scale, dtype=np.float32)
+        return np.asarray(self.pixel_gain * s + self.expected_dark(integration_time_ms, temperature_c), np.float32)
 
     def expose(
         self,
@@ -270,18 +276,22 @@ class CameraSimulator:
             raise InputError("signal contains NaN or inf")
         t = _check_time(integration_time_ms)
         mean = np.maximum(self.expected_counts(np.broadcast_to(s, self.shape), t, temperature_c), 0.0)
-        return self._noisy(mean, rng)
+        return self._noisy(mean, self.dark_bias, rng)
 
-    def _noisy(self, mean_counts: NDArray[np.float32], rng: np.random.Generator) -> NDArray[np.uint16]:
+    def _noisy(
+        self, mean_counts: NDArray[np.float32], bias: NDArray[np.float32], rng: np.random.Generator
+    ) -> NDArray[np.uint16]:
+        """Shot noise on ``mean_counts − bias`` (signal + dark current), read noise, rounding, clipping."""
         epc = np.float32(self.electrons_per_count)
-        electrons = mean_counts * epc
+        collected = np.maximum(mean_counts - bias, np.float32(0.0))
+        electrons = collected * epc
         noise = rng.standard_normal(mean_counts.shape, dtype=np.float32)
-        counts = mean_counts + noise * np.sqrt(electrons / (epc * epc) + np.float32(self.read_noise_counts**2))
+        counts = mean_counts + noise * np.sqrt(collected / epc + np.float32(self.read_noise_counts**2))
         low = electrons < POISSON_BELOW_E
         if np.any(low):
             shot = rng.poisson(electrons[low]).astype(np.float32) / epc
             read = rng.standard_normal(int(low.sum()), dtype=np.float32) * np.float32(self.read_noise_counts)
-            counts[low] = shot + read
+            counts[low] = (mean_counts[low] - collected[low]) + shot + read
         return np.clip(np.rint(counts), 0, self.camera.saturation_count).astype(np.uint16)
 
     def dark_frame(
@@ -354,9 +364,9 @@ class SpectrometerSimulator:
     def dark_level(self, integration_time_ms: float, temperature_c: float = 25.0) -> NDArray[np.float64]:
         """Expected dark (n_pixels,) [counts] at ``integration_time_ms`` [ms] and ``temperature_c`` [°C]."""
         t = _check_time(integration_time_ms)
-        growth = DARK_FIXED_SHARE + (1.0 - DARK_FIXED_SHARE) * t / self.spectrometer.default_integration_time_ms
+        growth = SPECTROMETER_DARK_FIXED_SHARE + (1.0 - SPECTROMETER_DARK_FIXED_SHARE) * t / self.spectrometer.default_integration_time_ms
         return np.asarray(
-            self.dark_offset * growth * 2.0 ** ((temperature_c - _REFERENCE_TEMPERATURE_C) / DARK_DOUBLING_C)
+            self.dark_offset * growth * 2.0 ** ((temperature_c - _REFERENCE_TEMPERATURE_C) / SPECTROMETER_DARK_DOUBLING_C)
         )
 
     def _noisy(self, mean: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float32]:
