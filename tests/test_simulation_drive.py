@@ -188,9 +188,12 @@ def test_auto_exposure_lengthens_in_dim_light() -> None:
     day = sun.DAYS["wet"]
     dim = renderer.exposure_ms(sun.solar_spectrum(np.int64(day.time_ns(7.0)), weather=day.weather, cloud=6.0))
     bright = renderer.exposure_ms(sun.solar_spectrum(np.int64(sun.DAYS["clear"].time_ns(13.0))))
-    assert bright == {"vnir": 0.5, "swir": 1.0}
+    # VNIR: Table I at full sun, longer in dim light
+    assert bright["vnir"] == 0.5
     assert 0.5 < dim["vnir"] <= 2.0
-    assert 1.0 < dim["swir"] <= 4.0
+    # SWIR: Spectralon reads ~5 % of full scale at 1 ms even at noon (paper Sec. V-B: 4.5 % at 1195 nm),
+    # far below the fill the auto-exposure aims at, so it runs at its longest exposure all day
+    assert bright["swir"] == dim["swir"] == 4.0
 
 
 def test_footprint_points_are_pixel_centres() -> None:
