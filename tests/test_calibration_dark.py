@@ -114,7 +114,8 @@ def test_save_load_round_trip(tmp_path: Path, rng: np.random.Generator) -> None:
     path = model.save(tmp_path / "dark")
     assert path.suffix == ".npz"
     again = DarkModel.load(path)
-    assert again.kind == model.kind and again.reason == model.reason
+    assert again.kind == model.kind
+    assert again.reason == model.reason
     assert again.doubling_c == model.doubling_c
     assert again.bias_counts.tobytes() == model.bias_counts.tobytes()
     assert again.current_counts_per_ms.tobytes() == model.current_counts_per_ms.tobytes()

@@ -12,7 +12,12 @@ from hyperdrive.errors import CampaignError, ConfigurationError
 from hyperdrive.io.campaign import expected_white_counts, open_campaign
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.simulation.camera_physics import CAMERA_PHYSICS
-from hyperdrive.simulation.campaign import DARK_EXPOSURE_FACTORS, DARK_SESSIONS_PER_DAY, SIMULATOR_VERSION, simulate_campaign
+from hyperdrive.simulation.campaign import (
+    DARK_EXPOSURE_FACTORS,
+    DARK_SESSIONS_PER_DAY,
+    SIMULATOR_VERSION,
+    simulate_campaign,
+)
 from hyperdrive.simulation.presets import PRESETS, get_preset
 from hyperdrive.simulation.sensors import CameraSimulator
 
@@ -133,7 +138,8 @@ def test_darks_cover_several_temperatures_and_exposures(swir_store: Path) -> Non
     assert c.dataset.sizes["camera_dark_sample"] == n
     t = c.camera_dark_integration_time_ms
     temp = c.camera_dark_temperature_c
-    assert temp is not None and t.shape == temp.shape == (n,)
+    assert temp is not None
+    assert t.shape == temp.shape == (n,)
     np.testing.assert_allclose(np.unique(t), sorted(1.0 * f for f in DARK_EXPOSURE_FACTORS))
     assert np.ptp(temp) > 5.0  # cool mornings and warm middays
     spec_temp = c.load_small("spectrometer_dark_temperature_c")

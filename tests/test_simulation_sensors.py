@@ -8,8 +8,8 @@ import pytest
 from hyperdrive.errors import InputError
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import load_spectrometer
-from hyperdrive.simulation.materials import material_reflectance
 from hyperdrive.simulation.camera_physics import CAMERA_PHYSICS, dark_doubling_c
+from hyperdrive.simulation.materials import material_reflectance
 from hyperdrive.simulation.sensors import (
     REFERENCE_INTEGRATION_TIME_MS,
     SPECTROMETER_NOON_FILL,
@@ -81,7 +81,8 @@ def test_spectralon_noon_fill(vnir: CameraSimulator, swir: CameraSimulator) -> N
     band = int(np.argmin(np.abs(swir.camera.wavelength_nm - 1195.0)))
     assert fill[band] == pytest.approx(0.045, rel=2e-3)
     # the other bands follow the vendor responses: none is more than a few times brighter
-    assert 0.02 < fill.min() and fill.max() < 0.06
+    assert fill.min() > 0.02
+    assert fill.max() < 0.06
 
 
 def test_band_signal_linear_in_time_and_reflectance_and_broadcasts(swir: CameraSimulator) -> None:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive._util import progress
 from hyperdrive.errors import CampaignError, ConfigurationError
@@ -244,13 +244,15 @@ def simulate_campaign(
     ]
     dark_rng = _rng(seed, "campaign-dark")
     # (time, temperature, exposure) of every camera dark: per session n_dark at t_cam, one per longer exposure
-    sessions = [(int(d.dark_time_ns[j]), float(d.dark_temperature_c[j])) for d in plans for j in range(d.dark_time_ns.size)]
+    sessions = [
+        (int(d.dark_time_ns[j]), float(d.dark_temperature_c[j])) for d in plans for j in range(d.dark_time_ns.size)
+    ]
     exposures = [t_cam] * p.n_dark + [t_cam * f for f in DARK_EXPOSURE_FACTORS[1:]]
     cam_plan = [(time, temp, t) for time, temp in sessions for t in exposures]
     cam_dark = np.stack([cam.dark_frame(t, temperature_c=temp, rng=dark_rng) for _, temp, t in cam_plan])
     spec_plan = [(time, temp) for time, temp in sessions for _ in range(p.n_dark)]
     spec_dark = np.stack([spec.dark(t_spec, rng=dark_rng, temperature_c=temp) for _, temp in spec_plan])
-    dark_metadata = {
+    dark_metadata: dict[str, ArrayLike] = {
         "camera_dark_integration_time_ms": np.array([t for _, _, t in cam_plan]),
         "camera_dark_temperature_c": np.array([temp for _, temp, _ in cam_plan]),
         "spectrometer_dark_integration_time_ms": np.full(len(spec_plan), t_spec),

@@ -364,9 +364,14 @@ class SpectrometerSimulator:
     def dark_level(self, integration_time_ms: float, temperature_c: float = 25.0) -> NDArray[np.float64]:
         """Expected dark (n_pixels,) [counts] at ``integration_time_ms`` [ms] and ``temperature_c`` [°C]."""
         t = _check_time(integration_time_ms)
-        growth = SPECTROMETER_DARK_FIXED_SHARE + (1.0 - SPECTROMETER_DARK_FIXED_SHARE) * t / self.spectrometer.default_integration_time_ms
+        growth = (
+            SPECTROMETER_DARK_FIXED_SHARE
+            + (1.0 - SPECTROMETER_DARK_FIXED_SHARE) * t / self.spectrometer.default_integration_time_ms
+        )
         return np.asarray(
-            self.dark_offset * growth * 2.0 ** ((temperature_c - _REFERENCE_TEMPERATURE_C) / SPECTROMETER_DARK_DOUBLING_C)
+            self.dark_offset
+            * growth
+            * 2.0 ** ((temperature_c - _REFERENCE_TEMPERATURE_C) / SPECTROMETER_DARK_DOUBLING_C)
         )
 
     def _noisy(self, mean: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float32]:
