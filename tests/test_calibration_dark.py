@@ -10,7 +10,7 @@ import pytest
 
 from hyperdrive.calibration.dark import DOUBLING_RANGE_C, DarkModel, dark_model_from_campaign, fit_dark_model
 from hyperdrive.errors import InputError, ModelFileError
-from hyperdrive.io.campaign import open_campaign
+from hyperdrive.io.campaign import CampaignWriter, open_campaign
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.simulation.campaign import simulate_campaign
 from hyperdrive.simulation.sensors import CameraSimulator
@@ -119,8 +119,9 @@ def test_save_load_round_trip(tmp_path: Path, rng: np.random.Generator) -> None:
     assert again.doubling_c == model.doubling_c
     assert again.bias_counts.tobytes() == model.bias_counts.tobytes()
     assert again.current_counts_per_ms.tobytes() == model.current_counts_per_ms.tobytes()
-    mean = fit_dark_model(np.ones((2, *SHAPE)), 1.0)
-    assert DarkModel.load(mean.save(tmp_path / "mean.npz")).doubling_c == float("inf")
+    mean = DarkModel.load(fit_dark_model(np.ones((2, *SHAPE)), 1.0).save(tmp_path / "mean.npz"))
+    assert mean.doubling_c == float("inf")
+    assert np.isnan(mean.reference_temperature_c)  # no temperatures: none is claimed
     with np.load(path, allow_pickle=False) as data:  # plain arrays
         assert set(data.files) == {"bias_counts", "current_counts_per_ms", "meta"}
 
@@ -177,6 +178,32 @@ def test_input_errors(rng: np.random.Generator) -> None:
 def test_doubling_search_bounds_cover_the_detectors() -> None:
     lo, hi = DOUBLING_RANGE_C
     assert lo < 6.4 < 8.4 < hi  # InGaAs and Si (hyperdrive.simulation.camera_physics)
+
+
+def test_store_without_dark_metadata_falls_back_to_the_mean(tmp_path: Path, rng: np.random.Generator) -> None:
+    """An older store: darks at the campaign's own time, no temperature → the plain mean, with its reason."""
+    darks = rng.integers(500, 520, (3, *SHAPE)).astype(np.uint16)
+    writer = CampaignWriter(
+        tmp_path / "old.zarr",
+        camera_dark_counts=darks,
+        spectrometer_dark_counts=np.zeros((1, 4), np.float32),
+        band_wavelength_nm=[1100.0, 1200.0, 1300.0],
+        spectrometer_wavelength_nm=[1000.0, 1100.0, 1200.0, 1300.0],
+        attrs={"camera": "swir", "spectrometer": "nir", "camera_saturation_count": 8191,
+               "spectrometer_saturation_count": 65535},
+    )  # fmt: skip
+    with writer:
+        writer.append(
+            camera_counts=np.zeros((1, *SHAPE), np.uint16),
+            spectrometer_counts=np.zeros((1, 4), np.float32),
+            camera_integration_time_ms=1.0,
+            spectrometer_integration_time_ms=50.0,
+            time_ns=np.array([0]),
+        )
+    model = dark_model_from_campaign(open_campaign(tmp_path / "old.zarr"))
+    assert model.kind == "mean"
+    assert "no temperatures" in model.reason
+    np.testing.assert_allclose(model.predict(1.0), darks.mean(axis=0), rtol=1e-6)
 
 
 def test_simulated_campaign_darks_give_the_unit_dark(tmp_path: Path) -> None:

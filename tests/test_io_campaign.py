@@ -166,3 +166,78 @@ def test_schema_names_are_the_documented_ones() -> None:
     assert REQUIRED_VARIABLES["camera_counts"] == ("sample", "row", "col", "band")
     assert REQUIRED_VARIABLES["camera_dark_counts"] == ("camera_dark_sample", "row", "col", "band")
     assert REQUIRED_VARIABLES["spectrometer_dark_counts"] == ("spectrometer_dark_sample", "spectral_pixel")
+
+
+def _dark_store(path: Path, rng: np.random.Generator, **kwargs: object) -> Path:
+    writer = CampaignWriter(
+        path,
+        camera_dark_counts=rng.integers(0, 20, (2, ROWS, COLS, BANDS)).astype(np.uint16),
+        spectrometer_dark_counts=rng.random((3, PIXELS)).astype(np.float32),
+        band_wavelength_nm=[700.0, 800.0, 900.0],
+        spectrometer_wavelength_nm=np.linspace(500, 1100, PIXELS),
+        attrs=ATTRS,
+        **kwargs,  # type: ignore[arg-type]
+    )
+    with writer:
+        writer.append(
+            camera_counts=np.zeros((2, ROWS, COLS, BANDS), np.uint16),
+            spectrometer_counts=np.zeros((2, PIXELS), np.float32),
+            camera_integration_time_ms=0.5,
+            spectrometer_integration_time_ms=0.5,
+            time_ns=T0 + np.arange(2),
+        )
+    return path
+
+
+def test_dark_metadata_round_trip_and_defaults(tmp_path: Path, rng: np.random.Generator) -> None:
+    meta = {
+        "camera_dark_integration_time_ms": np.array([0.5, 2.5]),
+        "camera_dark_temperature_c": np.array([21.5, 30.25]),
+        "spectrometer_dark_temperature_c": np.array([21.5, 30.25, 31.0]),
+    }
+    c = open_campaign(_dark_store(tmp_path / "m.zarr", rng, dark_metadata=meta))
+    np.testing.assert_array_equal(c.camera_dark_integration_time_ms, [0.5, 2.5])
+    np.testing.assert_array_equal(c.camera_dark_temperature_c, [21.5, 30.25])
+    np.testing.assert_array_equal(c.load_small("spectrometer_dark_temperature_c"), [21.5, 30.25, 31.0])
+    plain = open_campaign(_dark_store(tmp_path / "p.zarr", rng))  # an older store: the sample time, no temperature
+    np.testing.assert_array_equal(plain.camera_dark_integration_time_ms, [0.5, 0.5])
+    assert plain.camera_dark_temperature_c is None
+
+
+def test_dark_metadata_errors(tmp_path: Path, rng: np.random.Generator) -> None:
+    with pytest.raises(InputError, match="one value per dark capture"):
+        _dark_store(tmp_path / "a.zarr", rng, dark_metadata={"camera_dark_temperature_c": [20.0]})
+    with pytest.raises(InputError, match="unknown dark metadata"):
+        _dark_store(tmp_path / "b.zarr", rng, dark_metadata={"camera_dark_colour": [1.0, 2.0]})
+    with pytest.raises(CampaignError, match="camera_dark_integration_time_ms"):
+        _dark_store(tmp_path / "c.zarr", rng, dark_metadata={"camera_dark_integration_time_ms": [1.0, -1.0]})
+    with pytest.raises(CampaignError, match="camera_dark_temperature_c"):
+        _dark_store(tmp_path / "d.zarr", rng, dark_metadata={"camera_dark_temperature_c": [1.0, np.nan]})
+
+
+def test_expected_white_adds_the_dark_current_term(tmp_path: Path, rng: np.random.Generator) -> None:
+    gain, bias, current = (rng.random((ROWS, COLS, BANDS)) for _ in range(3))
+    path = tmp_path / "w.zarr"
+    writer = CampaignWriter(
+        path,
+        camera_dark_counts=np.zeros((1, ROWS, COLS, BANDS), np.uint16),
+        spectrometer_dark_counts=np.zeros((1, PIXELS), np.float32),
+        band_wavelength_nm=[700.0, 800.0, 900.0],
+        spectrometer_wavelength_nm=np.linspace(500, 1100, PIXELS),
+        attrs=ATTRS,
+        static_truth={"truth_pixel_gain": gain, "truth_dark_offset": bias, "truth_dark_current": current},
+    )
+    signal, k = rng.random((2, BANDS)), np.array([1.0, 2.5])
+    with writer:
+        writer.append(
+            camera_counts=np.zeros((2, ROWS, COLS, BANDS), np.uint16),
+            spectrometer_counts=np.zeros((2, PIXELS), np.float32),
+            camera_integration_time_ms=1.0,
+            spectrometer_integration_time_ms=1.0,
+            time_ns=T0 + np.arange(2),
+            truth={"truth_band_signal": signal, "truth_dark_scale": np.ones(2), "truth_dark_current_scale": k},
+        )
+    c = open_campaign(path)
+    assert c.dataset["truth_dark_current"].dims == ("row", "col", "band")
+    expected = gain[None] * signal[:, None, None, :] + bias[None] + current[None] * k[:, None, None, None]
+    np.testing.assert_allclose(expected_white_counts(c, slice(None)), expected, rtol=1e-5)

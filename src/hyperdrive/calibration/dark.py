@@ -82,7 +82,8 @@ class DarkModel:
     doubling_c : float
         Temperature step that doubles the current [°C]; ``inf`` unless kind is ``"temperature"``.
     reference_temperature_c : float
-        Temperature of ``current_counts_per_ms`` [°C] (kind ``"exposure"``: the darks' own).
+        Temperature of ``current_counts_per_ms`` [°C] (kind ``"exposure"``: the darks' mean; NaN when
+        the darks have no temperatures).
     kind : {"temperature", "exposure", "mean"}
     reason : str
         Why a fallback kind was taken ("" for ``"temperature"``).
@@ -144,7 +145,9 @@ class DarkModel:
             "format": _FORMAT,
             "version": _VERSION,
             "doubling_c": None if not np.isfinite(self.doubling_c) else self.doubling_c,
-            "reference_temperature_c": self.reference_temperature_c,
+            "reference_temperature_c": (
+                None if not np.isfinite(self.reference_temperature_c) else self.reference_temperature_c
+            ),
             "kind": self.kind,
             "reason": self.reason,
             "residual_rms_counts": self.residual_rms_counts,
@@ -184,7 +187,9 @@ class DarkModel:
                 bias_counts=bias,
                 current_counts_per_ms=current,
                 doubling_c=float("inf") if doubling is None else float(doubling),
-                reference_temperature_c=float(meta["reference_temperature_c"]),
+                reference_temperature_c=float("nan")
+                if meta["reference_temperature_c"] is None
+                else float(meta["reference_temperature_c"]),
                 kind=str(meta["kind"]),
                 reason=str(meta["reason"]),
                 residual_rms_counts=float(meta["residual_rms_counts"]),
