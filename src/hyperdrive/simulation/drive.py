@@ -352,7 +352,7 @@ class Renderer:
         oracle = {
             c: (
                 (self.cameras[c].pixel_gain * self.cameras[c].band_signal(ghi, 1.0, times[c])).astype(np.float32),
-                (self.cameras[c].dark_offset * self.cameras[c].dark_scale(times[c], temperature)).astype(np.float32),
+                self.cameras[c].expected_dark(times[c], temperature).astype(np.float32),
             )
             for c in CAMERAS
         }
