@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive.calibration.dark import DarkModel, fit_dark_model
 from hyperdrive.calibration.normalize import dark_reference
 from hyperdrive.calibration.wavelengths import nearest_indices, response_weights
 from hyperdrive.errors import InputError
@@ -30,12 +31,14 @@ from hyperdrive.errors import InputError
 if TYPE_CHECKING:
     from hyperdrive.io.campaign import Campaign
 
-__all__ = ["DEFAULT_WHITE_REFLECTANCE", "FEATURE_KINDS", "Preprocessing"]
+__all__ = ["DARK_MODES", "DEFAULT_WHITE_REFLECTANCE", "FEATURE_KINDS", "Preprocessing"]
 
 #: dark captures read at once when computing the dark reference
 _DARK_BLOCK = 16
 #: feature kinds accepted by :meth:`Preprocessing.from_campaign`
 FEATURE_KINDS = ("nearest", "response")
+#: dark modes accepted by :meth:`Preprocessing.from_campaign`
+DARK_MODES = ("auto", "model", "min")
 #: certified reflectance of a Spectralon white target (Labsphere, 99 %) [unitless]
 DEFAULT_WHITE_REFLECTANCE = 0.99
 
@@ -67,6 +70,14 @@ class Preprocessing:
     white_reflectance : (n_bands,) ndarray of float64, optional
         Certified reflectance of the campaign's white target per band [unitless]; reflectance is
         ``ρ · (I − D) / (W − D)``. None (files of earlier versions, or the paper's eq. 11): 1.
+    camera_dark, spectrometer_dark : DarkModel, optional
+        Darks in exposure and temperature (:mod:`hyperdrive.calibration.dark`; the spectrometer's as a
+        (1, 1, n_pixels) model). With them, features subtract the spectrometer dark at the reading's
+        exposure and temperature, training targets the camera dark at the sample's, and reflectance the
+        frame's; ``camera_dark_norm`` is then the camera dark at the base time and the reference
+        temperature. None: the paper's minimum of the darks (eqs. 9–10).
+    reference_temperature_c : float, optional
+        Temperature assumed for readings without one (the campaign's median sample temperature) [°C].
     """
 
     camera: str
@@ -82,6 +93,9 @@ class Preprocessing:
     spectrometer_dark_norm: NDArray[np.float32]
     feature_weights: NDArray[np.float32] | None = None
     white_reflectance: NDArray[np.float64] | None = None
+    camera_dark: DarkModel | None = None
+    spectrometer_dark: DarkModel | None = None
+    reference_temperature_c: float | None = None
 
     def __post_init__(self) -> None:
         nb, npx = self.band_wavelength_nm.shape[0], self.spectrometer_wavelength_nm.shape[0]
@@ -138,13 +152,59 @@ class Preprocessing:
             return np.ones(self.n_bands)
         return np.asarray(self.white_reflectance, dtype=np.float64)
 
+    def _temperature(self, temperature_c: ArrayLike | None, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        ref = 25.0 if self.reference_temperature_c is None else float(self.reference_temperature_c)
+        if temperature_c is None:
+            return np.full(shape, ref)
+        temp = np.asarray(temperature_c, dtype=np.float64)
+        return np.where(np.isfinite(temp), temp, ref) * np.ones(shape)
+
+    def spectrometer_dark_counts(
+        self, integration_time_ms: ArrayLike, temperature_c: ArrayLike | None = None
+    ) -> NDArray[np.float32]:
+        """Spectrometer dark of readings at their exposure [ms] and temperature [°C]: (..., n_pixels) [counts]."""
+        t = np.asarray(integration_time_ms, dtype=np.float64)
+        if self.spectrometer_dark is None:
+            return np.broadcast_to(self.spectrometer_dark_norm * np.float32(self.spectrometer_saturation_count),
+                                   (*t.shape, self.n_pixels)).astype(np.float32)  # fmt: skip
+        k = _current_scale(self.spectrometer_dark, t, self._temperature(temperature_c, t.shape))
+        m = self.spectrometer_dark
+        return (
+            m.bias_counts.reshape(-1) + m.current_counts_per_ms.reshape(-1) * k[..., None].astype(np.float32)
+        ).astype(np.float32)
+
+    def camera_dark_at(self, integration_time_ms: float, temperature_c: float | None = None) -> NDArray[np.float32]:
+        """Camera dark of a frame at its exposure [ms] and sensor temperature [°C] (rows, cols, bands) [counts].
+
+        Without a dark model: the paper's reference (``camera_dark_counts``), whatever the exposure.
+        """
+        if self.camera_dark is None:
+            return self.camera_dark_counts
+        t = float(integration_time_ms)
+        k = float(_current_scale(self.camera_dark, np.asarray(t), self._temperature(temperature_c, ())))
+        return (self.camera_dark.bias_counts + self.camera_dark.current_counts_per_ms * np.float32(k)).astype(
+            np.float32
+        )
+
+    def camera_dark_scales(
+        self, integration_time_ms: ArrayLike, temperature_c: ArrayLike | None
+    ) -> NDArray[np.float64]:
+        """Multiplier of the camera dark current for each sample [ms] (zeros without a dark model)."""
+        t = np.asarray(integration_time_ms, dtype=np.float64)
+        if self.camera_dark is None:
+            return np.zeros(t.shape)
+        return _current_scale(self.camera_dark, t, self._temperature(temperature_c, t.shape))
+
     @property
     def camera_dark_counts(self) -> NDArray[np.float32]:
         """The camera dark reference in raw counts, ``camera_dark_norm · D_I`` (rows, cols, bands) float32 [counts]."""
         return np.asarray(self.camera_dark_norm, np.float32) * np.float32(self.camera_saturation_count)
 
     def features(
-        self, spectrometer_counts: ArrayLike, spectrometer_integration_time_ms: ArrayLike
+        self,
+        spectrometer_counts: ArrayLike,
+        spectrometer_integration_time_ms: ArrayLike,
+        temperature_c: ArrayLike | None = None,
     ) -> NDArray[np.float32]:
         """Model features from raw spectra (eqs. 8–9, 12, 13).
 
@@ -157,6 +217,9 @@ class Preprocessing:
             Raw spectra [counts].
         spectrometer_integration_time_ms : (...) array_like
             Their integration times [ms], broadcast against the leading dims.
+        temperature_c : (...) array_like, optional
+            Spectrometer temperature of each reading [°C] (used with ``spectrometer_dark``; default
+            ``reference_temperature_c``).
 
         Returns
         -------
@@ -165,13 +228,16 @@ class Preprocessing:
         t = np.asarray(spectrometer_integration_time_ms, dtype=np.float32)
         d_s = np.float32(self.spectrometer_saturation_count)
         scale = np.float32(self.spectrometer_base_integration_time_ms) / t
-        if self.feature_weights is None:
-            s = np.asarray(spectrometer_counts, dtype=np.float32)[..., self.mapping_index]
-            dark = self.spectrometer_dark_norm[self.mapping_index]
-            z = np.maximum(s / d_s - dark, np.float32(0.0))
+        counts = np.asarray(spectrometer_counts, dtype=np.float32)
+        if self.spectrometer_dark is not None:
+            dark_all = self.spectrometer_dark_counts(t, temperature_c) / d_s
         else:
-            s = np.asarray(spectrometer_counts, dtype=np.float32)
-            z = np.maximum(s / d_s - self.spectrometer_dark_norm, np.float32(0.0)) @ self.feature_weights.T
+            dark_all = self.spectrometer_dark_norm
+        if self.feature_weights is None:
+            s = counts[..., self.mapping_index]
+            z = np.maximum(s / d_s - dark_all[..., self.mapping_index], np.float32(0.0))
+        else:
+            z = np.maximum(counts / d_s - dark_all, np.float32(0.0)) @ self.feature_weights.T
         return (z * scale[..., None]).astype(np.float32, copy=False)
 
     @classmethod
@@ -181,6 +247,7 @@ class Preprocessing:
         *,
         features: str = "nearest",
         white_reflectance: ArrayLike | None = DEFAULT_WHITE_REFLECTANCE,
+        dark: str = "auto",
     ) -> Preprocessing:
         """Derive the constants from a campaign (darks streamed; base times = median integration times).
 
@@ -194,7 +261,13 @@ class Preprocessing:
             Certified reflectance of the campaign's white target [unitless] (see
             :func:`~hyperdrive.calibration.wavelengths.certified_reflectance` for a certificate file);
             None keeps the targets as recorded (the paper).
+        dark : {"auto", "model", "min"}
+            ``"min"``: the paper's minimum of the darks (eqs. 9–10); ``"model"``: darks in exposure and
+            temperature (:mod:`hyperdrive.calibration.dark`) for camera and spectrometer; ``"auto"``:
+            the model when the campaign's darks span exposures or temperatures, else the minimum.
         """
+        if dark not in DARK_MODES:
+            raise InputError(f"unknown dark {dark!r}; choose one of {', '.join(DARK_MODES)}")
         if features not in FEATURE_KINDS:
             raise InputError(f"unknown features {features!r}; choose one of {', '.join(FEATURE_KINDS)}")
         ds = campaign.dataset
@@ -208,6 +281,12 @@ class Preprocessing:
         assert cam_min is not None
         spec_min = dark_reference(campaign.load_small("spectrometer_dark_counts"))
         d_i, d_s = campaign.camera_saturation_count, campaign.spectrometer_saturation_count
+        cam_dark, spec_dark, ref_temp = _dark_models(campaign, dark)
+        base_cam = float(np.median(campaign.load_small("camera_integration_time_ms").astype(np.float64)))
+        if cam_dark is not None:
+            ref = 25.0 if ref_temp is None else ref_temp
+            k = float(_current_scale(cam_dark, np.asarray(base_cam), np.asarray(ref)))
+            cam_min = (cam_dark.bias_counts + cam_dark.current_counts_per_ms * np.float32(k)).astype(np.float32)
         return cls(
             camera=campaign.camera,
             spectrometer=campaign.spectrometer,
@@ -226,6 +305,9 @@ class Preprocessing:
             spectrometer_dark_norm=(spec_min / np.float32(d_s)).astype(np.float32),
             feature_weights=None if features == "nearest" else _campaign_weights(campaign),
             white_reflectance=_white_reflectance(white_reflectance, campaign.band_wavelength_nm.size),
+            camera_dark=cam_dark,
+            spectrometer_dark=spec_dark,
+            reference_temperature_c=ref_temp,
         )
 
     # -- storage (used by fileformat) ---------------------------------------------------------------
@@ -253,6 +335,10 @@ class Preprocessing:
         }
         if self.feature_weights is not None:
             out["feature_weights"] = self.feature_weights
+        for name, m in (("camera_dark", self.camera_dark), ("spectrometer_dark", self.spectrometer_dark)):
+            if m is not None:
+                out[f"{name}_bias"] = m.bias_counts
+                out[f"{name}_current"] = m.current_counts_per_ms
         return out
 
     @classmethod
@@ -276,6 +362,11 @@ class Preprocessing:
             white_reflectance=None
             if meta.get("white_reflectance") is None
             else np.asarray(meta["white_reflectance"], dtype=np.float64),
+            camera_dark=_dark_from(meta.get("camera_dark"), arrays, "camera_dark"),
+            spectrometer_dark=_dark_from(meta.get("spectrometer_dark"), arrays, "spectrometer_dark"),
+            reference_temperature_c=None
+            if meta.get("reference_temperature_c") is None
+            else float(meta["reference_temperature_c"]),
         )
 
 
@@ -305,3 +396,83 @@ def _campaign_weights(campaign: Campaign) -> NDArray[np.float32]:
     if w.shape[0] != campaign.band_wavelength_nm.size:
         raise InputError(f"camera model has {w.shape[0]} bands, the campaign {campaign.band_wavelength_nm.size}")
     return w
+
+
+def _current_scale(model: DarkModel, t: NDArray[np.float64], temp: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Vectorised :meth:`DarkModel.current_scale`: ``t · 2^((T − T_ref)/doubling)`` [ms]."""
+    t = np.asarray(t, dtype=np.float64)
+    if model.kind != "temperature":
+        return t
+    return np.asarray(
+        t * 2.0 ** ((np.asarray(temp, dtype=np.float64) - model.reference_temperature_c) / model.doubling_c)
+    )
+
+
+def _dark_meta(model: DarkModel | None) -> dict[str, Any] | None:
+    if model is None:
+        return None
+    return {
+        "doubling_c": None if not np.isfinite(model.doubling_c) else float(model.doubling_c),
+        "reference_temperature_c": None
+        if not np.isfinite(model.reference_temperature_c)
+        else float(model.reference_temperature_c),
+        "kind": model.kind,
+        "reason": model.reason,
+        "residual_rms_counts": float(model.residual_rms_counts),
+        "n_darks": int(model.n_darks),
+        "shape": list(model.shape),
+    }
+
+
+def _dark_from(meta: dict[str, Any] | None, arrays: dict[str, NDArray[Any]], name: str) -> DarkModel | None:
+    if meta is None:
+        return None
+    shape = tuple(int(v) for v in meta["shape"])
+    return DarkModel(
+        bias_counts=np.asarray(arrays[f"{name}_bias"], dtype=np.float32).reshape(shape),
+        current_counts_per_ms=np.asarray(arrays[f"{name}_current"], dtype=np.float32).reshape(shape),
+        doubling_c=float("inf") if meta["doubling_c"] is None else float(meta["doubling_c"]),
+        reference_temperature_c=float("nan")
+        if meta["reference_temperature_c"] is None
+        else float(meta["reference_temperature_c"]),
+        kind=str(meta["kind"]),
+        reason=str(meta["reason"]),
+        residual_rms_counts=float(meta["residual_rms_counts"]),
+        n_darks=int(meta["n_darks"]),
+    )
+
+
+def _dark_models(campaign: Campaign, mode: str) -> tuple[DarkModel | None, DarkModel | None, float | None]:
+    """Camera and spectrometer dark models of a campaign (mode ``auto``/``model``/``min``) and the reference temperature."""
+    from hyperdrive.calibration.dark import dark_model_from_campaign
+
+    temps = campaign_sample_temperatures(campaign)
+    ref = None if temps is None or not np.any(np.isfinite(temps)) else float(np.nanmedian(temps))
+    if mode == "min":
+        return None, None, ref
+    cam = dark_model_from_campaign(campaign)
+    ds = campaign.dataset
+    spec_counts = np.asarray(ds["spectrometer_dark_counts"].values, dtype=np.float64)
+    n = spec_counts.shape[0]
+    t_spec = (
+        np.asarray(ds["spectrometer_dark_integration_time_ms"].values, dtype=np.float64)
+        if "spectrometer_dark_integration_time_ms" in ds
+        else np.full(n, float(np.median(np.asarray(ds["spectrometer_integration_time_ms"].values))))
+    )
+    temp_spec = (
+        np.asarray(ds["spectrometer_dark_temperature_c"].values, dtype=np.float64)
+        if "spectrometer_dark_temperature_c" in ds
+        else None
+    )
+    spec = fit_dark_model(spec_counts.reshape(n, 1, 1, -1), t_spec, temp_spec)
+    if mode == "auto" and cam.kind == "mean" and spec.kind == "mean":
+        return None, None, ref
+    return cam, spec, ref
+
+
+def campaign_sample_temperatures(campaign: Campaign, device: str = "camera") -> NDArray[np.float64] | None:
+    """Recorded sensor temperature of every sample [°C] (``<device>_temperature_c``), None when not recorded."""
+    name = f"{device}_temperature_c"
+    if name not in campaign.dataset:
+        return None
+    return np.asarray(campaign.dataset[name].values, dtype=np.float64)

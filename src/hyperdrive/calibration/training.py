@@ -89,11 +89,16 @@ class TrainingData:
         if isinstance(augment, bool):
             augment = AugmentConfig(enabled=augment)
         self.augment = augment
+        from hyperdrive.calibration.preprocessing import campaign_sample_temperatures
+
         spec = campaign.load_small("spectrometer_counts")
         t_spec = campaign.load_small("spectrometer_integration_time_ms")
-        self._x = preprocessing.features(spec, t_spec)
+        spec_temp = campaign_sample_temperatures(campaign, "spectrometer")
+        self._x = preprocessing.features(spec, t_spec, spec_temp)
         t_cam = np.asarray(campaign.load_small("camera_integration_time_ms"), dtype=np.float64)
         self._y_scale = (preprocessing.camera_base_integration_time_ms / t_cam).astype(np.float32)
+        # with a dark model the targets lose each sample's own dark and carry the reference dark instead
+        self._dark_k = preprocessing.camera_dark_scales(t_cam, campaign_sample_temperatures(campaign, "camera"))
         self._plan: AugmentPlan = plan_augmentation(
             self.split.train.size, preprocessing.n_bands, config=augment, seed=self.seed + 1
         )
@@ -135,10 +140,47 @@ class TrainingData:
             return self._plan.apply_input(x[self._plan.source], rows)
         return x.copy()
 
-    def _targets(self, counts: NDArray[Any], sample_idx: NDArray[np.int64]) -> NDArray[np.float32]:
-        y = counts.astype(np.float32) / np.float32(self.preprocessing.camera_saturation_count)
+    def _targets(
+        self,
+        counts: NDArray[Any],
+        sample_idx: NDArray[np.int64],
+        rows: slice = slice(None),
+        cols: slice = slice(None),
+    ) -> NDArray[np.float32]:
+        pre = self.preprocessing
+        d_i = np.float32(pre.camera_saturation_count)
+        y = counts.astype(np.float32)
+        if pre.camera_dark is not None:
+            bias = pre.camera_dark.bias_counts[rows, cols]
+            current = pre.camera_dark.current_counts_per_ms[rows, cols]
+            k = self._dark_k[sample_idx].astype(np.float32)
+            y -= bias
+            y -= current[None] * k[:, None, None, None]
+        y /= d_i
         y *= self._y_scale[sample_idx][:, None, None, None]
+        if pre.camera_dark is not None:
+            y += pre.camera_dark_norm[rows, cols]
         return y
+
+    def dark_correction(
+        self, subset: str, *, augmented: bool = True
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+        """Per-row terms of the dark-model targets ``y = counts·g − g·(bias + k·current) + d_ref``.
+
+        Returns ``(g (n, bands), g·k (n, bands), f (n, bands))`` for the rows :meth:`gains` describes (f the
+        augmentation's output factor, which also scales ``d_ref``), or None without a camera dark model
+        (then ``y = counts · g`` exactly).
+        """
+        if self.preprocessing.camera_dark is None:
+            return None
+        g = self.gains(subset, augmented=augmented)
+        idx = self.indices(subset)
+        k = self._dark_k[idx]
+        f = np.ones(g.shape)
+        if self._is_augmented(subset, augmented):
+            k = k[self._plan.source]
+            f = self._plan.output_factor.astype(np.float64)
+        return g, g * k[:, None], f
 
     def _select(
         self, subset: str, augmented: bool, lo: int, hi: int
@@ -187,7 +229,7 @@ class TrainingData:
                 continue
             counts = np.asarray(var.isel(sample=slice(lo, hi), row=rows, col=cols).values)
             sample_idx = chosen if aug_rows is None else local + lo
-            y = self._targets(counts[local], sample_idx)
+            y = self._targets(counts[local], sample_idx, rows, cols)
             x = self._x[sample_idx]
             if aug_rows is not None:
                 x = self._plan.apply_input(x, aug_rows)
@@ -285,7 +327,7 @@ class TrainingData:
                 rs, cs = slice(r0, min(r0 + tile_rows, n_rows)), slice(c0, min(c0 + tile_cols, n_cols))
                 counts = np.asarray(var.isel(sample=idx, row=rs, col=cs).values)
                 pos = np.searchsorted(idx, src)
-                y = self._targets(counts[pos], src)
+                y = self._targets(counts[pos], src, rs, cs)
                 if aug:
                     y = self._plan.apply_output(y, all_rows)
                 yield rs, cs, x, y

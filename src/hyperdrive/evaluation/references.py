@@ -17,7 +17,9 @@ Every calibrator maps one frame (:class:`FrameData`) to a reflectance cube (rows
     that noise, mixed pixels and the truth definition leave (simulated recordings only).
 
 The white target's certified reflectance (``preprocessing.white_reflectance``) multiplies every
-result except the oracle's, whose white is a perfect reflector.
+result except the oracle's, whose white is a perfect reflector. The baselines use the same darks as
+the models (the campaign's dark model at each cube's exposure and temperature, where it has one), so
+they differ from the models in the white reference alone.
 """
 
 from __future__ import annotations
@@ -57,6 +59,8 @@ class FrameData:
     spectrometer_integration_time_ms : float [ms]
     oracle_white, oracle_dark : (rows, cols, bands) ndarray of float32 or None
         True white signal (no dark) and true dark of the frame [counts] (simulated frames only).
+    temperature_c : float or None
+        Sensor temperature of the frame and its spectrum [°C], where recorded.
     """
 
     name: str
@@ -67,6 +71,7 @@ class FrameData:
     spectrometer_integration_time_ms: float
     oracle_white: NDArray[np.float32] | None = None
     oracle_dark: NDArray[np.float32] | None = None
+    temperature_c: float | None = None
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,8 @@ class CampaignCapture:
     integration_time_ms : float [ms]
     spectrum : (n_pixels,) ndarray of float64 [counts]
     spectrometer_integration_time_ms : float [ms]
+    temperature_c : float or None
+        Recorded sensor temperature of the capture [°C].
     """
 
     sample: int
@@ -88,6 +95,7 @@ class CampaignCapture:
     integration_time_ms: float
     spectrum: NDArray[np.float64]
     spectrometer_integration_time_ms: float
+    temperature_c: float | None = None
 
 
 def noon_capture(campaign: Any, candidates: NDArray[np.int64], *, utc_offset_h: float = -4.0) -> CampaignCapture:
@@ -101,12 +109,16 @@ def noon_capture(campaign: Any, candidates: NDArray[np.int64], *, utc_offset_h: 
     t = campaign.time_ns[idx]
     hours = ((t // 10**9 + round(utc_offset_h * 3600)) % 86400) / 3600.0
     k = int(idx[int(np.argmin(np.abs(hours - 12.0)))])
+    from hyperdrive.calibration.preprocessing import campaign_sample_temperatures
+
+    temps = campaign_sample_temperatures(campaign)
     return CampaignCapture(
         k,
         np.asarray(campaign.dataset["camera_counts"].isel(sample=k).values, dtype=np.float64),
         float(campaign.load_small("camera_integration_time_ms")[k]),
         np.asarray(campaign.load_small("spectrometer_counts")[k], dtype=np.float64),
         float(campaign.load_small("spectrometer_integration_time_ms")[k]),
+        None if temps is None else float(temps[k]),
     )
 
 
@@ -114,8 +126,12 @@ def model_calibrator(model: Any) -> Calibrator:
     """A white model's production path: ``predict`` the white, then ``model.reflectance`` (eq. 13)."""
 
     def calibrate(frame: FrameData) -> NDArray[np.float32]:
-        white = model.predict(frame.spectrum, frame.spectrometer_integration_time_ms)
-        return np.asarray(model.reflectance(frame.counts, white, integration_time_ms=frame.integration_time_ms))
+        white = model.predict(frame.spectrum, frame.spectrometer_integration_time_ms, frame.temperature_c)
+        return np.asarray(
+            model.reflectance(
+                frame.counts, white, integration_time_ms=frame.integration_time_ms, temperature_c=frame.temperature_c
+            )
+        )
 
     return calibrate
 
@@ -123,10 +139,12 @@ def model_calibrator(model: Any) -> Calibrator:
 def _scaled(
     pre: Preprocessing, capture: CampaignCapture, frame: FrameData, band_factor: NDArray[np.float64] | float
 ) -> NDArray[np.float32]:
-    """``ρ · (I − D) / ((W − D) · t_I / t_W · band_factor)`` with the preprocessing's dark D."""
-    dark = pre.camera_dark_counts.astype(np.float64)
+    """``ρ · (I − D) / ((W − D_W) · t_I / t_W · band_factor)``: each cube minus its own dark (the preprocessing's
+    dark model at the cube's exposure and temperature, or the paper's minimum dark)."""
+    dark = pre.camera_dark_at(frame.integration_time_ms, frame.temperature_c).astype(np.float64)
+    dark_w = pre.camera_dark_at(capture.integration_time_ms, capture.temperature_c).astype(np.float64)
     scale = frame.integration_time_ms / capture.integration_time_ms * np.asarray(band_factor, dtype=np.float64)
-    den = (capture.counts - dark) * scale
+    den = (capture.counts - dark_w) * scale
     num = (frame.counts.astype(np.float64) - dark) * pre.white_reflectance_or_one
     with np.errstate(divide="ignore", invalid="ignore"):
         out = np.where(den > 1e-6, num / den, np.nan)
@@ -136,11 +154,18 @@ def _scaled(
 
 
 def _ratio(pre: Preprocessing, capture: CampaignCapture) -> Calibrator:
-    ref = pre.features(capture.spectrum[None, :], np.asarray([capture.spectrometer_integration_time_ms]))[0]
+    def temp(value: float | None) -> NDArray[np.float64] | None:
+        return None if value is None else np.asarray([value])
+
+    ref = pre.features(
+        capture.spectrum[None, :], np.asarray([capture.spectrometer_integration_time_ms]), temp(capture.temperature_c)
+    )[0]
     ref = np.maximum(ref.astype(np.float64), 1e-12)
 
     def calibrate(frame: FrameData) -> NDArray[np.float32]:
-        now = pre.features(frame.spectrum[None, :], np.asarray([frame.spectrometer_integration_time_ms]))[0]
+        now = pre.features(
+            frame.spectrum[None, :], np.asarray([frame.spectrometer_integration_time_ms]), temp(frame.temperature_c)
+        )[0]
         return _scaled(pre, capture, frame, now.astype(np.float64) / ref)
 
     return calibrate

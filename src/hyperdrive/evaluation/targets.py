@@ -113,6 +113,7 @@ def drive_frames(folder: str | Path, camera: str) -> Iterator[tuple[FrameData, d
             float(t_spec),
             np.load(white_p) if white_p.is_file() else None,
             np.load(dark_p) if dark_p.is_file() else None,
+            None if frame.metadata.get("temperature_c") is None else float(frame.metadata["temperature_c"]),
         )
         labels = np.load(truth_dir / f"{n}_{camera}_labels.npy")
         shadow = np.load(truth_dir / f"{n}_{camera}_shadow.npy")

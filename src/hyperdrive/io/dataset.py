@@ -334,4 +334,16 @@ def camera_items(dataset: Dataset, *, max_skew_s: float = 1.0) -> Iterator[Camer
                 camera_integration_time_ms=frame.integration_time_ms(camera),
                 fwhm_nm=load_camera(camera).fwhm_nm,
                 dropped_reason=reason,
+                camera_temperature_c=_temperature(frame.metadata),
+                spectrometer_temperature_c=_temperature(frame.metadata, "spectrometer_temperature_c"),
             )
+
+
+def _temperature(metadata: dict[str, Any], key: str = "temperature_c") -> float | None:
+    """A METADATA temperature [°C] (``key``, else ``temperature_c``), None when absent or not a finite number."""
+    value = metadata.get(key, metadata.get("temperature_c"))
+    try:
+        t = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return t if np.isfinite(t) else None

@@ -216,6 +216,8 @@ class CameraItem:
         Set when no spectrum lies within the maximum skew: the frame is dropped, not calibrated.
     source_topic : str or None
         Bag topic the cube came from (None for files).
+    camera_temperature_c, spectrometer_temperature_c : float or None
+        Sensor temperatures where the recording has them [°C] (dark models use them).
     """
 
     frame: str
@@ -231,3 +233,5 @@ class CameraItem:
     fwhm_nm: NDArray[np.float64] | None = None
     dropped_reason: str | None = None
     source_topic: str | None = None
+    camera_temperature_c: float | None = None
+    spectrometer_temperature_c: float | None = None

@@ -80,14 +80,17 @@ class _WhiteCache:
         self.predicted = 0
 
     def get(
-        self, camera: str, model: Any, spectrum: NDArray[np.float64], t_ms: float
+        self, camera: str, model: Any, spectrum: NDArray[np.float64], t_ms: float, temperature_c: float | None = None
     ) -> tuple[NDArray[np.float32], bool]:
         last = self._last.get(camera)
         if last is not None and last[1] == t_ms and last[0].shape == spectrum.shape:
             scale = max(float(np.max(np.abs(last[0]))), 1e-12)
             if float(np.max(np.abs(spectrum - last[0]))) <= self.tolerance * scale:
                 return last[2], True
-        white = np.asarray(model.predict(spectrum, t_ms), dtype=np.float32)
+        if temperature_c is not None and getattr(model.preprocessing, "spectrometer_dark", None) is not None:
+            white = np.asarray(model.predict(spectrum, t_ms, temperature_c), dtype=np.float32)
+        else:
+            white = np.asarray(model.predict(spectrum, t_ms), dtype=np.float32)
         self._last[camera] = (spectrum.copy(), t_ms, white)
         self.predicted += 1
         return white, False
@@ -123,19 +126,30 @@ def _calibrate_item(
     if t_cam is None:
         t_cam = float(pre.camera_base_integration_time_ms)
         manifest.assume(f"{item.camera} camera integration time not recorded: model base {t_cam} ms")
-    white, reused = whites.get(item.camera, model, spectrum, float(t_spec))
+    white, reused = whites.get(item.camera, model, spectrum, float(t_spec), item.spectrometer_temperature_c)
     if item.camera not in darks:  # models here are duck-typed: only camera_dark_norm is required
         darks[item.camera] = np.asarray(pre.camera_dark_norm, np.float32) * np.float32(pre.camera_saturation_count)
     rho = getattr(pre, "white_reflectance", None)  # certified reflectance of the model's white target
+    dark_counts, white_ref, scaling = darks[item.camera], white, dark_scaling
+    if getattr(pre, "camera_dark", None) is not None:  # the frame's own dark at its exposure and temperature
+        from hyperdrive.calibration.models.base import frame_dark_and_white
+
+        if item.camera_temperature_c is None:
+            manifest.assume(
+                f"{item.camera} sensor temperature not recorded: model reference {pre.reference_temperature_c} °C"
+            )
+        dark_counts, white_ref, scaling = frame_dark_and_white(
+            pre, white, float(t_cam), item.camera_temperature_c, dark_scaling
+        )
     refl, mask = reflectance_fn(
         cube,
-        darks[item.camera],
-        white,
+        dark_counts,
+        white_ref,
         saturation_count=pre.camera_saturation_count,
         integration_time_ms=float(t_cam),
         base_integration_time_ms=float(pre.camera_base_integration_time_ms),
         return_mask=True,
-        dark_scaling=dark_scaling,
+        dark_scaling=scaling,
         **({} if rho is None else {"white_reflectance": rho}),
     )
     refl = np.asarray(refl, dtype=np.float32)

@@ -417,6 +417,9 @@ def _stream(
                 "truth_dark_scale": np.ones(n),
                 "truth_dark_current_scale": np.asarray(buf["scale"], dtype=np.float64),
                 "truth_camera_temperature_c": np.asarray(buf["temp"], dtype=np.float64),
+                # what the devices report (raw sidecar temperature_c, Spectra temp): the housing temperature
+                "camera_temperature_c": np.asarray(buf["temp"], dtype=np.float64),
+                "spectrometer_temperature_c": np.asarray(buf["temp"], dtype=np.float64),
                 "truth_cloud_optical_depth": np.asarray(buf["cloud"], dtype=np.float64),
             },
         )

@@ -38,7 +38,25 @@ from hyperdrive.errors import InputError
 if TYPE_CHECKING:
     from hyperdrive.calibration.training import TrainingData
 
-__all__ = ["Preprocessing", "WhiteModel"]
+__all__ = ["Preprocessing", "WhiteModel", "frame_dark_and_white"]
+
+
+def frame_dark_and_white(
+    pp: Preprocessing, white: ArrayLike, integration_time_ms: float, temperature_c: float | None, dark_scaling: str
+) -> tuple[NDArray[np.float32], NDArray[np.float32], str]:
+    """The dark [counts] and white reference to pass to eq. 13 for one frame, and the dark scaling to use.
+
+    Without a camera dark model: the model's reference dark, the white as predicted, ``dark_scaling``.
+    With one: the frame's dark at its exposure [ms] and temperature [°C], and the white shifted so that
+    ``W' − dark/D = W − d_ref`` (the white signal the model predicts), with ``"fixed"`` scaling, so that
+    ``R = ρ · (I − dark) · t_s / (D · (W − d_ref))``.
+    """
+    w = np.asarray(white, dtype=np.float32)
+    if pp.camera_dark is None:
+        return pp.camera_dark_counts, w, dark_scaling
+    dark = pp.camera_dark_at(integration_time_ms, temperature_c)
+    shifted = w - pp.camera_dark_norm + dark / np.float32(pp.camera_saturation_count)
+    return dark, shifted.astype(np.float32), "fixed"
 
 
 class WhiteModel(ABC):
@@ -93,7 +111,12 @@ class WhiteModel(ABC):
             Normalized counts including dark at the base camera integration time.
         """
 
-    def predict(self, spectrometer_counts: ArrayLike, spectrometer_integration_time_ms: float) -> NDArray[np.float32]:
+    def predict(
+        self,
+        spectrometer_counts: ArrayLike,
+        spectrometer_integration_time_ms: float,
+        temperature_c: float | None = None,
+    ) -> NDArray[np.float32]:
         """White reference cube for one raw spectrum (the term f(·) of eqs. 13/19).
 
         Parameters
@@ -102,6 +125,9 @@ class WhiteModel(ABC):
             Raw spectrum of the on-board spectrometer [counts].
         spectrometer_integration_time_ms : float
             Its integration time [ms].
+        temperature_c : float, optional
+            Spectrometer temperature [°C] (used when the model carries a spectrometer dark model;
+            default the campaign's median temperature).
 
         Returns
         -------
@@ -128,7 +154,8 @@ class WhiteModel(ABC):
         t = float(spectrometer_integration_time_ms)
         if not (np.isfinite(t) and t > 0):
             raise InputError(f"spectrometer_integration_time_ms must be finite and > 0 ms, got {t}")
-        x = self.preprocessing.features(s[None, :], np.asarray([t]))
+        temp = None if temperature_c is None else np.asarray([float(temperature_c)])
+        x = self.preprocessing.features(s[None, :], np.asarray([t]), temp)
         return self.predict_features(x)[0]
 
     def reflectance(
@@ -139,6 +166,7 @@ class WhiteModel(ABC):
         integration_time_ms: float | None = None,
         dark_scaling: str = "paper",
         return_mask: bool = False,
+        temperature_c: float | None = None,
     ) -> Any:
         """Eq. 19 for one raw cube of this model's camera, with the model's dark, saturation, base time and
         the certified reflectance of its white target.
@@ -159,6 +187,9 @@ class WhiteModel(ABC):
             How the dark term follows integration time (:data:`hyperdrive.calibration.gain.DARK_SCALINGS`).
         return_mask : bool
             Also return the uint8 invalid-pixel mask.
+        temperature_c : float, optional
+            Camera sensor temperature of the cube [°C]. With a camera dark model the frame's own dark
+            (exposure and temperature) is subtracted and ``dark_scaling`` does not apply.
 
         Returns
         -------
@@ -169,12 +200,14 @@ class WhiteModel(ABC):
 
         pp = self.preprocessing
         base = float(pp.camera_base_integration_time_ms)
+        t = base if integration_time_ms is None else float(integration_time_ms)
+        dark, white_ref, dark_scaling = frame_dark_and_white(pp, white, t, temperature_c, dark_scaling)
         return reflectance(
             camera_counts,
-            pp.camera_dark_counts,
-            white,
+            dark,
+            white_ref,
             saturation_count=float(pp.camera_saturation_count),
-            integration_time_ms=base if integration_time_ms is None else float(integration_time_ms),
+            integration_time_ms=t,
             base_integration_time_ms=base,
             return_mask=bool(return_mask),  # type: ignore[call-overload]
             dark_scaling=dark_scaling,

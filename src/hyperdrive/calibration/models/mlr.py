@@ -182,7 +182,24 @@ def mlr_sufficient_statistics(
     acc_hi += acc_lo
     del acc_lo
     xty = np.ascontiguousarray(np.moveaxis(acc_hi, 0, 2))  # (p, n_pix, bands)
-    return MLRStatistics(xtx, xty.reshape(p, len(r), len(c), bands))
+    xty = xty.reshape(p, len(r), len(c), bands)
+    corr = data.dark_correction(subset, augmented=augmented)
+    if corr is not None:
+        # dark-model targets: y = counts·g − g·bias − g·k·current + d_ref, per pixel with elementwise
+        # operations in a fixed order (window independent, like the exact part)
+        g, gk, ones = corr
+        pre = data.preprocessing
+        assert pre.camera_dark is not None
+        bias = pre.camera_dark.bias_counts[rows, cols].astype(np.float64)
+        current = pre.camera_dark.current_counts_per_ms[rows, cols].astype(np.float64)
+        d_ref = pre.camera_dark_norm[rows, cols].astype(np.float64)
+        a_g = xa_all.T @ g  # (p, bands)
+        a_gk = xa_all.T @ gk
+        a_1 = xa_all.T @ ones  # (p, bands)
+        xty -= a_g[:, None, None, :] * bias[None]
+        xty -= a_gk[:, None, None, :] * current[None]
+        xty += a_1[:, None, None, :] * d_ref[None]
+    return MLRStatistics(xtx, xty)
 
 
 def _per_item_matmul(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
