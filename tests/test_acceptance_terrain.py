@@ -28,10 +28,12 @@ MIN_CLASS_ACCURACY = 0.75
 #: SWIR checks that fail today (simulator 2.0): the SWIR dark is 84 % stable bias (measured frame) and
 #: Spectralon reads ~5 % of full scale at 1 ms (paper Sec. V-B), so drives and the testbed auto-expose at
 #: 4 ms, and eq. 19 with the campaign's 1 ms minimum dark scaled by t_s leaves 0.75 × bias in the denominator.
-#: They pass again once the pipeline subtracts the modelled dark (hyperdrive.calibration.dark).
+#: Subtracting the modelled dark (hyperdrive.calibration.dark) fixes eight bands; the 1383 nm water band,
+#: ~2 % of full scale, stays the paper's "spike" (Sec. V-B).
 SWIR_REALISTIC_DARK_XFAIL = (
-    "SWIR dark is bias-dominated and the signal is the paper's 4.5 %: eq. 19 with the campaign's minimum dark "
-    "mis-subtracts at 4 ms; needs hyperdrive.calibration.dark wired into calibrate_run"
+    "SWIR at the paper's signal level: eq. 19 scales the campaign's 1 ms minimum of a bias-dominated dark by t_s "
+    "at 4 ms (needs hyperdrive.calibration.dark wired in), and the 1383 nm water band's white is ~2 % of full "
+    "scale, so its white minus dark is a few counts (R 3-4 there even with the modelled dark subtracted)"
 )
 #: Spectralon: mean relative error of the calibrated per-band mean (measured 0.05–0.08: the campaign's white
 #: target is tilted 10° south and sees 90 % of the sky plus ground light, the drive's truth is flat global light)

@@ -307,11 +307,13 @@ TARGETS = ("spectralon", "checker_grey_1", "checker_grey_3", "checker_grey_6")
 #: why the SWIR end-to-end check fails today (simulator 2.0): the SWIR dark is 84 % stable bias (measured
 #: frame) and Spectralon reads ~5 % of full scale at 1 ms (paper Sec. V-B), so the drive auto-exposes at 4 ms;
 #: eq. 19 as printed scales the 1 ms minimum dark by t_s = 1/4 and leaves 0.75 × bias in the denominator
-#: (Spectralon 0.33 instead of 0.93), and the 1383 nm band's white is nearly dark. It passes again once the
-#: pipeline subtracts the modelled dark at each frame's exposure and temperature (hyperdrive.calibration.dark).
+#: (Spectralon 0.33 instead of 0.93). With the modelled dark subtracted by hand (calibration.dark at each
+#: frame's 4 ms and temperature, and at the campaign's mean temperature for the white) eight bands come to
+#: 0.74–0.99, but the 1383 nm water band's white is ~2 % of full scale and reads 3–4: the paper's "spike".
 SWIR_REALISTIC_DARK_XFAIL = (
-    "SWIR dark is bias-dominated and the signal is the paper's 4.5 %: eq. 19 with the campaign's minimum dark "
-    "mis-subtracts at 4 ms; needs hyperdrive.calibration.dark wired into calibrate_run"
+    "SWIR at the paper's signal level: eq. 19 scales the campaign's 1 ms minimum of a bias-dominated dark by t_s "
+    "at 4 ms (needs hyperdrive.calibration.dark wired in), and the 1383 nm water band's white is ~2 % of full "
+    "scale, so its white minus dark is a few counts (R 3-4 there even with the modelled dark subtracted)"
 )
 
 
