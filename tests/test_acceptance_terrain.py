@@ -26,10 +26,10 @@ MIN_VEGETATION_IOU = 0.9
 MIN_TESTBED_R2 = 0.8
 MIN_CLASS_ACCURACY = 0.75
 #: SWIR checks that fail today (simulator 2.0): the SWIR dark is 84 % stable bias (measured frame) and
-#: Spectralon reads ~5 % of full scale at 1 ms (paper Sec. V-B), so drives and the testbed auto-expose at
+#: Spectralon reads ~5 % of full scale at 1 ms (paper Sec. V-A), so drives and the testbed auto-expose at
 #: 4 ms, and eq. 19 with the campaign's 1 ms minimum dark scaled by t_s leaves 0.75 × bias in the denominator.
 #: Subtracting the modelled dark (hyperdrive.calibration.dark) fixes eight bands; the 1383 nm water band,
-#: ~2 % of full scale, stays the paper's "spike" (Sec. V-B).
+#: ~2 % of full scale, stays the paper's "spike" (Sec. V-A).
 SWIR_REALISTIC_DARK_XFAIL = (
     "SWIR at the paper's signal level: eq. 19 scales the campaign's 1 ms minimum of a bias-dominated dark by t_s "
     "at 4 ms (needs hyperdrive.calibration.dark wired in), and the 1383 nm water band's white is ~2 % of full "

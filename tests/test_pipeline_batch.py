@@ -305,7 +305,7 @@ TARGETS = ("spectralon", "checker_grey_1", "checker_grey_3", "checker_grey_6")
 
 
 #: why the SWIR end-to-end check fails today (simulator 2.0): the SWIR dark is 84 % stable bias (measured
-#: frame) and Spectralon reads ~5 % of full scale at 1 ms (paper Sec. V-B), so the drive auto-exposes at 4 ms;
+#: frame) and Spectralon reads ~5 % of full scale at 1 ms (paper Sec. V-A), so the drive auto-exposes at 4 ms;
 #: eq. 19 as printed scales the 1 ms minimum dark by t_s = 1/4 and leaves 0.75 × bias in the denominator
 #: (Spectralon 0.33 instead of 0.93). With the modelled dark subtracted by hand (calibration.dark at each
 #: frame's 4 ms and temperature, and at the campaign's mean temperature for the white) eight bands come to

@@ -191,7 +191,7 @@ def test_auto_exposure_lengthens_in_dim_light() -> None:
     # VNIR: Table I at full sun, longer in dim light
     assert bright["vnir"] == 0.5
     assert 0.5 < dim["vnir"] <= 2.0
-    # SWIR: Spectralon reads ~5 % of full scale at 1 ms even at noon (paper Sec. V-B: 4.5 % at 1195 nm),
+    # SWIR: Spectralon reads ~5 % of full scale at 1 ms even at noon (paper Sec. V-A: 4.5 % at 1195 nm),
     # far below the fill the auto-exposure aims at, so it runs at its longest exposure all day
     assert bright["swir"] == dim["swir"] == 4.0
 

@@ -58,7 +58,7 @@ CORNER_MEAN_TOL = 0.04
 NONUNIFORMITY_MEAN_TOL = 0.004
 #: the band-to-band spread of the corner ratio (measured 0.20 peak-to-peak) must be at least this
 MIN_CORNER_SPREAD = 0.06
-#: paper Sec. V-B: mean SWIR signal 4.5 ± 2 % of full scale at 1195 nm
+#: paper Sec. V-A: mean SWIR signal 4.5 ± 2 % of full scale at 1195 nm
 PAPER_1195_FILL = (0.045, 0.02)
 #: agreement of the statistic code with the README values, on the measured files themselves
 README_RTOL = 0.01

@@ -71,7 +71,7 @@ def test_vignetting_falls_towards_edges(vnir: CameraSimulator) -> None:
 
 
 def test_spectralon_noon_fill(vnir: CameraSimulator, swir: CameraSimulator) -> None:
-    """VNIR: brightest band at its anchor fill; SWIR: the 1195 nm band at the paper's 4.5 % (Sec. V-B)."""
+    """VNIR: brightest band at its anchor fill; SWIR: the 1195 nm band at the paper's 4.5 % (Sec. V-A)."""
     e = noon_reference_irradiance()
     s = vnir.band_signal(e, material_reflectance("spectralon"), REFERENCE_INTEGRATION_TIME_MS["vnir"])
     fill = s / vnir.camera.saturation_count

@@ -138,7 +138,7 @@ class CameraPhysics:
 #: normal current 17.0 counts/ms (σ_log 0.32), 1.7 % hot pixels at 4.5× (σ_log 0.80), and the 10 of
 #: 327 680 pixels that read 7100–7600 counts at 5 ms as defects. Doubling 6.4 °C: diffusion-limited
 #: InGaAs, I ∝ T³ exp(−E_g/kT) with E_g = 0.75 eV (In0.53Ga0.47As) at 25 °C (:func:`dark_doubling_c`).
-#: Absolute scale: paper Sec. V-B measured a mean SWIR signal of 4.5 ± 2 % of full scale at 1195 nm
+#: Absolute scale: paper Sec. V-A measured a mean SWIR signal of 4.5 ± 2 % of full scale at 1195 nm
 #: at the Table I time; the 1193.6 nm band gets it under full noon sun, the brightest light of the
 #: campaigns (any other hour is dimmer). Vignetting and PRNU: the measured white cube, corner/centre
 #: 0.64–0.85 per band (mean 0.74, sd 0.065 over bands; its 10×10 corner patches sit ~0.02 above the
@@ -170,7 +170,7 @@ SWIR_PHYSICS = CameraPhysics(
 #: depletion generation in silicon, D ∝ T^1.5 exp(−E_g(T)/2kT), Varshni E_g(T) (Janesick, *Scientific
 #: Charge-Coupled Devices*, SPIE 2001, dark-current formula). Defects at the same place in the range
 #: as the SWIR's (≈ 0.87–0.93 of full scale at 5 ms). Absolute scale: no VNIR level was published;
-#: Table I's 0.5 ms keeps full-sun Spectralon below saturation (paper Sec. IV: "integration times
+#: Table I's 0.5 ms keeps full-sun Spectralon below saturation (paper Sec. IV-B: "integration times
 #: are set low enough to avoid saturation"), so the brightest band sits at 0.75 of full scale at noon.
 #: Vignetting and PRNU as the SWIR (both cameras carry IMEC filter-on-chip mosaics).
 VNIR_PHYSICS = CameraPhysics(
