@@ -233,3 +233,17 @@ def test_errors(swir: CameraSimulator, rng: np.random.Generator) -> None:
         spec.measure(e[:5], 50.0, rng=rng)
     with pytest.raises(InputError, match="integration_time_ms"):
         spec.dark(0.0, rng=rng)
+
+
+def test_physics_default_by_name_and_detector_and_override() -> None:
+    from dataclasses import replace
+
+    from hyperdrive.simulation.camera_physics import VNIR_PHYSICS
+
+    custom = CameraSimulator(replace(load_camera("vnir"), name="my_vnir"), binning=8)
+    assert custom.physics is CAMERA_PHYSICS["vnir"]  # bands below 1000 nm: silicon
+    custom = CameraSimulator(replace(load_camera("swir"), name="my_swir"), binning=8)
+    assert custom.physics is CAMERA_PHYSICS["swir"]
+    forced = CameraSimulator(load_camera("swir"), binning=8, physics=VNIR_PHYSICS)
+    assert float(forced.dark_bias.mean()) == pytest.approx(VNIR_PHYSICS.bias_counts, rel=0.01)
+    assert forced.read_noise_counts == VNIR_PHYSICS.read_noise_counts

@@ -109,7 +109,7 @@ class CameraSimulator:
         Identity of the unit: seeds the fixed-pattern maps.
     physics : CameraPhysics, optional
         Physical settings; default :data:`~hyperdrive.simulation.camera_physics.CAMERA_PHYSICS` of the
-        camera's name (the SWIR's for an unknown name).
+        camera's name (an unknown name: the SWIR's if every band lies beyond 1000 nm, else the VNIR's).
 
     Attributes
     ----------
@@ -143,7 +143,10 @@ class CameraSimulator:
         self.camera = camera
         self.binning = int(binning)
         self.unit_seed = int(unit_seed)
-        self.physics = physics if physics is not None else CAMERA_PHYSICS.get(camera.name, CAMERA_PHYSICS["swir"])
+        if physics is None:  # an unknown camera: InGaAs beyond 1000 nm, silicon below
+            fallback = "swir" if float(np.min(camera.wavelength_nm)) > 1000.0 else "vnir"
+            physics = CAMERA_PHYSICS.get(camera.name, CAMERA_PHYSICS[fallback])
+        self.physics = physics
         rows, cols, bands = camera.cube_shape()
         if rows // self.binning < 1 or cols // self.binning < 1:
             raise InputError(f"binning {binning} leaves no pixels of the {rows}×{cols} cube")
