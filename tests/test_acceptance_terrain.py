@@ -1,6 +1,6 @@
-"""Acceptance (issues 4 and 5) on **calibrated** cubes: simulate campaigns → train MLR models →
-``calibrate_run`` a simulated drive and the soil testbed → register → NDVI + Otsu / moisture
-regression / reflectance targets. Uncalibrated (raw-count) numbers are computed and printed beside.
+"""Acceptance (issues 4, 5 and 10) on **calibrated** cubes of a day the models never saw: simulate campaigns →
+train models without the held-out day → ``calibrate_run`` a drive on that day and the soil testbed → register →
+NDVI + Otsu / moisture regression / reflectance targets beside the baselines. Uncalibrated numbers print beside.
 """
 
 from __future__ import annotations
@@ -13,55 +13,55 @@ import numpy as np
 import pytest
 
 from hyperdrive.calibration.models import train_white_model
+from hyperdrive.calibration.split import day_number, leave_day_out
+from hyperdrive.io.campaign import open_campaign
 from hyperdrive.pipeline.batch import calibrate_run
-from hyperdrive.pipeline.demo_stages import DemoState, _registrar
+from hyperdrive.pipeline.demo_stages import DemoState, _registrar, held_out_days
 from hyperdrive.pipeline.demo_terrain import stage_moisture, stage_targets, stage_vegetation
-from hyperdrive.simulation.campaign import simulate_campaign
-from hyperdrive.simulation.drive import get_day, simulate_drive
+from hyperdrive.simulation.campaign import campaign_days, simulate_campaign
+from hyperdrive.simulation.drive import simulate_drive
 from hyperdrive.simulation.testbed import simulate_testbed
 
 #: issue 5: vegetation IoU against truth on calibrated cubes, every scored frame
 MIN_VEGETATION_IOU = 0.9
-#: testbed regression on calibrated cubes (measured R² 0.88–0.93, class accuracy 0.86–0.93)
+#: testbed regression on calibrated cubes
 MIN_TESTBED_R2 = 0.8
 MIN_CLASS_ACCURACY = 0.75
-#: SWIR checks that fail today (simulator 2.0): the SWIR dark is 84 % stable bias (measured frame) and
-#: Spectralon reads ~5 % of full scale at 1 ms (paper Sec. V-A), so drives and the testbed auto-expose at
-#: 4 ms, and eq. 19 with the campaign's 1 ms minimum dark scaled by t_s leaves 0.75 × bias in the denominator.
-#: Subtracting the modelled dark (hyperdrive.calibration.dark) fixes eight bands; the 1383 nm water band,
-#: ~2 % of full scale, stays the paper's "spike" (Sec. V-A).
-SWIR_REALISTIC_DARK_XFAIL = (
-    "SWIR at the paper's signal level: eq. 19 scales the campaign's 1 ms minimum of a bias-dominated dark by t_s "
-    "at 4 ms (needs hyperdrive.calibration.dark wired in), and the 1383 nm water band's white is ~2 % of full "
-    "scale, so its white minus dark is a few counts (R 3-4 there even with the modelled dark subtracted)"
-)
-#: Spectralon: mean relative error of the calibrated per-band mean (measured 0.05–0.08: the campaign's white
-#: target is tilted 10° south and sees 90 % of the sky plus ground light, the drive's truth is flat global light)
-MAX_SPECTRALON_ERROR = 0.10
+#: mean absolute per-band error of the physical model on the held-out day's Spectralon and grey tiles
+MAX_VNIR_TARGET_ERROR = 0.05
+MAX_SWIR_TARGET_ERROR = 0.15
+METHODS = ("mlr", "physical")
 
 
 @pytest.fixture(scope="module")
 def state(tmp_path_factory: pytest.TempPathFactory) -> DemoState:
-    """A demo-preset state: campaigns, MLR models, a two-frame drive (noon, afternoon), the testbed."""
+    """A demo-preset state: campaigns, models trained without the held-out days, a drive on the first
+    held-out day (noon and 15:00), the testbed; everything calibrated with the physical model."""
     root = tmp_path_factory.mktemp("acc_terrain")
     st = DemoState(root, "demo", 0, False)
     for k, cam in enumerate(("vnir", "swir")):
-        st.campaigns[cam] = simulate_campaign(
-            root / f"{cam}.zarr", camera=cam, preset="demo", seed=k, show_progress=False
-        )
-        model = train_white_model(root / f"{cam}.zarr", "mlr", seed=0, show_progress=False)
-        st.models[(cam, "mlr")] = model
-        st.model_paths[(cam, "mlr")] = Path(model.save(root / f"{cam}_mlr.npz"))
-        st.best[cam] = "mlr"
-    st.drive = simulate_drive(
-        root / "drive", frames=2, preset="demo", seed=0, start_time=int(get_day("clear").time_ns(12.0)),
+        st.campaigns[cam] = simulate_campaign(root / f"{cam}.zarr", camera=cam, preset="demo", seed=k,
+                                              show_progress=False)  # fmt: skip
+    days = campaign_days(open_campaign(st.campaigns["vnir"]))
+    st.held_out = held_out_days(list(days))[:1]
+    for cam in ("vnir", "swir"):
+        c = open_campaign(st.campaigns[cam])
+        st.splits[cam] = leave_day_out(c.time_ns, [day_number(days[d].date) for d in st.held_out])
+        for m in METHODS:
+            model = train_white_model(c, m, split=st.splits[cam], seed=0, show_progress=False)
+            st.models[(cam, m)] = model
+            st.model_paths[(cam, m)] = Path(model.save(root / f"{cam}_{m}.npz"))
+        st.best[cam] = "physical"
+    day = days[st.held_out[0]]
+    st.drives[st.held_out[0]] = st.drive = simulate_drive(
+        root / "drive", frames=2, preset="demo", seed=0, start_time=int(day.time_ns(12.0)), day=day,
         frame_interval_s=3 * 3600.0, show_progress=False,
     )  # fmt: skip
     st.testbed = simulate_testbed(root / "testbed", preset="demo", seed=0, show_progress=False)
-    for name, src in (("drive", st.drive), ("testbed", st.testbed)):
+    for name, src in ((f"drive/{st.held_out[0]}", st.drive), ("testbed", st.testbed)):
         run = calibrate_run(
-            src, out_dir=root / name / "cal", vnir_model=st.model_paths[("vnir", "mlr")],
-            swir_model=st.model_paths[("swir", "mlr")], show_progress=False,
+            src, out_dir=root / name / "cal", vnir_model=st.model_paths[("vnir", "physical")],
+            swir_model=st.model_paths[("swir", "physical")], show_progress=False,
         )  # fmt: skip
         assert (run.failed, run.dropped) == (0, 0)
         st.calibrated[name] = root / name / "cal"
@@ -81,7 +81,6 @@ def test_vegetation_iou_on_calibrated_drive(state: DemoState) -> None:
     assert all(np.isfinite(r["iou_raw"]) for r in scored)  # computed beside, not asserted better
 
 
-@pytest.mark.xfail(strict=True, reason=SWIR_REALISTIC_DARK_XFAIL)  # measured R² 0.735 (was 0.88–0.93)
 def test_moisture_regression_on_calibrated_testbed(state: DemoState) -> None:
     stage_moisture(state)
     res = state.summary["moisture"]
@@ -94,35 +93,18 @@ def test_moisture_regression_on_calibrated_testbed(state: DemoState) -> None:
     assert saved["models"]["sand"]["r2"] == pytest.approx(res["calibrated"]["r2"])
 
 
-def _spectralon_rows(state: DemoState) -> list[dict[str, Any]]:
-    if "target_rows" not in state.figures:
-        stage_targets(state)
-    rows: list[dict[str, Any]] = state.figures["target_rows"]
-    return rows
+def test_targets_on_the_held_out_day_beat_the_baselines(state: DemoState, monkeypatch: pytest.MonkeyPatch) -> None:
+    import hyperdrive.pipeline.demo_terrain as dt
 
-
-def _check_spectralon(rows: list[dict[str, Any]], cam: str) -> None:
-    def pick(method: str) -> list[dict[str, Any]]:
-        return [r for r in rows if r["camera"] == cam and r["target"] == "spectralon" and r["method"] == method]
-
-    for r in pick("calibrated") + pick("min-max"):
-        print(f"{r['frame']} {r['hour']:.1f} h {r['camera']} {r['method']}: mean {r['mean']:.3f} "
-              f"(true {r['known_mean']:.3f}), error {r['mean_rel_error']:.3f}")  # fmt: skip
-    cal, naive = pick("calibrated"), pick("min-max")
-    assert len(cal) == len(naive) == 2
-    assert max(r["mean_rel_error"] for r in cal) <= MAX_SPECTRALON_ERROR
-    # three hours after the fixed (noon) white was taken, the spectrometer-driven white is the better one
-    assert cal[1]["mean_rel_error"] < naive[1]["mean_rel_error"]
-
-
-def test_targets_calibrated_vs_fixed_white(state: DemoState) -> None:
-    rows = _spectralon_rows(state)
-    _check_spectralon(rows, "vnir")
-    # the paper's Fig. 7 claim on the calibrated VNIR Spectralon: every band within 5 % of the spectrum mean
-    assert all(r["flat_pass"] for r in rows if r["camera"] == "vnir" and r["target"] == "spectralon"
-               and r["method"] == "calibrated")  # fmt: skip
-
-
-@pytest.mark.xfail(strict=True, reason=SWIR_REALISTIC_DARK_XFAIL)
-def test_swir_targets_calibrated_vs_fixed_white(state: DemoState) -> None:
-    _check_spectralon(_spectralon_rows(state), "swir")
+    monkeypatch.setattr(dt, "METHODS", METHODS)
+    stage_targets(state)
+    summary = state.figures["target_summary"]
+    for cam, per in summary.items():
+        for m, v in per.items():
+            print(f"{cam} {m}: mean {100 * v['mean']:.2f} %, median {100 * v['median']:.2f} %")
+    assert summary["vnir"]["physical"]["mean"] <= MAX_VNIR_TARGET_ERROR
+    assert summary["swir"]["physical"]["mean"] <= MAX_SWIR_TARGET_ERROR
+    for cam in ("vnir", "swir"):
+        s = summary[cam]
+        assert s["physical"]["mean"] < s["static"]["mean"] / 5  # ≥ 5× better than a fixed white
+        assert s["oracle"]["mean"] <= s["physical"]["mean"]  # nothing beats the truth's own floor

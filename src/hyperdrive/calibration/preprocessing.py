@@ -325,6 +325,9 @@ class Preprocessing:
             "spectrometer_base_integration_time_ms": self.spectrometer_base_integration_time_ms,
             "features": self.feature_kind,
             "white_reflectance": None if self.white_reflectance is None else [float(v) for v in self.white_reflectance],
+            "reference_temperature_c": self.reference_temperature_c,
+            "camera_dark": _dark_meta(self.camera_dark),
+            "spectrometer_dark": _dark_meta(self.spectrometer_dark),
         }
 
     def to_arrays(self) -> dict[str, NDArray[Any]]:

@@ -122,7 +122,7 @@ def stage_targets(st: DemoState) -> None:
     calibrators: dict[str, dict[str, Any]] = {}
     for cam in CAMERAS:
         c = open_campaign(st.campaigns[cam])
-        cal: dict[str, Any] = {m: model_calibrator(st.models[(cam, m)]) for m in METHODS}
+        cal: dict[str, Any] = {m: model_calibrator(st.models[(cam, m)]) for m in METHODS if (cam, m) in st.models}
         capture = noon_capture(c, st.splits[cam].train)
         cal.update(baseline_calibrators(Preprocessing.from_campaign(c), capture,
                                         Preprocessing.from_campaign(c, features="response")))  # fmt: skip
@@ -133,7 +133,7 @@ def stage_targets(st: DemoState) -> None:
         for cam in CAMERAS:
             for frame, info in drive_frames(folder, cam):
                 rows.extend({"day": day, **r} for r in score_frame(frame, info, calibrators[cam]))
-    methods = [*METHODS, *BASELINES]
+    methods = [*(m for m in METHODS if ("vnir", m) in st.models), *BASELINES]
     summary = summarize(rows, methods)
     st.figures["target_rows"] = rows
     st.figures["target_summary"] = summary
