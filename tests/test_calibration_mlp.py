@@ -16,7 +16,7 @@ import pytest
 import torch
 from numpy.typing import NDArray
 
-from conftest import FLOAT32_ATOL
+from conftest import ADAM_REFERENCE_ATOL, ADAM_REFERENCE_RTOL, FLOAT32_ATOL
 from hyperdrive.calibration.models import mlp_core, mlp_train
 from hyperdrive.calibration.models.base import Preprocessing
 from hyperdrive.calibration.models.mlp import DEFAULT_CONFIG, MLPWhiteModel, resolve_config
@@ -395,7 +395,7 @@ def test_fused_training_steps_equal_autograd_with_torch_adam(rng, engine: str, c
         optimiser.step()
     for got, expected in zip((*fit.weights, *fit.biases), params, strict=True):
         # float32 Adam amplifies rounding where |g| is tiny; wrong arithmetic would be off by ~lr = 1e-2
-        np.testing.assert_allclose(got, expected.detach().numpy(), rtol=1e-4, atol=3e-5)
+        np.testing.assert_allclose(got, expected.detach().numpy(), rtol=ADAM_REFERENCE_RTOL, atol=ADAM_REFERENCE_ATOL)
     assert not np.allclose(fit.weights[0], weights[0].numpy(), atol=1e-4)  # the steps moved the weights
 
 

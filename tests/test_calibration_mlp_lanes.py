@@ -6,6 +6,11 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import (
+    ENGINE_EARLY_LOSS_RTOL,
+    assert_stopped_runs_agree,
+    assert_weights_agree,
+)
 from hyperdrive.calibration.models import mlp_core, mlp_cpu, mlp_kernels, mlp_train
 
 
@@ -74,40 +79,42 @@ def test_lanes_engine_matches_torch_engine(hidden: tuple[int, ...], n_in: int, n
         for engine in ("lanes", "torch")
     }  # fmt: skip
     init_w, _ = mlp_core.init_params(37, (n_in, *hidden, n_out), generator=torch.Generator().manual_seed(0))
-    diffs = []
     for got, want in zip(
         (*fits["lanes"].weights, *fits["lanes"].biases), (*fits["torch"].weights, *fits["torch"].biases), strict=True
     ):
         assert got.shape == want.shape
         assert got.dtype == np.float32
-        diffs.append(np.abs(got - want).ravel())
     # Adam's step is ≈ ±lr wherever a gradient is tiny, so float32 rounding can flip a few steps
     # (|Δ| up to a few lr); nearly everywhere else the engines agree far more closely
-    diff = np.concatenate(diffs)
-    assert diff.max() < 10 * OPTS["lr"]
-    assert np.mean(diff > 1e-4) < 0.03
+    assert_weights_agree(fits["lanes"], fits["torch"], lr=OPTS["lr"])
     assert np.abs(fits["lanes"].weights[0] - init_w[0].numpy()).max() > 1e-2  # training moved the weights
     np.testing.assert_array_equal(fits["lanes"].epochs, 3)
     assert np.isnan(fits["lanes"].best_loss).all()
 
 
+def _both_engines(x, y, xv, yv, *, max_epochs: int, seed: int) -> tuple[mlp_train.TileFit, mlp_train.TileFit]:
+    """(lanes, torch) fits of one problem from the same initial weights and shuffles."""
+    lanes, ref = (
+        mlp_train.train_tile(x, y, xv, yv, hidden=(24, 10, 10), max_epochs=max_epochs,
+                             generator=torch.Generator().manual_seed(seed), engine=engine, **OPTS)
+        for engine in ("lanes", "torch")
+    )  # fmt: skip
+    return lanes, ref
+
+
 def test_lanes_early_stopping_agrees_with_torch_engine() -> None:
-    """Same data, initial weights and shuffles: the stopping epochs and best losses agree (stopping is a
-    threshold on noisy losses, so a pixel may stop a few epochs apart after float32 rounding)."""
+    """Same data, initial weights and shuffles: the monitored losses agree closely while no pixel can have
+    stopped; after that float32 rounding lets trajectories drift and a pixel may stop at another epoch,
+    so the full runs agree in distribution (conftest.ENGINE_*), not bit for bit."""
     x, y = _problem(300, 37, 24, 24, seed=1)
     xv, yv = _problem(60, 37, 24, 24, seed=1)
-    fits = {
-        engine: mlp_train.train_tile(x, y, xv, yv, hidden=(24, 10, 10), max_epochs=300,
-                                     generator=torch.Generator().manual_seed(0), engine=engine, **OPTS)
-        for engine in ("lanes", "torch")
-    }  # fmt: skip
-    lanes, ref = fits["lanes"], fits["torch"]
+    early = _both_engines(x, y, xv, yv, max_epochs=OPTS["patience"], seed=0)
+    np.testing.assert_allclose(early[0].best_loss, early[1].best_loss, rtol=ENGINE_EARLY_LOSS_RTOL)
+    lanes, ref = _both_engines(x, y, xv, yv, max_epochs=300, seed=0)
     assert lanes.stopped_early.all()
     assert ref.stopped_early.all()
     assert len(set(lanes.epochs.tolist())) > 1  # pixels stopped at different epochs
-    assert np.mean(lanes.epochs == ref.epochs) >= 0.7
-    np.testing.assert_allclose(lanes.best_loss, ref.best_loss, rtol=0.05)
-    assert np.median(np.abs(lanes.best_loss / ref.best_loss - 1)) < 1e-3
+    assert_stopped_runs_agree(lanes, ref)
     # the kept weights reproduce the reported best validation loss
     pred = mlp_core.forward(
         [torch.from_numpy(w) for w in lanes.weights], [torch.from_numpy(b) for b in lanes.biases], xv
@@ -147,20 +154,16 @@ def test_a_pixel_trains_identically_whatever_its_group_or_lane(monkeypatch: pyte
 
 def test_training_loss_monitored_without_validation_data() -> None:
     x, y = _problem(120, 20, 24, 24, seed=4)
-    fits = [
-        mlp_train.train_tile(x, y, None, None, hidden=(24, 10, 10), max_epochs=60,
-                             generator=torch.Generator().manual_seed(1), engine=engine, **OPTS)
-        for engine in ("lanes", "torch")
-    ]  # fmt: skip
-    # the first epochs agree closely; trajectories drift apart by float32 rounding over the later ones
-    np.testing.assert_allclose(fits[0].best_loss, fits[1].best_loss, rtol=0.05)
-    assert np.isfinite(fits[0].best_loss).all()
-    one = [
-        mlp_train.train_tile(x, y, None, None, hidden=(24, 10, 10), max_epochs=1,
-                             generator=torch.Generator().manual_seed(1), engine=engine, **OPTS)
-        for engine in ("lanes", "torch")
-    ]  # fmt: skip
-    np.testing.assert_allclose(one[0].best_loss, one[1].best_loss, rtol=1e-4)  # the first epoch's training loss
+    one = _both_engines(x, y, None, None, max_epochs=1, seed=1)
+    # the first epoch's training loss, then the best of the first `patience` (no pixel can have stopped)
+    np.testing.assert_allclose(one[0].best_loss, one[1].best_loss, rtol=ENGINE_EARLY_LOSS_RTOL)
+    early = _both_engines(x, y, None, None, max_epochs=OPTS["patience"], seed=1)
+    np.testing.assert_allclose(early[0].best_loss, early[1].best_loss, rtol=ENGINE_EARLY_LOSS_RTOL)
+    assert (early[0].best_loss < one[0].best_loss).all()  # the monitored loss fell over the epochs
+    # trajectories then drift apart by float32 rounding, and a pixel may stop at another epoch
+    lanes, ref = _both_engines(x, y, None, None, max_epochs=60, seed=1)
+    assert lanes.stopped_early.any()
+    assert_stopped_runs_agree(lanes, ref)
 
 
 def test_train_tile_refuses_an_unknown_engine() -> None:

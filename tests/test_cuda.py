@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import ENGINE_BEST_LOSS_MEDIAN_RTOL, assert_weights_agree
 from hyperdrive.calibration.models import mlp_core, mlp_train
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="torch sees no CUDA device")
@@ -32,12 +33,8 @@ def test_cuda_training_agrees_with_the_cpu_lanes_engine() -> None:
                                generator=torch.Generator().manual_seed(0), engine="lanes", **OPTS)  # fmt: skip
     gpu = mlp_train.train_tile(x.cuda(), y.cuda(), None, None, max_epochs=3, early_stopping=False,
                                generator=torch.Generator().manual_seed(0), **OPTS)  # fmt: skip
-    diff = np.concatenate(
-        [np.abs(a - b).ravel() for a, b in zip((*cpu.weights, *cpu.biases), (*gpu.weights, *gpu.biases), strict=True)]
-    )
     # as between the CPU engines: Adam's ≈ ±lr first steps may flip where a gradient is tiny
-    assert diff.max() < 10 * OPTS["lr"]
-    assert np.mean(diff > 1e-4) < 0.03
+    assert_weights_agree(cpu, gpu, lr=OPTS["lr"])
     np.testing.assert_array_equal(gpu.epochs, 3)
 
 
@@ -52,4 +49,4 @@ def test_cuda_early_stopping_keeps_the_best_weights() -> None:
     np.testing.assert_allclose(mlp_core.pixel_loss(pred, yv, alpha=0.1).numpy(), fit.best_loss, rtol=1e-4)
     ref = mlp_train.train_tile(x, y, xv, yv, max_epochs=300, generator=torch.Generator().manual_seed(0),
                                engine="lanes", **OPTS)  # fmt: skip
-    assert np.median(np.abs(fit.best_loss / ref.best_loss - 1)) < 1e-2
+    assert np.median(np.abs(fit.best_loss / ref.best_loss - 1)) < ENGINE_BEST_LOSS_MEDIAN_RTOL
