@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hyperdrive.calibration.models import load_white_model, train_white_model
-from hyperdrive.calibration.models.fileformat import FORMAT, array_checksum
+from hyperdrive.calibration.models.fileformat import FORMAT, array_checksum, upgrade_white_model
 from hyperdrive.errors import ModelFileError
 from test_calibration_support import make_campaign
 
@@ -23,7 +23,8 @@ def saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
     return model.save(root / "m.npz"), model
 
 
-def _rewrite(src: Path, dst: Path, *, meta_edit=None, array_edit=None) -> Path:
+def _rewrite(src: Path, dst: Path, *, meta_edit=None, array_edit=None, reseal: bool = False) -> Path:
+    """Copy a model file with edits; ``reseal`` recomputes the checksum (a valid file with that content)."""
     with np.load(src, allow_pickle=False) as npz:
         members = {k: npz[k] for k in npz.files}
     meta = json.loads(bytes(members["metadata"]).decode())
@@ -31,10 +32,35 @@ def _rewrite(src: Path, dst: Path, *, meta_edit=None, array_edit=None) -> Path:
         meta_edit(meta)
     if array_edit:
         array_edit(members)
-    members["metadata"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    members["metadata"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8)
+    if reseal:
+        del members["checksum"]
+        members["checksum"] = np.frombuffer(array_checksum(members).encode(), dtype=np.uint8)
     with open(dst, "wb") as fh:
         np.savez(fh, **members)
     return dst
+
+
+def _leaves(node, path=()):
+    """Paths to every scalar in a JSON tree (lists: their first and last element)."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _leaves(v, (*path, k))
+    elif isinstance(node, list):
+        for i in sorted({0, len(node) - 1}) if node else ():
+            yield from _leaves(node[i], (*path, i))
+    else:
+        yield path
+
+
+def _tampered(value):
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, int | float):
+        return value + 1
+    if isinstance(value, str):
+        return value + "x"
+    return 0  # None
 
 
 def test_round_trip(saved) -> None:
@@ -106,7 +132,7 @@ def test_checksum_mismatch(saved, tmp_path: Path) -> None:
 
 
 def test_unknown_kind_and_inconsistent_contents(saved, tmp_path: Path) -> None:
-    dst = _rewrite(saved[0], tmp_path / "kind.npz", meta_edit=lambda m: m.update(kind="svm"))
+    dst = _rewrite(saved[0], tmp_path / "kind.npz", meta_edit=lambda m: m.update(kind="svm"), reseal=True)
     with pytest.raises(ModelFileError, match="kind 'svm'"):
         load_white_model(dst)
 
@@ -116,11 +142,76 @@ def test_unknown_kind_and_inconsistent_contents(saved, tmp_path: Path) -> None:
     def fix_meta(m: dict) -> None:
         m["arrays"] = [a for a in m["arrays"] if a != "param__coef_bias"]
 
-    dst = _rewrite(saved[0], tmp_path / "drop.npz", meta_edit=fix_meta, array_edit=drop)
-    with np.load(dst) as npz:
-        arrays = {k: npz[k] for k in npz.files if k != "metadata"}
-    digest = array_checksum(arrays)
-    _rewrite(dst, dst, meta_edit=lambda m: m.update(sha256=digest))
+    dst = _rewrite(saved[0], tmp_path / "drop.npz", meta_edit=fix_meta, array_edit=drop, reseal=True)
     with pytest.raises(ModelFileError, match="inconsistent model contents"):
         load_white_model(dst)
     assert FORMAT == "hyperdrive-white-model"
+
+
+def test_every_metadata_field_is_under_the_checksum(saved, tmp_path: Path) -> None:
+    """Saturation counts, base times, mapping_index, config, metrics...: any edit is refused."""
+    with np.load(saved[0]) as npz:
+        meta = json.loads(bytes(npz["metadata"]).decode())
+    paths = list(_leaves(meta))
+    assert ("preprocessing", "mapping_index", 0) in paths
+    assert ("preprocessing", "camera_saturation_count") in paths
+    assert ("preprocessing", "spectrometer_base_integration_time_ms") in paths
+    for path in paths:
+
+        def edit(m: dict, path=path) -> None:
+            node = m
+            for key in path[:-1]:
+                node = node[key]
+            node[path[-1]] = _tampered(node[path[-1]])
+
+        dst = _rewrite(saved[0], tmp_path / "t.npz", meta_edit=edit)
+        expected = {"format": "not a hyperdrive model file", "format_version": "not supported"}.get(
+            path[0], "checksum mismatch: the file .its metadata or parameters. was modified.*re-copy it"
+        )
+        with pytest.raises(ModelFileError, match=r"t\.npz: .*" + expected):
+            load_white_model(dst)
+    # bytes only (the same JSON, other whitespace) and a stripped checksum member
+    with np.load(saved[0]) as npz:
+        members = {k: npz[k] for k in npz.files}
+    members["metadata"] = np.frombuffer(json.dumps(meta, sort_keys=True, indent=1).encode(), dtype=np.uint8)
+    with open(tmp_path / "ws.npz", "wb") as fh:
+        np.savez(fh, **members)
+    with pytest.raises(ModelFileError, match="checksum mismatch"):
+        load_white_model(tmp_path / "ws.npz")
+    del members["checksum"]
+    with open(tmp_path / "nosum.npz", "wb") as fh:
+        np.savez(fh, **members)
+    with pytest.raises(ModelFileError, match="no 'checksum' member"):
+        load_white_model(tmp_path / "nosum.npz")
+
+
+def test_an_untampered_rewrite_loads(saved, tmp_path: Path) -> None:
+    # the byte-identical metadata and members: the checksum check does not refuse good files
+    dst = _rewrite(saved[0], tmp_path / "same.npz")
+    spec = np.full(saved[1].preprocessing.n_pixels, 30000.0)
+    np.testing.assert_array_equal(load_white_model(dst).predict(spec, 0.5), saved[1].predict(spec, 0.5))
+
+
+def test_format_1_files_are_refused_and_upgraded(saved, tmp_path: Path) -> None:
+    with np.load(saved[0]) as npz:
+        members = {k: npz[k] for k in npz.files if k != "checksum"}
+    meta = json.loads(bytes(members["metadata"]).decode())
+    arrays = {k: v for k, v in members.items() if k != "metadata"}
+    meta.update(format_version=1, sha256=array_checksum(arrays))  # the format-1 layout
+    members["metadata"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8)
+    old = tmp_path / "old.npz"
+    with open(old, "wb") as fh:
+        np.savez(fh, **members)
+    with pytest.raises(ModelFileError, match=r"old\.npz: written by an older hyperdrive .*upgrade_white_model"):
+        load_white_model(old)
+    new = upgrade_white_model(old, tmp_path / "new.npz")
+    spec = np.full(saved[1].preprocessing.n_pixels, 30000.0)
+    np.testing.assert_array_equal(load_white_model(new).predict(spec, 0.5), saved[1].predict(spec, 0.5))
+    assert upgrade_white_model(old) == old  # in place
+    assert load_white_model(old).kind == saved[1].kind
+    # a format-1 file whose parameters changed is still refused by its own checksum
+    arrays["param__coef_bias"] = arrays["param__coef_bias"] + 1
+    with open(tmp_path / "old2.npz", "wb") as fh:
+        np.savez(fh, metadata=np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8), **arrays)
+    with pytest.raises(ModelFileError, match="checksum mismatch"):
+        upgrade_white_model(tmp_path / "old2.npz")

@@ -7,14 +7,18 @@ Layout of the archive (all members plain ``.npy`` arrays, read with ``allow_pick
     ``format_version`` (:data:`FORMAT_VERSION`), ``kind`` (registry name), ``preprocessing``
     (camera and spectrometer names, band and spectrometer wavelengths [nm], mapping indices,
     saturation counts, base integration times [ms]), ``config`` (training configuration including the
-    split and its test indices), ``metrics``, ``arrays`` (member names) and ``sha256``.
+    split and its test indices), ``metrics`` and ``arrays`` (member names).
 ``pre__camera_dark_norm``, ``pre__spectrometer_dark_norm``
     The normalized dark references of the preprocessing.
 ``param__<name>``
     The model's own parameters (:meth:`WhiteModel.to_arrays`).
+``checksum``
+    uint8 bytes of the SHA-256 hex digest (:func:`array_checksum`) over every other member, the
+    metadata bytes included, so that any edit or bit flip of anything that decides results (saturation
+    counts, base integration times, ``mapping_index``, parameters, ...) is caught at load time.
 
-``sha256`` is computed over the members in sorted name order, each contributing its name, dtype,
-shape and C-order bytes, so any bit flip in the parameters is caught at load time.
+Format 1 (hyperdrive 0.1 before this layout) kept its checksum inside the metadata and covered the
+arrays only; such files are refused with a message naming :func:`upgrade_white_model`.
 """
 
 from __future__ import annotations
@@ -32,11 +36,13 @@ from hyperdrive._util import atomic_path
 from hyperdrive.calibration.models.base import Preprocessing, WhiteModel
 from hyperdrive.errors import ConfigurationError, ModelFileError
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "array_checksum", "load_white_model", "save_white_model"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "array_checksum", "load_white_model", "save_white_model", "upgrade_white_model"]
 
 FORMAT = "hyperdrive-white-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+_V1 = 1
 _META = "metadata"
+_SUM = "checksum"
 _PRE = "pre__"
 _PARAM = "param__"
 
@@ -84,12 +90,12 @@ def save_white_model(model: WhiteModel, path: str | Path) -> Path:
         "config": model.config,
         "metrics": model.metrics,
         "arrays": sorted(arrays),
-        "sha256": array_checksum(arrays),
     }
     blob = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+    members: dict[str, Any] = {_META: blob, **arrays}
+    members[_SUM] = np.frombuffer(array_checksum(members).encode("ascii"), dtype=np.uint8)
     target = Path(path)
     with atomic_path(target) as tmp, open(tmp, "wb") as fh:
-        members: dict[str, Any] = {_META: blob, **arrays}
         np.savez(fh, **members)
     return target
 
@@ -115,16 +121,49 @@ def load_white_model(path: str | Path) -> WhiteModel:
     ------
     ModelFileError
         Missing, truncated or corrupt file; an npz that is not a hyperdrive model; an unsupported
-        format version; a checksum mismatch; an unknown model kind or inconsistent parameters.
+        format version (format 1: run :func:`upgrade_white_model`); a checksum mismatch (any member,
+        the metadata included, was modified after the file was written); an unknown model kind or
+        inconsistent parameters. The message names the file and the fix.
 
     Examples
     --------
     >>> model = load_white_model("vnir_mlr.npz")  # doctest: +SKIP
     >>> white = model.predict(spectrum, 0.5)  # doctest: +SKIP
     """
+    return _load(Path(path), upgrade=False)
+
+
+def upgrade_white_model(path: str | Path, out: str | Path | None = None) -> Path:
+    """Rewrite a format-1 model file in the current format, whose checksum covers its metadata.
+
+    Format 1 checksummed the parameters but not the metadata (saturation counts, base integration
+    times, ``mapping_index``, ...): check that the file comes from where you trained it before
+    upgrading, because an edit of its metadata cannot be detected.
+
+    Parameters
+    ----------
+    path : str or Path
+        A format-1 (or current) model file.
+    out : str or Path, optional
+        Where to write the upgraded file (default: replace ``path``, atomically).
+
+    Returns
+    -------
+    Path
+        The written file.
+
+    Raises
+    ------
+    ModelFileError
+        As :func:`load_white_model`.
+    """
+    model = _load(Path(path), upgrade=True)
+    return save_white_model(model, Path(path) if out is None else Path(out))
+
+
+def _load(p: Path, *, upgrade: bool) -> WhiteModel:
     from hyperdrive.calibration.models.registry import WHITE_MODELS
 
-    p = Path(path)
     if not p.is_file():
         raise _fail(p, "no such model file; train one with 'hyperdrive train CAMPAIGN --method mlr --out MODEL'")
     if not zipfile.is_zipfile(p):
@@ -134,25 +173,44 @@ def load_white_model(path: str | Path) -> WhiteModel:
             names = list(npz.files)
             if _META not in names:
                 raise _fail(p, f"not a hyperdrive model file (npz without '{_META}'; holds {names[:5]})")
-            meta = json.loads(bytes(npz[_META]).decode("utf-8"))
+            blob = npz[_META]
+            meta = json.loads(bytes(blob).decode("utf-8"))
             if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-                raise _fail(p, f"not a hyperdrive model file (format {meta.get('format')!r}, expected {FORMAT!r})")
+                fmt = meta.get("format") if isinstance(meta, dict) else None
+                raise _fail(p, f"not a hyperdrive model file (format {fmt!r}, expected {FORMAT!r})")
             version = meta.get("format_version")
-            if version != FORMAT_VERSION:
+            if version == _V1 and not upgrade:
+                raise _fail(
+                    p,
+                    "written by an older hyperdrive (model format 1, whose checksum does not cover the metadata); "
+                    "retrain the model, or resave it with "
+                    "hyperdrive.calibration.models.fileformat.upgrade_white_model(path) if you trust the file",
+                )
+            if version not in (FORMAT_VERSION, _V1):
                 raise _fail(
                     p,
                     f"model format version {version!r} is not supported (this hyperdrive reads {FORMAT_VERSION}); "
                     "retrain the model or use a matching hyperdrive version",
                 )
-            arrays = {name: npz[name] for name in names if name != _META}
+            stored = bytes(npz[_SUM]).decode("ascii") if _SUM in names and version == FORMAT_VERSION else None
+            arrays = {name: npz[name] for name in names if name not in (_META, _SUM)}
     except ModelFileError:
         raise
     except (OSError, ValueError, EOFError, KeyError, UnicodeDecodeError, zipfile.BadZipFile) as exc:
         raise _fail(p, f"corrupt or truncated model file ({type(exc).__name__}: {exc})") from None
+    if version == FORMAT_VERSION:
+        if stored is None:
+            raise _fail(p, f"no '{_SUM}' member: the file is damaged; re-copy it from its source or retrain the model")
+        if array_checksum({_META: blob, **arrays}) != stored:
+            raise _fail(
+                p,
+                "checksum mismatch: the file (its metadata or parameters) was modified or damaged after it was "
+                "written; re-copy it from its source or retrain the model",
+            )
+    elif array_checksum(arrays) != meta.get("sha256"):
+        raise _fail(p, "checksum mismatch: the parameters were modified or damaged; re-copy or retrain the model")
     if sorted(arrays) != meta.get("arrays"):
         raise _fail(p, f"arrays {sorted(arrays)} do not match the metadata list {meta.get('arrays')}")
-    if array_checksum(arrays) != meta.get("sha256"):
-        raise _fail(p, "checksum mismatch: the parameters were modified or damaged; re-copy or retrain the model")
     kind = meta.get("kind")
     try:
         cls = WHITE_MODELS[str(kind)]
@@ -163,7 +221,10 @@ def load_white_model(path: str | Path) -> WhiteModel:
     try:
         preprocessing = Preprocessing.from_metadata(meta["preprocessing"], pre)
         model = cls.from_arrays(preprocessing, params, dict(meta.get("config") or {}))
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise _fail(p, f"inconsistent model contents ({type(exc).__name__}: {exc})") from None
-    model.metrics = dict(meta.get("metrics") or {})
+    metrics = meta.get("metrics") or {}
+    if not isinstance(metrics, dict):
+        raise _fail(p, f"inconsistent model contents (metrics is a {type(metrics).__name__}, not an object)")
+    model.metrics = dict(metrics)
     return model
