@@ -1,9 +1,17 @@
-"""Small shared helpers: progress display and atomic file writes."""
+"""Small shared helpers: progress display, atomic file writes and their temporary files.
+
+Temporary files and folders beside an output are named ``.<name>.<pid>.<random>.hdtmp[<suffix>]``
+(:func:`temp_prefix`, :data:`TEMP_MARK`), so that a rerun recognises what an interrupted (even
+SIGKILLed) process left behind and removes it (:func:`remove_stale_temps`).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import re
+import shutil
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -18,9 +26,16 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from hyperdrive.errors import DiskFullError
+
 T = TypeVar("T")
 
-__all__ = ["atomic_path", "progress"]
+__all__ = ["TEMP_MARK", "atomic_path", "naming_disk_full", "progress", "remove_stale_temps", "temp_prefix"]
+
+#: marks the temporary files and folders hyperdrive writes beside its outputs
+TEMP_MARK = ".hdtmp"
+_TEMP_RE = re.compile(r"^\..+\.(?P<pid>\d+)\.[A-Za-z0-9_]+" + re.escape(TEMP_MARK) + r"(\.[^/]*)?$")
+_DISK_FULL = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
 
 
 def progress(
@@ -51,20 +66,111 @@ def progress(
             bar.advance(task)
 
 
+def temp_prefix(name: str) -> str:
+    """Prefix of this process's temporary file or folder for output ``name`` (suffix :data:`TEMP_MARK`)."""
+    return f".{name}.{os.getpid()}."
+
+
+def _umask() -> int:
+    try:  # Linux: read it without changing it (os.umask is process-wide, so setting it races threads)
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temps(folder: str | Path, *, recursive: bool = False) -> list[Path]:
+    """Remove the temporary files and folders that killed hyperdrive processes left in ``folder``.
+
+    Only names of the :func:`temp_prefix` + :data:`TEMP_MARK` pattern whose process is gone are
+    removed: another live process's temporaries (a parallel run) stay.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Output folder (absent: nothing to do).
+    recursive : bool
+        Also look in its subfolders.
+
+    Returns
+    -------
+    list of Path
+        What was removed.
+    """
+    root = Path(folder)
+    if not root.is_dir():
+        return []
+    removed = []
+    for path in sorted(root.rglob(f"*{TEMP_MARK}*") if recursive else root.glob(f"*{TEMP_MARK}*")):
+        match = _TEMP_RE.match(path.name)
+        if match is None or _pid_alive(int(match["pid"])):
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+        removed.append(path)
+    return removed
+
+
+def _disk_full(target: Path, exc: OSError) -> DiskFullError:
+    return DiskFullError(
+        f"{target}: {exc.strerror or 'no space left on the device'} while writing it; free space on that "
+        "disk (or write to another folder) and rerun — outputs finished before it are kept"
+    )
+
+
+@contextlib.contextmanager
+def naming_disk_full(target: str | Path) -> Iterator[None]:
+    """Turn a full-disk ``OSError`` inside the block into :class:`DiskFullError` naming ``target``."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.errno in _DISK_FULL and not isinstance(exc, DiskFullError):
+            raise _disk_full(Path(target), exc) from exc
+        raise
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | Path, *, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it onto ``target`` on success.
 
     A crash or exception leaves ``target`` untouched (old content or absent) and removes the
-    temporary file, so an interrupted run never leaves a half-written output.
+    temporary file, so an interrupted run never leaves a half-written output; a temporary left by a
+    killed process is recognisable by name (:func:`remove_stale_temps`). The written file gets the
+    mode a plain ``open()`` would give it (0666 less the umask). A full disk raises
+    :class:`~hyperdrive.errors.DiskFullError` naming ``target``.
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix, dir=target.parent)
+    with naming_disk_full(target):
+        fd, tmp = tempfile.mkstemp(
+            prefix=temp_prefix(target.name), suffix=TEMP_MARK + (suffix or target.suffix), dir=target.parent
+        )
     os.close(fd)
     tmp_path = Path(tmp)
     try:
-        yield tmp_path
+        with naming_disk_full(target):
+            yield tmp_path
+        if tmp_path.exists():  # mkstemp makes it 0600; outputs are meant to be shared like any file
+            os.chmod(tmp_path, 0o666 & ~_umask())
         os.replace(tmp_path, target)
     finally:
         if tmp_path.exists():

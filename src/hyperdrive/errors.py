@@ -40,3 +40,7 @@ class ModelFileError(FileFormatError):
 
 class ConfigurationError(HyperdriveError):
     """Options that cannot work together, or an unknown name in a registry."""
+
+
+class DiskFullError(HyperdriveError, OSError):
+    """An output could not be written because its disk (or quota) is full; the message names the file."""

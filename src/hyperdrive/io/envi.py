@@ -20,6 +20,7 @@ import numpy as np
 import spectral.io.envi as spy_envi
 from spectral.utilities.errors import NaNValueWarning
 
+from hyperdrive._util import TEMP_MARK, naming_disk_full, temp_prefix
 from hyperdrive.io.errors import CubeFileError
 from hyperdrive.io.npzio import CubeRecord
 
@@ -35,7 +36,8 @@ def _stem(path: str | Path) -> Path:
 
 def _write_image(stem: Path, data: np.ndarray[Any, Any], metadata: dict[str, Any]) -> None:
     """Write ``stem.hdr``/``stem.img`` via a temporary folder beside them; the header lands last."""
-    with tempfile.TemporaryDirectory(prefix=f".{stem.name}.", dir=stem.parent) as tmp:
+    tmp_dir = tempfile.TemporaryDirectory(prefix=temp_prefix(stem.name), suffix=TEMP_MARK, dir=stem.parent)
+    with tmp_dir as tmp, naming_disk_full(stem.with_suffix(".img")):
         tmp_hdr = Path(tmp) / (stem.name + ".hdr")
         spy_envi.save_image(
             str(tmp_hdr), data, dtype=data.dtype, interleave="bsq", metadata=metadata, force=True, ext=".img"

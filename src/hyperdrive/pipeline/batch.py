@@ -30,15 +30,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive._util import progress
+from hyperdrive._util import progress, remove_stale_temps
 from hyperdrive.calibration.gain import check_dark_scaling
-from hyperdrive.errors import ConfigurationError, HyperdriveError, InputError
+from hyperdrive.errors import ConfigurationError, DiskFullError, HyperdriveError, InputError
 from hyperdrive.io.errors import FrameError
 from hyperdrive.io.npzio import CubeRecord
 from hyperdrive.io.pairing import CameraItem
 from hyperdrive.io.rosbag import BAG_FORMATS
 from hyperdrive.pipeline.manifest import MANIFEST_NAME, Manifest, RunSummary, mask_summary, sha256, verified
-from hyperdrive.pipeline.outputs import FORMATS, write_reflectance_bag
+from hyperdrive.pipeline.outputs import FORMATS, output_files, output_target, write_reflectance_bag
 from hyperdrive.pipeline.sources import SOURCES, detect_source
 
 __all__ = ["FORMATS", "MANIFEST_NAME", "SOURCES", "RunSummary", "calibrate_run", "detect_source"]
@@ -63,6 +63,20 @@ def _load_model(value: Any) -> tuple[Any, str, str]:
 
         return load_white_model(value), str(value), sha256(Path(value))
     return value, f"<{type(value).__name__} object>", _model_fingerprint(value)
+
+
+def _drop_unverified(manifest: Manifest, out: Path, checked: set[tuple[str, str]]) -> list[str]:
+    """Drop the carried-over done records of frames this run did not see whose files no longer verify."""
+    dropped = []
+    for frame, slot in list(manifest.data["frames"].items()):
+        for camera, entry in list(slot["cameras"].items()):
+            if (frame, camera) in checked or entry.get("status") != "done" or verified(entry, out):
+                continue
+            del slot["cameras"][camera]
+            dropped.append(f"frame {frame} {camera}: not in this run's input and its output changed; record dropped")
+        if not slot["cameras"]:
+            del manifest.data["frames"][frame]
+    return dropped
 
 
 def _default_reflectance() -> Callable[..., Any]:
@@ -264,14 +278,24 @@ def calibrate_run(
         "models": {cam: {"model": m[1], "fingerprint": m[2]} for cam, m in models.items() if m[0] is not None},
     }
     config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
-    manifest = Manifest(out / MANIFEST_NAME, config, config_hash)
+    warnings: list[str] = []
+    # what a killed earlier run left: its temporary files (outputs, manifest) and bag staging folder
+    stale = remove_stale_temps(out, recursive=True)
+    if bag_out is not None:
+        stale += remove_stale_temps(Path(bag_out).parent)
+    if stale:
+        warnings.append(f"removed {len(stale)} temporary files an interrupted run left: {[str(p) for p in stale]}")
+    manifest = Manifest(
+        out / MANIFEST_NAME, config, config_hash, outputs_for=lambda frame, camera: output_files(out, frame, camera)
+    )
+    warnings.extend(manifest.problems)
+    checked: set[tuple[str, str]] = set()
     fn = reflectance_fn or _default_reflectance()
     whites = _WhiteCache(spectrum_tolerance)
     darks: dict[str, NDArray[np.float32]] = {}
     overrides = {"vnir": vnir_integration_time_ms, "swir": swir_integration_time_ms}
     counts = {"done": 0, "skipped": 0, "dropped": 0, "failed": 0}
     bag_cubes: int | None = None
-    warnings: list[str] = []
     source = SOURCES[kind](
         input_path,
         cube=cube,
@@ -296,6 +320,7 @@ def calibrate_run(
             items, total=source.total, description="calibrating", enabled=show_progress
         )
         for item in iterator:
+            checked.add((item.frame, item.camera))
             base: dict[str, Any] = {"timestamp_ns": item.timestamp_ns}
             if item.dropped_reason is not None:
                 counts["dropped"] += 1
@@ -307,9 +332,12 @@ def calibrate_run(
                 )
                 manifest.save(summary())
                 continue
-            if verified(manifest.entry(item.frame, item.camera), out):
+            previous = manifest.entry(item.frame, item.camera)
+            if verified(previous, out):
                 counts["skipped"] += 1
                 continue
+            if previous is not None and previous.get("status") == "done":
+                warnings.append(f"frame {item.frame} {item.camera}: its output changed since it was written; redone")
             model = models.get(item.camera, (None, "", ""))[0]
             try:
                 if model is None:
@@ -319,8 +347,9 @@ def calibrate_run(
                 record, info = _calibrate_item(
                     item, model, whites, fn, darks, overrides.get(item.camera), manifest, dark_scaling
                 )
-                target = out / f"{item.camera.upper()}_REFLECTANCE" / item.frame
-                files = FORMATS[format](target, record)
+                files = FORMATS[format](output_target(out, item.frame, item.camera), record)
+            except DiskFullError:
+                raise
             except HyperdriveError as exc:
                 counts["failed"] += 1
                 warnings.append(str(exc))
@@ -334,6 +363,7 @@ def calibrate_run(
             manifest.record(item.frame, item.camera, item.timestamp_ns, {**info, "status": "done", "outputs": outputs})
             manifest.save(summary())
     warnings.extend(source.warnings)
+    warnings.extend(_drop_unverified(manifest, out, checked))
     if bag_out is not None:
         bag_cubes, bag_warnings = write_reflectance_bag(
             bag_out, manifest.data, out, format=bag_format, hints=topic_hints

@@ -5,12 +5,19 @@ per frame and camera the status (``done`` / ``failed`` / ``dropped``), timestamp
 skew, integration times, mask counts and every output file with its size and SHA-256, and the
 summary counts. It is rewritten atomically after every frame; a rerun with the same configuration
 hash reuses the frame records and skips frames whose outputs still verify (:func:`verified`).
+
+A rerun trusts nothing in the file it reads back: every record is checked on load (types, a known
+status, output paths inside the output folder and naming this frame's own files, no file claimed
+twice, each file present with the recorded size); a record that fails is dropped, its frame redone
+and the reason listed in :attr:`Manifest.problems`. An unreadable manifest redoes every frame.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +34,7 @@ __all__ = [
     "Manifest",
     "RunSummary",
     "mask_summary",
+    "record_problem",
     "sha256",
     "verified",
 ]
@@ -35,6 +43,8 @@ MANIFEST_NAME = "manifest.json"
 MANIFEST_VERSION = 1
 #: mask bit → name (``reflectance(..., return_mask=True)``)
 MASK_BITS: dict[int, str] = {1: "saturated", 2: "denominator", 4: "bad_input"}
+_STATUSES = frozenset({"done", "failed", "dropped"})
+_HEX64 = re.compile(r"[0-9a-f]{64}")
 
 
 @dataclass(frozen=True)
@@ -102,10 +112,104 @@ def mask_summary(refl: NDArray[np.float32], mask: NDArray[Any] | None) -> dict[s
     return summary
 
 
-class Manifest:
-    """``manifest.json`` of one output folder; frame records carry over when the config hash matches."""
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
-    def __init__(self, path: Path, config: dict[str, Any], config_hash: str) -> None:
+
+def _output_problem(rec: Any, out_dir: Path, root: Path, allowed: set[Path] | None) -> str | None:
+    if not isinstance(rec, dict):
+        return "an output record is not an object"
+    path, size, digest = rec.get("path"), rec.get("size"), rec.get("sha256")
+    if not isinstance(path, str) or not path:
+        return f"output path {path!r} is not a file name"
+    if not isinstance(size, int) or isinstance(size, bool) or size < 0:
+        return f"{path}: size {size!r} is not a byte count"
+    if not isinstance(digest, str) or not _HEX64.fullmatch(digest):
+        return f"{path}: sha256 {digest!r} is not a SHA-256 hex digest"
+    rel = Path(path)
+    full = out_dir / rel
+    if rel.is_absolute() or ".." in rel.parts or not full.resolve().is_relative_to(root):
+        return f"output path {path!r} leads outside the output folder"
+    if allowed is not None and full not in allowed:
+        return f"output path {path!r} is not this frame's file"
+    if not full.is_file():
+        return f"{path} is missing"
+    if full.stat().st_size != size:
+        return f"{path} has {full.stat().st_size} bytes, the record says {size}"
+    return None
+
+
+def record_problem(frame: str, camera: str, entry: Any, out_dir: Path, allowed: set[Path] | None = None) -> str | None:
+    """Why a frame record read back from a manifest cannot be trusted (None: it can).
+
+    Parameters
+    ----------
+    frame, camera : str
+        The record's keys in the manifest.
+    entry : object
+        The record as parsed from JSON.
+    out_dir : Path
+        The output folder the record's paths are relative to.
+    allowed : set of Path, optional
+        The files the writers may produce for this frame and camera (``out_dir / ...``); None
+        accepts any file inside ``out_dir``.
+    """
+    if not isinstance(entry, dict):
+        return "the record is not an object"
+    status = entry.get("status")
+    if status not in _STATUSES:
+        return f"unknown status {status!r}"
+    if entry.get("timestamp_ns") is not None and not _is_int(entry["timestamp_ns"]):
+        return f"timestamp_ns {entry['timestamp_ns']!r} is not an integer [ns]"
+    if status != "done":
+        return None
+    if entry.get("frame") != frame or entry.get("camera") != camera:
+        return f"the record describes frame {entry.get('frame')!r} camera {entry.get('camera')!r}"
+    if entry.get("source_topic") is not None and not isinstance(entry["source_topic"], str):
+        return f"source_topic {entry['source_topic']!r} is not a topic name"
+    outputs = entry.get("outputs")
+    if not isinstance(outputs, list) or not outputs:
+        return "a done record without an output list"
+    root = out_dir.resolve()
+    for rec in outputs:
+        problem = _output_problem(rec, out_dir, root, allowed)
+        if problem:
+            return problem
+    paths = [rec["path"] for rec in outputs]
+    if len(set(paths)) != len(paths):
+        return "an output file is listed twice"
+    return None
+
+
+class Manifest:
+    """``manifest.json`` of one output folder; frame records carry over when the config hash matches.
+
+    Parameters
+    ----------
+    path : Path
+        ``<out>/manifest.json``.
+    config : dict
+        The run configuration (JSON-able).
+    config_hash : str
+        Its hash: records of a manifest with another hash are not reused.
+    outputs_for : callable, optional
+        ``(frame, camera) → set of Path``: the files the writers may produce for a frame (see
+        :func:`record_problem`).
+
+    Attributes
+    ----------
+    problems : list of str
+        Records dropped on load (their frames are redone), one line each.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        config: dict[str, Any],
+        config_hash: str,
+        *,
+        outputs_for: Callable[[str, str], set[Path]] | None = None,
+    ) -> None:
         self.path = path
         self.data: dict[str, Any] = {
             "version": MANIFEST_VERSION,
@@ -116,14 +220,55 @@ class Manifest:
             "summary": {},
         }
         self.previous: dict[str, Any] = {}
+        self.problems: list[str] = []
         if path.is_file():
             try:
                 old = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, ValueError):
+            except (OSError, ValueError, RecursionError) as exc:
+                self.problems.append(f"{path}: unreadable ({type(exc).__name__}); every frame is redone")
                 old = {}
             if isinstance(old, dict) and old.get("config_hash") == config_hash:
-                self.previous = old.get("frames", {})
-                self.data["frames"] = dict(self.previous)
+                self.previous = self._trusted(old.get("frames"), outputs_for)
+                self.data["frames"] = {
+                    frame: {**slot, "cameras": dict(slot["cameras"])} for frame, slot in self.previous.items()
+                }
+
+    def _trusted(self, frames: Any, outputs_for: Callable[[str, str], set[Path]] | None) -> dict[str, Any]:
+        """The records of ``frames`` that pass :func:`record_problem`, no file claimed twice."""
+        where = self.path
+        if not isinstance(frames, dict):
+            self.problems.append(f"{where}: 'frames' is not an object; every frame is redone")
+            return {}
+        kept: dict[str, Any] = {}
+        owners: dict[str, list[tuple[str, str]]] = {}
+        for frame, slot in frames.items():
+            cameras = slot.get("cameras") if isinstance(slot, dict) else None
+            if not isinstance(cameras, dict):
+                self.problems.append(f"{where}: frame {frame!r}: malformed record; the frame is redone")
+                continue
+            ts = slot.get("timestamp_ns")
+            good: dict[str, Any] = {}
+            for camera, entry in cameras.items():
+                allowed = outputs_for(frame, camera) if outputs_for is not None else None
+                problem = record_problem(frame, camera, entry, self.path.parent, allowed)
+                if problem:
+                    self.problems.append(f"{where}: frame {frame!r} {camera}: {problem}; the frame is redone")
+                    continue
+                good[camera] = entry
+                for rec in entry.get("outputs", []):
+                    owners.setdefault(rec["path"], []).append((frame, camera))
+            if good:
+                kept[frame] = {"timestamp_ns": ts if _is_int(ts) else None, "cameras": good}
+        for rel, claims in owners.items():
+            if len(claims) < 2:
+                continue
+            for frame, camera in claims:
+                if camera in kept.get(frame, {}).get("cameras", {}):
+                    del kept[frame]["cameras"][camera]
+                    self.problems.append(
+                        f"{where}: frame {frame!r} {camera}: {rel} is claimed by {len(claims)} records; the frame is redone"
+                    )
+        return {frame: slot for frame, slot in kept.items() if slot["cameras"]}
 
     def entry(self, frame: str, camera: str) -> dict[str, Any] | None:
         value = self.previous.get(frame, {}).get("cameras", {}).get(camera)
@@ -151,7 +296,10 @@ class Manifest:
 
 
 def verified(entry: dict[str, Any] | None, out_dir: Path) -> bool:
-    """Whether a ``done`` record's outputs all exist with the recorded size and SHA-256."""
+    """Whether a ``done`` record's outputs all exist with the recorded size and SHA-256.
+
+    ``entry`` is a record :class:`Manifest` has checked on load (or written in this run).
+    """
     if not entry or entry.get("status") != "done":
         return False
     for rec in entry.get("outputs", []):

@@ -20,13 +20,27 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive._util import TEMP_MARK, naming_disk_full, temp_prefix
 from hyperdrive.errors import ConfigurationError
 from hyperdrive.io.envi import load_cube_envi, save_cube_envi
 from hyperdrive.io.npzio import CubeRecord, load_cube_npz, save_cube_npz
 from hyperdrive.io.pairing import TopicHints
 from hyperdrive.io.rosbag import BAG_FORMATS, write_cube_bag
 
-__all__ = ["FORMATS", "READERS", "reflectance_topic", "write_reflectance_bag"]
+__all__ = ["FORMATS", "READERS", "output_files", "output_target", "reflectance_topic", "write_reflectance_bag"]
+
+
+def output_target(out_dir: Path, frame: str, camera: str) -> Path:
+    """``<out>/<CAMERA>_REFLECTANCE/<frame>``: the path, without suffix, a :data:`FORMATS` writer gets."""
+    return out_dir / f"{camera.upper()}_REFLECTANCE" / frame
+
+
+def output_files(out_dir: Path, frame: str, camera: str) -> set[Path]:
+    """Every file a :data:`FORMATS` writer may write for one frame and camera (cube, ENVI image, mask)."""
+    target = output_target(out_dir, frame, camera)
+    hdr = target.with_suffix(".hdr")
+    mask = hdr.with_name(hdr.stem + "_mask.hdr")
+    return {target.with_suffix(".npz"), hdr, hdr.with_suffix(".img"), mask, mask.with_suffix(".img")}
 
 
 def _write_npz(path: Path, record: CubeRecord) -> list[Path]:
@@ -132,9 +146,11 @@ def write_reflectance_bag(
             yield topic, t_ns, record.cube, record.wavelength_nm, record.fwhm_nm
 
     target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    with naming_disk_full(target):
+        staging = Path(tempfile.mkdtemp(prefix=temp_prefix(target.name), suffix=TEMP_MARK, dir=target.parent))
     try:
-        written = write_cube_bag(staging / target.name, cubes(), format=format)
+        with naming_disk_full(target):
+            written = write_cube_bag(staging / target.name, cubes(), format=format)
         if target.is_dir():
             shutil.rmtree(target)
         os.replace(written, target)
