@@ -117,3 +117,43 @@ def test_leave_day_out_split() -> None:
         leave_day_out(t, 1)
     both = leave_day_out(t, [int(days[0]), int(days[4])], seed=0)
     assert set(sample_days(t[both.test])) == {days[0], days[4]}
+
+
+@pytest.fixture(scope="module")
+def sim_swir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from hyperdrive.simulation.campaign import simulate_campaign
+
+    return simulate_campaign(
+        tmp_path_factory.mktemp("dk") / "s.zarr", camera="swir", preset="tiny", show_progress=False
+    )
+
+
+def test_dark_models_follow_exposure_and_temperature(sim_swir: Path) -> None:
+    from hyperdrive.io.campaign import open_campaign
+    from hyperdrive.sensors.camera import load_camera
+    from hyperdrive.simulation.sensors import CameraSimulator
+
+    c = open_campaign(sim_swir)
+    model = train_white_model(c, "physical", show_progress=False)
+    pp = model.preprocessing
+    assert pp.camera_dark is not None and pp.camera_dark.kind == "temperature"
+    assert pp.spectrometer_dark is not None and pp.spectrometer_dark.kind == "temperature"
+    assert pp.reference_temperature_c is not None
+    spec = c.load_small("spectrometer_counts")[10]
+    warm, cool = pp.features(spec[None], [50.0], [38.0]), pp.features(spec[None], [50.0], [18.0])
+    assert np.all(warm <= cool)  # a warmer spectrometer's larger dark is subtracted
+    assert np.any(warm < cool)
+    # a capped frame at any exposure and temperature calibrates to ~0: the frame's own dark is removed
+    sim = CameraSimulator(load_camera("swir"), binning=8, unit_seed=0)
+    for t_ms, temp in ((1.0, 24.0), (4.0, 33.0)):
+        dark = sim.expected_dark(t_ms, temp)
+        r = model.reflectance(dark, model.predict(spec, 50.0, temp), integration_time_ms=t_ms, temperature_c=temp)
+        assert abs(float(np.nanmedian(r))) < 0.01
+    # the paper's minimum dark instead
+    paper = train_white_model(c, "physical", dark="min", show_progress=False)
+    assert paper.preprocessing.camera_dark is None
+    assert paper.preprocessing.spectrometer_dark is None
+    again = load_white_model(model.save(sim_swir.parent / "m.npz"))
+    np.testing.assert_array_equal(again.predict(spec, 50.0, 30.0), model.predict(spec, 50.0, 30.0))
+    with pytest.raises(InputError, match="unknown dark"):
+        train_white_model(c, "physical", dark="guess", show_progress=False)

@@ -37,6 +37,7 @@ def train_white_model(
     show_progress: bool = True,
     features: str | None = None,
     white_reflectance: Any = DEFAULT_WHITE_REFLECTANCE,
+    dark: str = "auto",
     **config: Any,
 ) -> WhiteModel:
     """Train a white-reference model on a campaign.
@@ -65,6 +66,9 @@ def train_white_model(
     white_reflectance : float, (n_bands,) array_like, str/Path of a certificate CSV, or None
         Certified reflectance of the campaign's white target (0.99 Spectralon by default; a path is read
         by :func:`~hyperdrive.calibration.wavelengths.certified_reflectance`); None: 1 (the paper).
+    dark : {"auto", "model", "min"}
+        Dark handling (:meth:`~hyperdrive.calibration.preprocessing.Preprocessing.from_campaign`): darks in
+        exposure and temperature where the campaign's darks allow (``"auto"``), or the paper's minimum.
     **config
         Method options (e.g. ``block``, ``max_rank``), stored in the model's config.
 
@@ -91,7 +95,7 @@ def train_white_model(
 
         white_reflectance = certified_reflectance(white_reflectance, campaign.band_wavelength_nm)
     preprocessing = Preprocessing.from_campaign(
-        campaign, features=features or cls.default_features, white_reflectance=white_reflectance
+        campaign, features=features or cls.default_features, white_reflectance=white_reflectance, dark=dark
     )
     data = TrainingData(campaign, preprocessing, split=split, augment=augment, seed=seed)
     full_config = {
