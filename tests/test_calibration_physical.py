@@ -136,8 +136,10 @@ def test_dark_models_follow_exposure_and_temperature(sim_swir: Path) -> None:
     c = open_campaign(sim_swir)
     model = train_white_model(c, "physical", show_progress=False)
     pp = model.preprocessing
-    assert pp.camera_dark is not None and pp.camera_dark.kind == "temperature"
-    assert pp.spectrometer_dark is not None and pp.spectrometer_dark.kind == "temperature"
+    assert pp.camera_dark is not None
+    assert pp.camera_dark.kind == "temperature"
+    assert pp.spectrometer_dark is not None
+    assert pp.spectrometer_dark.kind == "temperature"
     assert pp.reference_temperature_c is not None
     spec = c.load_small("spectrometer_counts")[10]
     warm, cool = pp.features(spec[None], [50.0], [38.0]), pp.features(spec[None], [50.0], [18.0])
