@@ -62,7 +62,7 @@ def plain_summary(s: dict[str, Any]) -> list[tuple[str, str]]:
             rows.append(line)
     if s.get("ndvi_iou_calibrated") is not None:
         rows.append(("vegetation mask overlap with the truth (IoU), calibrated / raw counts",
-                     f"{s['ndvi_iou_calibrated']:.3f} / {_fmt(s.get('ndvi_iou_raw'))}"))  # fmt: skip
+                     f"{s['ndvi_iou_calibrated']:.3f} / {s.get('ndvi_iou_raw') or float('nan'):.3f}"))  # fmt: skip
     if s.get("moisture_r2") is not None:
         rows.append(("soil moisture fit (R²) / moisture class accuracy",
                      f"{s['moisture_r2']:.3f} / {100 * s.get('moisture_class_accuracy', float('nan')):.0f} %"))  # fmt: skip
@@ -220,5 +220,6 @@ def _moisture(st: Any) -> Section | None:
 
 def demo_sections(st: Any) -> list[Section]:
     """All report sections for a finished demo state (sections without data are left out)."""
-    parts = [_table3(st), _models_figures(st), _targets(st), _vegetation(st), _moisture(st)]
+    # what a person looks at first: held-out accuracy beside the baselines, then the maps; tables follow
+    parts = [_targets(st), _vegetation(st), _moisture(st), _table3(st), _models_figures(st)]
     return [p for p in parts if p is not None]
