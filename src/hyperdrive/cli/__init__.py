@@ -1,12 +1,17 @@
 """Command line: ``hyperdrive COMMAND ...``.
 
 The CLI is thin: each command parses its options, calls the library and prints. User errors
-(:class:`~hyperdrive.HyperdriveError`, unreadable files) print one line on stderr and exit with
-code 2, never a traceback. Each concern registers its commands from its own module.
+print one line ``hyperdrive: error: …`` on stderr and exit with code 2, never a traceback:
+:class:`~hyperdrive.HyperdriveError` from the library, ``OSError`` (unreadable or unwritable
+paths) and click's usage errors (bad options, checked at the boundary by typer ranges and
+:mod:`hyperdrive.cli._options`, so the message names the option). Exit 0 means the work was
+done. Anything else is a bug and keeps its traceback. Each concern registers its commands from
+its own module.
 """
 
 from __future__ import annotations
 
+import re
 import sys
 from collections.abc import Sequence
 
@@ -42,18 +47,23 @@ def _register_commands() -> None:
     _registered = True
 
 
+def _error(message: str) -> int:
+    """Print ``message`` as one line on stderr; return the user-error exit code."""
+    line = re.sub(r"\s*\n\s*", " ", message.strip())
+    print(f"hyperdrive: error: {line}", file=sys.stderr)
+    return EXIT_USER_ERROR
+
+
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the CLI with ``argv`` (default: ``sys.argv[1:]``) and return the exit code."""
     _register_commands()
     try:
         result = app(args=list(argv) if argv is not None else None, standalone_mode=False)
     except HyperdriveError as exc:
-        print(f"hyperdrive: error: {exc}", file=sys.stderr)
-        return EXIT_USER_ERROR
+        return _error(str(exc))
     except OSError as exc:
         where = f": {exc.filename}" if exc.filename else ""
-        print(f"hyperdrive: error: {exc.strerror or exc}{where}", file=sys.stderr)
-        return EXIT_USER_ERROR
+        return _error(f"{exc.strerror or exc}{where}")
     except (typer.Abort, KeyboardInterrupt):
         print("hyperdrive: interrupted", file=sys.stderr)
         return 130
@@ -65,8 +75,7 @@ def run(argv: Sequence[str] | None = None) -> int:
             exc.show()
             return 0
         if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
-            print(f"hyperdrive: error: {exc.format_message()}", file=sys.stderr)
-            return EXIT_USER_ERROR
+            return _error(exc.format_message())
         raise
     return int(result) if isinstance(result, int) else 0
 

@@ -29,7 +29,7 @@ def train(
     out: Annotated[Path, typer.Option("--out", help="Model file to write (.npz).")] = Path("white_model.npz"),
     split: Annotated[str, typer.Option("--split", help="random (80/10/10), by-day or none.")] = "random",
     no_augment: Annotated[bool, typer.Option("--no-augment", help="Turn the paper's augmentation off.")] = False,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of split, augmentation and init.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of split, augmentation and init.")] = 0,
     device: Annotated[str, typer.Option("--device", help="cpu or cuda (mlp only).")] = "cpu",
 ) -> None:
     """Train a white-reference model on a campaign and save it."""
@@ -43,7 +43,7 @@ def train(
     )
     path = model.save(out)
     rows, cols, bands = model.cube_shape
-    n_train = model.metrics.get("n_train_rows", "?")
+    n_train = model.metrics["n_train_rows"]
     typer.echo(
         f"trained {method} on {campaign} ({rows}×{cols}×{bands}, {n_train} training rows, split {split}) "
         f"in {model.metrics.get('train_seconds', 0.0):.1f} s → {path} ({model.size_bytes_per_pixel():.0f} B/pixel)"

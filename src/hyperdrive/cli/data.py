@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from hyperdrive.errors import ConfigurationError
+from hyperdrive.cli._options import finite
+from hyperdrive.errors import ConfigurationError, InputError
 
 #: output suffix → cube writer name
 _CUBE_SUFFIXES = {".npz": "npz", ".hdr": "envi"}
@@ -17,7 +18,7 @@ def demosaic_command(
     raw: Annotated[Path, typer.Argument(help="Raw frame: <stem>.raw (+ <stem>.raw.xml sidecar) or .npy")],
     camera: Annotated[str, typer.Option("--camera", help="vnir | swir | path to a vendor XML")],
     out: Annotated[Path, typer.Option("--out", help="Output cube: .npz or .hdr (ENVI)")],
-    border: Annotated[int, typer.Option(help="Mosaic cells cropped at each edge")] = 1,
+    border: Annotated[int, typer.Option(min=0, help="Mosaic cells cropped at each edge")] = 1,
     median: Annotated[bool, typer.Option("--median/--no-median", help="3×3 median per band")] = False,
     correction: Annotated[str | None, typer.Option(help="hsi_reflectance | hsi_irradiance")] = None,
 ) -> None:
@@ -66,17 +67,35 @@ def calibrate_command(
     vnir_model: Annotated[Path | None, typer.Option("--vnir-model", help="VNIR white model (.npz)")] = None,
     swir_model: Annotated[Path | None, typer.Option("--swir-model", help="SWIR white model (.npz)")] = None,
     fmt: Annotated[str, typer.Option("--format", help="npz | envi")] = "npz",
-    max_skew_s: Annotated[float, typer.Option("--max-skew-s", help="Max camera–spectrum skew [s]")] = 1.0,
+    max_skew_s: Annotated[
+        float, typer.Option("--max-skew-s", callback=finite(0.0, unit="s"), help="Max camera–spectrum skew [s]")
+    ] = 1.0,
     spectrum_tolerance: Annotated[
-        float, typer.Option("--spectrum-tolerance", help="Reuse the white while spectra change less [relative]")
+        float,
+        typer.Option(
+            "--spectrum-tolerance", callback=finite(0.0), help="Reuse the white while spectra change less [relative]"
+        ),
     ] = 1e-6,
     vnir_t: Annotated[
-        float | None, typer.Option("--vnir-integration-time-ms", help="VNIR exposure where not recorded [ms]")
+        float | None,
+        typer.Option(
+            "--vnir-integration-time-ms",
+            callback=finite(0.0, strict=True, unit="ms"),
+            help="VNIR exposure where not recorded [ms]",
+        ),
     ] = None,
     swir_t: Annotated[
-        float | None, typer.Option("--swir-integration-time-ms", help="SWIR exposure where not recorded [ms]")
+        float | None,
+        typer.Option(
+            "--swir-integration-time-ms",
+            callback=finite(0.0, strict=True, unit="ms"),
+            help="SWIR exposure where not recorded [ms]",
+        ),
     ] = None,
-    cube: Annotated[Path | None, typer.Option("--cube", help="Single cube (.npy) instead of INPUT")] = None,
+    cube: Annotated[
+        Path | None,
+        typer.Option("--cube", help="Single counts cube (.npy, .npz from demosaic, ENVI .hdr) instead of INPUT"),
+    ] = None,
     spectrum: Annotated[Path | None, typer.Option("--spectrum", help="Its spectrum (.npy)")] = None,
     bag_out: Annotated[
         Path | None, typer.Option("--bag-out", help="Also write the reflectance cubes to this ROS bag")
@@ -88,7 +107,10 @@ def calibrate_command(
         str, typer.Option("--dark-scaling", help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)")
     ] = "paper",
 ) -> int:
-    """Calibrate recorded frames into reflectance cubes (+ manifest.json)."""
+    """Calibrate recorded frames into reflectance cubes (+ manifest.json).
+
+    Exits 2 when no frame was calibrated (all dropped or failed); the manifest says why.
+    """
     from hyperdrive.pipeline.batch import calibrate_run
 
     summary = calibrate_run(
@@ -107,6 +129,9 @@ def calibrate_command(
         bag_format=bag_format,
         dark_scaling=dark_scaling,
     )
+    if summary.done + summary.skipped == 0:  # nothing usable was written: not a success
+        first = f"; first error: {summary.warnings[0]}" if summary.warnings else ""
+        raise InputError(f"no camera frame was calibrated ({summary}){first}")
     typer.echo(str(summary))
     for warning in summary.warnings:
         typer.echo(f"warning: {warning}", err=True)

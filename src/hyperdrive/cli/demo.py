@@ -28,7 +28,7 @@ def register(app: typer.Typer) -> None:
     def demo(
         out: Path = typer.Option(Path("hyperdrive-demo"), "--out", help="Output folder."),
         preset: str = typer.Option("demo", "--preset", help="tiny | demo | paper"),
-        seed: int = typer.Option(0, "--seed", help="Seed of every simulation and training."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of every simulation and training."),
         device: str = typer.Option("cpu", "--device", help="cpu | cuda: where the per-pixel MLPs train."),
     ) -> None:
         """Simulate, train, evaluate, calibrate a drive, map terrain and write report.html under OUT."""
@@ -46,13 +46,13 @@ def register(app: typer.Typer) -> None:
     def fit_distributed(
         campaign: Path = typer.Argument(..., help="Campaign store (zarr)."),
         out: Path = typer.Option(..., "--out", help="Model file to write."),
-        workers: int | None = typer.Option(None, "--workers", help="Start a local cluster of N processes."),
+        workers: int | None = typer.Option(None, "--workers", min=1, help="Start a local cluster of N processes."),
         scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
-        tile_rows: int = typer.Option(64, "--tile-rows", help="Pixel tile height per task [px]."),
-        tile_cols: int = typer.Option(128, "--tile-cols", help="Pixel tile width per task [px]."),
+        tile_rows: int = typer.Option(64, "--tile-rows", min=1, help="Pixel tile height per task [px]."),
+        tile_cols: int = typer.Option(128, "--tile-cols", min=1, help="Pixel tile width per task [px]."),
         split: str = typer.Option("random", "--split", help="random | by-day | none"),
         no_augment: bool = typer.Option(False, "--no-augment", help="Disable augmentation."),
-        seed: int = typer.Option(0, "--seed"),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of split and augmentation."),
     ) -> None:
         """Fit the per-pixel MLR model tile by tile on Dask (identical to 'hyperdrive train --method mlr')."""
         from hyperdrive.pipeline.distributed import fit_mlr_distributed
@@ -68,9 +68,9 @@ def register(app: typer.Typer) -> None:
         model: Path = typer.Argument(..., help="White-model file."),
         stores: list[Path] = typer.Argument(..., help="Recorded stores (campaign layout), one task per frame chunk."),
         out: Path = typer.Option(..., "--out", help="Folder for <store>.reflectance.zarr outputs."),
-        workers: int | None = typer.Option(None, "--workers"),
-        scheduler: str | None = typer.Option(None, "--scheduler"),
-        chunk: int = typer.Option(16, "--chunk", help="Frames per task."),
+        workers: int | None = typer.Option(None, "--workers", min=1, help="Start a local cluster of N processes."),
+        scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
+        chunk: int = typer.Option(16, "--chunk", min=1, help="Frames per task."),
         dark_scaling: str = typer.Option(
             "paper", "--dark-scaling", help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)"
         ),

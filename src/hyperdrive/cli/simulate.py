@@ -18,8 +18,12 @@ def campaign(
     out: Annotated[Path, typer.Argument(help="Zarr store to write.")],
     camera: Annotated[str, typer.Option(help="Camera: vnir or swir (spectrometer paired automatically).")] = "vnir",
     preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper.")] = "demo",
-    seed: Annotated[int, typer.Option(help="Seed of times, clouds and noise (same seed → identical store).")] = 0,
-    unit_seed: Annotated[int, typer.Option("--unit-seed", help="Camera/spectrometer unit (fixed patterns).")] = 0,
+    seed: Annotated[
+        int, typer.Option(min=0, help="Seed of times, clouds and noise (same seed → identical store).")
+    ] = 0,
+    unit_seed: Annotated[
+        int, typer.Option("--unit-seed", min=0, help="Camera/spectrometer unit (fixed patterns).")
+    ] = 0,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing store.")] = False,
 ) -> None:
     """Simulate a calibration campaign (camera + spectrometer on white references) with ground truth."""

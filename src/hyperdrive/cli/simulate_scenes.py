@@ -8,15 +8,23 @@ from typing import Annotated
 
 import typer
 
+from hyperdrive.cli._options import finite
+
 
 def run_drive(
     out: Annotated[Path, typer.Argument(help="Dataset folder to write (HYPER DRIVE labeled layout).")],
-    frames: Annotated[int, typer.Option("--frames", help="Number of labeled frames.")] = 10,
+    frames: Annotated[int, typer.Option("--frames", min=1, help="Number of labeled frames.")] = 10,
     preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper (binning 8, 4, 1).")] = "demo",
-    seed: Annotated[int, typer.Option(help="Seed of scenes, clouds and noise (same seed → identical files).")] = 0,
-    unit_seed: Annotated[int, typer.Option("--unit-seed", help="Camera/spectrometer unit (use the campaign's).")] = 0,
+    seed: Annotated[
+        int, typer.Option(min=0, help="Seed of scenes, clouds and noise (same seed → identical files).")
+    ] = 0,
+    unit_seed: Annotated[
+        int, typer.Option("--unit-seed", min=0, help="Camera/spectrometer unit (use the campaign's).")
+    ] = 0,
     day: Annotated[str, typer.Option(help="Weather of a built-in day: clear, hazy or wet.")] = "clear",
-    interval: Annotated[float, typer.Option("--interval", help="Seconds between frames.")] = 60.0,
+    interval: Annotated[
+        float, typer.Option("--interval", callback=finite(0.0, strict=True, unit="s"), help="Seconds between frames.")
+    ] = 60.0,
     raw: Annotated[
         bool, typer.Option("--raw", help="Also write raw sensor frames RAW/<name>_{vnir,swir}.raw (preset paper).")
     ] = False,
@@ -43,9 +51,11 @@ def run_drive(
 def run_testbed(
     out: Annotated[Path, typer.Argument(help="Dataset folder to write (drive layout plus TESTBED/).")],
     preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper (binning 8, 4, 1).")] = "demo",
-    seed: Annotated[int, typer.Option(help="Seed of poses, probe readings, clouds and noise.")] = 0,
-    unit_seed: Annotated[int, typer.Option("--unit-seed", help="Camera/spectrometer unit (use the campaign's).")] = 0,
-    captures: Annotated[int, typer.Option("--captures", help="Images of the bed (paper: 3).")] = 3,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of poses, probe readings, clouds and noise.")] = 0,
+    unit_seed: Annotated[
+        int, typer.Option("--unit-seed", min=0, help="Camera/spectrometer unit (use the campaign's).")
+    ] = 0,
+    captures: Annotated[int, typer.Option("--captures", min=1, help="Images of the bed (paper: 3).")] = 3,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Write into a non-empty folder.")] = False,
 ) -> None:
     """Simulate the soil-moisture testbed: 3×3 sand boxes from dry (box 9) to 48.1 % (box 1), probes, masks."""

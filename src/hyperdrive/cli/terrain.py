@@ -9,52 +9,22 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
+from hyperdrive.cli._options import finite
 from hyperdrive.errors import ConfigurationError, FileFormatError, InputError
+from hyperdrive.io.cubefile import load_cube_file, read_npy
 
 #: native RGB frame of the HYPER DRIVE rig (rows, cols)
 RGB_NATIVE_SHAPE = (2052, 2464)
-_CUBE_SUFFIXES = (".npy", ".npz", ".hdr")
-
-
-def load_cube_file(path: Path, *, default_camera: str | None = None) -> tuple[np.ndarray, np.ndarray | None, str]:
-    """Read a cube from ``.npy`` (plain array), ``.npz`` (hyperdrive cube record) or ``.hdr`` (ENVI).
-
-    Returns ``(cube (rows, cols, bands) float32, wavelength_nm or None, units)``. A plain ``.npy``
-    carries no wavelengths: those of ``default_camera`` are used when its band count matches.
-    """
-    if not path.is_file():
-        raise FileFormatError(f"{path}: no such cube file")
-    if path.suffix == ".npz":
-        from hyperdrive.io.npzio import load_cube_npz
-
-        rec = load_cube_npz(path)
-        return rec.cube, rec.wavelength_nm, rec.units
-    if path.suffix in (".hdr", ".img"):
-        from hyperdrive.io.envi import load_cube_envi
-
-        rec = load_cube_envi(path)
-        return rec.cube, rec.wavelength_nm, rec.units
-    if path.suffix != ".npy":
-        raise FileFormatError(f"{path}: unsupported cube file; use one of {list(_CUBE_SUFFIXES)}")
-    try:
-        cube = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise FileFormatError(f"{path}: not a readable .npy array ({exc})") from exc
-    if cube.ndim != 3:
-        raise FileFormatError(f"{path}: expected a (rows, cols, bands) array, got shape {cube.shape}")
-    wl = None
-    if default_camera is not None:
-        from hyperdrive.sensors.camera import load_camera
-
-        cam_wl = np.asarray(load_camera(default_camera).wavelength_nm)
-        if cam_wl.size == cube.shape[2]:
-            wl = cam_wl
-    return cube.astype(np.float32, copy=False), wl, "unknown"
 
 
 def _read_rgb(path: Path) -> np.ndarray:
     if path.suffix == ".npy":
-        return np.load(path, allow_pickle=False)
+        rgb = read_npy(path, "RGB image")
+        if rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise FileFormatError(f"{path}: an RGB image is (rows, cols, 3), got shape {rgb.shape}")
+        return rgb
+    if not path.is_file():
+        raise FileFormatError(f"{path}: no such RGB image file")
     import cv2
 
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
@@ -182,6 +152,11 @@ def _register_run(
     names = sorted(set(fv) & set(fs))
     if not names:
         raise FileFormatError(f"{run}: no frame has both a VNIR and a SWIR reflectance cube")
+    if rgb_dir is not None:
+        if not rgb_dir.is_dir():
+            raise InputError(f"--rgb {rgb_dir}: not a folder; a run takes the folder of <frame>.jpg images")
+        if not any((rgb_dir / f"{name}.jpg").is_file() for name in names):
+            raise InputError(f"--rgb {rgb_dir}: holds no <frame>.jpg of the run's frames (e.g. {names[0]}.jpg)")
     registrars: dict[tuple[Any, ...], Registrar] = {}
     done: dict[str, Any] = {}
     for name in progress(names, total=len(names), description="registering"):
@@ -245,9 +220,53 @@ def ndvi_command(
 moisture_app = typer.Typer(help="Soil moisture: fit index → moisture models, predict maps.", no_args_is_help=True)
 
 
-def _box_moisture(box: dict[str, Any]) -> float:
-    probes = box.get("probe_readings_pct")
-    return float(np.mean(probes)) if probes else float(box["moisture_pct"])
+def _read_boxes(path: Path) -> list[dict[str, Any]]:
+    """boxes.json → [{'id': int, 'moisture_pct': float (probe mean, else the stated value), 'class': str | None}]."""
+
+    def bad(what: str) -> FileFormatError:
+        return FileFormatError(
+            f"{path}: {what}; expected {{'boxes': [{{'id': int, 'moisture_pct': number | "
+            "'probe_readings_pct': [numbers], 'class'?: str}]}"
+        )
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise bad(f"not readable JSON ({exc})") from None
+    boxes = doc.get("boxes") if isinstance(doc, dict) else None
+    if not isinstance(boxes, list) or not boxes:
+        raise bad("no non-empty 'boxes' list")
+
+    def number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+    out: list[dict[str, Any]] = []
+    for k, box in enumerate(boxes):
+        if not isinstance(box, dict):
+            raise bad(f"box #{k} is not an object")
+        box_id, probes, pct, cls = (
+            box.get("id"),
+            box.get("probe_readings_pct"),
+            box.get("moisture_pct"),
+            box.get("class"),
+        )
+        if not isinstance(box_id, int) or isinstance(box_id, bool) or box_id < 1:
+            raise bad(f"box #{k}: 'id' {box_id!r} is not an integer ≥ 1 (0 marks pixels outside the boxes)")
+        if probes:
+            if not isinstance(probes, list) or not all(number(v) for v in probes):
+                raise bad(f"box {box_id}: 'probe_readings_pct' is not a list of finite numbers")
+            moisture = float(np.mean(probes))
+        elif number(pct):
+            moisture = float(pct)
+        else:
+            raise bad(f"box {box_id}: neither 'probe_readings_pct' nor a finite 'moisture_pct'")
+        if cls is not None and not isinstance(cls, str):
+            raise bad(f"box {box_id}: 'class' {cls!r} is not a string")
+        out.append({"id": box_id, "moisture_pct": moisture, "class": cls or None})
+    ids = [b["id"] for b in out]
+    if len(set(ids)) != len(ids):
+        raise bad(f"box ids repeat ({ids})")
+    return out
 
 
 @moisture_app.command("fit")
@@ -265,8 +284,12 @@ def moisture_fit_command(
     band_pair: Annotated[
         tuple[float, float] | None, typer.Option(help="Fixed index bands A B [nm]; default: eq. 15 search")
     ] = None,
-    dry_max_pct: Annotated[float, typer.Option(help="Boxes without 'class': dry up to this moisture [%]")] = 8.0,
-    saturated_min_pct: Annotated[float, typer.Option(help="… saturated from this moisture [%]")] = 40.0,
+    dry_max_pct: Annotated[
+        float, typer.Option(callback=finite(0.0, unit="%"), help="Boxes without 'class': dry up to this moisture [%]")
+    ] = 8.0,
+    saturated_min_pct: Annotated[
+        float, typer.Option(callback=finite(0.0, unit="%"), help="… saturated from this moisture [%]")
+    ] = 40.0,
     append: Annotated[
         bool, typer.Option("--append", help="Add to an existing model file (same soil replaced)")
     ] = False,
@@ -276,18 +299,15 @@ def moisture_fit_command(
 
     if len(masks) != len(cubes):
         raise ConfigurationError(f"give one --mask per cube ({len(cubes)} cubes, {len(masks)} masks)")
-    try:
-        spec = json.loads(boxes.read_text())["boxes"]
-    except (OSError, KeyError, TypeError, json.JSONDecodeError) as exc:
-        raise FileFormatError(f"{boxes}: not a boxes.json with a 'boxes' list ({exc})") from exc
-    pixels: dict[int, list[np.ndarray]] = {int(b["id"]): [] for b in spec}
+    spec = _read_boxes(boxes)
+    pixels: dict[int, list[np.ndarray]] = {b["id"]: [] for b in spec}
     wl = None
     for cube_path, mask_path in zip(cubes, masks, strict=True):
         cube, wl_c, _ = load_cube_file(cube_path)
         if wl_c is None:
             raise FileFormatError(f"{cube_path}: no wavelengths; use registered .npz/.hdr cubes")
         wl = wl_c
-        mask = np.load(mask_path, allow_pickle=False)
+        mask = read_npy(mask_path, "box-id mask")
         if mask.shape != cube.shape[:2]:
             raise InputError(f"{mask_path}: mask shape {mask.shape} differs from the cube's {cube.shape[:2]}")
         for k in pixels:
@@ -296,11 +316,9 @@ def moisture_fit_command(
     assert wl is not None
     data, labels = [], []
     for b in spec:
-        m = _box_moisture(b)
-        data.append((np.concatenate(pixels[int(b["id"])]), m))
-        labels.append(
-            b.get("class") or ("dry" if m <= dry_max_pct else "saturated" if m >= saturated_min_pct else "moist")
-        )
+        m = b["moisture_pct"]
+        data.append((np.concatenate(pixels[b["id"]]), m))
+        labels.append(b["class"] or ("dry" if m <= dry_max_pct else "saturated" if m >= saturated_min_pct else "moist"))
     model, search = fit_moisture_model(data, wl, band_pair_nm=band_pair, class_labels=labels, soil=soil)
     models = dict(load_moisture_models(out).models) if append and out.exists() else {}
     models[soil] = model

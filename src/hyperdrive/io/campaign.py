@@ -54,6 +54,7 @@ __all__ = [
     "REQUIRED_VARIABLES",
     "Campaign",
     "CampaignWriter",
+    "consolidate_store",
     "expected_white_counts",
     "open_campaign",
 ]
@@ -257,8 +258,26 @@ def _validate(ds: xr.Dataset, where: str) -> None:
         raise CampaignError(f"{where}: not a valid campaign store: " + "; ".join(problems))
 
 
+def consolidate_store(path: str | Path) -> Path:
+    """Write a zarr store's consolidated metadata, so that plain ``xarray.open_zarr`` opens it quietly.
+
+    Our readers do not depend on it (they read the per-array metadata, which a later append
+    cannot make stale). zarr warns that consolidated metadata is not yet part of the zarr
+    format 3 specification; zarr-python and xarray read it, so the warning is silenced here.
+    """
+    import warnings
+
+    import zarr
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*[Cc]onsolidated metadata.*", category=UserWarning)
+        zarr.consolidate_metadata(str(path))
+    return Path(path)
+
+
 def _open_zarr(p: Path) -> xr.Dataset:
-    # Stores are written unconsolidated (consolidation is not part of zarr format 3).
+    # Per-array metadata, not the consolidated copy: always current, and stores written before
+    # consolidation (or by other tools) open the same way.
     return xr.open_zarr(p, chunks=None, consolidated=False)
 
 
@@ -431,7 +450,8 @@ class CampaignWriter:
         return min(rows, 64), min(cols, 128), bands
 
     def close(self) -> None:
-        """Finish the store and check it opens as a valid campaign."""
+        """Finish the store: consolidate its metadata and check that it opens as a valid campaign."""
         if self._n == 0:
             raise CampaignError(f"{self.path}: no samples were appended; a campaign needs at least one")
+        consolidate_store(self.path)
         open_campaign(self.path)

@@ -7,6 +7,11 @@ come with the rosbags stores.
 ``hyper_drive/DataCube`` layout: the driver fills ``width, height, lam = cube.shape`` and
 ``data = cube.ravel()`` (C order), so ``width`` holds the cube's **rows**, ``height`` its columns
 and ``lam`` its bands.
+
+``spectrometer_drivers/Spectra``: ``integrationTime`` is the exposure [ms] of the one
+spectrometer that recorded ``data``; 0 means not recorded. On ``/combined_spectra`` (VIS-NIR and
+NIR counts concatenated) the single field cannot hold both exposures: it must be 0, see
+:mod:`hyperdrive.io.rosbag`.
 """
 
 from __future__ import annotations

@@ -5,6 +5,12 @@
 time order, spectra (small) as a list. :class:`BagWriter` writes messages to a new bag and
 :func:`write_cube_bag` writes reflectance cubes back as ``DataCube`` messages.
 
+Integration times: each ``Spectra`` message's ``integrationTime`` [ms] is its spectrometer's
+exposure; 0 (or less) means "not recorded" and calibration uses the white model's base time (the
+manifest records the assumption). A combined ``/combined_spectra`` message (256 VIS-NIR then 128
+NIR counts) has one field for two spectrometers that expose differently, so it must be 0; a
+positive value is ambiguous and :func:`bag_camera_items` refuses it (:class:`BagError`).
+
 Unknown message types: a topic that the :class:`~hyperdrive.io.pairing.TopicHints` name as a
 camera or spectrometer topic but that carries another type raises :class:`BagError`; other topics
 of unknown types (TF, diagnostics, ...) are ignored and listed in ``BagReader.ignored_topics``.
@@ -287,10 +293,24 @@ def _constant(value: NDArray[np.float64]) -> Callable[[], NDArray[np.float64]]:
     return lambda: value
 
 
-def _timelines(spectra: list[BagSpectrum]) -> dict[str, list[tuple[BagSpectrum, NDArray[np.float64]]]]:
-    """Spectrometer → readings in time order; a combined reading feeds both spectrometers."""
+def _timelines(
+    spectra: list[BagSpectrum], path: Path | str = ""
+) -> dict[str, list[tuple[BagSpectrum, NDArray[np.float64]]]]:
+    """Spectrometer → readings in time order; a combined reading feeds both spectrometers.
+
+    A combined reading has one ``integrationTime`` for two spectrometers that expose differently
+    (VIS-NIR ≈ 0.5 ms, NIR ≈ 50 ms on the robot): 0 (or less) reads as "not recorded" for both;
+    any positive value is ambiguous and raises :class:`BagError`.
+    """
     lines: dict[str, list[tuple[BagSpectrum, NDArray[np.float64]]]] = {"vis-nir": [], "nir": []}
     for s in spectra:
+        if s.kind == "combined" and s.integration_time_ms > 0:
+            raise BagError(
+                f"{path}: {s.topic} at {s.timestamp_ns} ns: a combined (VIS-NIR + NIR) spectrum carries one "
+                f"integrationTime ({s.integration_time_ms:g} ms) for two spectrometers with different exposures; "
+                "hyperdrive reads a combined message's time only when it is 0 (not recorded: each spectrometer's "
+                "white-model base time is used); publish the spectrometers on their own topics to record their times"
+            )
         if s.kind == "combined":
             for kind, part in split_combined(s.counts).items():
                 lines[kind].append((s, part))
@@ -307,7 +327,7 @@ def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0) -> Iterator[Cam
     be told from content or topic raises nothing here — it is yielded with camera ``"unknown"``
     and fails in calibration with a message naming the topic.
     """
-    lines = _timelines(bag.spectra())
+    lines = _timelines(bag.spectra(), bag.path)
     times = {k: np.array([s.timestamp_ns for s, _ in v], dtype=np.int64) for k, v in lines.items()}
     counters: dict[str, int] = {}
     stem = bag.path.name.removesuffix(".bag")

@@ -205,7 +205,8 @@ def calibrate_run(
         Camera integration times [ms] where the input does not record them (``DataCube`` has no
         field for it); default: the model's base time. The assumption goes into the manifest.
     cube, spectrum : str or Path, optional
-        A single cube (``.npy``, 24 or 9 bands) and its spectrum (``.npy``: 256, 128 or 384 counts).
+        A single counts cube (``.npy``, ``.npz`` cube record as ``demosaic`` writes, or ENVI ``.hdr``;
+        24 or 9 bands) and its spectrum (``.npy``: 256, 128 or 384 counts).
     topic_hints : TopicHints, optional
         Topic-name hints for bags.
     reflectance_fn : callable, optional
@@ -235,6 +236,8 @@ def calibrate_run(
     if format not in FORMATS:
         raise ConfigurationError(f"unknown output format {format!r}; choose one of {sorted(FORMATS)}")
     check_dark_scaling(dark_scaling)
+    if not (np.isfinite(max_skew_s) and max_skew_s >= 0):
+        raise InputError(f"max_skew_s={max_skew_s} must be finite and ≥ 0 [s]")
     if not (np.isfinite(spectrum_tolerance) and spectrum_tolerance >= 0):
         raise InputError(f"spectrum_tolerance={spectrum_tolerance} must be finite and ≥ 0")
     for name, value in (("vnir", vnir_integration_time_ms), ("swir", swir_integration_time_ms)):

@@ -9,7 +9,8 @@ Two partitionings:
   columns of the whole-image statistics, so the model is *identical* to the single-process fit.
 * **by frame** — :func:`calibrate_store_distributed`: frames (samples) of recorded stores are
   split into chunks; each task loads the model file, predicts the white per frame and writes its
-  reflectance into its own region of a zarr array. Output equals the single-process run byte for
+  reflectance into its own region of the output's ``reflectance`` variable (a labelled xarray
+  dataset in zarr, consolidated). Output equals the single-process run byte for
   byte (the white is predicted per frame: no state crosses a chunk boundary).
 
 Where the work runs: ``scheduler="tcp://host:8786"`` connects to an existing cluster (the lab's),
@@ -32,6 +33,7 @@ from numpy.typing import NDArray
 from hyperdrive.errors import ConfigurationError, InputError
 
 __all__ = [
+    "REFLECTANCE_VARIABLE",
     "calibrate_store",
     "calibrate_store_distributed",
     "dask_client",
@@ -45,6 +47,8 @@ __all__ = [
 DEFAULT_TILE = (64, 128)
 #: default frames per calibration task [frames]
 DEFAULT_FRAME_CHUNK = 16
+#: data variable of the ``calibrate_store_distributed`` output
+REFLECTANCE_VARIABLE = "reflectance"
 _FRAME_VARS = ("camera_counts", "spectrometer_counts", "camera_integration_time_ms", "spectrometer_integration_time_ms")
 
 
@@ -92,7 +96,7 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> 
         threads_per_worker=1,
         processes=True,
         dashboard_address=":0",  # a free port: never collides with another cluster on 8787
-        silence_logs=logging.ERROR,
+        silence_logs=logging.CRITICAL,  # a failed task re-raises here; the workers' own report is noise
     )
     client = Client(cluster)
     try:
@@ -225,7 +229,7 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
         refl[k] = state.reflectance(counts[k], float(t_cam[k]))
     import zarr
 
-    zarr.open_array(out, mode="r+")[start:stop] = refl
+    zarr.open_array(str(Path(out) / REFLECTANCE_VARIABLE), mode="r+")[start:stop] = refl
     return stop - start
 
 
@@ -239,6 +243,54 @@ def calibrate_store(
 ) -> Path:
     """Single-process reference of :func:`calibrate_store_distributed`."""
     return calibrate_store_distributed(model, store, out, chunk=chunk, dark_scaling=dark_scaling)
+
+
+def _check_model_fits_store(model: Any, model_path: Path, ds: Any, store: Path) -> None:
+    """The model must be the store camera's: same cube shape, spectrometer pixels and camera name."""
+    pre = model.preprocessing
+    cube = tuple(ds["camera_counts"].shape[1:])
+    n_pixels = int(ds["spectrometer_counts"].shape[1])
+    camera = ds.attrs.get("camera")
+    if cube != tuple(model.cube_shape) or n_pixels != pre.n_pixels or (camera and camera != pre.camera):
+        raise InputError(
+            f"{model_path}: a {pre.camera} model for {tuple(model.cube_shape)} cubes and {pre.n_pixels}-pixel spectra "
+            f"does not fit {store} ({camera or 'unknown'} camera, {cube} cubes, {n_pixels}-pixel spectra); "
+            "use the white model trained for this store's camera"
+        )
+
+
+def _output_dataset(model: Any, model_path: Path, ds: Any, store: Path, chunk: int, dark_scaling: str) -> Any:
+    """Lazy (unwritten) labelled output: ``reflectance`` with coordinates and provenance attrs."""
+    import dask.array as da
+    import xarray as xr
+
+    from hyperdrive import __version__
+    from hyperdrive.pipeline.manifest import sha256
+
+    n, rows, cols, bands = ds["camera_counts"].shape
+    pre = model.preprocessing
+    data = da.full((n, rows, cols, bands), np.nan, dtype=np.float32, chunks=(chunk, rows, cols, bands))
+    coords: dict[str, Any] = {"wavelength_nm": ("band", np.asarray(pre.band_wavelength_nm, np.float64))}
+    if "time" in ds.coords:
+        coords["time"] = ("sample", ds["time"].values)
+    attrs = {
+        "units": "reflectance",
+        "camera": pre.camera,
+        "spectrometer": pre.spectrometer,
+        "source_store": str(store),
+        "model": str(model_path),
+        "model_sha256": sha256(model_path),
+        "model_kind": model.kind,
+        "dark_scaling": dark_scaling,
+        "frames_per_task": chunk,
+        "created_by": f"hyperdrive {__version__} calibrate_store_distributed (eq. 19)",
+    }
+    refl = xr.DataArray(
+        data,
+        dims=("sample", "row", "col", "band"),
+        attrs={"long_name": "reflectance (eq. 19), NaN where invalid", "units": "1"},
+    )
+    return xr.Dataset({REFLECTANCE_VARIABLE: refl}, coords=coords, attrs=attrs)
 
 
 def calibrate_store_distributed(
@@ -263,8 +315,13 @@ def calibrate_store_distributed(
         spectral_pixel)``, ``camera_integration_time_ms`` and ``spectrometer_integration_time_ms``
         ``(sample,)`` — the campaign layout (a campaign store qualifies).
     out : str or Path
-        Zarr array to create: ``(sample, row, col, band)`` float32 reflectance, NaN where invalid;
-        chunked by ``chunk`` frames so that tasks never share a chunk.
+        Zarr store to create, an :class:`xarray.Dataset` with consolidated metadata
+        (``xarray.open_zarr(out)``): ``reflectance (sample, row, col, band)`` float32 [unitless],
+        NaN where invalid, chunked by ``chunk`` frames so that tasks never share a chunk;
+        coordinates ``wavelength_nm (band)`` [nm] and, when the store has it, ``time (sample)``;
+        attrs with the provenance (source store, model path and SHA-256, camera, ``dark_scaling``,
+        hyperdrive version). Written under a hidden name beside ``out`` and renamed when every
+        frame is done, so a failed run leaves nothing behind.
     chunk : int
         Frames per task [frames].
     workers, scheduler, client :
@@ -277,16 +334,26 @@ def calibrate_store_distributed(
     -------
     Path
         ``out``.
+
+    Raises
+    ------
+    InputError
+        Bad ``chunk``/``dark_scaling``, a store that is not in the campaign layout, a model of
+        another camera or shape, or an existing ``out``.
     """
+    import shutil
+    import tempfile
+
     import xarray as xr
-    import zarr
 
     from hyperdrive.calibration.gain import check_dark_scaling
+    from hyperdrive.calibration.models import load_white_model
+    from hyperdrive.io.campaign import consolidate_store
 
     if chunk < 1:
         raise InputError(f"chunk must be ≥ 1 frame, got {chunk}")
     check_dark_scaling(dark_scaling)
-    store_p, out_p = Path(store), Path(out)
+    store_p, out_p, model_p = Path(store), Path(out), Path(model)
     try:
         ds = xr.open_zarr(store_p, chunks=None, consolidated=False)
     except Exception as exc:  # zarr raises many types for a missing or damaged store
@@ -294,15 +361,27 @@ def calibrate_store_distributed(
     missing = [v for v in _FRAME_VARS if v not in ds]
     if missing:
         raise InputError(f"{store_p}: lacks {missing}; expected the campaign layout (see hyperdrive.io.campaign)")
-    n, rows, cols, bands = ds["camera_counts"].shape
     if out_p.exists():
         raise InputError(f"{out_p}: already exists; remove it or choose another output")
-    zarr.open_array(out_p, mode="w", shape=(n, rows, cols, bands), chunks=(chunk, rows, cols, bands), dtype="f4")
-    args = [(str(model), str(store_p), str(out_p), s, min(s + chunk, n), dark_scaling) for s in range(0, n, chunk)]
-    with contextlib.ExitStack() as stack:
-        if client is None:
-            client = stack.enter_context(dask_client(workers=workers, scheduler=scheduler))
-        done = sum(map_tasks(_calibrate_chunk, args, client=client))
-    if done != n:
-        raise InputError(f"{out_p}: {done} of {n} frames were written")
+    white_model = load_white_model(model_p)
+    _check_model_fits_store(white_model, model_p, ds, store_p)
+    n = int(ds["camera_counts"].shape[0])
+    out_p.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out_p.name}.", suffix=".partial", dir=out_p.parent))
+    try:
+        skeleton = _output_dataset(white_model, model_p, ds, store_p, chunk, dark_scaling)
+        skeleton.to_zarr(staging, mode="w", compute=False, consolidated=False)
+        args = [
+            (str(model_p), str(store_p), str(staging), s, min(s + chunk, n), dark_scaling) for s in range(0, n, chunk)
+        ]
+        with contextlib.ExitStack() as stack:
+            if client is None:
+                client = stack.enter_context(dask_client(workers=workers, scheduler=scheduler))
+            done = sum(map_tasks(_calibrate_chunk, args, client=client))
+        if done != n:
+            raise InputError(f"{out_p}: {done} of {n} frames were written")
+        consolidate_store(staging)
+        staging.rename(out_p)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     return out_p

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.io.cubefile import CUBE_SUFFIXES, load_cube_file, read_npy
 from hyperdrive.io.dataset import camera_items, is_dataset, open_dataset
 from hyperdrive.io.errors import FrameError
 from hyperdrive.io.pairing import CameraItem, TopicHints, classify_spectrum, split_combined
@@ -72,21 +73,16 @@ class _BagSource(Source):
         self.bag.close()
 
 
-def _load_npy(path: Path, what: str) -> NDArray[Any]:
-    if not path.is_file():
-        raise InputError(f"{path}: no such {what} file")
-    try:
-        return np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise FrameError(f"{path}: cannot read {what} ({exc})") from None
-
-
 class _SingleSource(Source):
-    """One cube (``.npy``) + one spectrum (``.npy``); the camera follows from the cube's size."""
+    """One cube (``.npy``, ``.npz`` cube record or ENVI ``.hdr``) + one spectrum (``.npy``).
+
+    The camera follows from the cube's size; a ``.npz``/``.hdr`` cube must hold counts (what
+    ``hyperdrive demosaic`` writes), not reflectance.
+    """
 
     def __enter__(self) -> Iterator[CameraItem]:
         cube_path, spec_path = Path(self.options["cube"]), Path(self.options["spectrum"])
-        data = _load_npy(cube_path, "cube")
+        data = self._read_cube(cube_path)
         candidates = [
             c for c, m in self.models.items() if m is not None and data.size == int(np.prod(m.cube_shape))
         ] or [c for c in ("vnir", "swir") if data.ndim == 3 and data.shape[-1] == load_camera(c).n_bands]
@@ -97,7 +93,7 @@ class _SingleSource(Source):
             )
         camera = candidates[0]
         shape = tuple(self.models[camera].cube_shape) if self.models.get(camera) is not None else data.shape
-        counts = _load_npy(spec_path, "spectrum").astype(np.float64).reshape(-1)
+        counts = read_npy(spec_path, "spectrum").astype(np.float64).reshape(-1)
         kind = classify_spectrum(counts.size)
         if kind == "combined":
             counts = split_combined(counts)[PAIRINGS[camera]]
@@ -118,6 +114,17 @@ class _SingleSource(Source):
             fwhm_nm=load_camera(camera).fwhm_nm,
         )
         return iter([item])
+
+    @staticmethod
+    def _read_cube(path: Path) -> NDArray[Any]:
+        if path.suffix == ".npy":
+            return read_npy(path, "cube")
+        if path.suffix not in (".npz", ".hdr", ".img"):
+            raise ConfigurationError(f"--cube {path}: unsupported cube file; use one of {list(CUBE_SUFFIXES)}")
+        cube, _, units = load_cube_file(path)
+        if units not in ("counts", "unknown"):
+            raise FrameError(f"{path}: cube holds {units!r}, not camera counts; calibrate the raw (demosaicked) cube")
+        return cube
 
 
 #: input kind → source

@@ -11,11 +11,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from hyperdrive.calibration.augment import AugmentConfig
 from hyperdrive.calibration.models.base import Preprocessing, WhiteModel
 from hyperdrive.calibration.models.fileformat import load_white_model
 from hyperdrive.calibration.models.registry import WHITE_MODELS
-from hyperdrive.errors import ConfigurationError
+from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.io.campaign import Campaign, open_campaign
 
 __all__ = ["WHITE_MODELS", "Preprocessing", "WhiteModel", "load_white_model", "train_white_model"]
@@ -48,7 +50,7 @@ def train_white_model(
     augment : bool or AugmentConfig
         Paper augmentation of the training subset (:mod:`~hyperdrive.calibration.augment`).
     seed : int
-        Seeds split, augmentation and model initialisation; same seed → identical model.
+        Seeds split, augmentation and model initialisation (≥ 0); same seed → identical model.
     device : str
         ``"cpu"`` or ``"cuda"`` (used by ``mlp``).
     show_progress : bool
@@ -67,6 +69,8 @@ def train_white_model(
 
     if device not in DEVICES:
         raise ConfigurationError(f"unknown device {device!r}; choose one of {', '.join(DEVICES)}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise InputError(f"seed={seed!r} must be an integer ≥ 0")
     cls = WHITE_MODELS[method]
     unknown = sorted(set(config) - cls.options)
     if unknown:

@@ -388,6 +388,7 @@ class MLPWhiteModel(WhiteModel):
         metrics = {
             "fit_seconds": time.perf_counter() - started,
             "n_tiles": n_tiles,
+            "n_train_rows": int(x_train.shape[0]),
             "epochs_mean": float(epochs.mean()),
             "epochs_min": int(epochs.min()),
             "epochs_max": int(epochs.max()),
