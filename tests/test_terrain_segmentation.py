@@ -7,7 +7,15 @@ import pytest
 from skimage.filters import threshold_multiotsu, threshold_otsu
 
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.terrain.segmentation import iou, multi_otsu_thresholds, otsu_threshold, vegetation_iou, vegetation_mask
+from hyperdrive.pipeline.stream_maps import otsu_mask
+from hyperdrive.terrain.segmentation import (
+    iou,
+    multi_otsu_thresholds,
+    otsu_split,
+    otsu_threshold,
+    vegetation_iou,
+    vegetation_mask,
+)
 
 WL = np.array([669.6, 780.0, 899.4])
 
@@ -22,6 +30,27 @@ def test_otsu_matches_skimage(rng: np.random.Generator) -> None:
     with_nan[::7] = np.nan
     ref = threshold_otsu(with_nan[np.isfinite(with_nan)].astype(np.float64))
     assert abs(otsu_threshold(with_nan.reshape(-1, 50)) - ref) <= width
+
+
+def test_otsu_with_many_ties_equals_skimage_exactly(rng: np.random.Generator) -> None:
+    """Quantised values (many exact ties, many on bin edges): same threshold and mask as scikit-image."""
+    for trial in range(60):
+        steps = int(rng.integers(2, 300))
+        levels = np.unique(np.round(rng.uniform(-1, 1, int(rng.integers(3, 40))) * steps) / steps)
+        values = rng.choice(levels, size=(40, 55)).astype(np.float32)
+        if trial % 2:
+            values[rng.random(values.shape) < 0.1] = np.nan
+        finite = values[np.isfinite(values)]
+        if np.unique(finite).size < 2:
+            continue
+        ref = threshold_otsu(finite)
+        threshold, mask = otsu_split(values)
+        assert threshold == float(ref)
+        np.testing.assert_array_equal(mask, np.isfinite(values) & (values > ref))
+        np.testing.assert_array_equal(otsu_mask(values), mask)  # the streaming maps use the same split
+        assert otsu_threshold(values) == threshold
+        for nbins in (7, 300):
+            assert otsu_split(values, nbins=nbins)[0] == float(threshold_otsu(finite, nbins=nbins))
 
 
 def test_otsu_degenerate_and_errors() -> None:

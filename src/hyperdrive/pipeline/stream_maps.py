@@ -64,9 +64,8 @@ STREAM_INDICES: dict[str, tuple[float, float, str | None]] = {
 def otsu_mask(values: NDArray[np.float32], *, nbins: int = 256) -> NDArray[np.bool_]:
     """Binary Otsu split of the finite values: True above the threshold (vegetation for NDVI).
 
-    ``skimage.filters.threshold_otsu``'s histogram (``nbins`` bins over [min, max] of the finite
-    values) and criterion, with a bincount over int16 bin indices; NaN pixels go to an extra bin
-    instead of being gathered out first.
+    :func:`hyperdrive.terrain.segmentation.otsu_split` (``skimage.filters.threshold_otsu``
+    exactly, on a fast histogram).
 
     Parameters
     ----------
@@ -79,49 +78,9 @@ def otsu_mask(values: NDArray[np.float32], *, nbins: int = 256) -> NDArray[np.bo
     (rows, cols) ndarray of bool
         All False when fewer than two distinct finite values exist (NaN is never True).
     """
-    v = np.asarray(values, dtype=np.float32)
-    lo, hi = float(v.min()) if v.size else 0.0, float(v.max()) if v.size else 0.0
-    finite = None
-    if not (np.isfinite(lo) and np.isfinite(hi)):  # min/max propagate NaN: only then scan for it
-        finite = np.isfinite(v)
-        if not finite.any():
-            return np.zeros(v.shape, dtype=bool)
-        lo, hi = float(v[finite].min()), float(v[finite].max())
-    if lo == hi:
-        return np.zeros(v.shape, dtype=bool)
-    width = (hi - lo) / nbins
-    with np.errstate(invalid="ignore"):
-        t = v - lo
-        t /= width
-    if nbins <= 256:
-        # bin indices as uint8 and an exact integer histogram with cv2.calcHist (NaN masked out)
-        import cv2
+    from hyperdrive.terrain.segmentation import otsu_split
 
-        np.minimum(t, np.float32(nbins - 1), out=t)
-        with np.errstate(invalid="ignore"):
-            idx8 = t.astype(np.uint8).reshape(v.shape[0], -1) if v.ndim > 1 else t.astype(np.uint8)[None, :]
-        m8 = None if finite is None else finite.astype(np.uint8).reshape(idx8.shape)
-        hist = cv2.calcHist([np.ascontiguousarray(idx8)], [0], m8, [nbins], [0, nbins]).ravel().astype(np.float64)
-    else:
-        with np.errstate(invalid="ignore"):
-            idx = t.astype(np.int64)
-        np.minimum(idx, nbins - 1, out=idx)
-        if finite is not None:
-            np.copyto(idx, nbins, where=~finite)
-        hist = np.bincount(idx.ravel(), minlength=nbins + 1)[:nbins].astype(np.float64)
-    centers = lo + width * (np.arange(nbins) + 0.5)
-    w1 = np.cumsum(hist)
-    w2 = np.cumsum(hist[::-1])[::-1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        m1 = np.cumsum(hist * centers) / w1
-        m2 = (np.cumsum((hist * centers)[::-1]) / w2[::-1])[::-1]
-    variance = w1[:-1] * w2[1:] * (m1[:-1] - m2[1:]) ** 2
-    thr = centers[int(np.nanargmax(variance))]
-    with np.errstate(invalid="ignore"):
-        mask = np.asarray(v > thr)
-    if finite is not None:
-        mask &= finite  # +inf is not a value of the split
-    return mask
+    return otsu_split(values, nbins=nbins)[1]
 
 
 def _covers(wl: NDArray[np.float64], a_nm: float, b_nm: float) -> bool:

@@ -21,35 +21,107 @@ __all__ = [
     "VegetationSegmentation",
     "iou",
     "multi_otsu_thresholds",
+    "otsu_split",
     "otsu_threshold",
     "vegetation_iou",
     "vegetation_mask",
 ]
 
 
-def _histogram(values: NDArray[np.float32], nbins: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _finite_range(v: NDArray[np.float32]) -> tuple[np.float32, np.float32, NDArray[np.bool_] | None] | None:
+    """(min, max, finite mask or None when all finite) of the finite values; None when there are none."""
+    if v.size == 0:
+        return None
     # min/max propagate NaN and are much faster than nanmin/nanmax, so NaN costs extra passes only when present
-    finite_mask = None
-    lo, hi = float(values.min()), float(values.max())
-    if np.isnan(lo) or np.isnan(hi):
-        finite = np.isfinite(values)
-        if not finite.any():
-            raise InputError("no finite values to threshold (all NaN or empty)")
-        finite_mask = finite.astype(np.uint8)
-        lo, hi = float(values[finite].min()), float(values[finite].max())
-    if np.isinf(lo) or np.isinf(hi):
-        raise InputError("values contain inf; mark invalid pixels with NaN")
-    if hi == lo:
-        n = values.size if finite_mask is None else int(finite_mask.sum())
-        return np.array([float(n)]), np.array([lo])
-    # same bins as np.histogram(range=(lo, hi)); the top edge is nudged up so the maximum falls in the last bin
-    top = hi + (hi - lo) * 1e-6
-    img = values.reshape(values.shape[0], -1) if values.ndim > 1 else values[None, :]
-    img = np.ascontiguousarray(img)
-    mask = None if finite_mask is None else finite_mask.reshape(img.shape)
-    counts = cv2.calcHist([img], [0], mask, [nbins], [lo, top]).ravel().astype(np.float64)
-    edges = np.linspace(lo, hi, nbins + 1)
-    return counts, (edges[:-1] + edges[1:]) / 2
+    lo, hi = v.min(), v.max()
+    if np.isfinite(lo) and np.isfinite(hi):
+        return lo, hi, None
+    finite = np.isfinite(v)
+    if not finite.any():
+        return None
+    return v[finite].min(), v[finite].max(), finite
+
+
+def _exact_histogram(
+    v: NDArray[np.float32], lo: np.float32, hi: np.float32, finite: NDArray[np.bool_] | None, nbins: int
+) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
+    """``np.histogram(v[finite], bins=nbins)`` exactly (counts, float32 bin centres), without gathering.
+
+    The same float32 edges, first guess and one-bin corrections as NumPy's uniform-bin path, so
+    values on an edge (ties) land in NumPy's bin; the counting is an integer ``cv2.calcHist``
+    over uint8 bin indices (``bincount`` beyond 256 bins) with invalid values masked out.
+    """
+    edges = np.linspace(lo, hi, nbins + 1, endpoint=True, dtype=np.result_type(lo, hi, v))
+    # bin k is [edges[k], edges[k+1]), the last one closed: its upper bound is +inf here
+    lower, upper = edges[:-1].copy(), edges[1:].copy()
+    upper[-1] = np.inf
+    with np.errstate(invalid="ignore"):
+        t = v - lo
+        t /= hi - lo
+        t *= nbins
+        np.minimum(t, np.float32(nbins - 1), out=t)
+        if finite is not None and nbins > 256:  # NaN would cast to a wild index (uint8 ones stay in the table)
+            np.copyto(t, 0, where=~finite)
+        idx = t.astype(np.uint8 if nbins <= 256 else np.intp)
+        if nbins <= 256:  # cv2.LUT: a fast gather from a 256-entry table
+            pad = np.full(256 - nbins, np.inf, np.float32)
+            low_at, up_at = (cv2.LUT(idx, np.concatenate([b, pad])) for b in (lower, upper))
+        else:
+            low_at, up_at = np.take(lower, idx), np.take(upper, idx)
+        # NumPy's one-bin corrections of the first guess (exclusive: lower < upper)
+        idx -= v < low_at
+        idx += v >= up_at
+    if nbins <= 256:
+        img = idx.reshape(idx.shape[0], -1) if idx.ndim > 1 else idx[None, :]
+        mask = None if finite is None else finite.astype(np.uint8).reshape(img.shape)
+        counts = cv2.calcHist([np.ascontiguousarray(img)], [0], mask, [nbins], [0, nbins]).ravel()
+    else:
+        flat = idx.ravel() if finite is None else idx[finite]
+        counts = np.bincount(flat, minlength=nbins)
+    return counts.astype(np.float64), (edges[:-1] + edges[1:]) / np.float32(2.0)
+
+
+def otsu_split(values: ArrayLike, *, nbins: int = 256) -> tuple[float | None, NDArray[np.bool_]]:
+    """Otsu's threshold and mask of the finite values: ``skimage.filters.threshold_otsu`` exactly.
+
+    The histogram is NumPy's (``nbins`` bins over [min, max] of the finite float32 values, as
+    ``skimage.exposure.histogram`` makes it), computed fast; the criterion is scikit-image's own
+    (``threshold_otsu(hist=(counts, centres))``), so ties and plateaus resolve as there.
+
+    Parameters
+    ----------
+    values : array_like
+        Any shape, e.g. an NDVI map (rows, cols); cast to float32. NaN and ±inf are ignored.
+    nbins : int
+        Histogram bins (≥ 2).
+
+    Returns
+    -------
+    threshold : float or None
+        Values ``> threshold`` form the upper class (Otsu 1979); the single value when all finite
+        values are equal; None when there is no finite value.
+    mask : ndarray of bool, shape of ``values``
+        ``values > threshold``; all False when fewer than two distinct finite values exist (NaN
+        and inf are never True).
+    """
+    from skimage.filters import threshold_otsu
+
+    if nbins < 2:
+        raise InputError(f"nbins must be at least 2, got {nbins}")
+    v = np.asarray(values, dtype=np.float32)
+    found = _finite_range(v)
+    if found is None:
+        return None, np.zeros(v.shape, dtype=bool)
+    lo, hi, finite = found
+    if lo == hi:
+        return float(lo), np.zeros(v.shape, dtype=bool)
+    counts, centres = _exact_histogram(v, lo, hi, finite, nbins)
+    thr = np.float32(threshold_otsu(hist=(counts, centres)))
+    with np.errstate(invalid="ignore"):
+        mask = np.asarray(v > thr)
+    if finite is not None:
+        mask &= finite  # +inf is not a value of the split
+    return float(thr), mask
 
 
 def otsu_threshold(values: ArrayLike, *, nbins: int = 256) -> float:
@@ -58,30 +130,27 @@ def otsu_threshold(values: ArrayLike, *, nbins: int = 256) -> float:
     Parameters
     ----------
     values : array_like
-        Any shape, e.g. an NDVI map (rows, cols).
+        Any shape, e.g. an NDVI map (rows, cols); cast to float32.
     nbins : int
         Histogram bins over [min, max].
 
     Returns
     -------
     float
-        Threshold; values ``> threshold`` form the upper class (Otsu 1979).
+        Threshold; values ``> threshold`` form the upper class (Otsu 1979). See :func:`otsu_split`.
+
+    Raises
+    ------
+    InputError
+        No finite value, an inf value (mark invalid pixels with NaN), or ``nbins < 2``.
     """
     v = np.asarray(values, dtype=np.float32)
-    if nbins < 2:
-        raise InputError(f"nbins must be at least 2, got {nbins}")
-    if v.size == 0:
+    if np.isinf(v).any():
+        raise InputError("values contain inf; mark invalid pixels with NaN")
+    threshold, _ = otsu_split(v, nbins=nbins)
+    if threshold is None:
         raise InputError("no finite values to threshold (all NaN or empty)")
-    counts, centres = _histogram(v, nbins)
-    if counts.size == 1:
-        return float(centres[0])
-    w1 = np.cumsum(counts)
-    w2 = np.cumsum(counts[::-1])[::-1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        m1 = np.cumsum(counts * centres) / w1
-        m2 = (np.cumsum((counts * centres)[::-1]) / w2[::-1])[::-1]
-    var12 = w1[:-1] * w2[1:] * (m1[:-1] - m2[1:]) ** 2
-    return float(centres[int(np.nanargmax(var12))])
+    return threshold
 
 
 def multi_otsu_thresholds(values: ArrayLike, *, classes: int = 3, nbins: int = 256) -> NDArray[np.float64]:
