@@ -92,9 +92,7 @@ def test_calibrate_store_by_frame_identical(client, tmp_path: Path, rng) -> None
     model.save(model_path)
     ref = calibrate_store(model_path, path, tmp_path / "ref.zarr", chunk=20)
     out = calibrate_store_distributed(model_path, path, tmp_path / "d.zarr", chunk=6, client=client)
-    import zarr
-
-    a, b = zarr.open_array(ref, mode="r")[:], zarr.open_array(out, mode="r")[:]
+    a, b = _reflectance(ref), _reflectance(out)
     assert a.shape == (20, *SHAPE)
     np.testing.assert_array_equal(a, b)
     # the white target seen by the camera is the white reference: reflectance ≈ 1
@@ -103,7 +101,88 @@ def test_calibrate_store_by_frame_identical(client, tmp_path: Path, rng) -> None
         model_path, path, tmp_path / "f.zarr", chunk=6, client=client, dark_scaling="fixed"
     )
     ref_fixed = calibrate_store(model_path, path, tmp_path / "rf.zarr", chunk=20, dark_scaling="fixed")
-    np.testing.assert_array_equal(zarr.open_array(fixed, mode="r")[:], zarr.open_array(ref_fixed, mode="r")[:])
+    np.testing.assert_array_equal(_reflectance(fixed), _reflectance(ref_fixed))
+
+
+def _reflectance(path: Path) -> np.ndarray:
+    import xarray as xr
+
+    with xr.open_zarr(path) as ds:  # plain open: consolidated metadata, no warning
+        return ds["reflectance"].values
+
+
+def test_calibrate_store_writes_a_labelled_consolidated_dataset(tmp_path: Path, rng) -> None:
+    import xarray as xr
+
+    from hyperdrive.calibration.models import train_white_model
+    from hyperdrive.pipeline.manifest import sha256
+
+    path = _campaign(tmp_path / "c.zarr", rng, n=7)
+    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
+        tmp_path / "m.npz"
+    )
+    out = calibrate_store(model_path, path, tmp_path / "r.zarr", chunk=3)
+    with xr.open_zarr(out) as ds:
+        refl = ds["reflectance"]
+        assert refl.dims == ("sample", "row", "col", "band")
+        assert refl.shape == (7, *SHAPE)
+        assert refl.dtype == np.float32
+        assert refl.encoding["chunks"] == (3, *SHAPE)
+        np.testing.assert_array_equal(ds["wavelength_nm"].values, [680.0, 750.0, 820.0, 900.0])
+        with xr.open_zarr(path) as src:
+            np.testing.assert_array_equal(ds["time"].values, src["time"].values)
+        assert ds.attrs["camera"] == "vnir"
+        assert ds.attrs["source_store"] == str(path)
+        assert ds.attrs["model_sha256"] == sha256(model_path)
+        assert ds.attrs["dark_scaling"] == "paper"
+        assert np.isfinite(refl.values).mean() > 0.9
+    import zarr
+
+    assert zarr.open_group(str(out), mode="r").metadata.consolidated_metadata is not None
+
+
+def test_failed_calibrate_store_leaves_nothing_and_a_retry_works(tmp_path: Path, rng, monkeypatch) -> None:
+    from hyperdrive.calibration.models import train_white_model
+    from hyperdrive.pipeline import distributed
+
+    path = _campaign(tmp_path / "c.zarr", rng, n=7)
+    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
+        tmp_path / "m.npz"
+    )
+    real = distributed._calibrate_chunk
+
+    def fail_second(model: str, store: str, out: str, start: int, stop: int, dark_scaling: str) -> int:
+        if start > 0:
+            raise InputError(f"{store}: frames {start}:{stop} unreadable")
+        return real(model, store, out, start, stop, dark_scaling)
+
+    monkeypatch.setattr(distributed, "_calibrate_chunk", fail_second)
+    with pytest.raises(InputError, match="unreadable"):
+        calibrate_store(model_path, path, tmp_path / "out" / "r.zarr", chunk=3)
+    assert list((tmp_path / "out").iterdir()) == []  # no partial store, no staging folder
+    monkeypatch.setattr(distributed, "_calibrate_chunk", real)
+    out = calibrate_store(model_path, path, tmp_path / "out" / "r.zarr", chunk=3)
+    assert _reflectance(out).shape == (7, *SHAPE)
+    assert [p.name for p in (tmp_path / "out").iterdir()] == ["r.zarr"]
+
+
+def test_calibrate_store_refuses_another_cameras_model(tmp_path: Path, rng) -> None:
+    from hyperdrive.calibration.models import train_white_model
+
+    path = _campaign(tmp_path / "c.zarr", rng, n=7)
+    other = tmp_path / "other.zarr"
+    _campaign(other, rng, n=7)
+    import xarray as xr
+
+    with xr.open_zarr(other) as ds:
+        ds.attrs["camera"] = "swir"
+        ds.load().to_zarr(tmp_path / "swir.zarr", consolidated=False)
+    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
+        tmp_path / "m.npz"
+    )
+    with pytest.raises(InputError, match=r"does not fit .*swir camera"):
+        calibrate_store(model_path, tmp_path / "swir.zarr", tmp_path / "r.zarr")
+    assert not (tmp_path / "r.zarr").exists()
 
 
 def test_map_tasks_in_process_and_errors(tmp_path: Path) -> None:
@@ -138,8 +217,6 @@ def test_cli_fit_and_calibrate_distributed_on_a_local_cluster(tmp_path: Path, rn
     out = tmp_path / "refl"
     argv = ["calibrate-distributed", str(model_path), str(path), "--out", str(out), "--workers", "2"]
     assert run([*argv, "--dark-scaling", "fixed"]) == 0
-    import zarr
-
-    refl = zarr.open_array(out / "c.reflectance.zarr", mode="r")[:]
+    refl = _reflectance(out / "c.reflectance.zarr")
     assert refl.shape == (20, *SHAPE)
     assert abs(float(np.nanmedian(refl)) - 1.0) < 0.05

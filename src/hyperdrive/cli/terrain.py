@@ -299,6 +299,8 @@ def moisture_fit_command(
 
     if len(masks) != len(cubes):
         raise ConfigurationError(f"give one --mask per cube ({len(cubes)} cubes, {len(masks)} masks)")
+    if band_pair is not None and not all(np.isfinite(band_pair) & (np.asarray(band_pair) > 0)):
+        raise InputError(f"--band-pair {band_pair[0]} {band_pair[1]}: give two finite wavelengths > 0 [nm]")
     spec = _read_boxes(boxes)
     pixels: dict[int, list[np.ndarray]] = {b["id"]: [] for b in spec}
     wl = None

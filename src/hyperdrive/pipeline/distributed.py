@@ -216,12 +216,17 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
     from hyperdrive.pipeline.streaming import _WhiteState
 
     model = load_white_model(model_path)
-    ds = xr.open_zarr(store, chunks=None, consolidated=False)
     sl = slice(start, stop)
-    counts = np.asarray(ds["camera_counts"].isel(sample=sl).values)
-    spectra = np.asarray(ds["spectrometer_counts"].isel(sample=sl).values, dtype=np.float64)
-    t_cam = np.asarray(ds["camera_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
-    t_spec = np.asarray(ds["spectrometer_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
+    try:
+        ds = xr.open_zarr(store, chunks=None, consolidated=False)
+        counts = np.asarray(ds["camera_counts"].isel(sample=sl).values)
+        spectra = np.asarray(ds["spectrometer_counts"].isel(sample=sl).values, dtype=np.float64)
+        t_cam = np.asarray(ds["camera_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
+        t_spec = np.asarray(ds["spectrometer_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
+    except Exception as exc:  # a damaged chunk surfaces as any of zarr's or the codecs' exception types
+        raise InputError(
+            f"{store}: cannot read frames {start}–{stop - 1} ({type(exc).__name__}: {exc}); the store is damaged"
+        ) from None
     state = _WhiteState(model, str(getattr(model.preprocessing, "camera", "camera")), dark_scaling=dark_scaling)
     refl = np.empty(counts.shape, dtype=np.float32)
     for k in range(counts.shape[0]):
