@@ -393,6 +393,8 @@ def test_damaged_store_on_dask_workers_is_one_line_and_leaves_nothing(env: Env) 
     code = run(["calibrate-distributed", str(env["swir_model"]), str(env["swir_store"]), "--out", str(out)])
     assert code == 0
     assert [p.name for p in out.iterdir()] == ["swir.reflectance.zarr"]
+    result = _process(["fit-distributed", str(damaged), "--out", str(out / "m.npz"), "--workers", "1"], env["root"])
+    _one_line(result.returncode, result.stderr, "damaged.zarr: cannot read pixels")
 
 
 def test_missing_rgb_folder_was_exit_0(env: Env, capsys: pytest.CaptureFixture[str]) -> None:

@@ -148,3 +148,34 @@ def test_reader_errors(tmp_path):
     (tmp_path / "exists.bag").write_bytes(b"")
     with pytest.raises(BagError, match="already exists"):
         BagWriter(tmp_path / "exists.bag")
+
+
+def _combined_bag(tmp_path, integration_time_ms):
+    path = tmp_path / f"combined_{integration_time_ms:g}.bag"
+    with BagWriter(path, format="ros1") as w:
+        for cam, topic in (("vnir", "/ximea/cube_data"), ("swir", "/imec/cube_data")):
+            shape = load_camera(cam).cube_shape()
+            cube = np.ones((4, 5, shape[2]), np.float32)
+            w.write(topic, cube_message(cube, timestamp_ns=T0, wavelength_nm=[], flavour="ros1"), T0)
+        counts = np.r_[np.full(256, 2.0e4), np.full(128, 3.0e4)]
+        msg = spectrum_message(
+            counts, timestamp_ns=T0 + 5, wavelength_nm=[], integration_time_ms=integration_time_ms, flavour="ros1"
+        )
+        w.write("/combined_spectra", msg, T0 + 5)
+    return path
+
+
+def test_combined_spectra_times(tmp_path):
+    """A combined message feeds both spectrometers; its one integrationTime is read only when it is 0."""
+    from hyperdrive.io.rosbag import bag_camera_items
+
+    with BagReader(_combined_bag(tmp_path, 0.0)) as bag:
+        items = {item.camera: item for item in bag_camera_items(bag)}
+    assert set(items) == {"vnir", "swir"}
+    assert items["vnir"].load_spectrum().tolist() == [2.0e4] * 256
+    assert items["swir"].load_spectrum().tolist() == [3.0e4] * 128
+    # not recorded: calibration falls back on each white model's base time (and says so in the manifest)
+    assert items["vnir"].spectrometer_integration_time_ms is None
+    assert items["swir"].spectrometer_integration_time_ms is None
+    with BagReader(_combined_bag(tmp_path, 50.0)) as bag, pytest.raises(BagError, match=r"one integrationTime \(50"):
+        list(bag_camera_items(bag))

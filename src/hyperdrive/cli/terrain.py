@@ -256,7 +256,7 @@ def _read_boxes(path: Path) -> list[dict[str, Any]]:
             if not isinstance(probes, list) or not all(number(v) for v in probes):
                 raise bad(f"box {box_id}: 'probe_readings_pct' is not a list of finite numbers")
             moisture = float(np.mean(probes))
-        elif number(pct):
+        elif pct is not None and number(pct):
             moisture = float(pct)
         else:
             raise bad(f"box {box_id}: neither 'probe_readings_pct' nor a finite 'moisture_pct'")

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.errors import ConfigurationError, HyperdriveError, InputError
 
 __all__ = [
     "REFLECTANCE_VARIABLE",
@@ -136,7 +136,15 @@ def _mlr_tile(
 
     campaign = open_campaign(path)
     data = TrainingData(campaign, Preprocessing.from_campaign(campaign), split=split, augment=augment, seed=seed)
-    stats = mlr_sufficient_statistics(data, "train", rows=rows, cols=cols, block=block)
+    try:
+        stats = mlr_sufficient_statistics(data, "train", rows=rows, cols=cols, block=block)
+    except HyperdriveError:
+        raise
+    except Exception as exc:  # a damaged chunk surfaces as any of zarr's or the codecs' exception types
+        raise InputError(
+            f"{path}: cannot read pixels rows {rows.start}–{rows.stop - 1}, cols {cols.start}–{cols.stop - 1} "
+            f"({type(exc).__name__}: {exc}); the store is damaged"
+        ) from None
     weights, deficient = solve_mlr(stats.xtx, stats.xty)
     return rows, cols, weights, bool(deficient), stats.n
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -62,7 +63,7 @@ def _exact_histogram(
         np.minimum(t, np.float32(nbins - 1), out=t)
         if finite is not None and nbins > 256:  # NaN would cast to a wild index (uint8 ones stay in the table)
             np.copyto(t, 0, where=~finite)
-        idx = t.astype(np.uint8 if nbins <= 256 else np.intp)
+        idx: NDArray[np.integer[Any]] = t.astype(np.uint8 if nbins <= 256 else np.intp)
         if nbins <= 256:  # cv2.LUT: a fast gather from a 256-entry table
             pad = np.full(256 - nbins, np.inf, np.float32)
             low_at, up_at = (cv2.LUT(idx, np.concatenate([b, pad])) for b in (lower, upper))
