@@ -29,18 +29,24 @@ __all__ = [
 ]
 
 
-def _finite_range(v: NDArray[np.float32]) -> tuple[np.float32, np.float32, NDArray[np.bool_] | None] | None:
-    """(min, max, finite mask or None when all finite) of the finite values; None when there are none."""
+def _finite_range(v: NDArray[np.float32]) -> tuple[np.float32, np.float32, NDArray[np.bool_] | None, bool] | None:
+    """(min, max, finite mask or None when all finite, any inf) of the finite values; None when there are none."""
     if v.size == 0:
         return None
     # min/max propagate NaN and are much faster than nanmin/nanmax, so NaN costs extra passes only when present
     lo, hi = v.min(), v.max()
     if np.isfinite(lo) and np.isfinite(hi):
-        return lo, hi, None
+        return lo, hi, None, False
     finite = np.isfinite(v)
     if not finite.any():
         return None
-    return v[finite].min(), v[finite].max(), finite
+    # one masked pass over the finite values, no gather (minMaxLoc returns the float32 values as doubles)
+    lo_d, hi_d, _, _ = cv2.minMaxLoc(_as_2d(v), _as_2d(finite.view(np.uint8)))
+    return np.float32(lo_d), np.float32(hi_d), finite, bool(np.isinf(v[~finite]).any())
+
+
+def _as_2d(a: NDArray[Any]) -> NDArray[Any]:
+    return np.ascontiguousarray(a.reshape(a.shape[0], -1) if a.ndim > 1 else a[None, :])
 
 
 def _exact_histogram(
@@ -48,38 +54,57 @@ def _exact_histogram(
 ) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
     """``np.histogram(v[finite], bins=nbins)`` exactly (counts, float32 bin centres), without gathering.
 
-    The same float32 edges, first guess and one-bin corrections as NumPy's uniform-bin path, so
-    values on an edge (ties) land in NumPy's bin; the counting is an integer ``cv2.calcHist``
-    over uint8 bin indices (``bincount`` beyond 256 bins) with invalid values masked out.
+    NumPy's float32 edges; each value's bin is first guessed from ``(v − lo)·nbins/(hi − lo)``
+    (within one bin) and then corrected against the edges as NumPy does, so values on an edge
+    (ties) land in NumPy's bin. Up to 256 bins every pass is an OpenCV call on uint8 indices
+    (a guess, two table look-ups, two compares, a masked integer ``calcHist``); more bins use NumPy.
     """
     edges = np.linspace(lo, hi, nbins + 1, endpoint=True, dtype=np.result_type(lo, hi, v))
+    centres = (edges[:-1] + edges[1:]) / np.float32(2.0)
     # bin k is [edges[k], edges[k+1]), the last one closed: its upper bound is +inf here
     lower, upper = edges[:-1].copy(), edges[1:].copy()
     upper[-1] = np.inf
     with np.errstate(invalid="ignore"):
-        t = v - lo
-        t /= hi - lo
-        t *= nbins
-        np.minimum(t, np.float32(nbins - 1), out=t)
-        if finite is not None and nbins > 256:  # NaN would cast to a wild index (uint8 ones stay in the table)
-            np.copyto(t, 0, where=~finite)
-        idx: NDArray[np.integer[Any]] = t.astype(np.uint8 if nbins <= 256 else np.intp)
-        if nbins <= 256:  # cv2.LUT: a fast gather from a 256-entry table
-            pad = np.full(256 - nbins, np.inf, np.float32)
-            low_at, up_at = (cv2.LUT(idx, np.concatenate([b, pad])) for b in (lower, upper))
-        else:
-            low_at, up_at = np.take(lower, idx), np.take(upper, idx)
-        # NumPy's one-bin corrections of the first guess (exclusive: lower < upper)
-        idx -= v < low_at
-        idx += v >= up_at
-    if nbins <= 256:
-        img = idx.reshape(idx.shape[0], -1) if idx.ndim > 1 else idx[None, :]
-        mask = None if finite is None else finite.astype(np.uint8).reshape(img.shape)
-        counts = cv2.calcHist([np.ascontiguousarray(img)], [0], mask, [nbins], [0, nbins]).ravel()
-    else:
+        t = v - lo  # subtract first (as NumPy): exact for values near lo, whatever lo's magnitude
+    scale = float(nbins) / float(hi - lo)
+    if nbins > 256:
+        with np.errstate(invalid="ignore"):
+            t *= np.float32(scale)
+            np.minimum(t, np.float32(nbins - 1), out=t)
+            if finite is not None:
+                np.copyto(t, 0, where=~finite)  # NaN would cast to a wild index
+            idx = t.astype(np.intp)
+            idx -= v < np.take(lower, idx)
+            idx += v >= np.take(upper, idx)
         flat = idx.ravel() if finite is None else idx[finite]
-        counts = np.bincount(flat, minlength=nbins)
-    return counts.astype(np.float64), (edges[:-1] + edges[1:]) / np.float32(2.0)
+        return np.bincount(flat, minlength=nbins).astype(np.float64), centres
+    v2, t2 = _as_2d(v), _as_2d(t)
+    # round(t − 0.5) with saturation to 0…255: floor(t) up to rounding, i.e. within one bin (t ≥ 0)
+    idx8 = cv2.convertScaleAbs(t2, alpha=scale, beta=-0.5)
+    pad = np.full(256 - nbins, np.inf, np.float32)  # indices ≥ nbins (only v = hi can give one) step down
+    low_at = cv2.LUT(idx8, np.concatenate([lower, pad]))
+    up_at = cv2.LUT(idx8, np.concatenate([upper, pad]))
+    cv2.subtract(idx8, 1, dst=idx8, mask=cv2.compare(v2, low_at, cv2.CMP_LT))  # type: ignore[call-overload]  # scalar src2
+    cv2.add(idx8, 1, dst=idx8, mask=cv2.compare(v2, up_at, cv2.CMP_GE))
+    mask = None if finite is None else _as_2d(finite.view(np.uint8))
+    counts = cv2.calcHist([idx8], [0], mask, [nbins], [0, nbins]).ravel()
+    return counts.astype(np.float64), centres
+
+
+def _otsu_core(v: NDArray[np.float32], nbins: int) -> tuple[float | None, NDArray[np.bool_] | None, bool]:
+    """(threshold or None without finite values, finite mask or None, any inf)."""
+    from skimage.filters import threshold_otsu
+
+    if nbins < 2:
+        raise InputError(f"nbins must be at least 2, got {nbins}")
+    found = _finite_range(v)
+    if found is None:
+        return None, None, False
+    lo, hi, finite, has_inf = found
+    if lo == hi:
+        return float(lo), finite, has_inf
+    counts, centres = _exact_histogram(v, lo, hi, finite, nbins)
+    return float(np.float32(threshold_otsu(hist=(counts, centres)))), finite, has_inf
 
 
 def otsu_split(values: ArrayLike, *, nbins: int = 256) -> tuple[float | None, NDArray[np.bool_]]:
@@ -104,25 +129,20 @@ def otsu_split(values: ArrayLike, *, nbins: int = 256) -> tuple[float | None, ND
     mask : ndarray of bool, shape of ``values``
         ``values > threshold``; all False when fewer than two distinct finite values exist (NaN
         and inf are never True).
-    """
-    from skimage.filters import threshold_otsu
 
-    if nbins < 2:
-        raise InputError(f"nbins must be at least 2, got {nbins}")
+    Examples
+    --------
+    >>> threshold, vegetation = otsu_split(ndvi_map)  # doctest: +SKIP
+    """
     v = np.asarray(values, dtype=np.float32)
-    found = _finite_range(v)
-    if found is None:
+    threshold, finite, _ = _otsu_core(v, nbins)
+    if threshold is None:
         return None, np.zeros(v.shape, dtype=bool)
-    lo, hi, finite = found
-    if lo == hi:
-        return float(lo), np.zeros(v.shape, dtype=bool)
-    counts, centres = _exact_histogram(v, lo, hi, finite, nbins)
-    thr = np.float32(threshold_otsu(hist=(counts, centres)))
     with np.errstate(invalid="ignore"):
-        mask = np.asarray(v > thr)
+        mask = np.asarray(v > np.float32(threshold))
     if finite is not None:
         mask &= finite  # +inf is not a value of the split
-    return float(thr), mask
+    return threshold, mask
 
 
 def otsu_threshold(values: ArrayLike, *, nbins: int = 256) -> float:
@@ -145,10 +165,9 @@ def otsu_threshold(values: ArrayLike, *, nbins: int = 256) -> float:
     InputError
         No finite value, an inf value (mark invalid pixels with NaN), or ``nbins < 2``.
     """
-    v = np.asarray(values, dtype=np.float32)
-    if np.isinf(v).any():
+    threshold, _, has_inf = _otsu_core(np.asarray(values, dtype=np.float32), nbins)
+    if has_inf:
         raise InputError("values contain inf; mark invalid pixels with NaN")
-    threshold, _ = otsu_split(v, nbins=nbins)
     if threshold is None:
         raise InputError("no finite values to threshold (all NaN or empty)")
     return threshold
