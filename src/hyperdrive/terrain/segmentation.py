@@ -64,11 +64,10 @@ def _exact_histogram(
     # bin k is [edges[k], edges[k+1]), the last one closed: its upper bound is +inf here
     lower, upper = edges[:-1].copy(), edges[1:].copy()
     upper[-1] = np.inf
-    with np.errstate(invalid="ignore"):
-        t = v - lo  # subtract first (as NumPy): exact for values near lo, whatever lo's magnitude
     scale = float(nbins) / float(hi - lo)
     if nbins > 256:
         with np.errstate(invalid="ignore"):
+            t = v - lo  # subtract first (as NumPy): exact for values near lo, whatever lo's magnitude
             t *= np.float32(scale)
             np.minimum(t, np.float32(nbins - 1), out=t)
             if finite is not None:
@@ -78,9 +77,14 @@ def _exact_histogram(
             idx += v >= np.take(upper, idx)
         flat = idx.ravel() if finite is None else idx[finite]
         return np.bincount(flat, minlength=nbins).astype(np.float64), centres
-    v2, t2 = _as_2d(v), _as_2d(t)
-    # round(t − 0.5) with saturation to 0…255: floor(t) up to rounding, i.e. within one bin (t ≥ 0)
-    idx8 = cv2.convertScaleAbs(t2, alpha=scale, beta=-0.5)
+    v2 = _as_2d(v)
+    # round(t − 0.5) saturated to 0…255, t = (v − lo)·scale ≥ 0: floor(t) within one bin. One fused pass
+    # unless lo is so large against the bin width that float32 rounding of lo·scale could exceed ¼ bin.
+    if (abs(float(lo)) * scale + nbins) * 2.0**-21 < 0.25:
+        idx8 = cv2.convertScaleAbs(v2, alpha=scale, beta=-float(lo) * scale - 0.5)
+    else:
+        with np.errstate(invalid="ignore"):
+            idx8 = cv2.convertScaleAbs(v2 - lo, alpha=scale, beta=-0.5)
     pad = np.full(256 - nbins, np.inf, np.float32)  # indices ≥ nbins (only v = hi can give one) step down
     low_at = cv2.LUT(idx8, np.concatenate([lower, pad]))
     up_at = cv2.LUT(idx8, np.concatenate([upper, pad]))
