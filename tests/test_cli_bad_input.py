@@ -177,11 +177,11 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
     ("calibrate-time-zero", lambda e: ["calibrate", S(e["drive"]), "--swir-model", S(e["swir_model"]),
                                        "--swir-integration-time-ms", "0"], "--swir-integration-time-ms"),
     ("calibrate-format", lambda e: ["calibrate", S(e["drive"]), "--swir-model", S(e["swir_model"]),
-                                    "--format", "tiff"], "tiff"),
+                                    "--format", "tiff"], "--format"),
     ("calibrate-dark-scaling", lambda e: ["calibrate", S(e["drive"]), "--swir-model", S(e["swir_model"]),
-                                          "--dark-scaling", "x"], "dark_scaling"),
+                                          "--dark-scaling", "x"], "--dark-scaling"),
     ("calibrate-bag-format", lambda e: ["calibrate", S(e["drive"]), "--swir-model", S(e["swir_model"]),
-                                        "--bag-out", S(e["root"] / "o.bag"), "--bag-format", "zip"], "zip"),
+                                        "--bag-out", S(e["root"] / "o.bag"), "--bag-format", "zip"], "--bag-format"),
     ("calibrate-model-corrupt", lambda e: ["calibrate", S(e["drive"]), "--swir-model", S(e["garbage"])],
      "garbage.txt"),
     # calibrate: one cube
@@ -209,19 +209,19 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
     ("calibrate-combined-time", lambda e: ["calibrate", S(_combined_bag(e)), "--swir-model", S(e["swir_model"]),
                                            "--out", S(e["root"] / "o_comb")], "integrationTime"),
     # simulate
-    ("campaign-camera", lambda e: ["simulate", "campaign", S(e["root"] / "c.zarr"), "--camera", "x"], "camera"),
-    ("campaign-preset", lambda e: ["simulate", "campaign", S(e["root"] / "c.zarr"), "--preset", "x"], "preset"),
+    ("campaign-camera", lambda e: ["simulate", "campaign", S(e["root"] / "c.zarr"), "--camera", "x"], "--camera"),
+    ("campaign-preset", lambda e: ["simulate", "campaign", S(e["root"] / "c.zarr"), "--preset", "x"], "--preset"),
     ("campaign-seed", lambda e: ["simulate", "campaign", S(e["root"] / "c.zarr"), "--seed", "-2"], "--seed"),
     ("campaign-unit-seed", lambda e: ["simulate", "campaign", S(e["root"] / "c.zarr"), "--unit-seed", "-2"],
      "--unit-seed"),
     ("campaign-exists", lambda e: ["simulate", "campaign", S(e["swir_store"]), "--preset", "tiny"], "--overwrite"),
     ("drive-frames", lambda e: ["simulate", "drive", S(e["root"] / "d"), "--frames", "0"], "--frames"),
     ("drive-interval", lambda e: ["simulate", "drive", S(e["root"] / "d"), "--interval", "nan"], "--interval"),
-    ("drive-day", lambda e: ["simulate", "drive", S(e["root"] / "d"), "--day", "x", "--preset", "tiny"], "day"),
-    ("drive-preset", lambda e: ["simulate", "drive", S(e["root"] / "d"), "--preset", "x"], "preset"),
+    ("drive-day", lambda e: ["simulate", "drive", S(e["root"] / "d"), "--day", "x", "--preset", "tiny"], "--day"),
+    ("drive-preset", lambda e: ["simulate", "drive", S(e["root"] / "d"), "--preset", "x"], "--preset"),
     ("drive-not-empty", lambda e: ["simulate", "drive", S(e["drive"]), "--preset", "tiny"], "--overwrite"),
     ("testbed-captures", lambda e: ["simulate", "testbed", S(e["root"] / "t"), "--captures", "0"], "--captures"),
-    ("testbed-preset", lambda e: ["simulate", "testbed", S(e["root"] / "t"), "--preset", "x"], "preset"),
+    ("testbed-preset", lambda e: ["simulate", "testbed", S(e["root"] / "t"), "--preset", "x"], "--preset"),
     # register
     ("register-missing", lambda e: ["register", S(e["root"] / "a.npy"), S(e["root"] / "b.npy"), "--out", "o"],
      "no such cube file"),
@@ -239,7 +239,7 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
                                              S(e["reflectance_cube"]), "--binning", "8", "--out",
                                              S(e["root"] / "o.npz"), "--rgb", S(e["root"] / "no.jpg")], "no.jpg"),
     ("register-interpolation", lambda e: ["register", S(e["run"]), "--out", S(e["root"] / "o_interp"), "--binning", "8",
-                                          "--interpolation", "sinc"], "sinc"),
+                                          "--interpolation", "sinc"], "--interpolation"),
     ("register-homography-one", lambda e: ["register", S(e["run"]), "--out", "o", "--homography", S(e["garbage"])],
      "--homography"),
     ("register-homography-bad", lambda e: ["register", S(e["run"]), "--out", "o", "--homography",
@@ -248,7 +248,7 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
     ("ndvi-missing", lambda e: ["ndvi", S(e["root"] / "x.npz"), "--out", "o"], "x.npz"),
     ("ndvi-flat", lambda e: ["ndvi", S(e["flat_npy"]), "--out", "o"], "(rows, cols, bands)"),
     ("ndvi-text-npy", lambda e: ["ndvi", S(e["text_npy"]), "--out", "o"], "text.npy"),
-    ("ndvi-method", lambda e: ["ndvi", S(e["registered"]), "--out", S(e["root"] / "o_ndvi"), "--method", "x"], "x"),
+    ("ndvi-method", lambda e: ["ndvi", S(e["registered"]), "--out", S(e["root"] / "o_ndvi"), "--method", "x"], "--method"),
     # moisture fit
     ("fit-mask-count", lambda e: ["moisture", "fit", S(e["registered"]), "--boxes", S(e["boxes"]), "--out", "m.json",
                                   "--mask", S(e["mask"]), "--mask", S(e["mask"])], "--mask"),
@@ -289,17 +289,17 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
     ("predict-cube-missing", lambda e: ["moisture", "predict", S(e["root"] / "x.npz"), "--model",
                                         S(e["moisture_model"]), "--out", "o"], "x.npz"),
     # demo
-    ("demo-preset", lambda e: ["demo", "--out", S(e["root"] / "demo"), "--preset", "x"], "preset"),
+    ("demo-preset", lambda e: ["demo", "--out", S(e["root"] / "demo"), "--preset", "x"], "--preset"),
     ("demo-seed", lambda e: ["demo", "--out", S(e["root"] / "demo"), "--seed", "-1"], "--seed"),
     ("demo-device", lambda e: ["demo", "--out", S(e["root"] / "demo"), "--device", "tpu", "--preset", "tiny"],
-     "device"),
+     "--device"),
     # fit-distributed
     ("fit-d-missing", lambda e: ["fit-distributed", S(e["root"] / "none.zarr"), "--out", "m.npz"], "none.zarr"),
     ("fit-d-workers", lambda e: ["fit-distributed", S(e["swir_store"]), "--out", "m.npz", "--workers", "0"],
      "--workers"),
     ("fit-d-tile", lambda e: ["fit-distributed", S(e["swir_store"]), "--out", "m.npz", "--tile-rows", "0"],
      "--tile-rows"),
-    ("fit-d-split", lambda e: ["fit-distributed", S(e["swir_store"]), "--out", "m.npz", "--split", "x"], "split"),
+    ("fit-d-split", lambda e: ["fit-distributed", S(e["swir_store"]), "--out", "m.npz", "--split", "x"], "--split"),
     ("fit-d-both", lambda e: ["fit-distributed", S(e["swir_store"]), "--out", "m.npz", "--workers", "1",
                               "--scheduler", "tcp://127.0.0.1:1"], "not both"),
     # calibrate-distributed
@@ -312,7 +312,7 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
     ("cal-d-chunk", lambda e: ["calibrate-distributed", S(e["swir_model"]), S(e["swir_store"]),
                                "--out", S(e["root"] / "d4"), "--chunk", "0"], "--chunk"),
     ("cal-d-dark-scaling", lambda e: ["calibrate-distributed", S(e["swir_model"]), S(e["swir_store"]),
-                                      "--out", S(e["root"] / "d5"), "--dark-scaling", "x"], "dark_scaling"),
+                                      "--out", S(e["root"] / "d5"), "--dark-scaling", "x"], "--dark-scaling"),
 ]
 # fmt: on
 
@@ -441,3 +441,21 @@ def test_train_mlp_summary_prints_training_rows(env: Env, capsys: pytest.Capture
     rows = load_white_model(env["root"] / "mlp.npz").metrics["n_train_rows"]
     assert rows > 0
     assert f"{rows} training rows" in out
+
+
+def test_multi_line_library_message_prints_as_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from hyperdrive.cli import _register_commands, app
+    from hyperdrive.errors import FileFormatError
+
+    _register_commands()
+
+    @app.command("raise-multiline-for-test", hidden=True)
+    def _raise() -> None:
+        raise FileFormatError("x.zarr: cannot open\n  (zarr says:\n  no group found)")
+
+    try:
+        code = run(["raise-multiline-for-test"])
+    finally:
+        app.registered_commands = [c for c in app.registered_commands if c.name != "raise-multiline-for-test"]
+    line = _one_line(code, capsys.readouterr().err, "x.zarr")
+    assert line == "hyperdrive: error: x.zarr: cannot open (zarr says: no group found)"

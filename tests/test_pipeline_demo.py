@@ -83,7 +83,7 @@ def test_demo_cli_prints_summary_and_report_path(demo_run: tuple[Path, str]) -> 
 
 def test_demo_rejects_unknown_preset(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert run(["demo", "--out", str(tmp_path / "x"), "--preset", "nope"]) == 2
-    assert "unknown demo preset 'nope'" in capsys.readouterr().err
+    assert "Invalid value for '--preset': 'nope' is not one of demo, paper, tiny" in capsys.readouterr().err
     with pytest.raises(ConfigurationError, match="unknown demo preset"):
         run_demo(tmp_path / "y", preset="huge")
     with pytest.raises(ConfigurationError, match="unknown device 'tpu'"):

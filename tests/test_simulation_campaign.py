@@ -176,4 +176,4 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "already exists" in capsys.readouterr().err
     assert run([*argv, "--overwrite"]) == 0
     assert run(["simulate", "campaign", str(tmp_path / "y.zarr"), "--preset", "huge"]) == 2
-    assert "unknown preset" in capsys.readouterr().err
+    assert "Invalid value for '--preset': 'huge'" in capsys.readouterr().err

@@ -102,4 +102,4 @@ def test_cli_testbed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert code == 0
     assert "wrote 1 testbed captures of 9 boxes" in capsys.readouterr().out
     assert run(["simulate", "testbed", str(tmp_path / "u"), "--preset", "nope"]) == 2
-    assert "unknown preset" in capsys.readouterr().err
+    assert "Invalid value for '--preset': 'nope'" in capsys.readouterr().err

@@ -97,7 +97,7 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert run(["register", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "not a calibrated run" in capsys.readouterr().err
     assert run(["register", str(tmp_path), "--out", str(tmp_path / "o"), "--format", "tiff"]) == 2
-    assert "unknown --format" in capsys.readouterr().err
+    assert "Invalid value for '--format': 'tiff'" in capsys.readouterr().err
     np.save(tmp_path / "flat.npy", np.zeros((4, 4)))
     assert run(["ndvi", str(tmp_path / "flat.npy"), "--out", str(tmp_path / "o")]) == 2
     assert "expected a (rows, cols, bands)" in capsys.readouterr().err

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from hyperdrive.cli import _options as _opt
 from hyperdrive.cli._options import finite
 from hyperdrive.errors import ConfigurationError, InputError
 
@@ -66,7 +67,7 @@ def calibrate_command(
     out: Annotated[Path, typer.Option("--out", help="Output folder")] = Path("reflectance"),
     vnir_model: Annotated[Path | None, typer.Option("--vnir-model", help="VNIR white model (.npz)")] = None,
     swir_model: Annotated[Path | None, typer.Option("--swir-model", help="SWIR white model (.npz)")] = None,
-    fmt: Annotated[str, typer.Option("--format", help="npz | envi")] = "npz",
+    fmt: Annotated[str, typer.Option("--format", callback=_opt.CUBE_FORMATS, help="npz | envi")] = "npz",
     max_skew_s: Annotated[
         float, typer.Option("--max-skew-s", callback=finite(0.0, unit="s"), help="Max camera–spectrum skew [s]")
     ] = 1.0,
@@ -101,10 +102,18 @@ def calibrate_command(
         Path | None, typer.Option("--bag-out", help="Also write the reflectance cubes to this ROS bag")
     ] = None,
     bag_format: Annotated[
-        str, typer.Option("--bag-format", help="ros1 (.bag) | rosbag2 (ROS 2 folder, sqlite3) | ros2-mcap")
+        str,
+        typer.Option(
+            "--bag-format", callback=_opt.BAG_FORMATS, help="ros1 (.bag) | rosbag2 (ROS 2 folder, sqlite3) | ros2-mcap"
+        ),
     ] = "ros1",
     dark_scaling: Annotated[
-        str, typer.Option("--dark-scaling", help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)")
+        str,
+        typer.Option(
+            "--dark-scaling",
+            callback=_opt.DARK_SCALINGS,
+            help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)",
+        ),
     ] = "paper",
 ) -> int:
     """Calibrate recorded frames into reflectance cubes (+ manifest.json).

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from hyperdrive.cli import _options as _opt
+
 #: key numbers printed after the demo (``DemoResult.summary`` keys)
 _SUMMARY_KEYS = (
     "best_model",
@@ -27,9 +29,11 @@ def register(app: typer.Typer) -> None:
     @app.command("demo")
     def demo(
         out: Path = typer.Option(Path("hyperdrive-demo"), "--out", help="Output folder."),
-        preset: str = typer.Option("demo", "--preset", help="tiny | demo | paper"),
+        preset: str = typer.Option("demo", "--preset", callback=_opt.DEMO_PRESETS, help="tiny | demo | paper"),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of every simulation and training."),
-        device: str = typer.Option("cpu", "--device", help="cpu | cuda: where the per-pixel MLPs train."),
+        device: str = typer.Option(
+            "cpu", "--device", callback=_opt.DEVICES, help="cpu | cuda: where the per-pixel MLPs train."
+        ),
     ) -> None:
         """Simulate, train, evaluate, calibrate a drive, map terrain and write report.html under OUT."""
         from hyperdrive.pipeline.demo import run_demo
@@ -50,7 +54,7 @@ def register(app: typer.Typer) -> None:
         scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
         tile_rows: int = typer.Option(64, "--tile-rows", min=1, help="Pixel tile height per task [px]."),
         tile_cols: int = typer.Option(128, "--tile-cols", min=1, help="Pixel tile width per task [px]."),
-        split: str = typer.Option("random", "--split", help="random | by-day | none"),
+        split: str = typer.Option("random", "--split", callback=_opt.SPLITS, help="random | by-day | none"),
         no_augment: bool = typer.Option(False, "--no-augment", help="Disable augmentation."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of split and augmentation."),
     ) -> None:
@@ -72,7 +76,10 @@ def register(app: typer.Typer) -> None:
         scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
         chunk: int = typer.Option(16, "--chunk", min=1, help="Frames per task."),
         dark_scaling: str = typer.Option(
-            "paper", "--dark-scaling", help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)"
+            "paper",
+            "--dark-scaling",
+            callback=_opt.DARK_SCALINGS,
+            help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)",
         ),
     ) -> None:
         """Reflectance of every frame of each store, partitioned by frame, written as zarr."""

@@ -8,6 +8,8 @@ from typing import Annotated
 
 import typer
 
+from hyperdrive.cli import _options as _opt
+
 simulate_app = typer.Typer(
     help="Physics-based simulated data: campaigns, field drives, soil testbed.", no_args_is_help=True
 )
@@ -16,8 +18,10 @@ simulate_app = typer.Typer(
 @simulate_app.command("campaign")
 def campaign(
     out: Annotated[Path, typer.Argument(help="Zarr store to write.")],
-    camera: Annotated[str, typer.Option(help="Camera: vnir or swir (spectrometer paired automatically).")] = "vnir",
-    preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper.")] = "demo",
+    camera: Annotated[
+        str, typer.Option(callback=_opt.CAMERAS, help="Camera: vnir or swir (spectrometer paired automatically).")
+    ] = "vnir",
+    preset: Annotated[str, typer.Option(callback=_opt.PRESETS, help="Size: tiny, demo or paper.")] = "demo",
     seed: Annotated[
         int, typer.Option(min=0, help="Seed of times, clouds and noise (same seed → identical store).")
     ] = 0,

@@ -8,20 +8,25 @@ from typing import Annotated
 
 import typer
 
+from hyperdrive.cli import _options as _opt
 from hyperdrive.cli._options import finite
 
 
 def run_drive(
     out: Annotated[Path, typer.Argument(help="Dataset folder to write (HYPER DRIVE labeled layout).")],
     frames: Annotated[int, typer.Option("--frames", min=1, help="Number of labeled frames.")] = 10,
-    preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper (binning 8, 4, 1).")] = "demo",
+    preset: Annotated[
+        str, typer.Option(callback=_opt.PRESETS, help="Size: tiny, demo or paper (binning 8, 4, 1).")
+    ] = "demo",
     seed: Annotated[
         int, typer.Option(min=0, help="Seed of scenes, clouds and noise (same seed → identical files).")
     ] = 0,
     unit_seed: Annotated[
         int, typer.Option("--unit-seed", min=0, help="Camera/spectrometer unit (use the campaign's).")
     ] = 0,
-    day: Annotated[str, typer.Option(help="Weather of a built-in day: clear, hazy or wet.")] = "clear",
+    day: Annotated[
+        str, typer.Option(callback=_opt.DAYS, help="Weather of a built-in day: clear, hazy or wet.")
+    ] = "clear",
     interval: Annotated[
         float, typer.Option("--interval", callback=finite(0.0, strict=True, unit="s"), help="Seconds between frames.")
     ] = 60.0,
@@ -50,7 +55,9 @@ def run_drive(
 
 def run_testbed(
     out: Annotated[Path, typer.Argument(help="Dataset folder to write (drive layout plus TESTBED/).")],
-    preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper (binning 8, 4, 1).")] = "demo",
+    preset: Annotated[
+        str, typer.Option(callback=_opt.PRESETS, help="Size: tiny, demo or paper (binning 8, 4, 1).")
+    ] = "demo",
     seed: Annotated[int, typer.Option(min=0, help="Seed of poses, probe readings, clouds and noise.")] = 0,
     unit_seed: Annotated[
         int, typer.Option("--unit-seed", min=0, help="Camera/spectrometer unit (use the campaign's).")

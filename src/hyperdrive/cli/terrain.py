@@ -9,6 +9,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
+from hyperdrive.cli import _options as _opt
 from hyperdrive.cli._options import finite
 from hyperdrive.errors import ConfigurationError, FileFormatError, InputError
 from hyperdrive.io.cubefile import load_cube_file, read_npy
@@ -94,8 +95,10 @@ def register_command(
         list[Path] | None, typer.Option("--homography", help="VNIR→RGB and SWIR→RGB 3×3 text files (give twice)")
     ] = None,
     binning: Annotated[int, typer.Option(help="Cubes and RGB frame reduced by this factor (simulated presets)")] = 1,
-    interpolation: Annotated[str, typer.Option(help="linear | nearest | cubic")] = "linear",
-    fmt: Annotated[str, typer.Option("--format", help="npz | envi")] = "npz",
+    interpolation: Annotated[
+        str, typer.Option(callback=_opt.INTERPOLATIONS, help="linear | nearest | cubic")
+    ] = "linear",
+    fmt: Annotated[str, typer.Option("--format", callback=_opt.CUBE_FORMATS, help="npz | envi")] = "npz",
 ) -> None:
     """Warp VNIR + SWIR cubes into the RGB frame and crop to their common rectangle (33-band cube)."""
     from hyperdrive.registration import Registrar
@@ -198,7 +201,7 @@ def _register_run(
 def ndvi_command(
     cube: Annotated[Path, typer.Argument(help="Registered (or single-camera) cube: .npz, .hdr or .npy")],
     out: Annotated[Path, typer.Option("--out", help="Output folder")],
-    method: Annotated[str, typer.Option(help="otsu | multi-otsu")] = "otsu",
+    method: Annotated[str, typer.Option(callback=_opt.THRESHOLD_METHODS, help="otsu | multi-otsu")] = "otsu",
 ) -> None:
     """NDVI (eq. 14) and the Otsu vegetation mask, as PNG (viewing) and npz (data)."""
     from hyperdrive._util import atomic_path
