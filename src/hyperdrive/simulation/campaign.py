@@ -7,8 +7,16 @@ see the same light: the camera's target is tilted towards the south and sees par
 the spectrometer's tile lies flat under its ferrule, which hides more of the sky, so the direct
 and diffuse shares differ and the spectrometer → camera mapping is not a single linear scale.
 
+Darks are recorded in :data:`DARK_SESSIONS_PER_DAY` capped sessions a day (before the first sample,
+at midday, after the last: the housing cool, warm, cooling), each at the Table I time
+(``preset.n_dark`` captures) and at the longer exposures of :data:`DARK_EXPOSURE_FACTORS` (one
+each), so that a dark model in exposure and temperature can be fitted
+(:mod:`hyperdrive.calibration.dark`); every capture's exposure and temperature is stored
+(``camera_dark_integration_time_ms``, ``camera_dark_temperature_c``, and the spectrometer's).
+
 The store follows :mod:`hyperdrive.io.campaign` and carries the ground truth
-(``truth_band_signal``, ``truth_pixel_gain``, ``truth_dark_offset``, ``truth_dark_scale``, plus
+(``truth_band_signal``, ``truth_pixel_gain``, ``truth_dark_offset`` (the bias), ``truth_dark_scale``
+(1: the bias is stable), ``truth_dark_current``, ``truth_dark_current_scale``, plus
 ``truth_camera_temperature_c`` and ``truth_cloud_optical_depth``) so that
 :func:`~hyperdrive.io.campaign.expected_white_counts` reconstructs the noise-free white of every
 sample. Samples are generated and appended in blocks: memory does not grow with the sample count.
@@ -16,6 +24,7 @@ sample. Samples are generated and appended in blocks: memory does not grow with 
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import zlib
@@ -23,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive._util import progress
 from hyperdrive.errors import CampaignError, ConfigurationError
@@ -35,10 +44,28 @@ from hyperdrive.simulation.materials import material_reflectance
 from hyperdrive.simulation.presets import Preset, get_preset
 from hyperdrive.simulation.sensors import REFERENCE_INTEGRATION_TIME_MS, CameraSimulator, SpectrometerSimulator
 
-__all__ = ["CAMERA_TARGET", "SIMULATOR_VERSION", "SPECTROMETER_TILE", "Plane", "simulate_campaign"]
+__all__ = [
+    "CAMERA_TARGET",
+    "DARK_EXPOSURE_FACTORS",
+    "DARK_SESSIONS_PER_DAY",
+    "SIMULATOR_VERSION",
+    "SPECTROMETER_TILE",
+    "TRIGGER_JITTER_MS",
+    "Plane",
+    "campaign_days",
+    "occluder_sky_view",
+    "simulate_campaign",
+]
 
 #: Version of the simulation physics, recorded in every store (bump when outputs change).
-SIMULATOR_VERSION = "1.0"
+#: 2.0: camera dark = stable bias + dark current fitted to the measured SWIR frame; vignetting and PRNU
+#: from the measured SWIR white; SWIR absolute sensitivity from the paper's 4.5 % at 1195 nm; darks at
+#: several temperatures and exposures; generated weather days, hardware geometry, trigger jitter.
+SIMULATOR_VERSION = "2.0"
+#: capped dark sessions a day: before the first sample, at midday and after the last
+DARK_SESSIONS_PER_DAY = 3
+#: exposures of every dark session, as multiples of the Table I time (1 first) [unitless]
+DARK_EXPOSURE_FACTORS: tuple[float, ...] = (1.0, 2.0, 5.0)
 
 
 @dataclass(frozen=True)
@@ -63,10 +90,35 @@ class Plane:
     ground_albedo: float = 0.0
 
 
-#: camera white target: tilted 10° to the south, most of the sky visible
-CAMERA_TARGET = Plane(tilt_deg=10.0, azimuth_deg=180.0, sky_view=0.9, ground_albedo=0.2)
-#: spectrometer tile: flat under the fibre ferrule (4 cm above), which hides part of the sky
-SPECTROMETER_TILE = Plane(tilt_deg=0.0, azimuth_deg=0.0, sky_view=0.55)
+def occluder_sky_view(radius_m: float, height_m: float) -> float:
+    """Sky view of a point under a centred disc occluder: ``1 − r² / (r² + h²)`` [0–1].
+
+    The cosine-weighted (irradiance) share of the hemisphere hidden by a disc of radius ``r`` [m]
+    held ``h`` [m] above the point is ``sin² θ`` with ``tan θ = r / h``.
+    """
+    if not (radius_m >= 0 and height_m > 0 and np.isfinite(radius_m) and np.isfinite(height_m)):
+        raise ConfigurationError(f"occluder radius must be ≥ 0 m and height > 0 m, got {radius_m}, {height_m}")
+    return float(1.0 - radius_m**2 / (radius_m**2 + height_m**2))
+
+
+#: fibre ferrule above the spectrometer tile (paper Sec. III-B: "ferrules offset 4 cm above") [m]
+FERRULE_HEIGHT_M = 0.04
+#: radius of what hides the sky above the tile: an SMA905 connector nut and its holder, ≈ 10 mm across [m]
+FERRULE_OCCLUDER_RADIUS_M = 0.005
+#: distance of the camera head from the campaign panel: a 25 cm panel fills the 25° field of view [m]
+CAMERA_TARGET_DISTANCE_M = 0.125 / np.tan(np.radians(12.5))
+#: the 250 × 82 mm sensor housing (paper Sec. III-A) seen from the panel: view factor A / (π d²) [0–1]
+CAMERA_HOUSING_VIEW = 0.250 * 0.082 / (np.pi * CAMERA_TARGET_DISTANCE_M**2)
+
+#: camera white target of the campaign: laid flat (drive reflectance is relative to a horizontal white,
+#: as the recording how-to asks), the sensor head above it hides ≈ 2 % of the sky
+CAMERA_TARGET = Plane(tilt_deg=0.0, azimuth_deg=180.0, sky_view=round(1.0 - CAMERA_HOUSING_VIEW, 4), ground_albedo=0.2)
+#: spectrometer tile: flat under its fibre ferrule, which hides 1.5 % of the sky (:func:`occluder_sky_view`)
+SPECTROMETER_TILE = Plane(
+    tilt_deg=0.0, azimuth_deg=0.0, sky_view=round(occluder_sky_view(FERRULE_OCCLUDER_RADIUS_M, FERRULE_HEIGHT_M), 4)
+)
+#: random trigger offset between a camera frame and its spectrometer reading, ± [ms] (the drive's)
+TRIGGER_JITTER_MS = 20.0
 
 
 def _rng(seed: int, *parts: str | int) -> np.random.Generator:
@@ -95,15 +147,23 @@ class _DayPlan:
     spectrometer_counts: NDArray[np.float32]  # (n, pixels)
     temperature_c: NDArray[np.float64]
     cloud: NDArray[np.float64]
-    dark_time_ns: int
-    dark_temperature_c: float
+    dark_time_ns: NDArray[np.int64]  # (DARK_SESSIONS_PER_DAY,)
+    dark_temperature_c: NDArray[np.float64]  # (DARK_SESSIONS_PER_DAY,)
 
 
 _WARMTH_C = {"clear": 12.0, "hazy": 9.0, "wet": 4.0}
 
 
+def _warmth_c(key: str, day: sun.Day) -> float:
+    """Housing warm-up over the day [°C]: the built-in days' values, else from the cloud cover."""
+    if key in _WARMTH_C:
+        return _WARMTH_C[key]
+    return float(np.clip(12.0 - 1.6 * day.weather.cloud_mean, 3.0, 12.0))
+
+
 def _plan_day(
     day_key: str,
+    day: sun.Day,
     n: int,
     preset: Preset,
     cam: CameraSimulator,
@@ -113,15 +173,22 @@ def _plan_day(
     site: sun.Site,
     camera_time_ms: float,
     spectrometer_time_ms: float,
+    target: Plane,
+    tile: Plane,
 ) -> _DayPlan:
-    day = sun.DAYS[day_key]
     rng = _rng(seed, "campaign-day", day_key)
     hours = _sample_hours(preset, n, rng)
     times = day.time_ns(hours, site=site)
     clouds = sun.CloudProcess.from_weather(day.weather, seed=zlib.crc32(f"{seed}:{day_key}".encode()))
-    spectrum = sun.solar_spectrum(times, site=site, weather=day.weather, cloud=clouds)
+    # each device sees the light at the middle of its own exposure; the spectrometer's trigger is
+    # offset by up to ±TRIGGER_JITTER_MS, so a passing cloud edge can fall between the two
+    jitter_ns = np.round(rng.uniform(-TRIGGER_JITTER_MS, TRIGGER_JITTER_MS, size=n) * 1e6).astype(np.int64)
+    cam_mid = times + np.int64(round(camera_time_ms * 5e5))
+    spec_mid = times + jitter_ns + np.int64(round(spectrometer_time_ms * 5e5))
+    spectrum = sun.solar_spectrum(cam_mid, site=site, weather=day.weather, cloud=clouds)
+    spec_spectrum = sun.solar_spectrum(spec_mid, site=site, weather=day.weather, cloud=clouds)
     white = material_reflectance("spectralon")
-    tgt, tile = CAMERA_TARGET, SPECTROMETER_TILE
+    tgt = target
     e_cam = sun.irradiance_on_plane(
         spectrum,
         tilt_deg=tgt.tilt_deg,
@@ -130,13 +197,13 @@ def _plan_day(
         ground_albedo=tgt.ground_albedo,
     )
     e_spec = sun.irradiance_on_plane(
-        spectrum,
+        spec_spectrum,
         tilt_deg=tile.tilt_deg,
         azimuth_deg=tile.azimuth_deg,
         sky_view=tile.sky_view,
         ground_albedo=tile.ground_albedo,
     )
-    temperature = _temperature_c(hours, _WARMTH_C.get(day_key, 8.0), rng)
+    temperature = _temperature_c(hours, _warmth_c(day_key, day), rng)
     band_signal = cam.band_signal(e_cam, white, camera_time_ms)
     spec_rng = _rng(seed, "campaign-spectrometer", day_key)
     readings = np.stack(
@@ -145,15 +212,15 @@ def _plan_day(
             for i in range(n)
         ]
     )
-    dark_hour = preset.start_hour - 0.25
+    dark_hours = np.linspace(preset.start_hour - 0.25, preset.end_hour + 0.25, DARK_SESSIONS_PER_DAY)
     return _DayPlan(
         times,
         band_signal,
         readings,
         temperature,
         np.asarray(spectrum.cloud_optical_depth),
-        int(day.time_ns(dark_hour, site=site)),
-        float(_temperature_c(np.array([dark_hour]), 0.0, rng)[0]),
+        np.asarray(day.time_ns(dark_hours, site=site), dtype=np.int64).reshape(-1),
+        _temperature_c(dark_hours, _warmth_c(day_key, day), rng),
     )
 
 
@@ -171,6 +238,9 @@ def simulate_campaign(
     overwrite: bool = False,
     show_progress: bool = True,
     site: sun.Site = sun.BOSTON,
+    days: dict[str, sun.Day] | None = None,
+    camera_target: Plane = CAMERA_TARGET,
+    spectrometer_tile: Plane = SPECTROMETER_TILE,
 ) -> Path:
     """Write a simulated calibration campaign store.
 
@@ -192,6 +262,14 @@ def simulate_campaign(
         Progress bar on stderr.
     site : Site
         Location of the campaign.
+    days : dict of str → Day, optional
+        The campaign days (key → date and weather); default: the preset's
+        (:func:`~hyperdrive.simulation.presets.preset_days`). Their records are stored in the
+        ``days_json`` attribute so that drives can be simulated on the same days.
+    camera_target : Plane
+        Geometry of the white panel the camera images (:data:`CAMERA_TARGET`).
+    spectrometer_tile : Plane
+        Geometry of the spectrometer's tile (:data:`SPECTROMETER_TILE`); the drive uses the same.
 
     Returns
     -------
@@ -214,22 +292,46 @@ def simulate_campaign(
     spec = SpectrometerSimulator(spec_model, unit_seed=unit_seed)
     t_cam = REFERENCE_INTEGRATION_TIME_MS[camera]
     t_spec = spec_model.default_integration_time_ms
+    from hyperdrive.simulation.presets import preset_days
+    from hyperdrive.simulation.weather import day_to_dict
+
+    the_days = preset_days(p) if days is None else dict(days)
+    if not the_days:
+        raise ConfigurationError("a campaign needs at least one day")
     plans = [
-        _plan_day(key, n, p, cam, spec, seed=seed, site=site, camera_time_ms=t_cam, spectrometer_time_ms=t_spec)
-        for key, n in zip(p.days, _split(p.n_samples, len(p.days)), strict=True)
+        _plan_day(
+            key,
+            the_days[key],
+            n,
+            p,
+            cam,
+            spec,
+            seed=seed,
+            site=site,
+            camera_time_ms=t_cam,
+            spectrometer_time_ms=t_spec,
+            target=camera_target,
+            tile=spectrometer_tile,
+        )
+        for key, n in zip(the_days, _split(p.n_samples, len(the_days)), strict=True)
         if n > 0
     ]
     dark_rng = _rng(seed, "campaign-dark")
-    cam_dark = np.stack(
-        [
-            cam.dark_frame(t_cam, temperature_c=d.dark_temperature_c, rng=dark_rng)
-            for d in plans
-            for _ in range(p.n_dark)
-        ]
-    )
-    spec_dark = np.stack(
-        [spec.dark(t_spec, rng=dark_rng, temperature_c=d.dark_temperature_c) for d in plans for _ in range(p.n_dark)]
-    )
+    # (time, temperature, exposure) of every camera dark: per session n_dark at t_cam, one per longer exposure
+    sessions = [
+        (int(d.dark_time_ns[j]), float(d.dark_temperature_c[j])) for d in plans for j in range(d.dark_time_ns.size)
+    ]
+    exposures = [t_cam] * p.n_dark + [t_cam * f for f in DARK_EXPOSURE_FACTORS[1:]]
+    cam_plan = [(time, temp, t) for time, temp in sessions for t in exposures]
+    cam_dark = np.stack([cam.dark_frame(t, temperature_c=temp, rng=dark_rng) for _, temp, t in cam_plan])
+    spec_plan = [(time, temp) for time, temp in sessions for _ in range(p.n_dark)]
+    spec_dark = np.stack([spec.dark(t_spec, rng=dark_rng, temperature_c=temp) for _, temp in spec_plan])
+    dark_metadata: dict[str, ArrayLike] = {
+        "camera_dark_integration_time_ms": np.array([t for _, _, t in cam_plan]),
+        "camera_dark_temperature_c": np.array([temp for _, temp, _ in cam_plan]),
+        "spectrometer_dark_integration_time_ms": np.full(len(spec_plan), t_spec),
+        "spectrometer_dark_temperature_c": np.array([temp for _, temp in spec_plan]),
+    }
     attrs: dict[str, object] = {
         "camera": camera,
         "spectrometer": spec_model.name,
@@ -241,16 +343,20 @@ def simulate_campaign(
         "seed": int(seed),
         "unit_seed": int(unit_seed),
         "binning": int(p.binning),
-        "days": list(p.days),
+        "days": list(the_days),
+        "days_json": json.dumps({k: day_to_dict(d) for k, d in the_days.items()}),
         "site": site.name,
         "site_latitude_deg": site.latitude_deg,
         "site_longitude_deg": site.longitude_deg,
         "site_altitude_m": site.altitude_m,
-        "camera_target_tilt_deg": CAMERA_TARGET.tilt_deg,
-        "camera_target_sky_view": CAMERA_TARGET.sky_view,
-        "spectrometer_tile_tilt_deg": SPECTROMETER_TILE.tilt_deg,
-        "spectrometer_tile_sky_view": SPECTROMETER_TILE.sky_view,
-        "camera_dark_time_ns": [d.dark_time_ns for d in plans for _ in range(p.n_dark)],
+        "camera_target_tilt_deg": camera_target.tilt_deg,
+        "camera_target_azimuth_deg": camera_target.azimuth_deg,
+        "camera_target_sky_view": camera_target.sky_view,
+        "camera_target_ground_albedo": camera_target.ground_albedo,
+        "spectrometer_tile_tilt_deg": spectrometer_tile.tilt_deg,
+        "spectrometer_tile_sky_view": spectrometer_tile.sky_view,
+        "trigger_jitter_ms": TRIGGER_JITTER_MS,
+        "camera_dark_time_ns": [time for time, _, _ in cam_plan],
     }
     tmp = target.with_name(f".{target.name}.partial-{os.getpid()}")
     if tmp.exists():
@@ -264,8 +370,13 @@ def simulate_campaign(
             band_wavelength_nm=cam_model.wavelength_nm,
             spectrometer_wavelength_nm=spec_model.wavelength_nm,
             attrs=attrs,
-            static_truth={"truth_pixel_gain": cam.pixel_gain, "truth_dark_offset": cam.dark_offset},
+            static_truth={
+                "truth_pixel_gain": cam.pixel_gain,
+                "truth_dark_offset": cam.dark_bias,
+                "truth_dark_current": cam.dark_current,
+            },
             sample_chunk=p.block,
+            dark_metadata=dark_metadata,
         )
         _stream(writer, plans, cam, p, t_cam, t_spec, noise_rng, show_progress)
         writer.close()
@@ -303,8 +414,12 @@ def _stream(
             time_ns=np.asarray(buf["time"], dtype=np.int64),
             truth={
                 "truth_band_signal": np.stack(buf["signal"]),  # type: ignore[arg-type]
-                "truth_dark_scale": np.asarray(buf["scale"], dtype=np.float64),
+                "truth_dark_scale": np.ones(n),
+                "truth_dark_current_scale": np.asarray(buf["scale"], dtype=np.float64),
                 "truth_camera_temperature_c": np.asarray(buf["temp"], dtype=np.float64),
+                # what the devices report (raw sidecar temperature_c, Spectra temp): the housing temperature
+                "camera_temperature_c": np.asarray(buf["temp"], dtype=np.float64),
+                "spectrometer_temperature_c": np.asarray(buf["temp"], dtype=np.float64),
                 "truth_cloud_optical_depth": np.asarray(buf["cloud"], dtype=np.float64),
             },
         )
@@ -342,3 +457,16 @@ def campaign_summary(path: str | Path, seconds: float) -> str:
         f"wrote {c.path}: {c.n_samples} samples of {rows}×{cols}×{bands} ({c.camera} + {c.spectrometer}) "
         f"in {seconds:.1f} s"
     )
+
+
+def campaign_days(campaign: object) -> dict[str, sun.Day]:
+    """The days of a simulated campaign (opened :class:`~hyperdrive.io.campaign.Campaign` or its path)."""
+    from hyperdrive.io.campaign import Campaign, open_campaign
+    from hyperdrive.simulation.weather import day_from_dict
+
+    c = campaign if isinstance(campaign, Campaign) else open_campaign(campaign)  # type: ignore[arg-type]
+    raw = c.dataset.attrs.get("days_json")
+    if raw is None:  # stores of simulator 1.x: built-in days by key
+        keys = [str(k) for k in c.dataset.attrs.get("days", [])]
+        return {k: sun.DAYS[k] for k in keys if k in sun.DAYS}
+    return {k: day_from_dict(v) for k, v in json.loads(str(raw)).items()}

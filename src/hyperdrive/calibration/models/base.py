@@ -26,198 +26,37 @@ Writing a new model (e.g. ``mlp``)::
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hyperdrive.calibration.normalize import dark_reference
-from hyperdrive.calibration.wavelengths import nearest_indices
+from hyperdrive.calibration.preprocessing import Preprocessing
 from hyperdrive.errors import InputError
 
 if TYPE_CHECKING:
     from hyperdrive.calibration.training import TrainingData
-    from hyperdrive.io.campaign import Campaign
 
-__all__ = ["Preprocessing", "WhiteModel"]
-
-#: dark captures read at once when computing the dark reference
-_DARK_BLOCK = 16
+__all__ = ["Preprocessing", "WhiteModel", "frame_dark_and_white"]
 
 
-@dataclass(frozen=True, eq=False)
-class Preprocessing:
-    """Constants that turn a raw spectrum into features, stored inside every model file.
+def frame_dark_and_white(
+    pp: Preprocessing, white: ArrayLike, integration_time_ms: float, temperature_c: float | None, dark_scaling: str
+) -> tuple[NDArray[np.float32], NDArray[np.float32], str]:
+    """The dark [counts] and white reference to pass to eq. 13 for one frame, and the dark scaling to use.
 
-    Attributes
-    ----------
-    camera, spectrometer : str
-        Device names.
-    band_wavelength_nm : (n_bands,) ndarray
-        Camera band centres [nm].
-    spectrometer_wavelength_nm : (n_pixels,) ndarray
-        Spectrometer pixel centres [nm].
-    mapping_index : (n_bands,) ndarray of int64
-        Spectrometer pixel nearest to each camera band (eqs. 6–7).
-    camera_saturation_count, spectrometer_saturation_count : float
-        D_I and D_S [counts] (eq. 8).
-    camera_base_integration_time_ms, spectrometer_base_integration_time_ms : float
-        t_base of each device [ms] (eq. 12).
-    camera_dark_norm : (rows, cols, bands) ndarray of float32
-        ``min over camera darks / D_I`` [unitless] (eq. 10).
-    spectrometer_dark_norm : (n_pixels,) ndarray of float32
-        ``min over spectrometer darks / D_S`` [unitless] (eq. 9).
+    Without a camera dark model: the model's reference dark, the white as predicted, ``dark_scaling``.
+    With one: the frame's dark at its exposure [ms] and temperature [°C], and the white shifted so that
+    ``W' − dark/D = W − d_ref`` (the white signal the model predicts), with ``"fixed"`` scaling, so that
+    ``R = ρ · (I − dark) · t_s / (D · (W − d_ref))``.
     """
-
-    camera: str
-    spectrometer: str
-    band_wavelength_nm: NDArray[np.float64]
-    spectrometer_wavelength_nm: NDArray[np.float64]
-    mapping_index: NDArray[np.int64]
-    camera_saturation_count: float
-    spectrometer_saturation_count: float
-    camera_base_integration_time_ms: float
-    spectrometer_base_integration_time_ms: float
-    camera_dark_norm: NDArray[np.float32]
-    spectrometer_dark_norm: NDArray[np.float32]
-
-    def __post_init__(self) -> None:
-        nb, npx = self.band_wavelength_nm.shape[0], self.spectrometer_wavelength_nm.shape[0]
-        problems = []
-        if self.mapping_index.shape != (nb,) or np.any(self.mapping_index < 0) or np.any(self.mapping_index >= npx):
-            problems.append(f"mapping_index must be ({nb},) ints in [0, {npx})")
-        if self.camera_dark_norm.ndim != 3 or self.camera_dark_norm.shape[2] != nb:
-            problems.append(f"camera_dark_norm must be (rows, cols, {nb}), got {self.camera_dark_norm.shape}")
-        if self.spectrometer_dark_norm.shape != (npx,):
-            problems.append(f"spectrometer_dark_norm must be ({npx},), got {self.spectrometer_dark_norm.shape}")
-        for name in (
-            "camera_saturation_count",
-            "spectrometer_saturation_count",
-            "camera_base_integration_time_ms",
-            "spectrometer_base_integration_time_ms",
-        ):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                problems.append(f"{name} must be finite and > 0, got {v}")
-        if problems:
-            raise InputError("invalid preprocessing: " + "; ".join(problems))
-
-    @property
-    def n_bands(self) -> int:
-        """Number of camera bands (= number of features)."""
-        return int(self.band_wavelength_nm.shape[0])
-
-    @property
-    def n_pixels(self) -> int:
-        """Number of spectrometer pixels."""
-        return int(self.spectrometer_wavelength_nm.shape[0])
-
-    @property
-    def cube_shape(self) -> tuple[int, int, int]:
-        """(rows, cols, bands) of the white reference."""
-        r, c, b = self.camera_dark_norm.shape
-        return int(r), int(c), int(b)
-
-    @property
-    def camera_dark_counts(self) -> NDArray[np.float32]:
-        """The camera dark reference in raw counts, ``camera_dark_norm · D_I`` (rows, cols, bands) float32 [counts]."""
-        return np.asarray(self.camera_dark_norm, np.float32) * np.float32(self.camera_saturation_count)
-
-    def features(
-        self, spectrometer_counts: ArrayLike, spectrometer_integration_time_ms: ArrayLike
-    ) -> NDArray[np.float32]:
-        """Model features from raw spectra (eqs. 8–9, 12, 19).
-
-        ``max(0, S/D_S − S_dark/D_S) · (t_base,S / t_S)`` sampled at ``mapping_index``.
-
-        Parameters
-        ----------
-        spectrometer_counts : (..., n_pixels) array_like
-            Raw spectra [counts].
-        spectrometer_integration_time_ms : (...) array_like
-            Their integration times [ms], broadcast against the leading dims.
-
-        Returns
-        -------
-        (..., n_bands) ndarray of float32
-        """
-        s = np.asarray(spectrometer_counts, dtype=np.float32)[..., self.mapping_index]
-        t = np.asarray(spectrometer_integration_time_ms, dtype=np.float32)
-        d_s = np.float32(self.spectrometer_saturation_count)
-        dark = self.spectrometer_dark_norm[self.mapping_index]
-        z = np.maximum(s / d_s - dark, np.float32(0.0))
-        scale = np.float32(self.spectrometer_base_integration_time_ms) / t
-        return (z * scale[..., None]).astype(np.float32, copy=False)
-
-    @classmethod
-    def from_campaign(cls, campaign: Campaign) -> Preprocessing:
-        """Derive the constants from a campaign (darks streamed; base times = median integration times)."""
-        ds = campaign.dataset
-        mapping = nearest_indices(campaign.spectrometer_wavelength_nm, campaign.band_wavelength_nm)
-        var = ds["camera_dark_counts"]
-        n_dark = int(ds.sizes["camera_dark_sample"])
-        cam_min: NDArray[np.float32] | None = None
-        for start in range(0, n_dark, _DARK_BLOCK):
-            block = dark_reference(np.asarray(var.isel(camera_dark_sample=slice(start, start + _DARK_BLOCK)).values))
-            cam_min = block if cam_min is None else np.minimum(cam_min, block)
-        assert cam_min is not None
-        spec_min = dark_reference(campaign.load_small("spectrometer_dark_counts"))
-        d_i, d_s = campaign.camera_saturation_count, campaign.spectrometer_saturation_count
-        return cls(
-            camera=campaign.camera,
-            spectrometer=campaign.spectrometer,
-            band_wavelength_nm=campaign.band_wavelength_nm,
-            spectrometer_wavelength_nm=campaign.spectrometer_wavelength_nm,
-            mapping_index=mapping,
-            camera_saturation_count=d_i,
-            spectrometer_saturation_count=d_s,
-            camera_base_integration_time_ms=float(
-                np.median(campaign.load_small("camera_integration_time_ms").astype(np.float64))
-            ),
-            spectrometer_base_integration_time_ms=float(
-                np.median(campaign.load_small("spectrometer_integration_time_ms").astype(np.float64))
-            ),
-            camera_dark_norm=(cam_min / np.float32(d_i)).astype(np.float32),
-            spectrometer_dark_norm=(spec_min / np.float32(d_s)).astype(np.float32),
-        )
-
-    # -- storage (used by fileformat) ---------------------------------------------------------------
-    def to_metadata(self) -> dict[str, Any]:
-        """JSON-able scalars and small vectors (the dark references go to :meth:`to_arrays`)."""
-        return {
-            "camera": self.camera,
-            "spectrometer": self.spectrometer,
-            "band_wavelength_nm": [float(v) for v in self.band_wavelength_nm],
-            "spectrometer_wavelength_nm": [float(v) for v in self.spectrometer_wavelength_nm],
-            "mapping_index": [int(v) for v in self.mapping_index],
-            "camera_saturation_count": self.camera_saturation_count,
-            "spectrometer_saturation_count": self.spectrometer_saturation_count,
-            "camera_base_integration_time_ms": self.camera_base_integration_time_ms,
-            "spectrometer_base_integration_time_ms": self.spectrometer_base_integration_time_ms,
-        }
-
-    def to_arrays(self) -> dict[str, NDArray[Any]]:
-        """The dark references."""
-        return {"camera_dark_norm": self.camera_dark_norm, "spectrometer_dark_norm": self.spectrometer_dark_norm}
-
-    @classmethod
-    def from_metadata(cls, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> Preprocessing:
-        """Inverse of :meth:`to_metadata` + :meth:`to_arrays` (raises KeyError/TypeError/ValueError)."""
-        return cls(
-            camera=str(meta["camera"]),
-            spectrometer=str(meta["spectrometer"]),
-            band_wavelength_nm=np.asarray(meta["band_wavelength_nm"], dtype=np.float64),
-            spectrometer_wavelength_nm=np.asarray(meta["spectrometer_wavelength_nm"], dtype=np.float64),
-            mapping_index=np.asarray(meta["mapping_index"], dtype=np.int64),
-            camera_saturation_count=float(meta["camera_saturation_count"]),
-            spectrometer_saturation_count=float(meta["spectrometer_saturation_count"]),
-            camera_base_integration_time_ms=float(meta["camera_base_integration_time_ms"]),
-            spectrometer_base_integration_time_ms=float(meta["spectrometer_base_integration_time_ms"]),
-            camera_dark_norm=np.asarray(arrays["camera_dark_norm"], dtype=np.float32),
-            spectrometer_dark_norm=np.asarray(arrays["spectrometer_dark_norm"], dtype=np.float32),
-        )
+    w = np.asarray(white, dtype=np.float32)
+    if pp.camera_dark is None:
+        return pp.camera_dark_counts, w, dark_scaling
+    dark = pp.camera_dark_at(integration_time_ms, temperature_c)
+    shifted = w - pp.camera_dark_norm + dark / np.float32(pp.camera_saturation_count)
+    return dark, shifted.astype(np.float32), "fixed"
 
 
 class WhiteModel(ABC):
@@ -238,6 +77,8 @@ class WhiteModel(ABC):
     kind: ClassVar[str]
     #: names of the method options ``train_white_model(..., **config)`` accepts for this kind
     options: ClassVar[frozenset[str]] = frozenset()
+    #: spectrometer features this kind trains on unless asked otherwise ("nearest": the paper's eqs. 6–7)
+    default_features: ClassVar[str] = "nearest"
 
     def __init__(
         self,
@@ -270,7 +111,12 @@ class WhiteModel(ABC):
             Normalized counts including dark at the base camera integration time.
         """
 
-    def predict(self, spectrometer_counts: ArrayLike, spectrometer_integration_time_ms: float) -> NDArray[np.float32]:
+    def predict(
+        self,
+        spectrometer_counts: ArrayLike,
+        spectrometer_integration_time_ms: float,
+        temperature_c: float | None = None,
+    ) -> NDArray[np.float32]:
         """White reference cube for one raw spectrum (the term f(·) of eqs. 13/19).
 
         Parameters
@@ -279,6 +125,9 @@ class WhiteModel(ABC):
             Raw spectrum of the on-board spectrometer [counts].
         spectrometer_integration_time_ms : float
             Its integration time [ms].
+        temperature_c : float, optional
+            Spectrometer temperature [°C] (used when the model carries a spectrometer dark model;
+            default the campaign's median temperature).
 
         Returns
         -------
@@ -305,7 +154,8 @@ class WhiteModel(ABC):
         t = float(spectrometer_integration_time_ms)
         if not (np.isfinite(t) and t > 0):
             raise InputError(f"spectrometer_integration_time_ms must be finite and > 0 ms, got {t}")
-        x = self.preprocessing.features(s[None, :], np.asarray([t]))
+        temp = None if temperature_c is None else np.asarray([float(temperature_c)])
+        x = self.preprocessing.features(s[None, :], np.asarray([t]), temp)
         return self.predict_features(x)[0]
 
     def reflectance(
@@ -316,8 +166,10 @@ class WhiteModel(ABC):
         integration_time_ms: float | None = None,
         dark_scaling: str = "paper",
         return_mask: bool = False,
+        temperature_c: float | None = None,
     ) -> Any:
-        """Eq. 19 for one raw cube of this model's camera, with the model's dark, saturation and base time.
+        """Eq. 19 for one raw cube of this model's camera, with the model's dark, saturation, base time and
+        the certified reflectance of its white target.
 
         Shorthand for :func:`hyperdrive.calibration.reflectance.reflectance` with
         ``camera_dark_counts = camera_dark_norm · D_I``, ``saturation_count = D_I`` and
@@ -335,6 +187,9 @@ class WhiteModel(ABC):
             How the dark term follows integration time (:data:`hyperdrive.calibration.gain.DARK_SCALINGS`).
         return_mask : bool
             Also return the uint8 invalid-pixel mask.
+        temperature_c : float, optional
+            Camera sensor temperature of the cube [°C]. With a camera dark model the frame's own dark
+            (exposure and temperature) is subtracted and ``dark_scaling`` does not apply.
 
         Returns
         -------
@@ -345,15 +200,18 @@ class WhiteModel(ABC):
 
         pp = self.preprocessing
         base = float(pp.camera_base_integration_time_ms)
+        t = base if integration_time_ms is None else float(integration_time_ms)
+        dark, white_ref, dark_scaling = frame_dark_and_white(pp, white, t, temperature_c, dark_scaling)
         return reflectance(
             camera_counts,
-            pp.camera_dark_counts,
-            white,
+            dark,
+            white_ref,
             saturation_count=float(pp.camera_saturation_count),
-            integration_time_ms=base if integration_time_ms is None else float(integration_time_ms),
+            integration_time_ms=t,
             base_integration_time_ms=base,
             return_mask=bool(return_mask),  # type: ignore[call-overload]
             dark_scaling=dark_scaling,
+            white_reflectance=pp.white_reflectance,
         )
 
     @abstractmethod
