@@ -148,6 +148,14 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
     ("train-device", lambda e: ["train", S(e["swir_store"]), "--device", "tpu"], "--device"),
     ("train-seed-negative", lambda e: ["train", S(e["swir_store"]), "--seed", "-1"], "--seed"),
     ("train-out-under-a-file", lambda e: ["train", S(e["swir_store"]), "--out", S(e["garbage"] / "m.npz")], "garbage"),
+    # heldout
+    ("heldout-preset", lambda e: ["heldout", S(e["root"] / "ho"), "--preset", "x"], "--preset"),
+    ("heldout-seed", lambda e: ["heldout", S(e["root"] / "ho"), "--seed", "-1"], "--seed"),
+    ("heldout-frames", lambda e: ["heldout", S(e["root"] / "ho"), "--frames", "0"], "--frames"),
+    ("heldout-epochs", lambda e: ["heldout", S(e["root"] / "ho"), "--mlp-epochs", "0"], "--mlp-epochs"),
+    ("heldout-device", lambda e: ["heldout", S(e["root"] / "ho"), "--device", "tpu"], "--device"),
+    ("heldout-methods", lambda e: ["heldout", S(e["root"] / "ho"), "--preset", "tiny", "--methods", "svm"], "svm"),
+    ("heldout-days", lambda e: ["heldout", S(e["root"] / "ho2"), "--preset", "tiny", "--days", "snow"], "snow"),
     # evaluate
     ("evaluate-missing-model", lambda e: ["evaluate", S(e["swir_store"]), S(e["root"] / "none.npz")], "none.npz"),
     ("evaluate-model-not-npz", lambda e: ["evaluate", S(e["swir_store"]), S(e["garbage"])], "garbage.txt"),

@@ -8,20 +8,22 @@ from typing import Annotated
 
 import typer
 
-from hyperdrive.errors import ConfigurationError
+from hyperdrive.cli import _options as _opt
 
 
 def heldout(
     out: Annotated[Path, typer.Argument(help="Output folder (campaigns, drives, heldout.json).")],
-    preset: Annotated[str, typer.Option("--preset", help="Simulation preset: tiny, demo or paper.")] = "demo",
+    preset: Annotated[
+        str, typer.Option("--preset", callback=_opt.PRESETS, help="Simulation preset: tiny, demo or paper.")
+    ] = "demo",
     methods: Annotated[str, typer.Option("--methods", help="Comma-separated white models.")] = "mlr,lowrank,physical",
-    frames: Annotated[int, typer.Option("--frames", help="Drive frames per held-out day (07:30–17:00).")] = 12,
+    frames: Annotated[int, typer.Option("--frames", min=1, help="Drive frames per held-out day (07:30–17:00).")] = 12,
     days: Annotated[
         str | None, typer.Option("--days", help="Comma-separated day keys to hold out (default all).")
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of simulations and trainings.")] = 0,
-    mlp_epochs: Annotated[int, typer.Option("--mlp-epochs", help="Epoch cap of mlp trainings.")] = 60,
-    device: Annotated[str, typer.Option("--device", help="cpu or cuda (mlp only).")] = "cpu",
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of simulations and trainings.")] = 0,
+    mlp_epochs: Annotated[int, typer.Option("--mlp-epochs", min=1, help="Epoch cap of mlp trainings.")] = 60,
+    device: Annotated[str, typer.Option("--device", callback=_opt.DEVICES, help="cpu or cuda (mlp only).")] = "cpu",
 ) -> None:
     """Leave one day out: train without each day, drive on it, score Spectralon and grey tiles per band."""
     from rich.console import Console
@@ -29,8 +31,6 @@ def heldout(
 
     from hyperdrive.evaluation import leave_one_day_out
 
-    if frames < 1 or seed < 0 or mlp_epochs < 1:
-        raise ConfigurationError("--frames and --mlp-epochs must be ≥ 1 and --seed ≥ 0")
     names = tuple(m.strip() for m in methods.split(",") if m.strip())
     held = None if days is None else tuple(d.strip() for d in days.split(",") if d.strip())
     report = leave_one_day_out(
