@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -21,35 +22,131 @@ __all__ = [
     "VegetationSegmentation",
     "iou",
     "multi_otsu_thresholds",
+    "otsu_split",
     "otsu_threshold",
     "vegetation_iou",
     "vegetation_mask",
 ]
 
 
-def _histogram(values: NDArray[np.float32], nbins: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _finite_range(v: NDArray[np.float32]) -> tuple[np.float32, np.float32, NDArray[np.bool_] | None, bool] | None:
+    """(min, max, finite mask or None when all finite, any inf) of the finite values; None when there are none."""
+    if v.size == 0:
+        return None
     # min/max propagate NaN and are much faster than nanmin/nanmax, so NaN costs extra passes only when present
-    finite_mask = None
-    lo, hi = float(values.min()), float(values.max())
-    if np.isnan(lo) or np.isnan(hi):
-        finite = np.isfinite(values)
-        if not finite.any():
-            raise InputError("no finite values to threshold (all NaN or empty)")
-        finite_mask = finite.astype(np.uint8)
-        lo, hi = float(values[finite].min()), float(values[finite].max())
-    if np.isinf(lo) or np.isinf(hi):
-        raise InputError("values contain inf; mark invalid pixels with NaN")
-    if hi == lo:
-        n = values.size if finite_mask is None else int(finite_mask.sum())
-        return np.array([float(n)]), np.array([lo])
-    # same bins as np.histogram(range=(lo, hi)); the top edge is nudged up so the maximum falls in the last bin
-    top = hi + (hi - lo) * 1e-6
-    img = values.reshape(values.shape[0], -1) if values.ndim > 1 else values[None, :]
-    img = np.ascontiguousarray(img)
-    mask = None if finite_mask is None else finite_mask.reshape(img.shape)
-    counts = cv2.calcHist([img], [0], mask, [nbins], [lo, top]).ravel().astype(np.float64)
-    edges = np.linspace(lo, hi, nbins + 1)
-    return counts, (edges[:-1] + edges[1:]) / 2
+    lo, hi = v.min(), v.max()
+    if np.isfinite(lo) and np.isfinite(hi):
+        return lo, hi, None, False
+    finite = np.isfinite(v)
+    if not finite.any():
+        return None
+    # one masked pass over the finite values, no gather (minMaxLoc returns the float32 values as doubles)
+    lo_d, hi_d, _, _ = cv2.minMaxLoc(_as_2d(v), _as_2d(finite.view(np.uint8)))
+    return np.float32(lo_d), np.float32(hi_d), finite, bool(np.isinf(v[~finite]).any())
+
+
+def _as_2d(a: NDArray[Any]) -> NDArray[Any]:
+    return np.ascontiguousarray(a.reshape(a.shape[0], -1) if a.ndim > 1 else a[None, :])
+
+
+def _exact_histogram(
+    v: NDArray[np.float32], lo: np.float32, hi: np.float32, finite: NDArray[np.bool_] | None, nbins: int
+) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
+    """``np.histogram(v[finite], bins=nbins)`` exactly (counts, float32 bin centres), without gathering.
+
+    NumPy's float32 edges; each value's bin is first guessed from ``(v − lo)·nbins/(hi − lo)``
+    (within one bin) and then corrected against the edges as NumPy does, so values on an edge
+    (ties) land in NumPy's bin. Up to 256 bins every pass is an OpenCV call on uint8 indices
+    (a guess, two table look-ups, two compares, a masked integer ``calcHist``); more bins use NumPy.
+    """
+    edges = np.linspace(lo, hi, nbins + 1, endpoint=True, dtype=np.result_type(lo, hi, v))
+    centres = (edges[:-1] + edges[1:]) / np.float32(2.0)
+    # bin k is [edges[k], edges[k+1]), the last one closed: its upper bound is +inf here
+    lower, upper = edges[:-1].copy(), edges[1:].copy()
+    upper[-1] = np.inf
+    scale = float(nbins) / float(hi - lo)
+    if nbins > 256:
+        with np.errstate(invalid="ignore"):
+            t = v - lo  # subtract first (as NumPy): exact for values near lo, whatever lo's magnitude
+            t *= np.float32(scale)
+            np.minimum(t, np.float32(nbins - 1), out=t)
+            if finite is not None:
+                np.copyto(t, 0, where=~finite)  # NaN would cast to a wild index
+            idx = t.astype(np.intp)
+            idx -= v < np.take(lower, idx)
+            idx += v >= np.take(upper, idx)
+        flat = idx.ravel() if finite is None else idx[finite]
+        return np.bincount(flat, minlength=nbins).astype(np.float64), centres
+    v2 = _as_2d(v)
+    # round(t − 0.5) saturated to 0…255, t = (v − lo)·scale ≥ 0: floor(t) within one bin. One fused pass
+    # unless lo is so large against the bin width that float32 rounding of lo·scale could exceed ¼ bin.
+    if (abs(float(lo)) * scale + nbins) * 2.0**-21 < 0.25:
+        idx8 = cv2.convertScaleAbs(v2, alpha=scale, beta=-float(lo) * scale - 0.5)
+    else:
+        with np.errstate(invalid="ignore"):
+            idx8 = cv2.convertScaleAbs(v2 - lo, alpha=scale, beta=-0.5)
+    pad = np.full(256 - nbins, np.inf, np.float32)  # indices ≥ nbins (only v = hi can give one) step down
+    low_at = cv2.LUT(idx8, np.concatenate([lower, pad]))
+    up_at = cv2.LUT(idx8, np.concatenate([upper, pad]))
+    cv2.subtract(idx8, 1, dst=idx8, mask=cv2.compare(v2, low_at, cv2.CMP_LT))  # type: ignore[call-overload]  # scalar src2
+    cv2.add(idx8, 1, dst=idx8, mask=cv2.compare(v2, up_at, cv2.CMP_GE))
+    mask = None if finite is None else _as_2d(finite.view(np.uint8))
+    counts = cv2.calcHist([idx8], [0], mask, [nbins], [0, nbins]).ravel()
+    return counts.astype(np.float64), centres
+
+
+def _otsu_core(v: NDArray[np.float32], nbins: int) -> tuple[float | None, NDArray[np.bool_] | None, bool]:
+    """(threshold or None without finite values, finite mask or None, any inf)."""
+    from skimage.filters import threshold_otsu
+
+    if nbins < 2:
+        raise InputError(f"nbins must be at least 2, got {nbins}")
+    found = _finite_range(v)
+    if found is None:
+        return None, None, False
+    lo, hi, finite, has_inf = found
+    if lo == hi:
+        return float(lo), finite, has_inf
+    counts, centres = _exact_histogram(v, lo, hi, finite, nbins)
+    return float(np.float32(threshold_otsu(hist=(counts, centres)))), finite, has_inf
+
+
+def otsu_split(values: ArrayLike, *, nbins: int = 256) -> tuple[float | None, NDArray[np.bool_]]:
+    """Otsu's threshold and mask of the finite values: ``skimage.filters.threshold_otsu`` exactly.
+
+    The histogram is NumPy's (``nbins`` bins over [min, max] of the finite float32 values, as
+    ``skimage.exposure.histogram`` makes it), computed fast; the criterion is scikit-image's own
+    (``threshold_otsu(hist=(counts, centres))``), so ties and plateaus resolve as there.
+
+    Parameters
+    ----------
+    values : array_like
+        Any shape, e.g. an NDVI map (rows, cols); cast to float32. NaN and ±inf are ignored.
+    nbins : int
+        Histogram bins (≥ 2).
+
+    Returns
+    -------
+    threshold : float or None
+        Values ``> threshold`` form the upper class (Otsu 1979); the single value when all finite
+        values are equal; None when there is no finite value.
+    mask : ndarray of bool, shape of ``values``
+        ``values > threshold``; all False when fewer than two distinct finite values exist (NaN
+        and inf are never True).
+
+    Examples
+    --------
+    >>> threshold, vegetation = otsu_split(ndvi_map)  # doctest: +SKIP
+    """
+    v = np.asarray(values, dtype=np.float32)
+    threshold, finite, _ = _otsu_core(v, nbins)
+    if threshold is None:
+        return None, np.zeros(v.shape, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        mask = np.asarray(v > np.float32(threshold))
+    if finite is not None:
+        mask &= finite  # +inf is not a value of the split
+    return threshold, mask
 
 
 def otsu_threshold(values: ArrayLike, *, nbins: int = 256) -> float:
@@ -58,30 +155,26 @@ def otsu_threshold(values: ArrayLike, *, nbins: int = 256) -> float:
     Parameters
     ----------
     values : array_like
-        Any shape, e.g. an NDVI map (rows, cols).
+        Any shape, e.g. an NDVI map (rows, cols); cast to float32.
     nbins : int
         Histogram bins over [min, max].
 
     Returns
     -------
     float
-        Threshold; values ``> threshold`` form the upper class (Otsu 1979).
+        Threshold; values ``> threshold`` form the upper class (Otsu 1979). See :func:`otsu_split`.
+
+    Raises
+    ------
+    InputError
+        No finite value, an inf value (mark invalid pixels with NaN), or ``nbins < 2``.
     """
-    v = np.asarray(values, dtype=np.float32)
-    if nbins < 2:
-        raise InputError(f"nbins must be at least 2, got {nbins}")
-    if v.size == 0:
+    threshold, _, has_inf = _otsu_core(np.asarray(values, dtype=np.float32), nbins)
+    if has_inf:
+        raise InputError("values contain inf; mark invalid pixels with NaN")
+    if threshold is None:
         raise InputError("no finite values to threshold (all NaN or empty)")
-    counts, centres = _histogram(v, nbins)
-    if counts.size == 1:
-        return float(centres[0])
-    w1 = np.cumsum(counts)
-    w2 = np.cumsum(counts[::-1])[::-1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        m1 = np.cumsum(counts * centres) / w1
-        m2 = (np.cumsum((counts * centres)[::-1]) / w2[::-1])[::-1]
-    var12 = w1[:-1] * w2[1:] * (m1[:-1] - m2[1:]) ** 2
-    return float(centres[int(np.nanargmax(var12))])
+    return threshold
 
 
 def multi_otsu_thresholds(values: ArrayLike, *, classes: int = 3, nbins: int = 256) -> NDArray[np.float64]:
