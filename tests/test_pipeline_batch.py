@@ -304,17 +304,9 @@ E2E_MAX_ATOL = 0.15
 TARGETS = ("spectralon", "checker_grey_1", "checker_grey_3", "checker_grey_6")
 
 
-#: why the SWIR end-to-end check fails today (simulator 2.0): the SWIR dark is 84 % stable bias (measured
-#: frame) and Spectralon reads ~5 % of full scale at 1 ms (paper Sec. V-A), so the drive auto-exposes at 4 ms;
-#: eq. 19 as printed scales the 1 ms minimum dark by t_s = 1/4 and leaves 0.75 × bias in the denominator
-#: (Spectralon 0.33 instead of 0.93). With the modelled dark subtracted by hand (calibration.dark at each
-#: frame's 4 ms and temperature, and at the campaign's mean temperature for the white) eight bands come to
-#: 0.74–0.99, but the 1383 nm water band's white is ~2 % of full scale and reads 3–4: the paper's "spike".
-SWIR_REALISTIC_DARK_XFAIL = (
-    "SWIR at the paper's signal level: eq. 19 scales the campaign's 1 ms minimum of a bias-dominated dark by t_s "
-    "at 4 ms (needs hyperdrive.calibration.dark wired in), and the 1383 nm water band's white is ~2 % of full "
-    "scale, so its white minus dark is a few counts (R 3-4 there even with the modelled dark subtracted)"
-)
+#: SWIR at the paper's signal level (simulator 2.0: ~5 % of full scale at 1 ms, a dark that is 84 % stable
+#: bias) needs each frame's own dark: calibrate_run subtracts the model's dark at the frame's exposure and
+#: METADATA temperature (hyperdrive.calibration.dark), which eq. 19 with the campaign's minimum cannot do at 4 ms.
 
 
 @pytest.fixture(scope="module")
@@ -371,7 +363,6 @@ def test_end_to_end_simulated_drive_recovers_targets(e2e_errors: dict[tuple[str,
 
 @pytest.mark.slow
 @pytest.mark.skipif(not _HAVE_E2E, reason="needs hyperdrive.simulation.drive/campaign and hyperdrive.calibration")
-@pytest.mark.xfail(strict=True, reason=SWIR_REALISTIC_DARK_XFAIL)
 def test_end_to_end_simulated_drive_recovers_swir_targets(e2e_errors: dict[tuple[str, str, str], np.ndarray]) -> None:
     _check_e2e(e2e_errors, "swir")
 
