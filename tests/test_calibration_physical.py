@@ -159,3 +159,23 @@ def test_dark_models_follow_exposure_and_temperature(sim_swir: Path) -> None:
     np.testing.assert_array_equal(again.predict(spec, 50.0, 30.0), model.predict(spec, 50.0, 30.0))
     with pytest.raises(InputError, match="unknown dark"):
         train_white_model(c, "physical", dark="guess", show_progress=False)
+
+
+def test_cli_train_options(sim_swir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from hyperdrive.cli import run
+
+    out = tmp_path / "p.npz"
+    args = ["train", str(sim_swir), "--method", "physical", "--out", str(out), "--dark", "min"]
+    assert run([*args, "--white-reflectance", "0.98", "--augment-mode", "paper"]) == 0
+    m = load_white_model(out)
+    np.testing.assert_allclose(m.preprocessing.white_reflectance, 0.98)
+    assert m.preprocessing.camera_dark is None
+    assert m.preprocessing.feature_kind == "response"
+    assert run([*args, "--white-reflectance", "none", "--features", "nearest"]) == 0
+    assert load_white_model(out).preprocessing.white_reflectance is None
+    assert run([*args, "--white-reflectance", "abc"]) == 2
+    assert run([*args, "--features", "best"]) == 2
+    assert run([*args, "--augment-mode", "wild"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.count("hyperdrive: error:") == 3

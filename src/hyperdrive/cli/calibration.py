@@ -11,9 +11,12 @@ import typer
 
 from hyperdrive.errors import ConfigurationError
 
-#: CLI choices (checked here so the message lists them)
-METHODS = ("mlr", "mlp", "lowrank")
+#: CLI choices (checked here so the message lists them); the methods are the registry's
+METHODS = ("mlr", "mlp", "lowrank", "physical")
 SPLIT_KINDS = ("random", "by-day", "none")
+FEATURES = ("default", "nearest", "response")
+DARKS = ("auto", "model", "min")
+AUGMENT_MODES = ("common", "paper")
 DEVICES = ("cpu", "cuda")
 
 
@@ -25,22 +28,55 @@ def _choice(value: str, allowed: tuple[str, ...], option: str) -> str:
 
 def train(
     campaign: Annotated[Path, typer.Argument(help="Campaign zarr store.")],
-    method: Annotated[str, typer.Option("--method", help="mlr, mlp or lowrank.")] = "mlr",
+    method: Annotated[str, typer.Option("--method", help="mlr, mlp, lowrank or physical.")] = "mlr",
     out: Annotated[Path, typer.Option("--out", help="Model file to write (.npz).")] = Path("white_model.npz"),
     split: Annotated[str, typer.Option("--split", help="random (80/10/10), by-day or none.")] = "random",
-    no_augment: Annotated[bool, typer.Option("--no-augment", help="Turn the paper's augmentation off.")] = False,
+    no_augment: Annotated[bool, typer.Option("--no-augment", help="Turn augmentation off.")] = False,
+    augment_mode: Annotated[
+        str, typer.Option("--augment-mode", help="common (one input/output scale) or paper (independent + zeroing).")
+    ] = "common",
+    features: Annotated[
+        str, typer.Option("--features", help="default (the method's), nearest (eqs. 6–7) or response (XML-weighted).")
+    ] = "default",
+    dark: Annotated[
+        str, typer.Option("--dark", help="auto, model (exposure + temperature) or min (the paper's minimum).")
+    ] = "auto",
+    white_reflectance: Annotated[
+        str,
+        typer.Option(
+            "--white-reflectance", help="Certified white reflectance: a number, a certificate CSV, or 'none'."
+        ),
+    ] = "0.99",
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of split, augmentation and init.")] = 0,
     device: Annotated[str, typer.Option("--device", help="cpu or cuda (mlp only).")] = "cpu",
 ) -> None:
     """Train a white-reference model on a campaign and save it."""
+    from hyperdrive.calibration.augment import AugmentConfig
     from hyperdrive.calibration.models import train_white_model
 
     _choice(method, METHODS, "--method")
     _choice(split, SPLIT_KINDS, "--split")
     _choice(device, DEVICES, "--device")
+    _choice(features, FEATURES, "--features")
+    _choice(dark, DARKS, "--dark")
+    _choice(augment_mode, AUGMENT_MODES, "--augment-mode")
+    rho: Any
+    if white_reflectance.lower() == "none":
+        rho = None
+    else:
+        try:
+            rho = float(white_reflectance)
+        except ValueError:
+            rho = Path(white_reflectance)
+            if not rho.is_file():
+                raise ConfigurationError(
+                    f"--white-reflectance {white_reflectance!r} is neither a number nor a certificate file"
+                ) from None
     model = train_white_model(
-        campaign, method, split=split, augment=not no_augment, seed=seed, device=device, show_progress=True
-    )
+        campaign, method, split=split, augment=AugmentConfig(enabled=not no_augment, mode=augment_mode), seed=seed,
+        device=device, show_progress=True, features=None if features == "default" else features, dark=dark,
+        white_reflectance=rho,
+    )  # fmt: skip
     path = model.save(out)
     rows, cols, bands = model.cube_shape
     n_train = model.metrics["n_train_rows"]
