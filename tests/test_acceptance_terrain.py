@@ -108,3 +108,52 @@ def test_targets_on_the_held_out_day_beat_the_baselines(state: DemoState, monkey
         s = summary[cam]
         assert s["physical"]["mean"] < s["static"]["mean"] / 5  # ≥ 5× better than a fixed white
         assert s["oracle"]["mean"] <= s["physical"]["mean"]  # nothing beats the truth's own floor
+
+
+#: issue 10: IoU on calibrated cubes relative to the same NDVI + Otsu on the true reflectance
+MIN_IOU_OVER_TRUE = 0.95
+#: issue 10: a moisture model fitted on one day's testbed, scored on another day's (per box; per pixel it is
+#: 0.39 on the overcast day, where dim SWIR pixels scatter: printed, not asserted)
+MIN_CROSS_DAY_R2 = 0.85
+
+
+def test_vegetation_iou_close_to_true_reflectance(state: DemoState) -> None:
+    if "ndvi_rows" not in state.figures:
+        stage_vegetation(state)
+    rows = [r for r in state.figures["ndvi_rows"] if r["scored"]]
+    for r in rows:
+        print(
+            f"{r['frame']}: IoU calibrated {r['iou_calibrated']:.3f}, true reflectance {r['iou_true_reflectance']:.3f}"
+        )
+    assert min(r["iou_calibrated"] / r["iou_true_reflectance"] for r in rows) >= MIN_IOU_OVER_TRUE
+
+
+def test_moisture_model_holds_on_another_days_testbed(state: DemoState) -> None:
+    from hyperdrive.pipeline.demo_terrain import box_pixels
+    from hyperdrive.terrain import fit_moisture_model
+
+    day = campaign_days(open_campaign(state.campaigns["vnir"]))[state.held_out[0]]
+    other = simulate_testbed(state.out / "testbed2", preset="demo", seed=5, day=day,
+                             start_time=int(day.time_ns(14.0)), show_progress=False)  # fmt: skip
+    run = calibrate_run(other, out_dir=state.out / "testbed2_cal", vnir_model=state.model_paths[("vnir", "physical")],
+                        swir_model=state.model_paths[("swir", "physical")], show_progress=False)  # fmt: skip
+    assert run.failed == 0
+    state.calibrated["testbed2"] = state.out / "testbed2_cal"
+    state.registrars["testbed2"] = _registrar(other)
+    fit_data, labels, wl = box_pixels(state, "calibrated")
+    model, _ = fit_moisture_model(fit_data, wl, class_labels=labels, seed=0, max_pixels_per_box=1500)
+    test_data, _, wl2 = box_pixels(state, "calibrated", "testbed2", other)
+
+    def r2(pred: np.ndarray, truth: np.ndarray) -> float:
+        ok = np.isfinite(pred)
+        return float(1.0 - np.sum((pred[ok] - truth[ok]) ** 2) / np.sum((truth[ok] - truth[ok].mean()) ** 2))
+
+    # per box (the mean prediction over the box's pixels against its probe mean), and per pixel for the record
+    per_box = r2(
+        np.array([np.nanmean(model.predict(p, wl2)) for p, _ in test_data]), np.array([m for _, m in test_data])
+    )
+    per_pixel = r2(np.concatenate([model.predict(p, wl2) for p, _ in test_data]).astype(np.float64),
+                   np.concatenate([np.full(len(p), m) for p, m in test_data]))  # fmt: skip
+    print(f"moisture model fitted on the clear-day testbed (pixel R² {model.r2:.3f}); on {state.held_out[0]}: "
+          f"box R² {per_box:.3f}, pixel R² {per_pixel:.3f}")  # fmt: skip
+    assert per_box >= MIN_CROSS_DAY_R2

@@ -35,7 +35,7 @@ from hyperdrive.pipeline.demo_stages import (
 #: pixels per testbed box used by the band-pair search and the fit (seeded subsample) [pixels]
 MOISTURE_PIXELS = 1500
 
-__all__ = ["stage_moisture", "stage_targets", "stage_vegetation"]
+__all__ = ["box_pixels", "stage_moisture", "stage_targets", "stage_vegetation"]
 
 
 def _materials(folder: Path) -> dict[str, int]:
@@ -70,11 +70,13 @@ def stage_vegetation(st: DemoState) -> None:
         cal, raw = load_calibrated(st, name, frame), load_raw(folder, frame)
         i_cal, s_cal = vegetation_iou(reg(cal["vnir"], cal["swir"]).cube, reg.wavelength_nm, truth)
         i_raw, s_raw = vegetation_iou(reg(raw["vnir"], raw["swir"]).cube, reg.wavelength_nm, truth)
+        true = {c: np.load(folder / "TRUTH" / f"{frame}_{c}_reflectance.npy") for c in ("vnir", "swir")}
+        i_true, _ = vegetation_iou(reg(true["vnir"], true["swir"]).cube, reg.wavelength_nm, truth)
         fraction = float(truth.mean())
         scored = MIN_VEGETATION_FRACTION <= fraction <= 1.0 - MIN_VEGETATION_FRACTION
         rows.append(
             {"frame": frame, "day": name.split("/", 1)[1], "hour": _hour(meta), "vegetation_fraction": fraction, "scored": scored,
-             "iou_calibrated": i_cal, "iou_raw": i_raw,
+             "iou_calibrated": i_cal, "iou_raw": i_raw, "iou_true_reflectance": i_true,
              "otsu_calibrated": s_cal.threshold, "otsu_raw": s_raw.threshold}
         )  # fmt: skip
         np.savez_compressed(maps / f"{name.split('/', 1)[1]}_{frame}_ndvi.npz", ndvi=s_cal.ndvi, vegetation=s_cal.mask,
@@ -89,6 +91,13 @@ def stage_vegetation(st: DemoState) -> None:
     st.summary["ndvi_iou_calibrated"] = float(np.mean([r["iou_calibrated"] for r in used])) if used else None
     st.summary["ndvi_iou_raw"] = float(np.mean([r["iou_raw"] for r in used])) if used else None
     st.summary["ndvi_iou_calibrated_min"] = float(min(r["iou_calibrated"] for r in used)) if used else None
+    # the ceiling: the same NDVI + Otsu on the true reflectance
+    st.summary["ndvi_iou_true_reflectance"] = (
+        float(np.mean([r["iou_true_reflectance"] for r in used])) if used else None
+    )
+    st.summary["ndvi_iou_calibrated_over_true"] = (
+        float(np.mean([r["iou_calibrated"] / r["iou_true_reflectance"] for r in used])) if used else None
+    )
     if len(used) < len(rows):
         st.notes.setdefault("vegetation", []).append(
             f"{len(rows) - len(used)} frame(s) hold less than {MIN_VEGETATION_FRACTION:.0%} (or more than "
@@ -146,16 +155,21 @@ def stage_targets(st: DemoState) -> None:
     }  # fmt: skip
 
 
-def _box_pixels(st: DemoState, kind: str) -> tuple[list[tuple[NDArray[np.float32], float]], list[str], Any]:
-    assert st.testbed is not None
-    reg = st.registrars["testbed"]
+def box_pixels(
+    st: DemoState, kind: str, name: str = "testbed", folder: Path | None = None
+) -> tuple[list[tuple[NDArray[np.float32], float]], list[str], Any]:
+    """Registered pixels and probe mean [%] of every testbed box (calibrated or raw) of the testbed recording
+    ``folder`` (default ``st.testbed``), calibrated as ``st.calibrated[name]`` and registered by ``st.registrars[name]``."""
+    folder = st.testbed if folder is None else folder
+    assert folder is not None
+    reg = st.registrars[name]
     r0, r1, c0, c1 = reg.box
-    boxes = _json(st.testbed / "TESTBED" / "boxes.json")["boxes"]
+    boxes = _json(folder / "TESTBED" / "boxes.json")["boxes"]
     pixels: dict[int, list[NDArray[np.float32]]] = {b["id"]: [] for b in boxes}
-    for frame in _json(st.testbed / "drive.json")["frames"]:
-        cubes = load_calibrated(st, "testbed", frame) if kind == "calibrated" else load_raw(st.testbed, frame)
+    for frame in _json(folder / "drive.json")["frames"]:
+        cubes = load_calibrated(st, name, frame) if kind == "calibrated" else load_raw(folder, frame)
         cube = reg(cubes["vnir"], cubes["swir"]).cube
-        mask = np.load(st.testbed / "TESTBED" / f"{frame}_box_mask_rgb.npy")[r0:r1, c0:c1]
+        mask = np.load(folder / "TESTBED" / f"{frame}_box_mask_rgb.npy")[r0:r1, c0:c1]
         for b in boxes:
             p = cube[mask == b["id"]]
             pixels[b["id"]].append(p[np.isfinite(p).all(axis=1)])
@@ -181,7 +195,7 @@ def stage_moisture(st: DemoState) -> None:
 
     results: dict[str, dict[str, Any]] = {}
     for kind in ("calibrated", "raw"):
-        data, labels, wl = _box_pixels(st, kind)
+        data, labels, wl = box_pixels(st, kind)
         model, search = fit_moisture_model(
             data, wl, class_labels=labels, seed=st.seed, max_pixels_per_box=MOISTURE_PIXELS
         )

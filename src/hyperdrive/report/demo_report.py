@@ -61,8 +61,9 @@ def plain_summary(s: dict[str, Any]) -> list[tuple[str, str]]:
         if line:
             rows.append(line)
     if s.get("ndvi_iou_calibrated") is not None:
-        rows.append(("vegetation mask overlap with the truth (IoU), calibrated / raw counts",
-                     f"{s['ndvi_iou_calibrated']:.3f} / {s.get('ndvi_iou_raw') or float('nan'):.3f}"))  # fmt: skip
+        rows.append(("vegetation mask overlap with the truth (IoU), calibrated / raw counts / true reflectance",
+                     f"{s['ndvi_iou_calibrated']:.3f} / {s.get('ndvi_iou_raw') or float('nan'):.3f} / "
+                     f"{s.get('ndvi_iou_true_reflectance') or float('nan'):.3f}"))  # fmt: skip
     if s.get("moisture_r2") is not None:
         rows.append(("soil moisture fit (R²) / moisture class accuracy",
                      f"{s['moisture_r2']:.3f} / {100 * s.get('moisture_class_accuracy', float('nan')):.0f} %"))  # fmt: skip
@@ -159,14 +160,16 @@ def _vegetation(st: Any) -> Section | None:
     rows = st.figures.get("ndvi_rows")
     if not rows:
         return None
-    cols = ["frame", "local time [h]", "vegetation share", "scored", "IoU raw", "IoU calibrated", "Otsu raw",
-            "Otsu calibrated"]  # fmt: skip
+    cols = ["day", "frame", "local time [h]", "vegetation share", "scored", "IoU raw", "IoU true reflectance",
+            "IoU calibrated", "Otsu raw", "Otsu calibrated"]  # fmt: skip
     keys = [
+        "day",
         "frame",
         "hour",
         "vegetation_fraction",
         "scored",
         "iou_raw",
+        "iou_true_reflectance",
         "iou_calibrated",
         "otsu_raw",
         "otsu_calibrated",

@@ -148,7 +148,7 @@ def simulate_testbed(
     unit_seed: int = 0,
     captures: int = 3,
     start_time: int | None = None,
-    day: str = "clear",
+    day: str | sun.Day = "clear",
     overwrite: bool = False,
     show_progress: bool = True,
 ) -> Path:
@@ -168,8 +168,8 @@ def simulate_testbed(
         Images of the bed (paper: 3).
     start_time : int, optional
         First capture [ns since epoch, UTC]; default 11:00 local on ``day``. Captures follow 90 s apart.
-    day : str
-        Weather (:data:`~hyperdrive.simulation.sun.DAYS`).
+    day : str or Day
+        A built-in day (:data:`~hyperdrive.simulation.sun.DAYS`) or any :class:`~hyperdrive.simulation.sun.Day`.
     overwrite : bool
         Write into a non-empty folder.
     show_progress : bool
@@ -219,5 +219,8 @@ def simulate_testbed(
             "material": "sand",
         },
     )
-    write_manifest(path, renderer, kind="testbed", bag_name=BAG_NAME, seed=seed, day=day, start_time_ns=t0, names=names)
+    day_name = day if isinstance(day, str) else the_day.weather.name
+    write_manifest(
+        path, renderer, kind="testbed", bag_name=BAG_NAME, seed=seed, day=day_name, start_time_ns=t0, names=names
+    )
     return path
