@@ -136,23 +136,41 @@ class DarkModel:
         k = np.float32(self.current_scale(integration_time_ms, temperature_c))
         return np.asarray(self.bias_counts + self.current_counts_per_ms * k, dtype=np.float32)
 
+    def metadata(self) -> dict[str, Any]:
+        """JSON-able scalars of the model (the arrays are ``bias_counts`` and ``current_counts_per_ms``)."""
+        return {
+            "doubling_c": None if not np.isfinite(self.doubling_c) else float(self.doubling_c),
+            "reference_temperature_c": (
+                None if not np.isfinite(self.reference_temperature_c) else float(self.reference_temperature_c)
+            ),
+            "kind": self.kind,
+            "reason": self.reason,
+            "residual_rms_counts": float(self.residual_rms_counts),
+            "n_darks": int(self.n_darks),
+        }
+
+    @classmethod
+    def from_metadata(cls, meta: dict[str, Any], bias: ArrayLike, current: ArrayLike) -> DarkModel:
+        """Inverse of :meth:`metadata` with the two arrays (raises KeyError / TypeError / InputError)."""
+        doubling = meta["doubling_c"]
+        ref = meta["reference_temperature_c"]
+        return cls(
+            bias_counts=np.asarray(bias),
+            current_counts_per_ms=np.asarray(current),
+            doubling_c=float("inf") if doubling is None else float(doubling),
+            reference_temperature_c=float("nan") if ref is None else float(ref),
+            kind=str(meta["kind"]),
+            reason=str(meta["reason"]),
+            residual_rms_counts=float(meta["residual_rms_counts"]),
+            n_darks=int(meta["n_darks"]),
+        )
+
     def save(self, path: str | Path) -> Path:
         """Write the model as plain arrays to ``path`` (``.npz``, no pickle) atomically; returns the file."""
         target = Path(path)
         if target.suffix != ".npz":
             target = target.with_name(target.name + ".npz")
-        meta = {
-            "format": _FORMAT,
-            "version": _VERSION,
-            "doubling_c": None if not np.isfinite(self.doubling_c) else self.doubling_c,
-            "reference_temperature_c": (
-                None if not np.isfinite(self.reference_temperature_c) else self.reference_temperature_c
-            ),
-            "kind": self.kind,
-            "reason": self.reason,
-            "residual_rms_counts": self.residual_rms_counts,
-            "n_darks": self.n_darks,
-        }
+        meta = {"format": _FORMAT, "version": _VERSION, **self.metadata()}
         with atomic_path(target) as tmp, open(tmp, "wb") as fh:
             np.savez(
                 fh,
@@ -182,19 +200,7 @@ class DarkModel:
         if meta.get("version") != _VERSION:
             raise ModelFileError(f"{p}: dark-model version {meta.get('version')!r}; this hyperdrive reads {_VERSION}")
         try:
-            doubling = meta["doubling_c"]
-            return cls(
-                bias_counts=bias,
-                current_counts_per_ms=current,
-                doubling_c=float("inf") if doubling is None else float(doubling),
-                reference_temperature_c=float("nan")
-                if meta["reference_temperature_c"] is None
-                else float(meta["reference_temperature_c"]),
-                kind=str(meta["kind"]),
-                reason=str(meta["reason"]),
-                residual_rms_counts=float(meta["residual_rms_counts"]),
-                n_darks=int(meta["n_darks"]),
-            )
+            return cls.from_metadata(meta, bias, current)
         except (KeyError, TypeError, InputError) as exc:
             raise ModelFileError(f"{p}: inconsistent dark-model file ({exc})") from None
 

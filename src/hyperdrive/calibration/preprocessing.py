@@ -412,37 +412,15 @@ def _current_scale(model: DarkModel, t: NDArray[np.float64], temp: NDArray[np.fl
 
 
 def _dark_meta(model: DarkModel | None) -> dict[str, Any] | None:
-    if model is None:
-        return None
-    return {
-        "doubling_c": None if not np.isfinite(model.doubling_c) else float(model.doubling_c),
-        "reference_temperature_c": None
-        if not np.isfinite(model.reference_temperature_c)
-        else float(model.reference_temperature_c),
-        "kind": model.kind,
-        "reason": model.reason,
-        "residual_rms_counts": float(model.residual_rms_counts),
-        "n_darks": int(model.n_darks),
-        "shape": list(model.shape),
-    }
+    return None if model is None else {**model.metadata(), "shape": list(model.shape)}
 
 
 def _dark_from(meta: dict[str, Any] | None, arrays: dict[str, NDArray[Any]], name: str) -> DarkModel | None:
     if meta is None:
         return None
     shape = tuple(int(v) for v in meta["shape"])
-    return DarkModel(
-        bias_counts=np.asarray(arrays[f"{name}_bias"], dtype=np.float32).reshape(shape),
-        current_counts_per_ms=np.asarray(arrays[f"{name}_current"], dtype=np.float32).reshape(shape),
-        doubling_c=float("inf") if meta["doubling_c"] is None else float(meta["doubling_c"]),
-        reference_temperature_c=float("nan")
-        if meta["reference_temperature_c"] is None
-        else float(meta["reference_temperature_c"]),
-        kind=str(meta["kind"]),
-        reason=str(meta["reason"]),
-        residual_rms_counts=float(meta["residual_rms_counts"]),
-        n_darks=int(meta["n_darks"]),
-    )
+    bias = np.asarray(arrays[f"{name}_bias"], dtype=np.float32).reshape(shape)
+    return DarkModel.from_metadata(meta, bias, np.asarray(arrays[f"{name}_current"], dtype=np.float32).reshape(shape))
 
 
 def _dark_models(campaign: Campaign, mode: str) -> tuple[DarkModel | None, DarkModel | None, float | None]:
