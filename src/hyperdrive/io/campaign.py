@@ -307,6 +307,9 @@ class CampaignWriter:
         ``spectrometer_saturation_count``; may hold anything JSON-serialisable.
     static_truth : dict of name → array, optional
         ``truth_pixel_gain`` and ``truth_dark_offset`` (row, col, band).
+    dark_variables : dict of name → (dim, array), optional
+        Extra per-dark variables kept with their dtype, ``dim`` being ``camera_dark_sample`` or
+        ``spectrometer_dark_sample`` (e.g. dark integration times and temperatures).
     sample_chunk : int
         Samples per zarr chunk along ``sample``.
 
@@ -323,6 +326,7 @@ class CampaignWriter:
         spectrometer_wavelength_nm: ArrayLike,
         attrs: dict[str, object],
         static_truth: dict[str, ArrayLike] | None = None,
+        dark_variables: dict[str, tuple[str, ArrayLike]] | None = None,
         sample_chunk: int = 16,
         overwrite: bool = False,
     ) -> None:
@@ -350,6 +354,7 @@ class CampaignWriter:
                 "camera_dark_counts": (("camera_dark_sample", "row", "col", "band"), cam_dark),
                 "spectrometer_dark_counts": (("spectrometer_dark_sample", "spectral_pixel"), spec_dark),
                 **{k: (OPTIONAL_TRUTH_VARIABLES[k], np.asarray(v, dtype=np.float32)) for k, v in self._static.items()},
+                **{k: ((dim,), np.asarray(v)) for k, (dim, v) in (dark_variables or {}).items()},
             },
             coords={
                 "band_wavelength_nm": ("band", np.asarray(band_wavelength_nm, dtype=np.float64)),
@@ -376,6 +381,7 @@ class CampaignWriter:
         spectrometer_integration_time_ms: ArrayLike,
         time_ns: ArrayLike,
         truth: dict[str, ArrayLike] | None = None,
+        sample_variables: dict[str, ArrayLike] | None = None,
     ) -> None:
         """Append a block of samples.
 
@@ -387,6 +393,8 @@ class CampaignWriter:
         time_ns : (n,) int array [ns since epoch, UTC]
         truth : dict, optional
             Per-sample truth: ``truth_band_signal (n, band)`` and ``truth_dark_scale (n,)``.
+        sample_variables : dict, optional
+            Extra ``(n,)`` variables kept with their own dtype (provenance, temperatures, ...).
         """
         cam = np.asarray(camera_counts)
         spec = np.asarray(spectrometer_counts, dtype=np.float32)
@@ -410,6 +418,11 @@ class CampaignWriter:
         for k, v in (truth or {}).items():
             dims = OPTIONAL_TRUTH_VARIABLES.get(k, ("sample", *tuple(f"{k}_dim{i}" for i in range(np.ndim(v) - 1))))
             data[k] = (dims, np.asarray(v, dtype=np.float32))
+        for k, v in (sample_variables or {}).items():
+            arr = np.asarray(v)
+            if arr.shape != (n,):
+                raise InputError(f"sample variable {k!r} must have shape ({n},), got {arr.shape}")
+            data[k] = (("sample",), arr)
         times = np.asarray(time_ns, dtype=np.int64).astype("datetime64[ns]")
         # appending rewrites the group attributes, so every block carries them
         block = xr.Dataset(data, coords={"time": ("sample", times)}, attrs=dict(self._base.attrs))

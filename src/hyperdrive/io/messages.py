@@ -6,7 +6,9 @@ come with the rosbags stores.
 
 ``hyper_drive/DataCube`` layout: the driver fills ``width, height, lam = cube.shape`` and
 ``data = cube.ravel()`` (C order), so ``width`` holds the cube's **rows**, ``height`` its columns
-and ``lam`` its bands.
+and ``lam`` its bands. Two driver versions exist: ``float32[] data`` (default) and ``int16[] data``
+(raw counts); readers decode with the definition stored in the bag, so both read alike, and
+``typestore(flavour, cube_dtype="int16")`` writes the second.
 """
 
 from __future__ import annotations
@@ -68,24 +70,34 @@ int32 fiber
 """,
 }
 
+#: ``data`` element type of the DataCube definition → its ``.msg`` text
+CUBE_DTYPES: dict[str, str] = {
+    "float32": MESSAGE_DEFINITIONS[DATACUBE],
+    "int16": MESSAGE_DEFINITIONS[DATACUBE].replace("float32[] data", "int16[] data"),
+}
+
 #: bag flavour → rosbags store whose standard messages it uses
 STORES: dict[str, Stores] = {"ros1": Stores.ROS1_NOETIC, "ros2": Stores.ROS2_HUMBLE}
 
 
 @cache
-def typestore(flavour: Literal["ros1", "ros2"] = "ros2") -> Typestore:
+def typestore(flavour: Literal["ros1", "ros2"] = "ros2", cube_dtype: str = "float32") -> Typestore:
     """A rosbags typestore with the standard messages and the HYPER DRIVE definitions registered.
 
     Parameters
     ----------
     flavour : {"ros1", "ros2"}
         Which standard message set (ROS 1 Noetic or ROS 2 Humble).
+    cube_dtype : {"float32", "int16"}
+        Element type of ``DataCube.data`` (the two driver versions).
     """
     if flavour not in STORES:
         raise ConfigurationError(f"unknown ROS flavour {flavour!r}; choose one of {sorted(STORES)}")
+    if cube_dtype not in CUBE_DTYPES:
+        raise ConfigurationError(f"unknown DataCube data type {cube_dtype!r}; choose one of {sorted(CUBE_DTYPES)}")
     store = get_typestore(STORES[flavour])
     types: dict[str, Any] = {}
-    for name, text in MESSAGE_DEFINITIONS.items():
+    for name, text in {**MESSAGE_DEFINITIONS, DATACUBE: CUBE_DTYPES[cube_dtype]}.items():
         types.update(get_types_from_msg(text, name))
     store.register(types)
     return store
@@ -145,8 +157,12 @@ def spectrum_message(
     integration_time_ms: float,
     frame_id: str = "",
     flavour: Literal["ros1", "ros2"] = "ros2",
+    temperature_c: float = 0.0,
 ) -> Any:
-    """Build a ``Spectra`` message (counts [counts], wavelengths [nm], integration time [ms])."""
+    """Build a ``Spectra`` message (counts [counts], wavelengths [nm], integration time [ms]).
+
+    ``temperature_c`` goes to the integer ``temp`` field [°C, rounded].
+    """
     store = typestore(flavour)
     return store.types[SPECTRA](
         header=_header(store, timestamp_ns, frame_id, flavour),
@@ -155,7 +171,7 @@ def spectrum_message(
         integrationTime=float(integration_time_ms),
         lampPower=0,
         humidity=0,
-        temp=0,
+        temp=round(float(temperature_c)),
         fiber=0,
     )
 
@@ -169,23 +185,30 @@ def cube_message(
     qe: NDArray[np.floating] | None = None,
     frame_id: str = "",
     flavour: Literal["ros1", "ros2"] = "ros2",
+    cube_dtype: str = "float32",
 ) -> Any:
-    """Build a ``DataCube`` message for ``cube`` (rows, cols, bands) stamped ``timestamp_ns`` [ns]."""
+    """Build a ``DataCube`` message for ``cube`` (rows, cols, bands) stamped ``timestamp_ns`` [ns].
+
+    ``cube_dtype="int16"`` uses the raw-count driver definition (values rounded and clipped).
+    """
     arr = np.asarray(cube, dtype=np.float32)
     if arr.ndim != 3:
         raise InputError(f"a DataCube holds a (rows, cols, bands) cube; got shape {arr.shape}")
     if max(arr.shape) > np.iinfo(np.int16).max:
         raise InputError(f"cube shape {arr.shape} does not fit the int16 width/height/lam fields")
-    store = typestore(flavour)
+    store = typestore(flavour, cube_dtype)
     header = _header(store, timestamp_ns, frame_id, flavour)
     n = arr.shape[2]
+    data = np.ascontiguousarray(arr).reshape(-1)
+    if cube_dtype == "int16":
+        data = np.clip(np.rint(data), -32768, 32767).astype(np.int16)
 
     def vec(values: NDArray[np.floating] | None) -> NDArray[np.float32]:
         return np.zeros(0, np.float32) if values is None else np.asarray(values, np.float32).reshape(-1)
 
     return store.types[DATACUBE](
         header=header,
-        data=np.ascontiguousarray(arr).reshape(-1),
+        data=data,
         width=arr.shape[0],
         height=arr.shape[1],
         lam=n,

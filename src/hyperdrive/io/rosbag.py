@@ -223,14 +223,16 @@ class BagWriter:
     path : str or Path
         ``.bag`` file (``"ros1"``) or ROS 2 bag folder (must not exist yet).
     format : {"ros1", "ros2-sqlite3", "ros2-mcap"}
+    cube_dtype : {"float32", "int16"}
+        ``DataCube.data`` element type of the definition stored in the bag.
     """
 
-    def __init__(self, path: str | Path, *, format: str = "ros1") -> None:
+    def __init__(self, path: str | Path, *, format: str = "ros1", cube_dtype: str = "float32") -> None:
         if format not in BAG_FORMATS:
             raise ConfigurationError(f"unknown bag format {format!r}; choose one of {sorted(BAG_FORMATS)}")
         self.path = Path(path)
         self.flavour, plugin = BAG_FORMATS[format]
-        self.store = typestore(self.flavour)
+        self.store = typestore(self.flavour, cube_dtype)
         if self.path.exists():
             raise BagError(f"{self.path}: already exists; bags are written to a new path")
         self._writer: Any = (
@@ -249,15 +251,21 @@ class BagWriter:
 
     def write(self, topic: str, msg: Any, timestamp_ns: int) -> None:
         """Append ``msg`` on ``topic`` at bag time ``timestamp_ns`` [ns]."""
+        self.write_serialized(topic, msg.__msgtype__, self.serialize(msg), timestamp_ns)
+
+    def serialize(self, msg: Any) -> bytes:
+        """``msg`` in the bag's wire format (ROS 1 or CDR)."""
         msgtype = msg.__msgtype__
+        if self.flavour == "ros1":
+            return bytes(self.store.serialize_ros1(msg, msgtype))
+        return bytes(self.store.serialize_cdr(msg, msgtype))
+
+    def write_serialized(self, topic: str, msgtype: str, data: bytes, timestamp_ns: int) -> None:
+        """Append already serialized bytes of ``msgtype`` on ``topic`` at ``timestamp_ns`` [ns]."""
         conn = self._connections.get(topic)
         if conn is None:
             conn = self._writer.add_connection(topic, msgtype, typestore=self.store)
             self._connections[topic] = conn
-        if self.flavour == "ros1":
-            data = self.store.serialize_ros1(msg, msgtype)
-        else:
-            data = self.store.serialize_cdr(msg, msgtype)
         self._writer.write(conn, int(timestamp_ns), data)
 
 

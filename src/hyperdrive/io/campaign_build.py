@@ -1,0 +1,461 @@
+"""Build a calibration campaign store from a lab's own recordings (the paper's set *P*).
+
+:func:`build_campaign` reads every source (:mod:`~hyperdrive.io.campaign_sources`: ROS 1/2 bags,
+dataset folders, raw-frame folders), separates capped dark captures (from ``dark_sources``, or
+recognised by :func:`~hyperdrive.io.campaign_qc.is_capped_cube`), pairs each camera frame with
+the nearest spectrometer reading (:func:`~hyperdrive.io.pairing.pair_nearest`, bounded skew),
+applies the quality control of :mod:`~hyperdrive.io.campaign_qc` and writes a store
+(:mod:`hyperdrive.io.campaign` schema plus the provenance of :mod:`~hyperdrive.io.campaign_store`).
+
+Pass 1 decodes each frame once, keeps small descriptors and stages the counts (uint16) in a raw
+file of the private work folder; pass 2 writes the accepted samples, in time order, to a new
+store that replaces ``out`` atomically. ``append=True`` copies the existing samples first; samples
+are keyed by provenance, so a source already in adds nothing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hyperdrive.errors import CampaignError, ConfigurationError, InputError
+from hyperdrive.io.campaign import CampaignWriter, open_campaign
+from hyperdrive.io.campaign_qc import (
+    REASONS,
+    QCThresholds,
+    block_shape,
+    is_capped_cube,
+    is_capped_spectrum,
+    ratio_outliers,
+    saturated_fraction,
+    shape_deviation,
+)
+from hyperdrive.io.campaign_sources import RecordedCube, RecordedSpectrum, SourceError, Unreadable, read_source, source_kind
+from hyperdrive.io.campaign_store import DARK_VARIABLES, SAMPLE_VARIABLES, StoreSamples, recover, replace_store, sample_key, store_samples
+from hyperdrive.io.pairing import pair_nearest
+from hyperdrive.sensors.camera import load_camera
+from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
+
+__all__ = ["BuildReport", "Rejection", "build_campaign"]
+
+_BLOCK = 16
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A recorded frame left out of the store: ``reason`` (one of ``REASONS``) and a ``detail``."""
+
+    source: str
+    entry: str
+    message_time_ns: int | None
+    timestamp_ns: int | None
+    reason: str
+    detail: str
+
+
+@dataclass
+class BuildReport:
+    """What a build did.
+
+    Attributes
+    ----------
+    out : str
+        The store.
+    camera : str
+    n_existing, n_added, n_samples : int
+        Samples before, added, after.
+    n_already_in : int
+        Frames skipped because their provenance key is already in the store (rebuild / re-append).
+    rejections : list of Rejection
+    counts : dict of reason → int
+    darks : list of dict
+        Dark captures added: kind, source, entry, time [ns], integration time [ms], temperature [°C], how.
+    ignored : dict of str → int
+        Frames of other cameras / spectrometers, and undecided checks.
+    sources : list of dict
+        Each source: path, kind, cubes, spectra, unreadable.
+    thresholds : dict
+    """
+
+    out: str
+    camera: str
+    n_existing: int = 0
+    n_added: int = 0
+    n_samples: int = 0
+    n_already_in: int = 0
+    rejections: list[Rejection] = field(default_factory=list)
+    darks: list[dict[str, Any]] = field(default_factory=list)
+    ignored: dict[str, int] = field(default_factory=dict)
+    sources: list[dict[str, Any]] = field(default_factory=list)
+    thresholds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Rejections per reason (every reason listed, zeros included)."""
+        out = dict.fromkeys(REASONS, 0)
+        for r in self.rejections:
+            out[r.reason] = out.get(r.reason, 0) + 1
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict."""
+        return {
+            "out": self.out,
+            "camera": self.camera,
+            "n_existing": self.n_existing,
+            "n_added": self.n_added,
+            "n_samples": self.n_samples,
+            "n_already_in": self.n_already_in,
+            "rejection_counts": self.counts,
+            "rejections": [r.__dict__ for r in self.rejections],
+            "darks": self.darks,
+            "ignored": self.ignored,
+            "sources": self.sources,
+            "thresholds": self.thresholds,
+        }
+
+    def summary(self) -> str:
+        """One line for the CLI."""
+        rej = ", ".join(f"{k} {v}" for k, v in self.counts.items() if v) or "none"
+        return (
+            f"{self.out}: {self.n_samples} samples ({self.n_added} added, {self.n_already_in} already in); "
+            f"{len(self.darks)} darks added; rejected: {rej}"
+        )
+
+
+@dataclass
+class _Candidate:
+    rec: RecordedCube
+    slot: int  # row in the staging file
+    saturated: float
+    blocks: NDArray[np.float64]
+    mean: float
+    spectrum: RecordedSpectrum | None = None
+    skew_ns: int = -1
+
+
+def _bin(cube: NDArray[np.float32], b: int) -> NDArray[np.float32]:
+    if b == 1:
+        return cube
+    r, c = cube.shape[0] // b, cube.shape[1] // b
+    return cube[: r * b, : c * b].reshape(r, b, c, b, -1).mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
+
+
+def _counts_u16(cube: NDArray[np.float32]) -> NDArray[np.uint16]:
+    return np.clip(np.rint(cube), 0, 65535).astype(np.uint16)
+
+
+def _nan(v: float | None) -> float:
+    return float("nan") if v is None else float(v)
+
+
+class _Builder:
+    def __init__(self, camera: str, thresholds: QCThresholds, binning: int, t_cam: float | None, report: BuildReport):
+        self.camera = camera
+        self.model = load_camera(camera)
+        self.spec_model = load_spectrometer(PAIRINGS[camera])
+        self.q = thresholds
+        self.binning = binning
+        self.t_cam = t_cam
+        self.report = report
+        self.candidates: list[_Candidate] = []
+        self.spectra: list[RecordedSpectrum] = []
+        self.cam_darks: list[tuple[NDArray[np.uint16], RecordedCube, str]] = []
+        self.spec_darks: list[tuple[RecordedSpectrum, str]] = []
+        self.hashes: dict[str, RecordedCube] = {}
+        self.shape: tuple[int, int, int] | None = None
+
+    def _reject(self, rec: RecordedCube | Unreadable, reason: str, detail: str) -> None:
+        ts = rec.timestamp_ns if isinstance(rec, RecordedCube) else None
+        self.report.rejections.append(Rejection(rec.source, rec.entry, rec.message_time_ns, ts, reason, detail))
+
+    def _ignore(self, what: str) -> None:
+        self.report.ignored[what] = self.report.ignored.get(what, 0) + 1
+
+    def _cam_time(self, rec: RecordedCube) -> float:
+        t = rec.integration_time_ms if rec.integration_time_ms is not None else self.t_cam
+        if t is None or not t > 0:
+            raise SourceError(
+                f"{rec.source}: {rec.entry} does not record the camera integration time; "
+                "pass camera_integration_time_ms (CLI: --camera-integration-time-ms)"
+            )
+        return float(t)
+
+    def _check_shape(self, cube: NDArray[np.float32], rec: RecordedCube) -> None:
+        if self.shape is None:
+            self.shape = tuple(cube.shape)  # type: ignore[assignment]
+        elif tuple(cube.shape) != self.shape:
+            raise SourceError(
+                f"{rec.source}: {rec.entry} has a {cube.shape} cube, earlier frames {self.shape}; "
+                "build one campaign from one camera setup (same binning and region)"
+            )
+
+    def read(self, path: Path, *, dark: bool, staging: Any, existing: set[str], seen: set[str]) -> None:
+        info = {"path": str(path), "kind": source_kind(path), "cubes": 0, "spectra": 0, "unreadable": 0, "darks": dark}
+        self.report.sources.append(info)
+        sat_cam = float(self.model.saturation_count)
+        sat_spec = float(self.spec_model.saturation_count)
+        for rec in read_source(path, camera=self.camera):
+            if isinstance(rec, Unreadable):
+                info["unreadable"] += 1
+                self._reject(rec, "unreadable", rec.reason)
+                continue
+            if isinstance(rec, RecordedSpectrum):
+                if rec.counts.size != self.spec_model.n_pixels:
+                    self._ignore("spectrum_of_other_size")
+                    continue
+                info["spectra"] += 1
+                capped, why = is_capped_spectrum(rec.counts, sat_spec, self.q)
+                if dark or capped:
+                    self.spec_darks.append((rec, "dark source" if dark else f"recognised: {why}"))
+                else:
+                    self.spectra.append(rec)
+                continue
+            if rec.camera != self.camera:
+                self._ignore(f"cube_of_{rec.camera or 'unknown'}_camera")
+                continue
+            info["cubes"] += 1
+            cube = _bin(rec.cube, self.binning)
+            self._check_shape(cube, rec)
+            sat = float(rec.saturation_count or sat_cam)
+            capped, why = is_capped_cube(rec.cube, sat, self.q)
+            if dark or capped:
+                self._cam_time(rec)
+                self.cam_darks.append((_counts_u16(cube), rec, "dark source" if dark else f"recognised: {why}"))
+                continue
+            key = sample_key(rec.source, rec.entry, rec.message_time_ns)
+            if key in existing or key in seen:
+                self.report.n_already_in += 1
+                continue
+            seen.add(key)
+            self._cam_time(rec)
+            counts = _counts_u16(cube)
+            digest = hashlib.blake2b(counts.tobytes(), digest_size=16).hexdigest()
+            if digest in self.hashes:
+                first = self.hashes[digest]
+                self._reject(rec, "duplicate", f"same counts as {Path(first.source).name}:{first.entry} at {first.message_time_ns} ns")
+                continue
+            self.hashes[digest] = rec
+            staging.write(counts.tobytes())
+            self.candidates.append(
+                _Candidate(rec, len(self.candidates), saturated_fraction(rec.cube, sat), block_shape(counts), float(counts.mean()))
+            )
+
+
+def _store_darks(store: StoreSamples | None, builder: _Builder, existing_ds: Any) -> dict[str, Any]:
+    """Dark arrays and variables (existing first, then new, deduplicated by provenance)."""
+    out: dict[str, Any] = {}
+    for kind in ("camera", "spectrometer"):
+        arrays: list[NDArray[np.generic]] = []
+        prov: list[str] = []
+        vars_: dict[str, list[Any]] = {k: [] for k in DARK_VARIABLES}
+        if store is not None:
+            arrays.extend(np.asarray(existing_ds[f"{kind}_dark_counts"].values))
+            prov.extend(store.dark_provenance[kind])
+            for k in DARK_VARIABLES:
+                vars_[k].extend(store.darks[kind][k].tolist())
+        new = builder.cam_darks if kind == "camera" else builder.spec_darks
+        for item in new:
+            rec = item[1] if kind == "camera" else item[0]
+            key = sample_key(rec.source, rec.entry, rec.message_time_ns)
+            if key in prov:
+                continue
+            data = item[0] if kind == "camera" else np.asarray(rec.counts, np.float32)
+            t_ms = builder._cam_time(rec) if kind == "camera" else (rec.integration_time_ms or builder.spec_model.default_integration_time_ms)  # type: ignore[arg-type]
+            arrays.append(data)
+            prov.append(key)
+            vars_["integration_time_ms"].append(float(t_ms))
+            vars_["temperature_c"].append(_nan(rec.temperature_c))
+            vars_["time_ns"].append(int(rec.timestamp_ns))
+            how = item[2] if kind == "camera" else item[1]
+            builder.report.darks.append(
+                {"kind": kind, "source": rec.source, "entry": rec.entry, "time_ns": int(rec.timestamp_ns),
+                 "integration_time_ms": float(t_ms), "temperature_c": rec.temperature_c, "how": how}
+            )
+        if not arrays:
+            raise SourceError(
+                f"no {kind} dark captures in the sources or the store; record capped darks and pass them with "
+                "dark_sources (CLI: --dark SOURCE)"
+            )
+        out[kind] = (np.stack(arrays), prov, {k: np.asarray(v, dtype=DARK_VARIABLES[k]) for k, v in vars_.items()})
+    return out
+
+
+def _pair_and_check(b: _Builder, darks: dict[str, Any], max_skew_s: float, min_interval_s: float | None) -> list[_Candidate]:
+    q = b.q
+    if not b.candidates:
+        return []
+    if not b.spectra:
+        raise SourceError(
+            f"no {b.spec_model.name} spectrometer readings in the sources; the {b.camera} camera is calibrated against them"
+        )
+    times = np.array([s.timestamp_ns for s in b.spectra], dtype=np.int64)
+    pairing = pair_nearest([c.rec.timestamp_ns for c in b.candidates], times, max_skew_s=max_skew_s)
+    if pairing.n_dropped == len(b.candidates):
+        raise SourceError(
+            f"no {b.spec_model.name} reading within {max_skew_s} s of any {b.camera} frame; check the clocks or "
+            "raise max_skew_s (CLI: --max-skew-s)"
+        )
+    alive: list[_Candidate] = []
+    for c, j, skew in zip(b.candidates, pairing.index, pairing.skew_ns, strict=True):
+        if j < 0:
+            near = int(np.min(np.abs(times - c.rec.timestamp_ns)))
+            b._reject(c.rec, "skew", f"nearest reading {near / 1e9:.3f} s away (max {max_skew_s} s)")
+            continue
+        c.spectrum, c.skew_ns = b.spectra[int(j)], int(skew)
+        if c.saturated > q.max_saturated_fraction:
+            b._reject(c.rec, "saturated", f"{100 * c.saturated:.2f} % of values saturated (max {100 * q.max_saturated_fraction:.2f} %)")
+            continue
+        alive.append(c)
+    cam_dark = np.asarray(darks["camera"][0], np.float32).mean(axis=0)
+    dark_blocks = block_shape(cam_dark)
+    dev = shape_deviation(np.stack([c.blocks - dark_blocks for c in alive])) if alive else np.zeros(0)
+    kept: list[_Candidate] = []
+    for c, d in zip(alive, dev, strict=True):
+        if d > q.shape_tolerance:
+            b._reject(c.rec, "panel_shape", f"block deviation {d:.3f} from the median white shape (max {q.shape_tolerance})")
+        else:
+            kept.append(c)
+    spec_dark = float(np.asarray(darks["spectrometer"][0], np.float64).mean())
+    cam_dark_mean = float(cam_dark.mean())
+    ratio = []
+    for c in kept:
+        assert c.spectrum is not None
+        t_s = c.spectrum.integration_time_ms or b.spec_model.default_integration_time_ms
+        num = (c.mean - cam_dark_mean) / b._cam_time(c.rec)
+        den = (float(c.spectrum.counts.mean()) - spec_dark) / t_s
+        ratio.append(np.log(num / den) if num > 0 and den > 0 else np.nan)
+    devr = ratio_outliers([c.rec.timestamp_ns for c in kept], ratio, tolerance=q.ratio_tolerance) if kept else np.zeros(0)
+    final: list[_Candidate] = []
+    for c, d in zip(kept, devr, strict=True):
+        if np.isnan(d):
+            b._ignore("illumination_check_undecided")
+        elif d > q.ratio_tolerance:
+            b._reject(c.rec, "illumination_changed", f"camera/spectrometer ratio {np.exp(d):.2f}× off its neighbours (max {np.exp(q.ratio_tolerance):.2f}×)")
+            continue
+        final.append(c)
+    final.sort(key=lambda c: c.rec.timestamp_ns)
+    if min_interval_s is not None:
+        spaced, last = [], None
+        for c in final:
+            if last is not None and c.rec.timestamp_ns - last < round(min_interval_s * 1e9):
+                b._ignore("closer_than_min_interval")
+                continue
+            spaced.append(c)
+            last = c.rec.timestamp_ns
+        final = spaced
+    return final
+
+
+def build_campaign(
+    sources: Sequence[str | Path],
+    *,
+    camera: str,
+    out: str | Path,
+    dark_sources: Sequence[str | Path] = (),
+    append: bool = False,
+    max_skew_s: float = 1.0,
+    min_interval_s: float | None = None,
+    report: str | Path | None = None,
+    camera_integration_time_ms: float | None = None,
+    binning: int = 1,
+    thresholds: QCThresholds | None = None,
+) -> BuildReport:
+    """Build (or extend) a campaign store from recordings.
+
+    Parameters
+    ----------
+    sources : sequence of path
+        ROS 1 ``.bag`` files, ROS 2 bag folders (sqlite3 / MCAP), dataset folders, raw-frame folders.
+    camera : {"vnir", "swir"}
+        Camera to calibrate; its spectrometer follows ``PAIRINGS``.
+    out : path
+        Zarr store to write.
+    dark_sources : sequence of path
+        Recordings of capped darks (every frame and reading in them is a dark).
+    append : bool
+        Add to an existing store of the same camera (samples already in are skipped).
+    max_skew_s : float
+        Largest camera–spectrometer time difference [s].
+    min_interval_s : float, optional
+        Keep at most one sample per this interval [s] (earliest wins).
+    report : path, optional
+        Also write the report as JSON.
+    camera_integration_time_ms : float, optional
+        Integration time for sources that do not record it (bags) [ms].
+    binning : int
+        Spatial block-mean binning of every cube (rows, cols // binning).
+    thresholds : QCThresholds, optional
+
+    Returns
+    -------
+    BuildReport
+
+    Raises
+    ------
+    SourceError, BagError, DatasetError
+        A source cannot be used; no spectrometer reading in range; no darks.
+    CampaignError
+        ``out`` exists without ``append``; the store to append to is of another camera or shape.
+    """
+    if camera not in PAIRINGS:
+        raise ConfigurationError(f"unknown camera {camera!r}; choose one of {sorted(PAIRINGS)}")
+    if not sources:
+        raise InputError("no sources given; pass at least one recording")
+    if not (np.isfinite(max_skew_s) and max_skew_s >= 0):
+        raise InputError(f"max_skew_s={max_skew_s} must be a finite number ≥ 0 [s]")
+    if min_interval_s is not None and not min_interval_s > 0:
+        raise InputError(f"min_interval_s={min_interval_s} must be > 0 [s]")
+    if int(binning) != binning or binning < 1:
+        raise InputError(f"binning must be an integer ≥ 1, got {binning}")
+    q = thresholds or QCThresholds()
+    target = Path(out)
+    recover(target)
+    existing_c = None
+    if target.exists():
+        if not append:
+            raise CampaignError(f"{target}: already exists; pass append=True (CLI: --append) to add to it or choose another path")
+        existing_c = open_campaign(target)
+        if existing_c.camera != camera:
+            raise CampaignError(f"{target}: is a {existing_c.camera} campaign; cannot append {camera} recordings to it")
+    store = store_samples(existing_c) if existing_c is not None else None
+    existing = set(store.keys) if store is not None else set()
+    rep = BuildReport(out=str(target), camera=camera, thresholds=q.to_dict(),
+                      n_existing=existing_c.n_samples if existing_c is not None else 0)
+    b = _Builder(camera, q, int(binning), camera_integration_time_ms, rep)
+    if existing_c is not None:
+        b.shape = existing_c.cube_shape
+    for p in [*sources, *dark_sources]:
+        source_kind(p)  # fail early, before any decoding
+    with replace_store(target) as work:
+        seen: set[str] = set()
+        with (work / "staging.u16").open("wb") as staging:
+            for p in sources:
+                b.read(Path(p).resolve(), dark=False, staging=staging, existing=existing, seen=seen)
+            for p in dark_sources:
+                b.read(Path(p).resolve(), dark=True, staging=staging, existing=existing, seen=seen)
+        if b.shape is None:
+            raise SourceError(f"no {camera} camera frames in {', '.join(map(str, sources))}")
+        darks = _store_darks(store, b, existing_c.dataset if existing_c is not None else None)
+        accepted = _pair_and_check(b, darks, max_skew_s, min_interval_s)
+        rep.n_added = len(accepted)
+        rep.n_samples = rep.n_existing + rep.n_added
+        if rep.n_samples == 0:
+            raise SourceError(f"no sample passed the quality control ({rep.summary()})")
+        _write(work, b, accepted, darks, store, existing_c)
+    if report is not None:
+        Path(report).write_text(json.dumps(rep.to_dict(), indent=1, default=str), encoding="utf-8")
+    return rep
+
+
+def _write(work: Path, b: _Builder, accepted: list[_Candidate], darks: dict[str, Any], store: StoreSamples | None, existing_c: Any) -> None:
+    from hyperdrive.io.campaign_writeout import write_built_store
+
+    write_built_store(work, b, accepted, darks, store, existing_c)

@@ -1,0 +1,225 @@
+"""Quality control of recorded calibration samples: darks, saturation, panel shape, illumination.
+
+Rules (thresholds are :class:`QCThresholds` fields; each rejection has one of :data:`REASONS`):
+
+* **capped (dark) frame** — a camera frame whose median is below ``dark_level_fraction`` (10 %)
+  of the saturation count *and* whose coarse spatial structure is flat: the coefficient of
+  variation of its :data:`GRID`×:data:`GRID` block means (band-averaged) is below
+  ``dark_structure_cv`` (0.015). A white panel always shows the lens fall-off (CV ≳ 0.03 even at
+  dawn); a capped lens shows only fixed-pattern noise, which block means average away.
+  A spectrometer reading is capped when its 99th percentile is below ``dark_level_fraction / 2``
+  (5 %) of saturation and its spectral CV is below ``dark_spectrum_cv`` (0.25): a white reading has
+  the solar spectrum's shape (CV ≈ 0.4), a dark one only pixel offsets.
+* ``saturated`` — more than ``max_saturated_fraction`` of the values at or above saturation.
+* ``panel_shape`` — the dark-subtracted block-mean shape (normalised to its median) differs
+  from the campaign's median white shape by more than ``shape_tolerance`` in some block: the
+  panel does not fill the view, or a shadow or a person crosses it.
+* ``illumination_changed`` — ``log(camera / spectrometer brightness)`` (dark-subtracted, per ms)
+  differs by more than ``ratio_tolerance`` from the median of the same day's nearest
+  samples (:data:`RATIO_NEIGHBOURS` each side): the light changed between the two exposures.
+  Days are runs of samples separated by gaps over :data:`DAY_GAP_NS`, so time zones do not matter.
+* ``skew``, ``duplicate``, ``unreadable`` — decided while pairing (see :mod:`~hyperdrive.io.campaign_build`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hyperdrive.errors import InputError
+
+__all__ = [
+    "DAY_GAP_NS",
+    "GRID",
+    "RATIO_NEIGHBOURS",
+    "REASONS",
+    "QCThresholds",
+    "block_shape",
+    "day_groups",
+    "is_capped_cube",
+    "is_capped_spectrum",
+    "ratio_outliers",
+    "saturated_fraction",
+    "shape_deviation",
+]
+
+#: rejection reasons of a build, in report order
+REASONS: tuple[str, ...] = (
+    "unreadable",
+    "skew",
+    "duplicate",
+    "saturated",
+    "panel_shape",
+    "illumination_changed",
+)
+#: blocks per axis of the coarse spatial shape
+GRID = 6
+#: same-day neighbours on each side compared in the illumination check
+RATIO_NEIGHBOURS = 3
+#: a gap longer than this starts a new day [ns] (4 h)
+DAY_GAP_NS = 4 * 3600 * 1_000_000_000
+
+
+@dataclass(frozen=True)
+class QCThresholds:
+    """Thresholds of the quality control (defaults documented in the module docstring).
+
+    Attributes
+    ----------
+    max_saturated_fraction : float
+        Largest accepted share of saturated values [0–1].
+    shape_tolerance : float
+        Largest accepted relative block deviation from the median white shape [unitless].
+    ratio_tolerance : float
+        Largest accepted |log ratio − same-day neighbour median| [natural log units].
+    dark_level_fraction : float
+        Camera frames below this fraction of saturation may be darks [0–1].
+    dark_structure_cv : float
+        ... if their block-mean CV is below this [unitless].
+    dark_spectrum_cv : float
+        Spectra below half ``dark_level_fraction`` with a spectral CV below this are darks [unitless].
+    """
+
+    max_saturated_fraction: float = 0.001
+    shape_tolerance: float = 0.08
+    ratio_tolerance: float = 0.3
+    dark_level_fraction: float = 0.10
+    dark_structure_cv: float = 0.015
+    dark_spectrum_cv: float = 0.25
+
+    def to_dict(self) -> dict[str, float]:
+        """Field → value."""
+        return {k: float(v) for k, v in asdict(self).items()}
+
+
+def _edges(n: int, g: int) -> list[tuple[int, int]]:
+    cuts = np.linspace(0, n, min(g, n) + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+
+
+def block_shape(cube: ArrayLike, dark: ArrayLike | None = None, *, grid: int = GRID) -> NDArray[np.float64]:
+    """Band-averaged block means of a cube, optionally dark-subtracted.
+
+    Parameters
+    ----------
+    cube : (rows, cols, bands) array_like
+        [counts].
+    dark : (rows, cols, bands) array_like, optional
+        Dark reference subtracted first [counts].
+    grid : int
+        Blocks per axis (fewer when the cube is smaller).
+
+    Returns
+    -------
+    (g_rows, g_cols) float64 ndarray
+        Block means [counts].
+    """
+    arr = np.asarray(cube, dtype=np.float64)
+    if arr.ndim != 3:
+        raise InputError(f"a cube is (rows, cols, bands); got shape {arr.shape}")
+    image = arr.mean(axis=2)
+    if dark is not None:
+        image = image - np.asarray(dark, dtype=np.float64).mean(axis=2)
+    rows, cols = _edges(image.shape[0], grid), _edges(image.shape[1], grid)
+    return np.array([[image[r0:r1, c0:c1].mean() for c0, c1 in cols] for r0, r1 in rows])
+
+
+def saturated_fraction(cube: ArrayLike, saturation_count: float) -> float:
+    """Share of values at or above ``saturation_count`` [counts] (0–1)."""
+    arr = np.asarray(cube)
+    return float(np.count_nonzero(arr >= saturation_count)) / max(arr.size, 1)
+
+
+def is_capped_cube(cube: ArrayLike, saturation_count: float, thresholds: QCThresholds) -> tuple[bool, str]:
+    """Whether a camera frame is a capped (dark) capture, and why (level, structure)."""
+    arr = np.asarray(cube, dtype=np.float32)
+    level = float(np.median(arr)) / saturation_count
+    blocks = block_shape(arr)
+    cv = float(blocks.std() / blocks.mean()) if blocks.mean() > 0 else 0.0
+    capped = level < thresholds.dark_level_fraction and cv < thresholds.dark_structure_cv
+    return capped, f"median {100 * level:.1f} % of saturation, block CV {cv:.4f}"
+
+
+def is_capped_spectrum(counts: ArrayLike, saturation_count: float, thresholds: QCThresholds) -> tuple[bool, str]:
+    """Whether a spectrometer reading is a capped (dark) capture, and why."""
+    arr = np.asarray(counts, dtype=np.float64)
+    p99 = float(np.percentile(arr, 99)) / saturation_count
+    cv = float(arr.std() / arr.mean()) if arr.mean() > 0 else 0.0
+    capped = p99 < thresholds.dark_level_fraction / 2 and cv < thresholds.dark_spectrum_cv
+    return capped, f"99th percentile {100 * p99:.1f} % of saturation, spectral CV {cv:.3f}"
+
+
+def shape_deviation(shapes: ArrayLike) -> NDArray[np.float64]:
+    """Largest relative block deviation of each shape from the median shape.
+
+    Parameters
+    ----------
+    shapes : (n, g_rows, g_cols) array_like
+        Dark-subtracted block means [counts].
+
+    Returns
+    -------
+    (n,) float64 ndarray
+        ``max |s / median(s) − ref|`` with ``ref`` the median over samples of the normalised shapes
+        [unitless]; inf where a shape has no positive signal.
+    """
+    s = np.asarray(shapes, dtype=np.float64)
+    med = np.median(s.reshape(s.shape[0], -1), axis=1)
+    out = np.full(s.shape[0], np.inf)
+    ok = med > 0
+    if not np.any(ok):
+        return out
+    norm = s[ok] / med[ok, None, None]
+    ref = np.median(norm, axis=0)
+    out[ok] = np.max(np.abs(norm - ref), axis=(1, 2))
+    return out
+
+
+def day_groups(time_ns: ArrayLike) -> NDArray[np.int64]:
+    """Day index of each timestamp: days are runs separated by gaps over :data:`DAY_GAP_NS`."""
+    t = np.asarray(time_ns, dtype=np.int64)
+    order = np.argsort(t, kind="stable")
+    day = np.zeros(t.size, dtype=np.int64)
+    if t.size:
+        day[order] = np.concatenate([[0], np.cumsum(np.diff(t[order]) > DAY_GAP_NS)])
+    return day
+
+
+def ratio_outliers(time_ns: ArrayLike, log_ratio: ArrayLike, *, tolerance: float) -> NDArray[np.float64]:
+    """Deviation of each log brightness ratio from its same-day neighbours' median.
+
+    Parameters
+    ----------
+    time_ns : (n,) array_like of int
+        Sample times [ns].
+    log_ratio : (n,) array_like
+        ``log(camera / spectrometer brightness)`` [natural log]; NaN where undefined.
+    tolerance : float
+        Only used to validate the input (> 0) [log units].
+
+    Returns
+    -------
+    (n,) float64 ndarray
+        ``|log_ratio − median(neighbours)|``; NaN where a day has fewer than 3 other samples
+        (the check cannot decide) and inf where the ratio itself is undefined.
+    """
+    if not tolerance > 0:
+        raise InputError(f"ratio tolerance must be > 0, got {tolerance}")
+    t = np.asarray(time_ns, dtype=np.int64)
+    r = np.asarray(log_ratio, dtype=np.float64)
+    dev = np.full(t.size, np.nan)
+    days = day_groups(t)
+    for d in np.unique(days):
+        idx = np.flatnonzero(days == d)
+        idx = idx[np.argsort(t[idx], kind="stable")]
+        for pos, i in enumerate(idx):
+            if not np.isfinite(r[i]):
+                dev[i] = np.inf
+                continue
+            near = np.concatenate([idx[max(0, pos - RATIO_NEIGHBOURS) : pos], idx[pos + 1 : pos + 1 + RATIO_NEIGHBOURS]])
+            vals = r[near][np.isfinite(r[near])]
+            if vals.size >= 3:
+                dev[i] = abs(r[i] - float(np.median(vals)))
+    return dev
