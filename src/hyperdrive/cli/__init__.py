@@ -35,9 +35,9 @@ def _register_commands() -> None:
     global _registered
     if _registered:
         return
-    from hyperdrive.cli import calibration, data, demo, simulate, terrain
+    from hyperdrive.cli import calibration, campaign, data, demo, simulate, terrain
 
-    for module in (calibration, simulate, data, terrain, demo):
+    for module in (calibration, campaign, simulate, data, terrain, demo):
         module.register(app)
     _registered = True
 

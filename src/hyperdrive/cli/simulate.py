@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Annotated
@@ -28,6 +29,30 @@ def campaign(
     start = time.perf_counter()
     path = simulate_campaign(out, camera=camera, preset=preset, seed=seed, unit_seed=unit_seed, overwrite=overwrite)
     typer.echo(campaign_summary(path, time.perf_counter() - start))
+
+
+@simulate_app.command("campaign-recording")
+def campaign_recording(
+    out: Annotated[Path, typer.Argument(help="Folder to write (one recording per day, darks, truth.json).")],
+    camera: Annotated[str, typer.Option(help="Camera: vnir or swir.")] = "vnir",
+    format: Annotated[str, typer.Option("--format", help="ros1, ros2, ros2-mcap, dataset or raw.")] = "ros1",
+    preset: Annotated[str, typer.Option(help="Size: tiny, demo or paper.")] = "tiny",
+    seed: Annotated[int, typer.Option(help="Seed (same as 'simulate campaign' → same good samples).")] = 0,
+    unit_seed: Annotated[int, typer.Option("--unit-seed", help="Camera/spectrometer unit (fixed patterns).")] = 0,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing folder.")] = False,
+) -> None:
+    """Simulate what the robot records during a campaign, with known faults (truth.json)."""
+    from hyperdrive.simulation.campaign_recording import simulate_campaign_recording
+
+    start = time.perf_counter()
+    path = simulate_campaign_recording(
+        out, camera=camera, format=format, preset=preset, seed=seed, unit_seed=unit_seed, overwrite=overwrite
+    )
+    truth = json.loads((path / "truth.json").read_text(encoding="utf-8"))
+    typer.echo(
+        f"wrote {path}: {len(truth['recordings'])} recordings + darks, {truth['n_good']} good samples, "
+        f"{len(truth['faults'])} faulty frames in {time.perf_counter() - start:.1f} s"
+    )
 
 
 def register(app: typer.Typer) -> None:

@@ -15,7 +15,6 @@ are keyed by provenance, so a source already in adds nothing.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -38,7 +37,7 @@ from hyperdrive.io.campaign_qc import (
     shape_deviation,
 )
 from hyperdrive.io.campaign_sources import RecordedCube, RecordedSpectrum, SourceError, Unreadable, read_source, source_kind
-from hyperdrive.io.campaign_store import DARK_VARIABLES, SAMPLE_VARIABLES, StoreSamples, recover, replace_store, sample_key, store_samples
+from hyperdrive.io.campaign_store import DARK_VARIABLES, StoreSamples, content_hash, recover, replace_store, sample_key, store_samples
 from hyperdrive.io.pairing import pair_nearest
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
@@ -137,6 +136,7 @@ class _Candidate:
     saturated: float
     blocks: NDArray[np.float64]
     mean: float
+    digest: int
     spectrum: RecordedSpectrum | None = None
     skew_ns: int = -1
 
@@ -169,7 +169,7 @@ class _Builder:
         self.spectra: list[RecordedSpectrum] = []
         self.cam_darks: list[tuple[NDArray[np.uint16], RecordedCube, str]] = []
         self.spec_darks: list[tuple[RecordedSpectrum, str]] = []
-        self.hashes: dict[str, RecordedCube] = {}
+        self.hashes: dict[int, str] = {}  # content hash → provenance key of the first frame
         self.shape: tuple[int, int, int] | None = None
 
     def _reject(self, rec: RecordedCube | Unreadable, reason: str, detail: str) -> None:
@@ -230,22 +230,22 @@ class _Builder:
                 self._cam_time(rec)
                 self.cam_darks.append((_counts_u16(cube), rec, "dark source" if dark else f"recognised: {why}"))
                 continue
+            counts = _counts_u16(cube)
+            digest = content_hash(counts)
             key = sample_key(rec.source, rec.entry, rec.message_time_ns)
             if key in existing or key in seen:
                 self.report.n_already_in += 1
+                self.hashes.setdefault(digest, key)
                 continue
             seen.add(key)
             self._cam_time(rec)
-            counts = _counts_u16(cube)
-            digest = hashlib.blake2b(counts.tobytes(), digest_size=16).hexdigest()
             if digest in self.hashes:
-                first = self.hashes[digest]
-                self._reject(rec, "duplicate", f"same counts as {Path(first.source).name}:{first.entry} at {first.message_time_ns} ns")
+                self._reject(rec, "duplicate", f"same counts as {self.hashes[digest]}")
                 continue
-            self.hashes[digest] = rec
+            self.hashes[digest] = key
             staging.write(counts.tobytes())
             self.candidates.append(
-                _Candidate(rec, len(self.candidates), saturated_fraction(rec.cube, sat), block_shape(counts), float(counts.mean()))
+                _Candidate(rec, len(self.candidates), saturated_fraction(rec.cube, sat), block_shape(counts), float(counts.mean()), digest)
             )
 
 
@@ -430,8 +430,11 @@ def build_campaign(
     rep = BuildReport(out=str(target), camera=camera, thresholds=q.to_dict(),
                       n_existing=existing_c.n_samples if existing_c is not None else 0)
     b = _Builder(camera, q, int(binning), camera_integration_time_ms, rep)
-    if existing_c is not None:
+    if existing_c is not None and store is not None:
         b.shape = existing_c.cube_shape
+        for key, h in zip(store.keys, store.variables["content_hash"], strict=True):
+            if h:
+                b.hashes.setdefault(int(h), key)
     for p in [*sources, *dark_sources]:
         source_kind(p)  # fail early, before any decoding
     with replace_store(target) as work:

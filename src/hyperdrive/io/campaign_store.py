@@ -14,6 +14,8 @@ variable                            dims                        meaning
 ``camera_temperature_c``            (sample,) float64           sensor temperature [°C], NaN unknown
 ``camera_gain``                     (sample,) float64           analog gain [unitless], NaN unknown
 ``spectrometer_temperature_c``      (sample,) float64           Spectra ``temp`` [°C], NaN unknown
+``content_hash``                    (sample,) int64             hash of the counts (:func:`content_hash`;
+                                                                0 unknown): finds re-sent frames
 ``camera_dark_integration_time_ms`` (camera_dark_sample,)       [ms]; likewise ``..._temperature_c``,
                                                                 ``..._time_ns`` and the
                                                                 ``spectrometer_dark_*`` triple
@@ -27,6 +29,7 @@ campaigns) get keys ``<store name>|sample|<time>``.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 from collections.abc import Iterator
@@ -43,6 +46,7 @@ __all__ = [
     "DARK_VARIABLES",
     "SAMPLE_VARIABLES",
     "StoreSamples",
+    "content_hash",
     "recover",
     "replace_store",
     "sample_key",
@@ -58,6 +62,7 @@ SAMPLE_VARIABLES: dict[str, type[np.generic]] = {
     "camera_temperature_c": np.float64,
     "camera_gain": np.float64,
     "spectrometer_temperature_c": np.float64,
+    "content_hash": np.int64,
 }
 #: per-dark variables (``camera_dark_*`` on camera_dark_sample, ``spectrometer_dark_*`` on spectrometer_dark_sample)
 DARK_VARIABLES: dict[str, type[np.generic]] = {
@@ -65,6 +70,12 @@ DARK_VARIABLES: dict[str, type[np.generic]] = {
     "temperature_c": np.float64,
     "time_ns": np.int64,
 }
+
+
+def content_hash(counts: NDArray[np.uint16]) -> int:
+    """64-bit hash of a cube's counts (signed, never 0)."""
+    value = int.from_bytes(hashlib.blake2b(np.ascontiguousarray(counts).tobytes(), digest_size=8).digest(), "little", signed=True)
+    return value or 1
 
 
 def sample_key(source: str, entry: str, message_time_ns: int) -> str:
@@ -125,6 +136,7 @@ def store_samples(campaign: Campaign) -> StoreSamples:
             "camera_temperature_c": nan.copy(),
             "camera_gain": nan.copy(),
             "spectrometer_temperature_c": nan.copy(),
+            "content_hash": np.zeros(n, np.int64),
         }
         if "truth_camera_temperature_c" in ds:
             variables["camera_temperature_c"] = np.asarray(ds["truth_camera_temperature_c"].values, np.float64)

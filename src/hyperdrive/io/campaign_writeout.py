@@ -72,6 +72,7 @@ def write_built_store(
             sv["spectrometer_temperature_c"].append(
                 np.nan if c.spectrum.temperature_c is None else c.spectrum.temperature_c
             )
+            sv["content_hash"].append(c.digest)
     src_table, src_idx = _table(sources)
     ent_table, ent_idx = _table(entries)
     old_t_cam = existing.load_small("camera_integration_time_ms") if existing is not None else None
