@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 
 from hyperdrive.cli import run
+from hyperdrive.errors import CampaignError
 from hyperdrive.io.campaign import open_campaign
 from hyperdrive.io.campaign_build import BuildReport, build_campaign
 from hyperdrive.io.campaign_qc import QCThresholds, block_shape, is_capped_cube, ratio_outliers, shape_deviation
 from hyperdrive.io.campaign_sources import SourceError
 from hyperdrive.io.campaign_store import sample_key, store_samples
 from hyperdrive.io.campaign_tools import campaign_info, merge_campaigns
-from hyperdrive.io.rosbag import BagReader, BagWriter
 from hyperdrive.io.messages import cube_message, spectrum_message
-from hyperdrive.errors import CampaignError
+from hyperdrive.io.rosbag import BagReader, BagWriter
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.simulation.campaign import simulate_campaign
 from hyperdrive.simulation.campaign_recording import simulate_campaign_recording
@@ -64,7 +64,12 @@ def _build(rec: Path, fmt: str, out: Path, **kw: Any) -> BuildReport:
     cam, binning, t_ms = FORMATS[fmt]
     kw.setdefault("dark_sources", [_dark_path(rec, fmt)])
     return build_campaign(
-        kw.pop("sources", _day_paths(rec, fmt)), camera=cam, out=out, binning=binning, camera_integration_time_ms=t_ms, **kw
+        kw.pop("sources", _day_paths(rec, fmt)),
+        camera=cam,
+        out=out,
+        binning=binning,
+        camera_integration_time_ms=t_ms,
+        **kw,
     )
 
 
@@ -135,13 +140,18 @@ def test_bags_hold_both_datacube_definitions(recordings: dict[str, Path]) -> Non
 
 def test_darks_are_recognised_in_the_main_sources(recordings: dict[str, Path], tmp_path: Path) -> None:
     rec = recordings["ros1"]
-    rep = _build(rec, "ros1", tmp_path / "c.zarr", sources=[*_day_paths(rec, "ros1"), _dark_path(rec, "ros1")], dark_sources=[])
+    rep = _build(
+        rec, "ros1", tmp_path / "c.zarr", sources=[*_day_paths(rec, "ros1"), _dark_path(rec, "ros1")], dark_sources=[]
+    )
     hows = [d["how"] for d in rep.darks]
-    assert len(hows) == 6 and all(h.startswith("recognised") for h in hows)
+    assert len(hows) == 6
+    assert all(h.startswith("recognised") for h in hows)
     assert rep.n_samples == json.loads((rec / "truth.json").read_text())["n_good"]
 
 
-def test_append_and_rebuild_add_nothing_twice(recordings: dict[str, Path], built: dict[str, tuple[Path, BuildReport]], tmp_path: Path) -> None:
+def test_append_and_rebuild_add_nothing_twice(
+    recordings: dict[str, Path], built: dict[str, tuple[Path, BuildReport]], tmp_path: Path
+) -> None:
     rec, out = recordings["dataset"], tmp_path / "c.zarr"
     days = _day_paths(rec, "dataset")
     first = _build(rec, "dataset", out, sources=days[:2])
@@ -153,7 +163,8 @@ def test_append_and_rebuild_add_nothing_twice(recordings: dict[str, Path], built
     np.testing.assert_array_equal(store.time_ns, full.time_ns)
     np.testing.assert_array_equal(store.dataset["camera_counts"].values, full.dataset["camera_counts"].values)
     again = _build(rec, "dataset", out, sources=[*days, days[0]], append=True)
-    assert again.n_added == 0 and open_campaign(out).n_samples == full.n_samples
+    assert again.n_added == 0
+    assert open_campaign(out).n_samples == full.n_samples
     assert store.dataset["camera_dark_counts"].shape[0] == full.dataset["camera_dark_counts"].shape[0]
     with pytest.raises(CampaignError, match="already exists; pass append=True"):
         _build(rec, "dataset", out)
@@ -171,8 +182,23 @@ def test_sigkill_during_append_leaves_a_valid_store_and_rerun_completes(
     days = _day_paths(rec, "ros1")
     first = _build(rec, "ros1", out, sources=days[:1])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    cmd = [sys.executable, "-m", "hyperdrive", "campaign", "build", *map(str, days[1:]), "--camera", "vnir",
-           "--out", str(out), "--append", "--camera-integration-time-ms", "0.5", "--dark", str(_dark_path(rec, "ros1"))]
+    cmd = [
+        sys.executable,
+        "-m",
+        "hyperdrive",
+        "campaign",
+        "build",
+        *map(str, days[1:]),
+        "--camera",
+        "vnir",
+        "--out",
+        str(out),
+        "--append",
+        "--camera-integration-time-ms",
+        "0.5",
+        "--dark",
+        str(_dark_path(rec, "ros1")),
+    ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None and not any(tmp_path.glob(".c.zarr.build-*/staging.u16")):
@@ -189,7 +215,9 @@ def test_sigkill_during_append_leaves_a_valid_store_and_rerun_completes(
     assert not list(tmp_path.glob(".c.zarr.*"))
 
 
-def test_merge_equals_one_build_and_info_reports(recordings: dict[str, Path], built: dict[str, tuple[Path, BuildReport]], tmp_path: Path) -> None:
+def test_merge_equals_one_build_and_info_reports(
+    recordings: dict[str, Path], built: dict[str, tuple[Path, BuildReport]], tmp_path: Path
+) -> None:
     rec = recordings["ros2"]
     days = _day_paths(rec, "ros2")
     rep_a = _build(rec, "ros2", tmp_path / "a.zarr", sources=days[:1])
@@ -206,26 +234,52 @@ def test_merge_equals_one_build_and_info_reports(recordings: dict[str, Path], bu
         merge_campaigns(tmp_path / "a.zarr", built["ros2-mcap"][0], tmp_path / "x.zarr")
 
 
-def test_cli_info_plot_and_build(recordings: dict[str, Path], built: dict[str, tuple[Path, BuildReport]], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_info_plot_and_build(
+    recordings: dict[str, Path],
+    built: dict[str, tuple[Path, BuildReport]],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     assert run(["campaign", "info", str(built["raw"][0]), "--plot", str(tmp_path / "cov.png")]) == 0
     out = capsys.readouterr().out
-    assert "samples per day" in out and "rejected at build: unreadable 2" in out
+    assert "samples per day" in out
+    assert "rejected at build: unreadable 2" in out
     assert (tmp_path / "cov.png").read_bytes()[:4] == b"\x89PNG"
     rec = recordings["dataset"]
-    code = run(["campaign", "build", *map(str, _day_paths(rec, "dataset")), "--camera", "vnir", "--out", str(tmp_path / "c.zarr"),
-                "--dark", str(_dark_path(rec, "dataset")), "--report", str(tmp_path / "r.json")])
+    code = run(
+        [
+            "campaign",
+            "build",
+            *map(str, _day_paths(rec, "dataset")),
+            "--camera",
+            "vnir",
+            "--out",
+            str(tmp_path / "c.zarr"),
+            "--dark",
+            str(_dark_path(rec, "dataset")),
+            "--report",
+            str(tmp_path / "r.json"),
+        ]
+    )
     assert code == 0
     report = json.loads((tmp_path / "r.json").read_text())
-    assert report["n_samples"] == 60 and report["rejection_counts"]["panel_shape"] == 4
+    assert report["n_samples"] == 60
+    assert report["rejection_counts"]["panel_shape"] == 4
 
 
 def _one_line_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str], match: str) -> None:
     assert run(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and match in err, err
+    assert len(err.splitlines()) == 1, err
+    assert match in err, err
 
 
-def test_bad_inputs_give_one_line_and_exit_2(recordings: dict[str, Path], built: dict[str, tuple[Path, BuildReport]], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_inputs_give_one_line_and_exit_2(
+    recordings: dict[str, Path],
+    built: dict[str, tuple[Path, BuildReport]],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     (tmp_path / "empty").mkdir()
     base = ["--camera", "vnir", "--out", str(tmp_path / "c.zarr"), "--camera-integration-time-ms", "0.5"]
     _one_line_exit_2(["campaign", "build", str(tmp_path / "empty"), *base], capsys, "empty folder")
@@ -243,18 +297,43 @@ def test_bad_inputs_give_one_line_and_exit_2(recordings: dict[str, Path], built:
             t = 10**18 + k * 10**11
             w.write("/ximea/cube", cube_message(cube + k, timestamp_ns=t, wavelength_nm=wl, flavour="ros1"), t)
             s = np.linspace(1000, 30000, 256)
-            w.write("/ibsen_vnir/spectral_data", spectrum_message(s, timestamp_ns=t + 5 * 10**9, wavelength_nm=np.zeros(0), integration_time_ms=0.5, flavour="ros1"), t + 5 * 10**9)
+            w.write(
+                "/ibsen_vnir/spectral_data",
+                spectrum_message(
+                    s, timestamp_ns=t + 5 * 10**9, wavelength_nm=np.zeros(0), integration_time_ms=0.5, flavour="ros1"
+                ),
+                t + 5 * 10**9,
+            )
     rec = recordings["ros1"]
-    _one_line_exit_2(["campaign", "build", str(far), *base, "--dark", str(_dark_path(rec, "ros1"))], capsys, "check the clocks")
+    _one_line_exit_2(
+        ["campaign", "build", str(far), *base, "--dark", str(_dark_path(rec, "ros1"))], capsys, "check the clocks"
+    )
     # other camera's store with --append
     swir_store = built["raw"][0]
     _one_line_exit_2(
-        ["campaign", "build", str(_day_paths(rec, "ros1")[0]), "--camera", "vnir", "--out", str(swir_store), "--append",
-         "--camera-integration-time-ms", "0.5", "--dark", str(_dark_path(rec, "ros1"))],
-        capsys, "is a swir campaign",
+        [
+            "campaign",
+            "build",
+            str(_day_paths(rec, "ros1")[0]),
+            "--camera",
+            "vnir",
+            "--out",
+            str(swir_store),
+            "--append",
+            "--camera-integration-time-ms",
+            "0.5",
+            "--dark",
+            str(_dark_path(rec, "ros1")),
+        ],
+        capsys,
+        "is a swir campaign",
     )
     # bags do not record the camera exposure
-    _one_line_exit_2(["campaign", "build", str(_day_paths(rec, "ros1")[0]), "--camera", "vnir", "--out", str(tmp_path / "d.zarr")], capsys, "--camera-integration-time-ms")
+    _one_line_exit_2(
+        ["campaign", "build", str(_day_paths(rec, "ros1")[0]), "--camera", "vnir", "--out", str(tmp_path / "d.zarr")],
+        capsys,
+        "--camera-integration-time-ms",
+    )
     # no darks anywhere
     _one_line_exit_2(["campaign", "build", str(_day_paths(rec, "ros1")[0]), *base], capsys, "no camera dark captures")
     assert not (tmp_path / "c.zarr").exists()
@@ -265,7 +344,9 @@ def test_mlr_on_built_store_matches_direct_store(built: dict[str, tuple[Path, Bu
     from hyperdrive.calibration.models import train_white_model
 
     direct = simulate_campaign(tmp_path / "direct.zarr", camera="vnir", preset="tiny", show_progress=False)
-    held_out = open_campaign(simulate_campaign(tmp_path / "held.zarr", camera="vnir", preset="tiny", seed=1, show_progress=False))
+    held_out = open_campaign(
+        simulate_campaign(tmp_path / "held.zarr", camera="vnir", preset="tiny", seed=1, show_progress=False)
+    )
     mse = {}
     for name, path in (("built", built["dataset"][0]), ("direct", direct)):
         model = train_white_model(path, "mlr", show_progress=False)
@@ -283,14 +364,20 @@ def test_capped_frame_rule_and_shape_and_ratio_checks(rng: np.random.Generator) 
     assert is_capped_cube(dark, 1023, q)[0]
     assert not is_capped_cube(white, 1023, q)[0]
     assert not is_capped_cube(dim_white, 1023, q)[0]  # dim but structured: a white at dawn
-    shapes = np.stack([block_shape(white * s) for s in (0.5, 1.0, 1.5)] + [block_shape(np.where(rows[:, :, None] < 10, 0.3, 1) * white)])
+    shapes = np.stack(
+        [block_shape(white * s) for s in (0.5, 1.0, 1.5)]
+        + [block_shape(np.where(rows[:, :, None] < 10, 0.3, 1) * white)]
+    )
     dev = shape_deviation(shapes)
-    assert np.all(dev[:3] < q.shape_tolerance) and dev[3] > q.shape_tolerance
+    assert np.all(dev[:3] < q.shape_tolerance)
+    assert dev[3] > q.shape_tolerance
     t = np.arange(12) * 300 * 10**9
     r = 0.01 * np.arange(12)
     r[6] += 1.0
     d = ratio_outliers(t, r, tolerance=q.ratio_tolerance)
-    assert np.argmax(d) == 6 and d[6] > q.ratio_tolerance and np.all(np.delete(d, 6) < q.ratio_tolerance)
+    assert np.argmax(d) == 6
+    assert d[6] > q.ratio_tolerance
+    assert np.all(np.delete(d, 6) < q.ratio_tolerance)
 
 
 def test_source_kinds_are_checked(tmp_path: Path) -> None:

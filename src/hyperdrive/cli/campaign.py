@@ -25,7 +25,9 @@ def build(
     report: Annotated[Path | None, typer.Option("--report", help="Write the build report as JSON.")] = None,
     camera_integration_time_ms: Annotated[
         float | None,
-        typer.Option("--camera-integration-time-ms", help="Camera exposure [ms] where the source does not record it (bags)."),
+        typer.Option(
+            "--camera-integration-time-ms", help="Camera exposure [ms] where the source does not record it (bags)."
+        ),
     ] = None,
     binning: Annotated[int, typer.Option("--binning", help="Spatial block-mean binning of every cube.")] = 1,
 ) -> None:

@@ -38,7 +38,7 @@ Campaigns can be ~10 GB: :func:`open_campaign` never loads the counts; use
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -381,7 +381,7 @@ class CampaignWriter:
         spectrometer_integration_time_ms: ArrayLike,
         time_ns: ArrayLike,
         truth: dict[str, ArrayLike] | None = None,
-        sample_variables: dict[str, ArrayLike] | None = None,
+        sample_variables: Mapping[str, ArrayLike] | None = None,
     ) -> None:
         """Append a block of samples.
 

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.errors import CampaignError, ConfigurationError, InputError
-from hyperdrive.io.campaign import CampaignWriter, open_campaign
+from hyperdrive.io.campaign import open_campaign
 from hyperdrive.io.campaign_qc import (
     REASONS,
     QCThresholds,
@@ -36,15 +36,28 @@ from hyperdrive.io.campaign_qc import (
     saturated_fraction,
     shape_deviation,
 )
-from hyperdrive.io.campaign_sources import RecordedCube, RecordedSpectrum, SourceError, Unreadable, read_source, source_kind
-from hyperdrive.io.campaign_store import DARK_VARIABLES, StoreSamples, content_hash, recover, replace_store, sample_key, store_samples
+from hyperdrive.io.campaign_sources import (
+    RecordedCube,
+    RecordedSpectrum,
+    SourceError,
+    Unreadable,
+    read_source,
+    source_kind,
+)
+from hyperdrive.io.campaign_store import (
+    DARK_VARIABLES,
+    StoreSamples,
+    content_hash,
+    recover,
+    replace_store,
+    sample_key,
+    store_samples,
+)
 from hyperdrive.io.pairing import pair_nearest
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 
 __all__ = ["BuildReport", "Rejection", "build_campaign"]
-
-_BLOCK = 16
 
 
 @dataclass(frozen=True)
@@ -141,6 +154,14 @@ class _Candidate:
     skew_ns: int = -1
 
 
+@dataclass(frozen=True, eq=False)
+class _Dark:
+    rec: RecordedCube | RecordedSpectrum
+    data: NDArray[np.generic]  # (rows, cols, bands) uint16 or (n_pixels,) float32 [counts]
+    integration_time_ms: float
+    how: str  # "dark source" or "recognised: <level, structure>"
+
+
 def _bin(cube: NDArray[np.float32], b: int) -> NDArray[np.float32]:
     if b == 1:
         return cube
@@ -167,8 +188,7 @@ class _Builder:
         self.report = report
         self.candidates: list[_Candidate] = []
         self.spectra: list[RecordedSpectrum] = []
-        self.cam_darks: list[tuple[NDArray[np.uint16], RecordedCube, str]] = []
-        self.spec_darks: list[tuple[RecordedSpectrum, str]] = []
+        self.darks: dict[str, list[_Dark]] = {"camera": [], "spectrometer": []}
         self.hashes: dict[int, str] = {}  # content hash → provenance key of the first frame
         self.shape: tuple[int, int, int] | None = None
 
@@ -190,7 +210,7 @@ class _Builder:
 
     def _check_shape(self, cube: NDArray[np.float32], rec: RecordedCube) -> None:
         if self.shape is None:
-            self.shape = tuple(cube.shape)  # type: ignore[assignment]
+            self.shape = (int(cube.shape[0]), int(cube.shape[1]), int(cube.shape[2]))
         elif tuple(cube.shape) != self.shape:
             raise SourceError(
                 f"{rec.source}: {rec.entry} has a {cube.shape} cube, earlier frames {self.shape}; "
@@ -198,37 +218,39 @@ class _Builder:
             )
 
     def read(self, path: Path, *, dark: bool, staging: Any, existing: set[str], seen: set[str]) -> None:
-        info = {"path": str(path), "kind": source_kind(path), "cubes": 0, "spectra": 0, "unreadable": 0, "darks": dark}
-        self.report.sources.append(info)
+        tally = {"cubes": 0, "spectra": 0, "unreadable": 0}
+        self.report.sources.append({"path": str(path), "kind": source_kind(path), "darks": dark, "read": tally})
         sat_cam = float(self.model.saturation_count)
         sat_spec = float(self.spec_model.saturation_count)
         for rec in read_source(path, camera=self.camera):
             if isinstance(rec, Unreadable):
-                info["unreadable"] += 1
+                tally["unreadable"] += 1
                 self._reject(rec, "unreadable", rec.reason)
                 continue
             if isinstance(rec, RecordedSpectrum):
                 if rec.counts.size != self.spec_model.n_pixels:
                     self._ignore("spectrum_of_other_size")
                     continue
-                info["spectra"] += 1
+                tally["spectra"] += 1
                 capped, why = is_capped_spectrum(rec.counts, sat_spec, self.q)
                 if dark or capped:
-                    self.spec_darks.append((rec, "dark source" if dark else f"recognised: {why}"))
+                    t_s = rec.integration_time_ms or self.spec_model.default_integration_time_ms
+                    how = "dark source" if dark else f"recognised: {why}"
+                    self.darks["spectrometer"].append(_Dark(rec, np.asarray(rec.counts, np.float32), float(t_s), how))
                 else:
                     self.spectra.append(rec)
                 continue
             if rec.camera != self.camera:
                 self._ignore(f"cube_of_{rec.camera or 'unknown'}_camera")
                 continue
-            info["cubes"] += 1
+            tally["cubes"] += 1
             cube = _bin(rec.cube, self.binning)
             self._check_shape(cube, rec)
             sat = float(rec.saturation_count or sat_cam)
             capped, why = is_capped_cube(rec.cube, sat, self.q)
             if dark or capped:
-                self._cam_time(rec)
-                self.cam_darks.append((_counts_u16(cube), rec, "dark source" if dark else f"recognised: {why}"))
+                how = "dark source" if dark else f"recognised: {why}"
+                self.darks["camera"].append(_Dark(rec, _counts_u16(cube), self._cam_time(rec), how))
                 continue
             counts = _counts_u16(cube)
             digest = content_hash(counts)
@@ -245,7 +267,14 @@ class _Builder:
             self.hashes[digest] = key
             staging.write(counts.tobytes())
             self.candidates.append(
-                _Candidate(rec, len(self.candidates), saturated_fraction(rec.cube, sat), block_shape(counts), float(counts.mean()), digest)
+                _Candidate(
+                    rec,
+                    len(self.candidates),
+                    saturated_fraction(rec.cube, sat),
+                    block_shape(counts),
+                    float(counts.mean()),
+                    digest,
+                )
             )
 
 
@@ -261,23 +290,26 @@ def _store_darks(store: StoreSamples | None, builder: _Builder, existing_ds: Any
             prov.extend(store.dark_provenance[kind])
             for k in DARK_VARIABLES:
                 vars_[k].extend(store.darks[kind][k].tolist())
-        new = builder.cam_darks if kind == "camera" else builder.spec_darks
-        for item in new:
-            rec = item[1] if kind == "camera" else item[0]
+        for dk in builder.darks[kind]:
+            rec = dk.rec
             key = sample_key(rec.source, rec.entry, rec.message_time_ns)
             if key in prov:
                 continue
-            data = item[0] if kind == "camera" else np.asarray(rec.counts, np.float32)
-            t_ms = builder._cam_time(rec) if kind == "camera" else (rec.integration_time_ms or builder.spec_model.default_integration_time_ms)  # type: ignore[arg-type]
-            arrays.append(data)
+            arrays.append(dk.data)
             prov.append(key)
-            vars_["integration_time_ms"].append(float(t_ms))
+            vars_["integration_time_ms"].append(dk.integration_time_ms)
             vars_["temperature_c"].append(_nan(rec.temperature_c))
             vars_["time_ns"].append(int(rec.timestamp_ns))
-            how = item[2] if kind == "camera" else item[1]
             builder.report.darks.append(
-                {"kind": kind, "source": rec.source, "entry": rec.entry, "time_ns": int(rec.timestamp_ns),
-                 "integration_time_ms": float(t_ms), "temperature_c": rec.temperature_c, "how": how}
+                {
+                    "kind": kind,
+                    "source": rec.source,
+                    "entry": rec.entry,
+                    "time_ns": int(rec.timestamp_ns),
+                    "integration_time_ms": dk.integration_time_ms,
+                    "temperature_c": rec.temperature_c,
+                    "how": dk.how,
+                }
             )
         if not arrays:
             raise SourceError(
@@ -288,7 +320,9 @@ def _store_darks(store: StoreSamples | None, builder: _Builder, existing_ds: Any
     return out
 
 
-def _pair_and_check(b: _Builder, darks: dict[str, Any], max_skew_s: float, min_interval_s: float | None) -> list[_Candidate]:
+def _pair_and_check(
+    b: _Builder, darks: dict[str, Any], max_skew_s: float, min_interval_s: float | None
+) -> list[_Candidate]:
     q = b.q
     if not b.candidates:
         return []
@@ -311,7 +345,11 @@ def _pair_and_check(b: _Builder, darks: dict[str, Any], max_skew_s: float, min_i
             continue
         c.spectrum, c.skew_ns = b.spectra[int(j)], int(skew)
         if c.saturated > q.max_saturated_fraction:
-            b._reject(c.rec, "saturated", f"{100 * c.saturated:.2f} % of values saturated (max {100 * q.max_saturated_fraction:.2f} %)")
+            b._reject(
+                c.rec,
+                "saturated",
+                f"{100 * c.saturated:.2f} % of values saturated (max {100 * q.max_saturated_fraction:.2f} %)",
+            )
             continue
         alive.append(c)
     cam_dark = np.asarray(darks["camera"][0], np.float32).mean(axis=0)
@@ -320,7 +358,9 @@ def _pair_and_check(b: _Builder, darks: dict[str, Any], max_skew_s: float, min_i
     kept: list[_Candidate] = []
     for c, d in zip(alive, dev, strict=True):
         if d > q.shape_tolerance:
-            b._reject(c.rec, "panel_shape", f"block deviation {d:.3f} from the median white shape (max {q.shape_tolerance})")
+            b._reject(
+                c.rec, "panel_shape", f"block deviation {d:.3f} from the median white shape (max {q.shape_tolerance})"
+            )
         else:
             kept.append(c)
     spec_dark = float(np.asarray(darks["spectrometer"][0], np.float64).mean())
@@ -332,13 +372,19 @@ def _pair_and_check(b: _Builder, darks: dict[str, Any], max_skew_s: float, min_i
         num = (c.mean - cam_dark_mean) / b._cam_time(c.rec)
         den = (float(c.spectrum.counts.mean()) - spec_dark) / t_s
         ratio.append(np.log(num / den) if num > 0 and den > 0 else np.nan)
-    devr = ratio_outliers([c.rec.timestamp_ns for c in kept], ratio, tolerance=q.ratio_tolerance) if kept else np.zeros(0)
+    devr = (
+        ratio_outliers([c.rec.timestamp_ns for c in kept], ratio, tolerance=q.ratio_tolerance) if kept else np.zeros(0)
+    )
     final: list[_Candidate] = []
     for c, d in zip(kept, devr, strict=True):
         if np.isnan(d):
             b._ignore("illumination_check_undecided")
         elif d > q.ratio_tolerance:
-            b._reject(c.rec, "illumination_changed", f"camera/spectrometer ratio {np.exp(d):.2f}× off its neighbours (max {np.exp(q.ratio_tolerance):.2f}×)")
+            b._reject(
+                c.rec,
+                "illumination_changed",
+                f"camera/spectrometer ratio {np.exp(d):.2f}× off its neighbours (max {np.exp(q.ratio_tolerance):.2f}×)",
+            )
             continue
         final.append(c)
     final.sort(key=lambda c: c.rec.timestamp_ns)
@@ -421,14 +467,20 @@ def build_campaign(
     existing_c = None
     if target.exists():
         if not append:
-            raise CampaignError(f"{target}: already exists; pass append=True (CLI: --append) to add to it or choose another path")
+            raise CampaignError(
+                f"{target}: already exists; pass append=True (CLI: --append) to add to it or choose another path"
+            )
         existing_c = open_campaign(target)
         if existing_c.camera != camera:
             raise CampaignError(f"{target}: is a {existing_c.camera} campaign; cannot append {camera} recordings to it")
     store = store_samples(existing_c) if existing_c is not None else None
     existing = set(store.keys) if store is not None else set()
-    rep = BuildReport(out=str(target), camera=camera, thresholds=q.to_dict(),
-                      n_existing=existing_c.n_samples if existing_c is not None else 0)
+    rep = BuildReport(
+        out=str(target),
+        camera=camera,
+        thresholds=q.to_dict(),
+        n_existing=existing_c.n_samples if existing_c is not None else 0,
+    )
     b = _Builder(camera, q, int(binning), camera_integration_time_ms, rep)
     if existing_c is not None and store is not None:
         b.shape = existing_c.cube_shape
@@ -458,7 +510,14 @@ def build_campaign(
     return rep
 
 
-def _write(work: Path, b: _Builder, accepted: list[_Candidate], darks: dict[str, Any], store: StoreSamples | None, existing_c: Any) -> None:
+def _write(
+    work: Path,
+    b: _Builder,
+    accepted: list[_Candidate],
+    darks: dict[str, Any],
+    store: StoreSamples | None,
+    existing_c: Any,
+) -> None:
     from hyperdrive.io.campaign_writeout import write_built_store
 
     write_built_store(work, b, accepted, darks, store, existing_c)

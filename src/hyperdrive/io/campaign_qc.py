@@ -23,6 +23,7 @@ Rules (thresholds are :class:`QCThresholds` fields; each rejection has one of :d
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -96,7 +97,7 @@ class QCThresholds:
 
 def _edges(n: int, g: int) -> list[tuple[int, int]]:
     cuts = np.linspace(0, n, min(g, n) + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    return [(int(a), int(b)) for a, b in itertools.pairwise(cuts)]
 
 
 def block_shape(cube: ArrayLike, dark: ArrayLike | None = None, *, grid: int = GRID) -> NDArray[np.float64]:
@@ -218,7 +219,9 @@ def ratio_outliers(time_ns: ArrayLike, log_ratio: ArrayLike, *, tolerance: float
             if not np.isfinite(r[i]):
                 dev[i] = np.inf
                 continue
-            near = np.concatenate([idx[max(0, pos - RATIO_NEIGHBOURS) : pos], idx[pos + 1 : pos + 1 + RATIO_NEIGHBOURS]])
+            near = np.concatenate(
+                [idx[max(0, pos - RATIO_NEIGHBOURS) : pos], idx[pos + 1 : pos + 1 + RATIO_NEIGHBOURS]]
+            )
             vals = r[near][np.isfinite(r[near])]
             if vals.size >= 3:
                 dev[i] = abs(r[i] - float(np.median(vals)))

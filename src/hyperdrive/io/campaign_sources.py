@@ -186,7 +186,14 @@ def _opt(value: Any) -> float | None:
 
 
 def _spectra_of(
-    source: str, entry: str, msg_t: int, t: int, counts: NDArray[np.float64], kind: str | None, spectrometer: str, **kw: Any
+    source: str,
+    entry: str,
+    msg_t: int,
+    t: int,
+    counts: NDArray[np.float64],
+    kind: str | None,
+    spectrometer: str,
+    **kw: Any,
 ) -> Iterator[RecordedSpectrum]:
     if kind == "combined":
         yield RecordedSpectrum(source, entry, msg_t, t, spectrometer, split_combined(counts)[spectrometer], **kw)
@@ -202,7 +209,7 @@ def _bag_records(path: Path, camera: str) -> Iterator[Record]:
         conns = [c for c in reader.connections if c.msgtype in {DATACUBE, MULTIPLE_DATACUBES, SPECTRA}]
         for conn, log_ns, raw in reader.messages(connections=conns):
             try:
-                msg = reader.deserialize(raw, conn.msgtype)
+                msg: Any = reader.deserialize(raw, conn.msgtype)
                 if conn.msgtype == SPECTRA:
                     counts = np.asarray(msg.data, dtype=np.float64)
                     if not np.all(np.isfinite(counts)):
@@ -311,10 +318,7 @@ def _raw_records(path: Path, camera: str) -> Iterator[Record]:
             continue
         h = frame.header
         cam = _raw_camera(frame.pixels.shape)
-        if cam is None:
-            cube = np.zeros((1, 1, 0), np.float32)
-        else:
-            cube = demosaic(frame.pixels, load_camera(cam))
+        cube = np.zeros((1, 1, 0), np.float32) if cam is None else demosaic(frame.pixels, load_camera(cam))
         gain = h.properties.get("analog gain")
         yield RecordedCube(
             src,
@@ -361,7 +365,9 @@ def _csv_spectra(file: Path, spectrometer: str) -> Iterator[Record]:
                 yield Unreadable(src, entry, None, f"bad spectrometer row ({exc})")
                 continue
             kind = _spectrum_kind(counts.size, row[3].strip())
-            yield from _spectra_of(src, entry, t, t, counts, kind, spectrometer, integration_time_ms=t_ms, temperature_c=temp)
+            yield from _spectra_of(
+                src, entry, t, t, counts, kind, spectrometer, integration_time_ms=t_ms, temperature_c=temp
+            )
 
 
 def _npy_spectra(file: Path, spectrometer: str) -> Iterator[Record]:
@@ -371,7 +377,7 @@ def _npy_spectra(file: Path, spectrometer: str) -> Iterator[Record]:
         fields = table.dtype.names or ()
         missing = {"timestamp_ns", "integration_time_ms", "counts"} - set(fields)
         if table.ndim != 1 or missing:
-            raise ValueError(f"expected a 1-D structured array with fields timestamp_ns, integration_time_ms, counts")
+            raise ValueError("expected a 1-D structured array with fields timestamp_ns, integration_time_ms, counts")
     except (OSError, ValueError, EOFError) as exc:
         yield Unreadable(src, name, None, f"cannot read spectrometer table ({exc})")
         return
@@ -385,7 +391,15 @@ def _npy_spectra(file: Path, spectrometer: str) -> Iterator[Record]:
         temp = _opt(row["temperature_c"]) if "temperature_c" in fields else None
         kind = _spectrum_kind(counts.size, "")
         yield from _spectra_of(
-            src, entry, t, t, counts, kind, spectrometer, integration_time_ms=float(row["integration_time_ms"]), temperature_c=temp
+            src,
+            entry,
+            t,
+            t,
+            counts,
+            kind,
+            spectrometer,
+            integration_time_ms=float(row["integration_time_ms"]),
+            temperature_c=temp,
         )
 
 

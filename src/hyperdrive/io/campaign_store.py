@@ -74,7 +74,9 @@ DARK_VARIABLES: dict[str, type[np.generic]] = {
 
 def content_hash(counts: NDArray[np.uint16]) -> int:
     """64-bit hash of a cube's counts (signed, never 0)."""
-    value = int.from_bytes(hashlib.blake2b(np.ascontiguousarray(counts).tobytes(), digest_size=8).digest(), "little", signed=True)
+    value = int.from_bytes(
+        hashlib.blake2b(np.ascontiguousarray(counts).tobytes(), digest_size=8).digest(), "little", signed=True
+    )
     return value or 1
 
 

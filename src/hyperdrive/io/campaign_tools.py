@@ -66,7 +66,9 @@ def campaign_info(path: str | Path) -> dict[str, Any]:
         "samples_per_day": dict(sorted(days.items())),
         "samples_per_hour": dict(sorted(hours.items())),
         "camera_integration_time_ms": dict(Counter(float(x) for x in c.load_small("camera_integration_time_ms"))),
-        "spectrometer_integration_time_ms": dict(Counter(float(x) for x in c.load_small("spectrometer_integration_time_ms"))),
+        "spectrometer_integration_time_ms": dict(
+            Counter(float(x) for x in c.load_small("spectrometer_integration_time_ms"))
+        ),
         "camera_temperature_c": _range(ds[temp_var].values) if temp_var in ds else None,
         "irradiance_counts_per_ms": _range(rate),
         "darks": darks,
@@ -76,6 +78,7 @@ def campaign_info(path: str | Path) -> dict[str, Any]:
 
 def format_info(info: dict[str, Any]) -> str:
     """Human-readable lines of :func:`campaign_info`."""
+
     def rng(v: list[float] | None, unit: str) -> str:
         return "unknown" if v is None else f"{v[0]:.4g} – {v[1]:.4g} {unit}"
 
@@ -83,8 +86,10 @@ def format_info(info: dict[str, Any]) -> str:
         f"{info['path']}: {info['n_samples']} samples, {info['camera']} + {info['spectrometer']}, cube {'×'.join(map(str, info['cube_shape']))}",
         "samples per day (UTC): " + ", ".join(f"{d} {n}" for d, n in info["samples_per_day"].items()),
         "samples per hour (UTC): " + ", ".join(f"{h:02d}h {n}" for h, n in info["samples_per_hour"].items()),
-        "camera integration times: " + ", ".join(f"{t:g} ms ×{n}" for t, n in info["camera_integration_time_ms"].items()),
-        "spectrometer integration times: " + ", ".join(f"{t:g} ms ×{n}" for t, n in info["spectrometer_integration_time_ms"].items()),
+        "camera integration times: "
+        + ", ".join(f"{t:g} ms ×{n}" for t, n in info["camera_integration_time_ms"].items()),
+        "spectrometer integration times: "
+        + ", ".join(f"{t:g} ms ×{n}" for t, n in info["spectrometer_integration_time_ms"].items()),
         f"camera temperature: {rng(info['camera_temperature_c'], '°C')}",
         f"irradiance (spectrometer): {rng(info['irradiance_counts_per_ms'], 'counts/ms')}",
     ]
@@ -209,20 +214,28 @@ def merge_campaigns(a: str | Path, b: str | Path, out: str | Path) -> Campaign:
             sample_chunk=_BLOCK,
         )
         small = [
-            {n: c.load_small(n) for n in ("spectrometer_counts", "camera_integration_time_ms", "spectrometer_integration_time_ms")}
+            {
+                n: c.load_small(n)
+                for n in ("spectrometer_counts", "camera_integration_time_ms", "spectrometer_integration_time_ms")
+            }
             for c in (ca, cb)
         ]
         for start in range(0, len(order), _BLOCK):
             part = order[start : start + _BLOCK]
             cubes = np.stack([np.asarray((ca, cb)[o].dataset["camera_counts"][i].values) for _, o, i in part])
-            sv = {k: np.asarray([stores[o].variables[k][i] for _, o, i in part], dtype=t) for k, t in SAMPLE_VARIABLES.items()}
+            sv = {
+                k: np.asarray([stores[o].variables[k][i] for _, o, i in part], dtype=t)
+                for k, t in SAMPLE_VARIABLES.items()
+            }
             sv["provenance_source"] = np.asarray([src_pos[stores[o].sources[i]] for _, o, i in part], np.int32)
             sv["provenance_entry"] = np.asarray([ent_pos[stores[o].entries[i]] for _, o, i in part], np.int32)
             writer.append(
                 camera_counts=cubes,
                 spectrometer_counts=np.stack([small[o]["spectrometer_counts"][i] for _, o, i in part]),
                 camera_integration_time_ms=np.asarray([small[o]["camera_integration_time_ms"][i] for _, o, i in part]),
-                spectrometer_integration_time_ms=np.asarray([small[o]["spectrometer_integration_time_ms"][i] for _, o, i in part]),
+                spectrometer_integration_time_ms=np.asarray(
+                    [small[o]["spectrometer_integration_time_ms"][i] for _, o, i in part]
+                ),
                 time_ns=np.asarray([t for t, _, _ in part], np.int64),
                 sample_variables=sv,
             )

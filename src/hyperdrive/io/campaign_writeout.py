@@ -39,8 +39,11 @@ def write_built_store(
 ) -> Path:
     """Write ``work/store`` from the existing store (may be None) and the staged accepted samples."""
     rows, cols, bands = b.shape  # type: ignore[misc]
-    n_old = existing.n_samples if existing is not None else 0
-    staged = np.memmap(work / "staging.u16", dtype=np.uint16, mode="r", shape=(len(b.candidates), rows, cols, bands)) if b.candidates else None
+    staged = (
+        np.memmap(work / "staging.u16", dtype=np.uint16, mode="r", shape=(len(b.candidates), rows, cols, bands))
+        if b.candidates
+        else None
+    )
     # one row per output sample: (time, origin 0 = existing / 1 = new, index)
     order: list[tuple[int, int, int]] = []
     if existing is not None:
@@ -55,7 +58,7 @@ def write_built_store(
     for t, origin, i in order:
         times.append(t)
         if origin == 0:
-            assert store is not None and ds_old is not None
+            assert store is not None
             sources.append(store.sources[i])
             entries.append(store.entries[i])
             for k in SAMPLE_VARIABLES:
@@ -80,7 +83,8 @@ def write_built_store(
     old_spec = existing.load_small("spectrometer_counts") if existing is not None else None
     for _, origin, i in order:
         if origin == 0:
-            assert old_t_cam is not None and old_t_spec is not None
+            assert old_t_cam is not None
+            assert old_t_spec is not None
             t_cam.append(float(old_t_cam[i]))
             t_spec.append(float(old_t_spec[i]))
         else:
@@ -141,18 +145,20 @@ def write_built_store(
         part = order[start : start + _BLOCK]
         cubes = np.empty((len(part), rows, cols, bands), np.uint16)
         spec = np.empty((len(part), b.spec_model.n_pixels), np.float32)
-        old_pos = [k for k, (_, o, _) in enumerate(part) if o == 0]
+        old_pos = [pos for pos, (_, o, _) in enumerate(part) if o == 0]
         if old_pos:
-            assert old_cube is not None and old_spec is not None
-            idx = [part[k][2] for k in old_pos]
+            assert old_cube is not None
+            assert old_spec is not None
+            idx = [part[pos][2] for pos in old_pos]
             cubes[old_pos] = np.asarray(old_cube.isel(sample=idx).values)
             spec[old_pos] = old_spec[idx]
-        for k, (_, o, i) in enumerate(part):
+        for pos, (_, o, i) in enumerate(part):
             if o == 1:
                 c = accepted[i]
-                assert staged is not None and c.spectrum is not None
-                cubes[k] = staged[c.slot]
-                spec[k] = c.spectrum.counts
+                assert staged is not None
+                assert c.spectrum is not None
+                cubes[pos] = staged[c.slot]
+                spec[pos] = c.spectrum.counts
         sl = slice(start, start + len(part))
         writer.append(
             camera_counts=cubes,

@@ -91,7 +91,11 @@ def _fault_frames(
         t = int(ds["time"].values[i].astype("datetime64[ns]").astype(np.int64)) + FAULT_OFFSET_NS
         t_spec = t
         if fault == "shadow":
-            cube = cam_dark + signal * np.where((np.arange(rows) >= rows // 3) & (np.arange(rows) < 2 * rows // 3), 0.35, 1.0)[:, None, None]
+            cube = (
+                cam_dark
+                + signal
+                * np.where((np.arange(rows) >= rows // 3) & (np.arange(rows) < 2 * rows // 3), 0.35, 1.0)[:, None, None]
+            )
         elif fault == "person":
             r, c = np.mgrid[:rows, :cols]
             blob = ((r - rows * 0.6) / (rows * 0.35)) ** 2 + ((c - cols * 0.4) / (cols * 0.15)) ** 2 < 1
@@ -147,10 +151,14 @@ def simulate_campaign_recording(
     root = Path(out)
     if root.exists():
         if not overwrite:
-            raise CampaignError(f"{root}: already exists; pass overwrite=True (CLI: --overwrite) or choose another path")
+            raise CampaignError(
+                f"{root}: already exists; pass overwrite=True (CLI: --overwrite) or choose another path"
+            )
         shutil.rmtree(root)
     root.mkdir(parents=True)
-    direct = simulate_campaign(root / ".direct.zarr", camera=camera, preset=preset, seed=seed, unit_seed=unit_seed, show_progress=False)
+    direct = simulate_campaign(
+        root / ".direct.zarr", camera=camera, preset=preset, seed=seed, unit_seed=unit_seed, show_progress=False
+    )
     try:
         truth = _write_all(root, open_campaign(direct), camera, format, p.binning, seed)
     finally:
@@ -172,8 +180,16 @@ def _write_all(root: Path, c: Any, camera: str, format: str, binning: int, seed:
     rng = np.random.default_rng([seed, 7001])
     faults = _fault_frames(ds, np.arange(c.n_samples), float(c.camera_saturation_count), rng)
     writer = w.WRITERS[format]
-    truth: dict[str, Any] = {"camera": camera, "format": format, "binning": binning, "n_good": c.n_samples,
-                             "max_skew_s": 1.0, "faults": [], "darks": [], "recordings": []}
+    truth: dict[str, Any] = {
+        "camera": camera,
+        "format": format,
+        "binning": binning,
+        "n_good": c.n_samples,
+        "max_skew_s": 1.0,
+        "faults": [],
+        "darks": [],
+        "recordings": [],
+    }
     for d in range(int(gaps.max()) + 1):
         name = days[d] if d < len(days) else f"day{d}"
         frames: list[_Frame] = []
@@ -204,7 +220,9 @@ def _write_all(root: Path, c: Any, camera: str, format: str, binning: int, seed:
     for k in range(cam_d.shape[0]):
         t = int(dark_t[k]) if k < len(dark_t) else int(times[0]) - 900 * 10**9 + k * 10**9
         t += k * 1_000_000  # several darks of one day keep distinct stamps
-        dark_frames.append(_Frame(t, cam_d[k], spec_d[min(k, spec_d.shape[0] - 1)], t, float(t_cam[0]), float(t_spec[0]), 22.0))
+        dark_frames.append(
+            _Frame(t, cam_d[k], spec_d[min(k, spec_d.shape[0] - 1)], t, float(t_cam[0]), float(t_spec[0]), 22.0)
+        )
     path, _ = writer(root, "darks", dark_frames, camera=camera, binning=binning)
     truth["darks"] = {"recording": path.name, "n_camera": cam_d.shape[0], "n_spectrometer": spec_d.shape[0]}
     return truth

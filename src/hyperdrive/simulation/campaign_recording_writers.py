@@ -39,7 +39,11 @@ def _combined(camera: str, reading: NDArray[np.float32]) -> NDArray[np.float32]:
 
 
 def _bag(fmt: str, root: Path, name: str, frames: list[_Frame], *, camera: str, binning: int) -> Written:
-    bag_format, cube_dtype = {"ros1": ("ros1", "int16"), "ros2": ("ros2-sqlite3", "float32"), "ros2-mcap": ("ros2-mcap", "float32")}[fmt]
+    bag_format, cube_dtype = {
+        "ros1": ("ros1", "int16"),
+        "ros2": ("ros2-sqlite3", "float32"),
+        "ros2-mcap": ("ros2-mcap", "float32"),
+    }[fmt]
     path = root / (f"{name}.bag" if fmt == "ros1" else name)
     model = load_camera(camera)
     spec_name = PAIRINGS[camera]
@@ -52,13 +56,22 @@ def _bag(fmt: str, root: Path, name: str, frames: list[_Frame], *, camera: str, 
             stamp = f.time_ns if f.fault != "duplicate" else f.time_ns - 90_000_000_000
             log = f.time_ns + _LATENCY_NS
             msg = cube_message(
-                f.cube.astype(np.float32), timestamp_ns=stamp, wavelength_nm=model.wavelength_nm,
-                flavour=w.flavour, cube_dtype=cube_dtype,
+                f.cube.astype(np.float32),
+                timestamp_ns=stamp,
+                wavelength_nm=model.wavelength_nm,
+                flavour=w.flavour,
+                cube_dtype=cube_dtype,
             )
             entry = cam_topic
             if fmt == "ros2-mcap":
                 image = w.store.types["sensor_msgs/msg/Image"](
-                    header=msg.header, height=0, width=0, encoding="", is_bigendian=0, step=0, data=np.zeros(0, np.uint8)
+                    header=msg.header,
+                    height=0,
+                    width=0,
+                    encoding="",
+                    is_bigendian=0,
+                    step=0,
+                    data=np.zeros(0, np.uint8),
                 )
                 msg = w.store.types[MULTIPLE_DATACUBES](cubes=[msg], im=image)
                 entry = f"{cam_topic}[0]"
@@ -74,8 +87,12 @@ def _bag(fmt: str, root: Path, name: str, frames: list[_Frame], *, camera: str, 
             counts = _combined(camera, f.spectrum) if fmt == "ros2" else f.spectrum
             wl = np.zeros(0) if fmt == "ros2" else spec_wl
             smsg = spectrum_message(
-                counts, timestamp_ns=f.spectrum_time_ns, wavelength_nm=wl, integration_time_ms=f.t_spec,
-                flavour=w.flavour, temperature_c=f.temperature_c,
+                counts,
+                timestamp_ns=f.spectrum_time_ns,
+                wavelength_nm=wl,
+                integration_time_ms=f.t_spec,
+                flavour=w.flavour,
+                temperature_c=f.temperature_c,
             )
             w.write(spec_topic, smsg, f.spectrum_time_ns + 5_000_000)
     return path, faults
@@ -136,7 +153,13 @@ def _raw(root: Path, name: str, frames: list[_Frame], *, camera: str, binning: i
     for k, f in enumerate(frames):
         stem = f"{name}_{k:04d}"
         pixels = _raw_frame(f.cube, camera, binning)
-        header = header_for(pixels, integration_time_ms=f.t_cam, timestamp_ns=f.time_ns, saturation_value=sat, temperature_c=f.temperature_c)
+        header = header_for(
+            pixels,
+            integration_time_ms=f.t_cam,
+            timestamp_ns=f.time_ns,
+            saturation_value=sat,
+            temperature_c=f.temperature_c,
+        )
         header = replace(header, properties={"analog gain": "1.0"})
         raw_path, _ = write_raw_frame(folder / stem, pixels, header)
         if f.fault == "truncated":
@@ -146,14 +169,30 @@ def _raw(root: Path, name: str, frames: list[_Frame], *, camera: str, binning: i
         if f.fault != "duplicate":
             rows.append([f.spectrum_time_ns, f.t_spec, f.temperature_c, PAIRINGS[camera], *f.spectrum.tolist()])
     if name == "darks":
-        table = np.zeros(len(rows), dtype=[("timestamp_ns", "<i8"), ("integration_time_ms", "<f8"), ("temperature_c", "<f8"), ("counts", "<f8", (len(rows[0]) - 4,))])
+        table = np.zeros(
+            len(rows),
+            dtype=[
+                ("timestamp_ns", "<i8"),
+                ("integration_time_ms", "<f8"),
+                ("temperature_c", "<f8"),
+                ("counts", "<f8", (len(rows[0]) - 4,)),
+            ],
+        )
         for i, r in enumerate(rows):
             table[i] = (r[0], r[1], r[2], np.asarray(r[4:]))
         np.save(folder / "spectra.npy", table)
     else:
         with (folder / "spectra.csv").open("w", newline="", encoding="utf-8") as fh:
             out = csv.writer(fh)
-            out.writerow(["timestamp_ns", "integration_time_ms", "temperature_c", "spectrometer", *(f"count_{i}" for i in range(len(rows[0]) - 4))])
+            out.writerow(
+                [
+                    "timestamp_ns",
+                    "integration_time_ms",
+                    "temperature_c",
+                    "spectrometer",
+                    *(f"count_{i}" for i in range(len(rows[0]) - 4)),
+                ]
+            )
             out.writerows(rows)
     return folder, faults
 
