@@ -29,7 +29,9 @@ from hyperdrive.io.campaign import open_campaign
 from hyperdrive.io.campaign_qc import (
     REASONS,
     QCThresholds,
+    band_image,
     block_shape,
+    image_blocks,
     is_capped_cube,
     is_capped_spectrum,
     ratio_outliers,
@@ -208,7 +210,7 @@ class _Builder:
             )
         return float(t)
 
-    def _check_shape(self, cube: NDArray[np.float32], rec: RecordedCube) -> None:
+    def _check_shape(self, cube: NDArray[np.generic], rec: RecordedCube) -> None:
         if self.shape is None:
             self.shape = (int(cube.shape[0]), int(cube.shape[1]), int(cube.shape[2]))
         elif tuple(cube.shape) != self.shape:
@@ -244,15 +246,15 @@ class _Builder:
                 self._ignore(f"cube_of_{rec.camera or 'unknown'}_camera")
                 continue
             tally["cubes"] += 1
-            cube = _bin(rec.cube, self.binning)
-            self._check_shape(cube, rec)
+            counts = _counts_u16(_bin(rec.cube, self.binning))
+            self._check_shape(counts, rec)
             sat = float(rec.saturation_count or sat_cam)
-            capped, why = is_capped_cube(rec.cube, sat, self.q)
+            image = band_image(counts)  # once per frame: dark rule, panel shape and brightness use it
+            capped, why = is_capped_cube(counts, sat, self.q, image=image)
             if dark or capped:
                 how = "dark source" if dark else f"recognised: {why}"
-                self.darks["camera"].append(_Dark(rec, _counts_u16(cube), self._cam_time(rec), how))
+                self.darks["camera"].append(_Dark(rec, counts, self._cam_time(rec), how))
                 continue
-            counts = _counts_u16(cube)
             digest = content_hash(counts)
             key = sample_key(rec.source, rec.entry, rec.message_time_ns)
             if key in existing or key in seen:
@@ -265,14 +267,14 @@ class _Builder:
                 self._reject(rec, "duplicate", f"same counts as {self.hashes[digest]}")
                 continue
             self.hashes[digest] = key
-            staging.write(counts.tobytes())
+            staging.write(counts.data.cast("B"))
             self.candidates.append(
                 _Candidate(
                     rec,
                     len(self.candidates),
                     saturated_fraction(rec.cube, sat),
-                    block_shape(counts),
-                    float(counts.mean()),
+                    image_blocks(image),
+                    float(image.mean()),
                     digest,
                 )
             )

@@ -37,8 +37,10 @@ __all__ = [
     "RATIO_NEIGHBOURS",
     "REASONS",
     "QCThresholds",
+    "band_image",
     "block_shape",
     "day_groups",
+    "image_blocks",
     "is_capped_cube",
     "is_capped_spectrum",
     "ratio_outliers",
@@ -100,6 +102,21 @@ def _edges(n: int, g: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in itertools.pairwise(cuts)]
 
 
+def band_image(cube: ArrayLike) -> NDArray[np.float64]:
+    """Band-averaged image of a ``(rows, cols, bands)`` cube, (rows, cols) float64 [counts]."""
+    arr = np.asarray(cube)
+    if arr.ndim != 3:
+        raise InputError(f"a cube is (rows, cols, bands); got shape {arr.shape}")
+    return np.asarray(arr.mean(axis=2, dtype=np.float64))
+
+
+def image_blocks(image: ArrayLike, *, grid: int = GRID) -> NDArray[np.float64]:
+    """Block means of a (rows, cols) image, (g_rows, g_cols) float64 [counts] (fewer blocks when small)."""
+    im = np.asarray(image, dtype=np.float64)
+    rows, cols = _edges(im.shape[0], grid), _edges(im.shape[1], grid)
+    return np.array([[im[r0:r1, c0:c1].mean() for c0, c1 in cols] for r0, r1 in rows])
+
+
 def block_shape(cube: ArrayLike, dark: ArrayLike | None = None, *, grid: int = GRID) -> NDArray[np.float64]:
     """Band-averaged block means of a cube, optionally dark-subtracted.
 
@@ -117,14 +134,10 @@ def block_shape(cube: ArrayLike, dark: ArrayLike | None = None, *, grid: int = G
     (g_rows, g_cols) float64 ndarray
         Block means [counts].
     """
-    arr = np.asarray(cube, dtype=np.float64)
-    if arr.ndim != 3:
-        raise InputError(f"a cube is (rows, cols, bands); got shape {arr.shape}")
-    image = arr.mean(axis=2)
+    image = band_image(cube)
     if dark is not None:
-        image = image - np.asarray(dark, dtype=np.float64).mean(axis=2)
-    rows, cols = _edges(image.shape[0], grid), _edges(image.shape[1], grid)
-    return np.array([[image[r0:r1, c0:c1].mean() for c0, c1 in cols] for r0, r1 in rows])
+        image = image - band_image(dark)
+    return image_blocks(image, grid=grid)
 
 
 def saturated_fraction(cube: ArrayLike, saturation_count: float) -> float:
@@ -133,11 +146,17 @@ def saturated_fraction(cube: ArrayLike, saturation_count: float) -> float:
     return float(np.count_nonzero(arr >= saturation_count)) / max(arr.size, 1)
 
 
-def is_capped_cube(cube: ArrayLike, saturation_count: float, thresholds: QCThresholds) -> tuple[bool, str]:
-    """Whether a camera frame is a capped (dark) capture, and why (level, structure)."""
-    arr = np.asarray(cube, dtype=np.float32)
-    level = float(np.median(arr)) / saturation_count
-    blocks = block_shape(arr)
+def is_capped_cube(
+    cube: ArrayLike, saturation_count: float, thresholds: QCThresholds, *, image: ArrayLike | None = None
+) -> tuple[bool, str]:
+    """Whether a camera frame is a capped (dark) capture, and why (level, structure).
+
+    ``image`` is the frame's :func:`band_image` when already computed; the level is the median of
+    that band-averaged image [counts].
+    """
+    im = band_image(cube) if image is None else np.asarray(image, dtype=np.float64)
+    level = float(np.median(im)) / saturation_count
+    blocks = image_blocks(im)
     cv = float(blocks.std() / blocks.mean()) if blocks.mean() > 0 else 0.0
     capped = level < thresholds.dark_level_fraction and cv < thresholds.dark_structure_cv
     return capped, f"median {100 * level:.1f} % of saturation, block CV {cv:.4f}"

@@ -29,9 +29,9 @@ campaigns) get keys ``<store name>|sample|<time>``.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
+import zlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -73,10 +73,9 @@ DARK_VARIABLES: dict[str, type[np.generic]] = {
 
 
 def content_hash(counts: NDArray[np.uint16]) -> int:
-    """64-bit hash of a cube's counts (signed, never 0)."""
-    value = int.from_bytes(
-        hashlib.blake2b(np.ascontiguousarray(counts).tobytes(), digest_size=8).digest(), "little", signed=True
-    )
+    """64-bit hash of a cube's counts (CRC-32 and Adler-32 side by side; signed, never 0)."""
+    data = np.ascontiguousarray(counts).data.cast("B")
+    value = (zlib.crc32(data) << 32 | zlib.adler32(data)) - (1 << 63)
     return value or 1
 
 

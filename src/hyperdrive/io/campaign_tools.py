@@ -212,6 +212,7 @@ def merge_campaigns(a: str | Path, b: str | Path, out: str | Path) -> Campaign:
                 for k, v in dark_vars.items()
             },
             sample_chunk=_BLOCK,
+            fast_compression=True,
         )
         small = [
             {

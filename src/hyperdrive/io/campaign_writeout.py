@@ -19,6 +19,8 @@ if TYPE_CHECKING:
 __all__ = ["write_built_store"]
 
 _BLOCK = 16
+#: samples per append call (a multiple of _BLOCK: fewer store updates, memory ≤ _WRITE × cube size)
+_WRITE = 2 * _BLOCK
 
 
 def _table(values: list[str]) -> tuple[list[str], NDArray[np.int32]]:
@@ -137,12 +139,13 @@ def write_built_store(
         attrs=attrs,
         dark_variables=dark_vars,
         sample_chunk=_BLOCK,
+        fast_compression=True,
     )
     sv["provenance_source"] = list(src_idx)
     sv["provenance_entry"] = list(ent_idx)
     old_cube = ds_old["camera_counts"] if ds_old is not None else None
-    for start in range(0, len(order), _BLOCK):
-        part = order[start : start + _BLOCK]
+    for start in range(0, len(order), _WRITE):
+        part = order[start : start + _WRITE]
         cubes = np.empty((len(part), rows, cols, bands), np.uint16)
         spec = np.empty((len(part), b.spec_model.n_pixels), np.float32)
         old_pos = [pos for pos, (_, o, _) in enumerate(part) if o == 0]

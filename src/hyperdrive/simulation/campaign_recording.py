@@ -34,8 +34,6 @@ from numpy.typing import NDArray
 
 from hyperdrive.errors import CampaignError, ConfigurationError
 from hyperdrive.io.campaign import open_campaign
-from hyperdrive.io.campaign_store import sample_key
-from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS
 from hyperdrive.simulation.campaign import simulate_campaign
 from hyperdrive.simulation.presets import get_preset
@@ -55,8 +53,6 @@ FAULTS: dict[str, str] = {
 }
 #: the fault frames come this long after their regular sample [ns]
 FAULT_OFFSET_NS = 90 * 1_000_000_000
-CAMERA_TOPICS = {"vnir": "/ximea/cube", "swir": "/imec/cube"}
-SPECTRUM_TOPICS = {"vis-nir": "/ibsen_vnir/spectral_data", "nir": "/ibsen_nir/spectral_data"}
 
 
 @dataclass
@@ -226,19 +222,3 @@ def _write_all(root: Path, c: Any, camera: str, format: str, binning: int, seed:
     path, _ = writer(root, "darks", dark_frames, camera=camera, binning=binning)
     truth["darks"] = {"recording": path.name, "n_camera": cam_d.shape[0], "n_spectrometer": spec_d.shape[0]}
     return truth
-
-
-def fault_key(recording: str, entry: str, message_time_ns: int) -> str:
-    """Truth key of a frame (same as the build's provenance key)."""
-    return sample_key(recording, entry, message_time_ns)
-
-
-def camera_topic(camera: str) -> str:
-    """Topic of ``camera``'s cubes in simulated bags."""
-    return CAMERA_TOPICS[camera]
-
-
-def raw_shape(camera: str) -> tuple[int, int]:
-    """Sensor size (rows, cols) of ``camera`` [pixels]."""
-    m = load_camera(camera)
-    return m.sensor_rows, m.sensor_cols
