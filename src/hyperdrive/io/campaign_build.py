@@ -190,6 +190,9 @@ class _Builder:
         self.report = report
         self.candidates: list[_Candidate] = []
         self.spectra: list[RecordedSpectrum] = []
+        # dark-looking readings of the main sources, and times of the white camera frames there
+        self.maybe_dark: list[_Dark] = []
+        self.white_times: list[int] = []
         self.darks: dict[str, list[_Dark]] = {"camera": [], "spectrometer": []}
         self.hashes: dict[int, str] = {}  # content hash → provenance key of the first frame
         self.shape: tuple[int, int, int] | None = None
@@ -209,6 +212,23 @@ class _Builder:
                 "pass camera_integration_time_ms (CLI: --camera-integration-time-ms)"
             )
         return float(t)
+
+    def resolve_dark_spectra(self, max_skew_s: float) -> None:
+        """A dark-looking reading within ``max_skew_s`` of a white camera frame is a sample's reading.
+
+        Darks are taken with both caps on; a very dim reading synchronized with a white frame (dawn,
+        a cloud edge) is a sample that the illumination check judges, not a dark.
+        """
+        whites = np.sort(np.asarray(self.white_times, dtype=np.int64))
+        for dk in self.maybe_dark:
+            assert isinstance(dk.rec, RecordedSpectrum)
+            near = pair_nearest([dk.rec.timestamp_ns], whites, max_skew_s=max_skew_s).index[0] >= 0
+            if near:
+                self.spectra.append(dk.rec)
+            else:
+                self.darks["spectrometer"].append(dk)
+        self.maybe_dark = []
+        self.spectra.sort(key=lambda r: r.timestamp_ns)
 
     def _check_shape(self, cube: NDArray[np.generic], rec: RecordedCube) -> None:
         if self.shape is None:
@@ -238,7 +258,8 @@ class _Builder:
                 if dark or capped:
                     t_s = rec.integration_time_ms or self.spec_model.default_integration_time_ms
                     how = "dark source" if dark else f"recognised: {why}"
-                    self.darks["spectrometer"].append(_Dark(rec, np.asarray(rec.counts, np.float32), float(t_s), how))
+                    dk = _Dark(rec, np.asarray(rec.counts, np.float32), float(t_s), how)
+                    (self.darks["spectrometer"] if dark else self.maybe_dark).append(dk)
                 else:
                     self.spectra.append(rec)
                 continue
@@ -255,6 +276,7 @@ class _Builder:
                 how = "dark source" if dark else f"recognised: {why}"
                 self.darks["camera"].append(_Dark(rec, counts, self._cam_time(rec), how))
                 continue
+            self.white_times.append(rec.timestamp_ns)
             digest = content_hash(counts)
             key = sample_key(rec.source, rec.entry, rec.message_time_ns)
             if key in existing or key in seen:
@@ -500,6 +522,7 @@ def build_campaign(
                 b.read(Path(p).resolve(), dark=True, staging=staging, existing=existing, seen=seen)
         if b.shape is None:
             raise SourceError(f"no {camera} camera frames in {', '.join(map(str, sources))}")
+        b.resolve_dark_spectra(max_skew_s)
         darks = _store_darks(store, b, existing_c.dataset if existing_c is not None else None)
         accepted = _pair_and_check(b, darks, max_skew_s, min_interval_s)
         rep.n_added = len(accepted)

@@ -9,13 +9,15 @@ Rules (thresholds are :class:`QCThresholds` fields; each rejection has one of :d
   dawn); a capped lens shows only fixed-pattern noise, which block means average away.
   A spectrometer reading is capped when its 99th percentile is below ``dark_level_fraction / 2``
   (5 %) of saturation and its spectral CV is below ``dark_spectrum_cv`` (0.25): a white reading has
-  the solar spectrum's shape (CV ≈ 0.4), a dark one only pixel offsets.
+  the solar spectrum's shape (CV ≈ 0.4), a dark one only pixel offsets. A dark-looking reading
+  within the skew limit of a white camera frame is that sample's reading (a dim dawn or a cloud
+  edge), never a dark: darks are captured with both caps on.
 * ``saturated`` — more than ``max_saturated_fraction`` of the values at or above saturation.
 * ``panel_shape`` — the dark-subtracted block-mean shape (normalised to its median) differs
   from the campaign's median white shape by more than ``shape_tolerance`` in some block: the
   panel does not fill the view, or a shadow or a person crosses it.
 * ``illumination_changed`` — ``log(camera / spectrometer brightness)`` (dark-subtracted, per ms)
-  differs by more than ``ratio_tolerance`` from the median of the same day's nearest
+  differs by more than ``ratio_tolerance`` (0.5, i.e. ×1.65) from the median of the same day's nearest
   samples (:data:`RATIO_NEIGHBOURS` each side): the light changed between the two exposures.
   Days are runs of samples separated by gaps over :data:`DAY_GAP_NS`, so time zones do not matter.
 * ``skew``, ``duplicate``, ``unreadable`` — decided while pairing (see :mod:`~hyperdrive.io.campaign_build`).
@@ -87,7 +89,7 @@ class QCThresholds:
 
     max_saturated_fraction: float = 0.001
     shape_tolerance: float = 0.08
-    ratio_tolerance: float = 0.3
+    ratio_tolerance: float = 0.5
     dark_level_fraction: float = 0.10
     dark_structure_cv: float = 0.015
     dark_spectrum_cv: float = 0.25
