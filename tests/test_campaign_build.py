@@ -386,3 +386,81 @@ def test_source_kinds_are_checked(tmp_path: Path) -> None:
     (tmp_path / "x.txt").write_text("x")
     with pytest.raises(SourceError, match="not a campaign source"):
         build_campaign([tmp_path / "x.txt"], camera="vnir", out=tmp_path / "c.zarr")
+
+
+def test_sigkill_during_a_first_build_leaves_no_store_or_a_whole_one(
+    recordings: dict[str, Path], tmp_path: Path
+) -> None:
+    rec, out = recordings["dataset"], tmp_path / "c.zarr"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    cmd = [
+        sys.executable,
+        "-m",
+        "hyperdrive",
+        "campaign",
+        "build",
+        *map(str, _day_paths(rec, "dataset")),
+        "--camera",
+        "vnir",
+        "--out",
+        str(out),
+        "--dark",
+        str(_dark_path(rec, "dataset")),
+    ]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None and not any(tmp_path.glob(".c.zarr.build-*/staging.u16")):
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    if out.exists():
+        assert open_campaign(out).n_samples == 60
+    rep = _build(rec, "dataset", out, append=out.exists())
+    assert open_campaign(out).n_samples == 60
+    assert rep.n_samples == 60
+    assert not list(tmp_path.glob(".c.zarr.*"))
+
+
+def test_min_interval_keeps_one_sample_per_interval(recordings: dict[str, Path], tmp_path: Path) -> None:
+    rec = recordings["dataset"]
+    rep = _build(rec, "dataset", tmp_path / "c.zarr", min_interval_s=2 * 3600.0)
+    t = open_campaign(tmp_path / "c.zarr").time_ns
+    gaps = np.diff(t)
+    assert np.all(gaps >= 2 * 3600 * 10**9)
+    assert rep.ignored["closer_than_min_interval"] == 60 - rep.n_samples
+
+
+def test_dim_reading_synchronized_with_a_white_frame_is_a_sample_not_a_dark(
+    recordings: dict[str, Path], tmp_path: Path
+) -> None:
+    import shutil
+
+    src = recordings["dataset"]
+    rec = tmp_path / "rec"
+    shutil.copytree(src, rec)
+    spectra = rec / "clear" / "SOLAR_SPECTRA"
+    name = sorted(spectra.iterdir())[10]
+    dark = np.load(rec / "darks" / "SOLAR_SPECTRA" / sorted((rec / "darks" / "SOLAR_SPECTRA").iterdir())[0].name)
+    reading = np.load(name)
+    np.save(name, (dark + 0.005 * (reading - dark)).astype(np.float32))  # capped-looking, but a sample
+    rep = _build(rec, "dataset", tmp_path / "c.zarr")
+    assert len([d for d in rep.darks if d["kind"] == "spectrometer"]) == 3
+    cam_file = f"VNIR_RAW/{name.name}"
+    assert [r.reason for r in rep.rejections if r.entry == cam_file] == ["illumination_changed"]
+
+
+def test_raw_folder_spectrometer_tables_report_bad_rows(recordings: dict[str, Path], tmp_path: Path) -> None:
+    import shutil
+
+    rec = tmp_path / "rec"
+    shutil.copytree(recordings["raw"], rec)
+    csv_path = rec / "clear" / "spectra.csv"
+    lines = csv_path.read_text().splitlines()
+    lines.append("not-a-time,1,,nir," + ",".join(["1"] * 128))
+    csv_path.write_text("\n".join(lines) + "\n")
+    (rec / "hazy" / "extra.npy").write_bytes(b"\x93NUMPY garbage")
+    rep = _build(rec, "raw", tmp_path / "c.zarr")
+    reasons = {r.entry: r.detail for r in rep.rejections if r.reason == "unreadable"}
+    assert any(e.startswith("spectra.csv:") and "bad spectrometer row" in d for e, d in reasons.items())
+    assert any(e == "extra.npy" and "cannot read spectrometer table" in d for e, d in reasons.items())
+    assert rep.n_samples == 60
