@@ -464,3 +464,25 @@ def test_raw_folder_spectrometer_tables_report_bad_rows(recordings: dict[str, Pa
     assert any(e.startswith("spectra.csv:") and "bad spectrometer row" in d for e, d in reasons.items())
     assert any(e == "extra.npy" and "cannot read spectrometer table" in d for e, d in reasons.items())
     assert rep.n_samples == 60
+
+
+def test_small_append_judges_the_panel_shape_against_the_store(recordings: dict[str, Path], tmp_path: Path) -> None:
+    import shutil
+
+    rec = recordings["dataset"]
+    truth = json.loads((rec / "truth.json").read_text())
+    fault = next(f for f in truth["faults"] if f["fault"] == "shadow" and not f["key"].startswith("clear|"))
+    day, entry, _ = fault["key"].split("|")
+    shadow = Path(entry).stem
+    good = f"{day}_{int(shadow.rsplit('_', 1)[1]) - 1:04d}"  # the regular sample it follows
+    mini = tmp_path / f"{day}_mini"
+    for sub, suffix in (("VNIR_RAW", ".npy"), ("SOLAR_SPECTRA", ".npy"), ("METADATA", ".json")):
+        (mini / sub).mkdir(parents=True)
+        for stem in (shadow, good):
+            shutil.copy(rec / day / sub / f"{stem}{suffix}", mini / sub / f"{stem}{suffix}")
+    out = tmp_path / "c.zarr"
+    first = _build(rec, "dataset", out, sources=[rec / "clear"])
+    rep = _build(rec, "dataset", out, sources=[mini], append=True)
+    assert [r.reason for r in rep.rejections] == ["panel_shape"]
+    assert rep.rejections[0].entry == entry
+    assert rep.n_samples == first.n_samples + 1

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.errors import CampaignError, ConfigurationError, InputError
-from hyperdrive.io.campaign import open_campaign
+from hyperdrive.io.campaign import Campaign, open_campaign
 from hyperdrive.io.campaign_qc import (
     QCThresholds,
     band_image,
@@ -60,6 +60,10 @@ from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 
 __all__ = ["BuildReport", "Rejection", "build_campaign"]
+
+
+#: fewer new frames than this borrow the existing store's samples for the median white shape
+MIN_SHAPE_REFERENCE = 8
 
 
 @dataclass
@@ -263,7 +267,11 @@ def _store_darks(store: StoreSamples | None, builder: _Builder, existing_ds: Any
 
 
 def _pair_and_check(
-    b: _Builder, darks: dict[str, Any], max_skew_s: float, min_interval_s: float | None
+    b: _Builder,
+    darks: dict[str, Any],
+    max_skew_s: float,
+    min_interval_s: float | None,
+    existing: Campaign | None = None,
 ) -> list[_Candidate]:
     q = b.q
     if not b.candidates:
@@ -296,7 +304,13 @@ def _pair_and_check(
         alive.append(c)
     cam_dark = np.asarray(darks["camera"][0], np.float32).mean(axis=0)
     dark_blocks = block_shape(cam_dark)
-    dev = shape_deviation(np.stack([c.blocks - dark_blocks for c in alive])) if alive else np.zeros(0)
+    shapes = [c.blocks - dark_blocks for c in alive]
+    if alive and len(alive) < MIN_SHAPE_REFERENCE and existing is not None:
+        # too few new frames for a median white shape of their own: the store's samples join it
+        picks = np.unique(np.linspace(0, existing.n_samples - 1, MIN_SHAPE_REFERENCE * 2).round().astype(int))
+        for i in picks:
+            shapes.append(block_shape(np.asarray(existing.dataset["camera_counts"][int(i)].values)) - dark_blocks)
+    dev = shape_deviation(np.stack(shapes))[: len(alive)] if alive else np.zeros(0)
     kept: list[_Candidate] = []
     for c, d in zip(alive, dev, strict=True):
         if d > q.shape_tolerance:
@@ -442,7 +456,7 @@ def build_campaign(
             raise SourceError(f"no {camera} camera frames in {', '.join(map(str, sources))}")
         b.resolve_dark_spectra(max_skew_s)
         darks = _store_darks(store, b, existing_c.dataset if existing_c is not None else None)
-        accepted = _pair_and_check(b, darks, max_skew_s, min_interval_s)
+        accepted = _pair_and_check(b, darks, max_skew_s, min_interval_s, existing_c)
         rep.n_added = len(accepted)
         rep.n_samples = rep.n_existing + rep.n_added
         if rep.n_samples == 0:
