@@ -321,16 +321,22 @@ def _pair_and_check(
             kept.append(c)
     spec_dark = float(np.asarray(darks["spectrometer"][0], np.float64).mean())
     cam_dark_mean = float(cam_dark.mean())
-    ratio = []
+
+    def log_ratio(cam_mean: float, t_cam: float, spec_mean: float, t_spec: float) -> float:
+        num, den = (cam_mean - cam_dark_mean) / t_cam, (spec_mean - spec_dark) / t_spec
+        return float(np.log(num / den)) if num > 0 and den > 0 else float("nan")
+
+    ratio: list[float] = []
+    r_times = [c.rec.timestamp_ns for c in kept]
     for c in kept:
         assert c.spectrum is not None
         t_s = c.spectrum.integration_time_ms or b.spec_model.default_integration_time_ms
-        num = (c.mean - cam_dark_mean) / b._cam_time(c.rec)
-        den = (float(c.spectrum.counts.mean()) - spec_dark) / t_s
-        ratio.append(np.log(num / den) if num > 0 and den > 0 else np.nan)
-    devr = (
-        ratio_outliers([c.rec.timestamp_ns for c in kept], ratio, tolerance=q.ratio_tolerance) if kept else np.zeros(0)
-    )
+        ratio.append(log_ratio(c.mean, b._cam_time(c.rec), float(c.spectrum.counts.mean()), t_s))
+    if existing is not None and kept:
+        # the store's samples are neighbours too (a re-append or a short day has few of its own)
+        t_old, r_old = _store_ratios(existing, log_ratio)
+        r_times, ratio = [*r_times, *t_old], [*ratio, *r_old]
+    devr = ratio_outliers(r_times, ratio, tolerance=q.ratio_tolerance)[: len(kept)] if kept else np.zeros(0)
     final: list[_Candidate] = []
     for c, d in zip(kept, devr, strict=True):
         if np.isnan(d):
@@ -354,6 +360,26 @@ def _pair_and_check(
             last = c.rec.timestamp_ns
         final = spaced
     return final
+
+
+def _store_ratios(existing: Campaign, log_ratio: Any) -> tuple[list[int], list[float]]:
+    """Sample times [ns] and log brightness ratios of a store (cube means read where not stored)."""
+    ds = existing.dataset
+    cam_mean = (
+        np.asarray(ds["camera_mean_counts"].values, np.float64)
+        if "camera_mean_counts" in ds
+        else np.full(existing.n_samples, np.nan)
+    )
+    for i in np.flatnonzero(~np.isfinite(cam_mean)):
+        cam_mean[i] = float(np.asarray(ds["camera_counts"][int(i)].values).mean(dtype=np.float64))
+    spec_mean = existing.load_small("spectrometer_counts").astype(np.float64).mean(axis=1)
+    t_cam = existing.load_small("camera_integration_time_ms")
+    t_spec = existing.load_small("spectrometer_integration_time_ms")
+    ratios = [
+        log_ratio(float(a), float(b), float(c), float(d))
+        for a, b, c, d in zip(cam_mean, t_cam, spec_mean, t_spec, strict=True)
+    ]
+    return [int(t) for t in existing.time_ns], ratios
 
 
 def build_campaign(

@@ -16,6 +16,7 @@ variable                            dims                        meaning
 ``spectrometer_temperature_c``      (sample,) float64           Spectra ``temp`` [°C], NaN unknown
 ``content_hash``                    (sample,) int64             hash of the counts (:func:`content_hash`;
                                                                 0 unknown): finds re-sent frames
+``camera_mean_counts``              (sample,) float64           mean of the cube [counts] (QC of appends)
 ``camera_dark_integration_time_ms`` (camera_dark_sample,)       [ms]; likewise ``..._temperature_c``,
                                                                 ``..._time_ns`` and the
                                                                 ``spectrometer_dark_*`` triple
@@ -63,6 +64,7 @@ SAMPLE_VARIABLES: dict[str, type[np.generic]] = {
     "camera_gain": np.float64,
     "spectrometer_temperature_c": np.float64,
     "content_hash": np.int64,
+    "camera_mean_counts": np.float64,
 }
 #: per-dark variables (``camera_dark_*`` on camera_dark_sample, ``spectrometer_dark_*`` on spectrometer_dark_sample)
 DARK_VARIABLES: dict[str, type[np.generic]] = {
@@ -138,6 +140,7 @@ def store_samples(campaign: Campaign) -> StoreSamples:
             "camera_gain": nan.copy(),
             "spectrometer_temperature_c": nan.copy(),
             "content_hash": np.zeros(n, np.int64),
+            "camera_mean_counts": np.full(n, np.nan),
         }
         if "truth_camera_temperature_c" in ds:
             variables["camera_temperature_c"] = np.asarray(ds["truth_camera_temperature_c"].values, np.float64)

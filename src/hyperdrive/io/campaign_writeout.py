@@ -78,6 +78,7 @@ def write_built_store(
                 np.nan if c.spectrum.temperature_c is None else c.spectrum.temperature_c
             )
             sv["content_hash"].append(c.digest)
+            sv["camera_mean_counts"].append(c.mean)
     src_table, src_idx = _table(sources)
     ent_table, ent_idx = _table(entries)
     old_t_cam = existing.load_small("camera_integration_time_ms") if existing is not None else None
