@@ -308,6 +308,15 @@ def test_bad_inputs_give_one_line_and_exit_2(
     _one_line_exit_2(
         ["campaign", "build", str(far), *base, "--dark", str(_dark_path(rec, "ros1"))], capsys, "check the clocks"
     )
+    # cubes but no spectrometer topic
+    nospec = tmp_path / "nospec.bag"
+    with BagWriter(nospec, format="ros1") as w:
+        w.write("/ximea/cube", cube_message(cube, timestamp_ns=10**18, wavelength_nm=wl, flavour="ros1"), 10**18)
+    _one_line_exit_2(
+        ["campaign", "build", str(nospec), *base, "--dark", str(_dark_path(rec, "ros1"))],
+        capsys,
+        "no vis-nir spectrometer readings",
+    )
     # other camera's store with --append
     swir_store = built["raw"][0]
     _one_line_exit_2(
@@ -486,3 +495,19 @@ def test_small_append_judges_the_panel_shape_against_the_store(recordings: dict[
     assert [r.reason for r in rep.rejections] == ["panel_shape"]
     assert rep.rejections[0].entry == entry
     assert rep.n_samples == first.n_samples + 1
+
+
+def test_info_and_merge_accept_simulated_stores(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    a = simulate_campaign(tmp_path / "a.zarr", camera="swir", preset="tiny", show_progress=False)
+    b = simulate_campaign(tmp_path / "b.zarr", camera="swir", preset="tiny", seed=1, show_progress=False)
+    assert run(["campaign", "info", str(a), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["n_samples"] == 60
+    assert info["camera_temperature_c"] is not None  # from the simulation truth
+    assert run(["campaign", "merge", str(a), str(b), "--out", str(tmp_path / "m.zarr")]) == 0
+    merged = open_campaign(tmp_path / "m.zarr")
+    assert merged.n_samples == 120
+    assert np.all(np.diff(merged.time_ns) >= 0)
+    assert merged.dataset.sizes["camera_dark_sample"] == 6
+    assert run(["campaign", "merge", str(a), str(a), "--out", str(tmp_path / "m2.zarr")]) == 0
+    assert open_campaign(tmp_path / "m2.zarr").n_samples == 60  # same provenance: nothing twice
