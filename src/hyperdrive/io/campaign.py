@@ -314,8 +314,8 @@ class CampaignWriter:
         Samples per zarr chunk along ``sample``.
     fast_compression : bool
         Compress ``camera_counts`` with Blosc (LZ4 level 1, byte shuffle) instead of zarr's
-        default zstd: about 3× less CPU to write and 2× less to read, for files up to ~1.5×
-        larger. Readers need nothing new. Stores built from recordings use it.
+        default zstd: about 3–4× faster to write and faster to read, files about the same size
+        (measured on noisy synthetic counts). Readers need nothing new. Built stores use it.
 
     Use :meth:`append` for each block of samples, then :meth:`close` (or a ``with`` block).
     """
