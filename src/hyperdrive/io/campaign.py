@@ -282,7 +282,9 @@ def open_campaign(path: str | Path) -> Campaign:
     """
     p = Path(path)
     if not p.exists():
-        raise CampaignError(f"{p}: no such campaign store; create one with 'hyperdrive simulate campaign'")
+        raise CampaignError(
+            f"{p}: no such campaign store; create one with 'hyperdrive campaign build' (recordings) or 'hyperdrive simulate campaign'"
+        )
     try:
         ds = _open_zarr(p)
     except Exception as exc:  # zarr raises many unrelated types for a damaged store
