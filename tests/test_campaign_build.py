@@ -18,7 +18,14 @@ from hyperdrive.cli import run
 from hyperdrive.errors import CampaignError
 from hyperdrive.io.campaign import open_campaign
 from hyperdrive.io.campaign_build import BuildReport, build_campaign
-from hyperdrive.io.campaign_qc import QCThresholds, block_shape, is_capped_cube, ratio_outliers, shape_deviation
+from hyperdrive.io.campaign_qc import (
+    REASONS,
+    QCThresholds,
+    block_shape,
+    is_capped_cube,
+    ratio_outliers,
+    shape_deviation,
+)
 from hyperdrive.io.campaign_sources import SourceError
 from hyperdrive.io.campaign_store import sample_key, store_samples
 from hyperdrive.io.campaign_tools import campaign_info, merge_campaigns
@@ -511,3 +518,16 @@ def test_info_and_merge_accept_simulated_stores(tmp_path: Path, capsys: pytest.C
     assert merged.dataset.sizes["camera_dark_sample"] == 6
     assert run(["campaign", "merge", str(a), str(a), "--out", str(tmp_path / "m2.zarr")]) == 0
     assert open_campaign(tmp_path / "m2.zarr").n_samples == 60  # same provenance: nothing twice
+
+
+def test_cli_simulate_campaign_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "rec"
+    assert run(["simulate", "campaign-recording", str(out), "--camera", "swir", "--format", "dataset"]) == 0
+    assert "60 good samples, 14 faulty frames" in capsys.readouterr().out
+    truth = json.loads((out / "truth.json").read_text())
+    assert {f["reason"] for f in truth["faults"]} == set(REASONS)
+    assert sorted(p.name for p in out.iterdir()) == ["clear", "darks", "hazy", "truth.json", "wet"]
+    _one_line_exit_2(
+        ["simulate", "campaign-recording", str(tmp_path / "x"), "--format", "hdf5"], capsys, "unknown recording format"
+    )
+    _one_line_exit_2(["simulate", "campaign-recording", str(out)], capsys, "already exists")
