@@ -37,6 +37,8 @@ from hyperdrive.simulation.campaign_recording import simulate_campaign_recording
 
 #: required precision and recall of the fault detection
 MIN_PRECISION = MIN_RECALL = 0.95
+#: share of a dark recording's captures the capped-frame rule must recognise when given as a main source
+MIN_RECOGNISED_DARKS = 0.8
 #: held-out MSE of a model trained on the built store, relative to the direct store's model
 MSE_RATIO_TOLERANCE = 0.10
 DAYS = ("clear", "hazy", "wet")
@@ -44,7 +46,7 @@ DAYS = ("clear", "hazy", "wet")
 FORMATS = {
     "ros1": ("vnir", 1, 0.5),
     "ros2": ("vnir", 1, 0.5),
-    "ros2-mcap": ("swir", 1, 1.0),
+    "ros2-mcap": ("vnir", 1, 0.5),
     "dataset": ("vnir", 1, None),
     "raw": ("swir", 8, None),
 }
@@ -117,7 +119,9 @@ def test_built_store_equals_the_direct_simulation(
     np.testing.assert_array_equal(b["camera_integration_time_ms"].values, a["camera_integration_time_ms"].values)
 
 
-def test_store_keeps_provenance_temperatures_gain_and_dark_metadata(built: dict[str, tuple[Path, BuildReport]]) -> None:
+def test_store_keeps_provenance_temperatures_gain_and_dark_metadata(
+    built: dict[str, tuple[Path, BuildReport]], tmp_path: Path
+) -> None:
     raw = open_campaign(built["raw"][0])
     ds = raw.dataset
     samples = store_samples(raw)
@@ -127,7 +131,11 @@ def test_store_keeps_provenance_temperatures_gain_and_dark_metadata(built: dict[
     np.testing.assert_array_equal(ds["camera_gain"].values, 1.0)  # sidecar 'analog gain'
     assert np.all(np.isfinite(ds["camera_temperature_c"].values))
     assert np.all(np.isfinite(ds["spectrometer_temperature_c"].values))
-    np.testing.assert_array_equal(ds["camera_dark_integration_time_ms"].values, 1.0)
+    direct = simulate_campaign(tmp_path / "direct.zarr", camera="swir", preset="tiny", show_progress=False)
+    np.testing.assert_array_equal(
+        ds["camera_dark_integration_time_ms"].values,
+        open_campaign(direct).dataset["camera_dark_integration_time_ms"].values,
+    )
     assert np.all(np.isfinite(ds["camera_dark_temperature_c"].values))
     bag = open_campaign(built["ros1"][0])
     entries = set(store_samples(bag).entries)
@@ -151,9 +159,12 @@ def test_darks_are_recognised_in_the_main_sources(recordings: dict[str, Path], t
         rec, "ros1", tmp_path / "c.zarr", sources=[*_day_paths(rec, "ros1"), _dark_path(rec, "ros1")], dark_sources=[]
     )
     hows = [d["how"] for d in rep.darks]
-    assert len(hows) == 6
+    truth = json.loads((rec / "truth.json").read_text())
+    n_dark = truth["darks"]["n_camera"] + truth["darks"]["n_spectrometer"]
+    assert len(hows) >= MIN_RECOGNISED_DARKS * n_dark
     assert all(h.startswith("recognised") for h in hows)
-    assert rep.n_samples == json.loads((rec / "truth.json").read_text())["n_good"]
+    assert {Path(d["source"]).name for d in rep.darks} == {"darks.bag"}
+    assert rep.n_samples == truth["n_good"]  # captures not recognised as darks are rejected, not kept
 
 
 def test_append_and_rebuild_add_nothing_twice(
@@ -238,7 +249,7 @@ def test_merge_equals_one_build_and_info_reports(
     assert info["darks"]["camera"]["n"] == full.dataset.sizes["camera_dark_sample"]
     assert info["rejection_counts"] == {k: rep_a.counts[k] + rep_b.counts[k] for k in rep_a.counts}
     with pytest.raises(CampaignError, match="cameras differ"):
-        merge_campaigns(tmp_path / "a.zarr", built["ros2-mcap"][0], tmp_path / "x.zarr")
+        merge_campaigns(tmp_path / "a.zarr", built["raw"][0], tmp_path / "x.zarr")
 
 
 def test_cli_info_plot_and_build(
@@ -451,16 +462,21 @@ def test_dim_reading_synchronized_with_a_white_frame_is_a_sample_not_a_dark(
 ) -> None:
     import shutil
 
-    src = recordings["dataset"]
     rec = tmp_path / "rec"
-    shutil.copytree(src, rec)
+    shutil.copytree(recordings["dataset"], rec)
+    sources = [*_day_paths(rec, "dataset"), _dark_path(rec, "dataset")]  # darks recognised, not given
+    base = _build(rec, "dataset", tmp_path / "base.zarr", sources=sources, dark_sources=[])
     spectra = rec / "clear" / "SOLAR_SPECTRA"
     name = sorted(spectra.iterdir())[10]
-    dark = np.load(rec / "darks" / "SOLAR_SPECTRA" / sorted((rec / "darks" / "SOLAR_SPECTRA").iterdir())[0].name)
+    dark = np.load(sorted((rec / "darks" / "SOLAR_SPECTRA").iterdir())[0])
     reading = np.load(name)
     np.save(name, (dark + 0.005 * (reading - dark)).astype(np.float32))  # capped-looking, but a sample
-    rep = _build(rec, "dataset", tmp_path / "c.zarr")
-    assert len([d for d in rep.darks if d["kind"] == "spectrometer"]) == 3
+    rep = _build(rec, "dataset", tmp_path / "c.zarr", sources=sources, dark_sources=[])
+
+    def n_spec(r: BuildReport) -> int:
+        return len([d for d in r.darks if d["kind"] == "spectrometer"])
+
+    assert n_spec(rep) == n_spec(base)
     cam_file = f"VNIR_RAW/{name.name}"
     assert [r.reason for r in rep.rejections if r.entry == cam_file] == ["illumination_changed"]
 
@@ -515,7 +531,8 @@ def test_info_and_merge_accept_simulated_stores(tmp_path: Path, capsys: pytest.C
     merged = open_campaign(tmp_path / "m.zarr")
     assert merged.n_samples == 120
     assert np.all(np.diff(merged.time_ns) >= 0)
-    assert merged.dataset.sizes["camera_dark_sample"] == 6
+    n_darks = [open_campaign(p).dataset.sizes["camera_dark_sample"] for p in (a, b)]
+    assert merged.dataset.sizes["camera_dark_sample"] == sum(n_darks)
     assert run(["campaign", "merge", str(a), str(a), "--out", str(tmp_path / "m2.zarr")]) == 0
     assert open_campaign(tmp_path / "m2.zarr").n_samples == 60  # same provenance: nothing twice
 

@@ -74,6 +74,8 @@ class _Candidate:
     blocks: NDArray[np.float64]
     mean: float
     digest: int
+    dark_look: str | None = None  # why the frame looks capped (resolved by `resolve_darks`)
+    counts: NDArray[np.uint16] | None = None  # kept for frames that look capped
     spectrum: RecordedSpectrum | None = None
     skew_ns: int = -1
 
@@ -111,6 +113,8 @@ class _Builder:
         self.t_cam = t_cam
         self.report = report
         self.candidates: list[_Candidate] = []
+        self.n_staged = 0  # cubes in the staging file (candidate slots)
+        self.has_dark_sources = False
         self.spectra: list[RecordedSpectrum] = []
         # dark-looking readings of the main sources, and times of the white camera frames there
         self.maybe_dark: list[_Dark] = []
@@ -135,22 +139,36 @@ class _Builder:
             )
         return float(t)
 
-    def resolve_dark_spectra(self, max_skew_s: float) -> None:
-        """A dark-looking reading within ``max_skew_s`` of a white camera frame is a sample's reading.
+    def resolve_darks(self, max_skew_s: float) -> None:
+        """Dark-looking frames and readings of the main sources: darks, or samples of a dim light.
 
-        Darks are taken with both caps on; a very dim reading synchronized with a white frame (dawn,
-        a cloud edge) is a sample that the illumination check judges, not a dark.
+        Darks are taken with both caps on. A dark-looking camera frame within ``max_skew_s`` of a
+        white (not dark-looking) reading, or a dark-looking reading within ``max_skew_s`` of a white
+        frame, belongs to a sample (dawn, dusk, a cloud edge) that the quality control judges.
         """
-        whites = np.sort(np.asarray(self.white_times, dtype=np.int64))
+        white_cubes = np.sort(np.asarray(self.white_times, dtype=np.int64))
+        white_spectra = np.sort(np.asarray([r.timestamp_ns for r in self.spectra], dtype=np.int64))
+
+        def near(t: int, times: NDArray[np.int64]) -> bool:
+            return bool(pair_nearest([t], times, max_skew_s=max_skew_s).index[0] >= 0)
+
         for dk in self.maybe_dark:
             assert isinstance(dk.rec, RecordedSpectrum)
-            near = pair_nearest([dk.rec.timestamp_ns], whites, max_skew_s=max_skew_s).index[0] >= 0
-            if near:
+            if near(dk.rec.timestamp_ns, white_cubes):
                 self.spectra.append(dk.rec)
             else:
                 self.darks["spectrometer"].append(dk)
         self.maybe_dark = []
         self.spectra.sort(key=lambda r: r.timestamp_ns)
+        kept = []
+        for c in self.candidates:
+            if c.dark_look is not None and not near(c.rec.timestamp_ns, white_spectra):
+                assert c.counts is not None
+                self.darks["camera"].append(_Dark(c.rec, c.counts, self._cam_time(c.rec), c.dark_look))
+            else:
+                c.counts = None
+                kept.append(c)
+        self.candidates = kept
 
     def _check_shape(self, cube: NDArray[np.generic], rec: RecordedCube) -> None:
         if self.shape is None:
@@ -177,6 +195,7 @@ class _Builder:
                     continue
                 tally["spectra"] += 1
                 capped, why = is_capped_spectrum(rec.counts, sat_spec, self.q)
+                capped = capped and not self.has_dark_sources
                 if dark or capped:
                     t_s = rec.integration_time_ms or self.spec_model.default_integration_time_ms
                     how = "dark source" if dark else f"recognised: {why}"
@@ -194,11 +213,13 @@ class _Builder:
             sat = float(rec.saturation_count or sat_cam)
             image = band_image(counts)  # once per frame: dark rule, panel shape and brightness use it
             capped, why = is_capped_cube(counts, sat, self.q, image=image)
-            if dark or capped:
-                how = "dark source" if dark else f"recognised: {why}"
-                self.darks["camera"].append(_Dark(rec, counts, self._cam_time(rec), how))
+            # with dark recordings given, the main sources hold samples only (a dim white can look capped)
+            capped = capped and not self.has_dark_sources
+            if dark:
+                self.darks["camera"].append(_Dark(rec, counts, self._cam_time(rec), "dark source"))
                 continue
-            self.white_times.append(rec.timestamp_ns)
+            if not capped:
+                self.white_times.append(rec.timestamp_ns)
             digest = content_hash(counts)
             key = sample_key(rec.source, rec.entry, rec.message_time_ns)
             if key in existing or key in seen:
@@ -212,14 +233,17 @@ class _Builder:
                 continue
             self.hashes[digest] = key
             staging.write(counts.data.cast("B"))
+            self.n_staged += 1
             self.candidates.append(
                 _Candidate(
                     rec,
-                    len(self.candidates),
+                    self.n_staged - 1,
                     saturated_fraction(rec.cube, sat),
                     image_blocks(image),
                     float(image.mean()),
                     digest,
+                    dark_look=f"recognised: {why}" if capped else None,
+                    counts=counts if capped else None,
                 )
             )
 
@@ -302,40 +326,65 @@ def _pair_and_check(
             )
             continue
         alive.append(c)
-    cam_dark = np.asarray(darks["camera"][0], np.float32).mean(axis=0)
-    dark_blocks = block_shape(cam_dark)
-    shapes = [c.blocks - dark_blocks for c in alive]
-    if alive and len(alive) < MIN_SHAPE_REFERENCE and existing is not None:
+    cam_ref = _DarkRef(darks["camera"], lambda d: image_blocks(band_image(d)))
+    spec_ref = _DarkRef(darks["spectrometer"], lambda d: np.asarray([float(np.mean(d))]))
+
+    def cam_dark(t_ms: float, temp: float | None) -> NDArray[np.float64]:
+        return cam_ref.get(t_ms, temp)
+
+    # signal of the brighter part of the panel (90th percentile of the dark-subtracted blocks):
+    # a shadow or a person lowers the mean, not this
+    signal = {
+        id(c): float(np.percentile(c.blocks - cam_dark(b._cam_time(c.rec), c.rec.temperature_c), 90)) for c in alive
+    }
+    # below `low` dark-subtracted counts the shape and the ratio are noise: those checks abstain
+    low = q.min_signal_fraction * float(np.median(list(signal.values()))) if signal else 0.0
+    judged = [c for c in alive if signal[id(c)] >= low]
+    shapes = [c.blocks - cam_dark(b._cam_time(c.rec), c.rec.temperature_c) for c in judged]
+    if judged and len(judged) < MIN_SHAPE_REFERENCE and existing is not None:
         # too few new frames for a median white shape of their own: the store's samples join it
         picks = np.unique(np.linspace(0, existing.n_samples - 1, MIN_SHAPE_REFERENCE * 2).round().astype(int))
+        t_old = existing.load_small("camera_integration_time_ms")
         for i in picks:
-            shapes.append(block_shape(np.asarray(existing.dataset["camera_counts"][int(i)].values)) - dark_blocks)
-    dev = shape_deviation(np.stack(shapes))[: len(alive)] if alive else np.zeros(0)
+            cube = np.asarray(existing.dataset["camera_counts"][int(i)].values)
+            shapes.append(block_shape(cube) - cam_dark(float(t_old[int(i)]), None))
+    dev = dict(zip(map(id, judged), shape_deviation(np.stack(shapes))[: len(judged)], strict=True)) if judged else {}
     kept: list[_Candidate] = []
-    for c, d in zip(alive, dev, strict=True):
-        if d > q.shape_tolerance:
+    floor = q.no_signal_fraction * float(np.median(list(signal.values()))) if signal else 0.0
+    for c in alive:
+        d = dev.get(id(c))
+        if signal[id(c)] < floor:
+            b._reject(
+                c.rec,
+                "panel_shape",
+                f"no white panel in view: signal {signal[id(c)]:.1f} counts above the dark "
+                f"(< {100 * q.no_signal_fraction:.0f} % of the build's median)",
+            )
+            continue
+        if d is None:
+            b._ignore("low_signal_checks_undecided")
+        elif d > q.shape_tolerance:
             b._reject(
                 c.rec, "panel_shape", f"block deviation {d:.3f} from the median white shape (max {q.shape_tolerance})"
             )
-        else:
-            kept.append(c)
-    spec_dark = float(np.asarray(darks["spectrometer"][0], np.float64).mean())
-    cam_dark_mean = float(cam_dark.mean())
+            continue
+        kept.append(c)
 
-    def log_ratio(cam_mean: float, t_cam: float, spec_mean: float, t_spec: float) -> float:
-        num, den = (cam_mean - cam_dark_mean) / t_cam, (spec_mean - spec_dark) / t_spec
-        return float(np.log(num / den)) if num > 0 and den > 0 else float("nan")
+    def log_ratio(cam_mean: float, t_cam: float, temp: float | None, spec_mean: float, t_spec: float) -> float:
+        mean_signal = cam_mean - float(cam_dark(t_cam, temp).mean())
+        num, den = mean_signal / t_cam, (spec_mean - float(spec_ref.get(t_spec, None)[0])) / t_spec
+        return float(np.log(num / den)) if mean_signal >= low and den > 0 else float("nan")
 
     ratio: list[float] = []
     r_times = [c.rec.timestamp_ns for c in kept]
     for c in kept:
         assert c.spectrum is not None
         t_s = c.spectrum.integration_time_ms or b.spec_model.default_integration_time_ms
-        ratio.append(log_ratio(c.mean, b._cam_time(c.rec), float(c.spectrum.counts.mean()), t_s))
+        ratio.append(log_ratio(c.mean, b._cam_time(c.rec), c.rec.temperature_c, float(c.spectrum.counts.mean()), t_s))
     if existing is not None and kept:
         # the store's samples are neighbours too (a re-append or a short day has few of its own)
-        t_old, r_old = _store_ratios(existing, log_ratio)
-        r_times, ratio = [*r_times, *t_old], [*ratio, *r_old]
+        t_old_ns, r_old = _store_ratios(existing, log_ratio)
+        r_times, ratio = [*r_times, *t_old_ns], [*ratio, *r_old]
     devr = ratio_outliers(r_times, ratio, tolerance=q.ratio_tolerance)[: len(kept)] if kept else np.zeros(0)
     final: list[_Candidate] = []
     for c, d in zip(kept, devr, strict=True):
@@ -362,6 +411,34 @@ def _pair_and_check(
     return final
 
 
+class _DarkRef:
+    """Dark reference of a sample: the darks at its integration time (±1 %), nearest in temperature.
+
+    Darks at other integration times or temperatures differ by more than a dim white's signal, so
+    each sample is compared with the darks that match it (all darks when none match).
+    """
+
+    def __init__(self, darks: tuple[NDArray[np.generic], list[str], dict[str, NDArray[np.generic]]], reduce: Any):
+        self.counts = darks[0]
+        self.t_ms = np.asarray(darks[2]["integration_time_ms"], np.float64)
+        self.temp = np.asarray(darks[2]["temperature_c"], np.float64)
+        self.reduce = reduce
+        self.cache: dict[tuple[int, ...], NDArray[np.float64]] = {}
+
+    def get(self, t_ms: float, temp_c: float | None) -> NDArray[np.float64]:
+        idx = np.flatnonzero(np.abs(self.t_ms - t_ms) <= 0.01 * t_ms)
+        if idx.size == 0:
+            idx = np.arange(self.t_ms.size)
+        known = idx[np.isfinite(self.temp[idx])]
+        if temp_c is not None and np.isfinite(temp_c) and known.size:
+            gap = np.abs(self.temp[known] - temp_c)
+            idx = known[gap <= gap.min() + 1.0]
+        key = tuple(int(i) for i in idx)
+        if key not in self.cache:
+            self.cache[key] = np.asarray(self.reduce(np.asarray(self.counts[idx], np.float64).mean(axis=0)))
+        return self.cache[key]
+
+
 def _store_ratios(existing: Campaign, log_ratio: Any) -> tuple[list[int], list[float]]:
     """Sample times [ns] and log brightness ratios of a store (cube means read where not stored)."""
     ds = existing.dataset
@@ -375,9 +452,10 @@ def _store_ratios(existing: Campaign, log_ratio: Any) -> tuple[list[int], list[f
     spec_mean = existing.load_small("spectrometer_counts").astype(np.float64).mean(axis=1)
     t_cam = existing.load_small("camera_integration_time_ms")
     t_spec = existing.load_small("spectrometer_integration_time_ms")
+    temps = ds["camera_temperature_c"].values if "camera_temperature_c" in ds else np.full(existing.n_samples, np.nan)
     ratios = [
-        log_ratio(float(a), float(b), float(c), float(d))
-        for a, b, c, d in zip(cam_mean, t_cam, spec_mean, t_spec, strict=True)
+        log_ratio(float(a), float(b), float(e) if np.isfinite(e) else None, float(c), float(d))
+        for a, b, e, c, d in zip(cam_mean, t_cam, temps, spec_mean, t_spec, strict=True)
     ]
     return [int(t) for t in existing.time_ns], ratios
 
@@ -473,6 +551,7 @@ def build_campaign(
         source_kind(p)  # fail early, before any decoding
     with replace_store(target) as work:
         seen: set[str] = set()
+        b.has_dark_sources = bool(dark_sources)
         with (work / "staging.u16").open("wb") as staging:
             for p in sources:
                 b.read(Path(p).resolve(), dark=False, staging=staging, existing=existing, seen=seen)
@@ -480,7 +559,7 @@ def build_campaign(
                 b.read(Path(p).resolve(), dark=True, staging=staging, existing=existing, seen=seen)
         if b.shape is None:
             raise SourceError(f"no {camera} camera frames in {', '.join(map(str, sources))}")
-        b.resolve_dark_spectra(max_skew_s)
+        b.resolve_darks(max_skew_s)
         darks = _store_darks(store, b, existing_c.dataset if existing_c is not None else None)
         accepted = _pair_and_check(b, darks, max_skew_s, min_interval_s, existing_c)
         rep.n_added = len(accepted)

@@ -14,12 +14,17 @@ Rules (thresholds are :class:`QCThresholds` fields; each rejection has one of :d
   edge), never a dark: darks are captured with both caps on.
 * ``saturated`` — more than ``max_saturated_fraction`` of the values at or above saturation.
 * ``panel_shape`` — the dark-subtracted block-mean shape (normalised to its median) differs
-  from the campaign's median white shape by more than ``shape_tolerance`` in some block: the
-  panel does not fill the view, or a shadow or a person crosses it.
+  from the campaign's median white shape by more than ``shape_tolerance`` (0.15) in some block:
+  the panel does not fill the view, or a shadow or a person crosses it; also a frame whose
+  signal (90th percentile of its dark-subtracted blocks) is below ``no_signal_fraction`` (3 %) of
+  the build's median: no panel at all (e.g. an unrecognised capped frame).
 * ``illumination_changed`` — ``log(camera / spectrometer brightness)`` (dark-subtracted, per ms)
   differs by more than ``ratio_tolerance`` (0.5, i.e. ×1.65) from the median of the same day's nearest
   samples (:data:`RATIO_NEIGHBOURS` each side): the light changed between the two exposures.
   Days are runs of samples separated by gaps over :data:`DAY_GAP_NS`, so time zones do not matter.
+* Both checks compare a sample with the darks at its integration time and nearest temperature,
+  and abstain (counted as undecided) when its dark-subtracted mean is below
+  ``min_signal_fraction`` (50 %) of the build's median: there the dark's own variation is the signal.
 * ``skew``, ``duplicate``, ``unreadable`` — decided while pairing (see :mod:`~hyperdrive.io.campaign_build`).
 """
 
@@ -79,6 +84,11 @@ class QCThresholds:
         Largest accepted relative block deviation from the median white shape [unitless].
     ratio_tolerance : float
         Largest accepted |log ratio − same-day neighbour median| [natural log units].
+    min_signal_fraction : float
+        Shape and ratio checks abstain below this dark-subtracted signal [fraction of the build's
+        median signal].
+    no_signal_fraction : float
+        Below this signal there is no white panel in view: ``panel_shape`` [fraction of the median].
     dark_level_fraction : float
         Camera frames below this fraction of saturation may be darks [0–1].
     dark_structure_cv : float
@@ -88,8 +98,10 @@ class QCThresholds:
     """
 
     max_saturated_fraction: float = 0.001
-    shape_tolerance: float = 0.08
+    shape_tolerance: float = 0.15
     ratio_tolerance: float = 0.5
+    min_signal_fraction: float = 0.5
+    no_signal_fraction: float = 0.03
     dark_level_fraction: float = 0.10
     dark_structure_cv: float = 0.015
     dark_spectrum_cv: float = 0.25
@@ -224,8 +236,8 @@ def ratio_outliers(time_ns: ArrayLike, log_ratio: ArrayLike, *, tolerance: float
     Returns
     -------
     (n,) float64 ndarray
-        ``|log_ratio − median(neighbours)|``; NaN where a day has fewer than 3 other samples
-        (the check cannot decide) and inf where the ratio itself is undefined.
+        ``|log_ratio − median(neighbours)|``; NaN where the ratio is undefined or a day has fewer
+        than 3 other samples with one (the check cannot decide).
     """
     if not tolerance > 0:
         raise InputError(f"ratio tolerance must be > 0, got {tolerance}")
@@ -238,8 +250,7 @@ def ratio_outliers(time_ns: ArrayLike, log_ratio: ArrayLike, *, tolerance: float
         idx = idx[np.argsort(t[idx], kind="stable")]
         for pos, i in enumerate(idx):
             if not np.isfinite(r[i]):
-                dev[i] = np.inf
-                continue
+                continue  # undefined ratio (too little signal): the check abstains
             near = np.concatenate(
                 [idx[max(0, pos - RATIO_NEIGHBOURS) : pos], idx[pos + 1 : pos + 1 + RATIO_NEIGHBOURS]]
             )

@@ -51,6 +51,7 @@ __all__ = [
     "recover",
     "replace_store",
     "sample_key",
+    "split_dark_variables",
     "store_samples",
 ]
 
@@ -79,6 +80,27 @@ def content_hash(counts: NDArray[np.uint16]) -> int:
     data = np.ascontiguousarray(counts).data.cast("B")
     value = (zlib.crc32(data) << 32 | zlib.adler32(data)) - (1 << 63)
     return value or 1
+
+
+def split_dark_variables(
+    named: dict[str, tuple[str, NDArray[np.generic]]],
+) -> tuple[dict[str, NDArray[np.generic]], dict[str, tuple[str, NDArray[np.generic]]]]:
+    """Split per-dark variables into the schema's optional dark metadata and the rest.
+
+    The schema (:data:`~hyperdrive.io.campaign.OPTIONAL_DARK_VARIABLES`) requires finite values,
+    so a dark temperature unknown for some capture leaves the variable out (darks then count as
+    of unknown temperature).
+    """
+    from hyperdrive.io.campaign import OPTIONAL_DARK_VARIABLES
+
+    meta: dict[str, NDArray[np.generic]] = {}
+    rest: dict[str, tuple[str, NDArray[np.generic]]] = {}
+    for name, (dim, values) in named.items():
+        if name not in OPTIONAL_DARK_VARIABLES:
+            rest[name] = (dim, values)
+        elif np.all(np.isfinite(np.asarray(values, dtype=np.float64))):
+            meta[name] = values
+    return meta, rest
 
 
 def sample_key(source: str, entry: str, message_time_ns: int) -> str:

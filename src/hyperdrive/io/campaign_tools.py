@@ -15,7 +15,14 @@ import numpy as np
 
 from hyperdrive.errors import CampaignError
 from hyperdrive.io.campaign import Campaign, CampaignWriter, open_campaign
-from hyperdrive.io.campaign_store import DARK_VARIABLES, SAMPLE_VARIABLES, recover, replace_store, store_samples
+from hyperdrive.io.campaign_store import (
+    DARK_VARIABLES,
+    SAMPLE_VARIABLES,
+    recover,
+    replace_store,
+    split_dark_variables,
+    store_samples,
+)
 
 __all__ = ["campaign_info", "format_info", "merge_campaigns", "plot_coverage"]
 
@@ -199,6 +206,12 @@ def merge_campaigns(a: str | Path, b: str | Path, out: str | Path) -> Campaign:
             "merged_from": [str(ca.path), str(cb.path)],
         }
     )
+    dark_meta, dark_rest = split_dark_variables(
+        {
+            k: (("camera_dark_sample" if k.startswith("camera") else "spectrometer_dark_sample"), np.asarray(v))
+            for k, v in dark_vars.items()
+        }
+    )
     with replace_store(target) as work:
         writer = CampaignWriter(
             work / "store",
@@ -207,10 +220,8 @@ def merge_campaigns(a: str | Path, b: str | Path, out: str | Path) -> Campaign:
             band_wavelength_nm=ca.band_wavelength_nm,
             spectrometer_wavelength_nm=ca.spectrometer_wavelength_nm,
             attrs=attrs,
-            dark_variables={
-                k: (("camera_dark_sample" if k.startswith("camera") else "spectrometer_dark_sample"), np.asarray(v))
-                for k, v in dark_vars.items()
-            },
+            dark_metadata=dark_meta,
+            dark_variables=dark_rest,
             sample_chunk=_BLOCK,
             fast_compression=True,
         )

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from hyperdrive.io.campaign import Campaign, CampaignWriter
 from hyperdrive.io.campaign_qc import REASONS
-from hyperdrive.io.campaign_store import SAMPLE_VARIABLES, StoreSamples
+from hyperdrive.io.campaign_store import SAMPLE_VARIABLES, StoreSamples, split_dark_variables
 
 if TYPE_CHECKING:
     from hyperdrive.io.campaign_build import _Builder, _Candidate
@@ -42,8 +42,8 @@ def write_built_store(
     """Write ``work/store`` from the existing store (may be None) and the staged accepted samples."""
     rows, cols, bands = b.shape  # type: ignore[misc]
     staged = (
-        np.memmap(work / "staging.u16", dtype=np.uint16, mode="r", shape=(len(b.candidates), rows, cols, bands))
-        if b.candidates
+        np.memmap(work / "staging.u16", dtype=np.uint16, mode="r", shape=(b.n_staged, rows, cols, bands))
+        if b.n_staged
         else None
     )
     # one row per output sample: (time, origin 0 = existing / 1 = new, index)
@@ -131,6 +131,7 @@ def write_built_store(
         dark_vars[f"camera_dark_{k}"] = ("camera_dark_sample", v)
     for k, v in spec_vars.items():
         dark_vars[f"spectrometer_dark_{k}"] = ("spectrometer_dark_sample", v)
+    dark_meta, dark_rest = split_dark_variables(dark_vars)
     writer = CampaignWriter(
         work / "store",
         camera_dark_counts=np.asarray(cam_d, np.uint16),
@@ -138,7 +139,8 @@ def write_built_store(
         band_wavelength_nm=b.model.wavelength_nm,
         spectrometer_wavelength_nm=b.spec_model.wavelength_nm,
         attrs=attrs,
-        dark_variables=dark_vars,
+        dark_metadata=dark_meta,
+        dark_variables=dark_rest,
         sample_chunk=_BLOCK,
         fast_compression=True,
     )

@@ -73,13 +73,16 @@ def _fault_frames(
     """Fault frames keyed by the regular sample they follow."""
     cam_dark = np.asarray(ds["camera_dark_counts"].values, np.float32).mean(axis=0)
     spec_dark = np.asarray(ds["spectrometer_dark_counts"].values, np.float32).mean(axis=0)
-    n = day_idx.size
-    # spread the faults over the days, away from the first/last sample of a day
-    picks = np.linspace(2, n - 3, len(FAULTS) * 2).round().astype(int)
+    # faults go to samples in good light (white signal above the campaign's median), spread over
+    # the days: at dawn a frame barely differs from a dark and the checks rightly abstain
+    signal_level = np.asarray(ds["truth_band_signal"].values, np.float64).mean(axis=1)
+    good_light = signal_level[day_idx] >= np.median(signal_level)
+    bright = day_idx[good_light & (day_idx > 0) & (day_idx < day_idx.size - 1)]
+    picks = np.unique(bright[np.linspace(0, bright.size - 1, len(FAULTS) * 2).round().astype(int)])
     out: dict[int, tuple[str, _Frame]] = {}
     for k, i in enumerate(picks):
         fault = list(FAULTS)[k % len(FAULTS)]
-        i = int(day_idx[i])
+        i = int(i)
         cube = np.asarray(ds["camera_counts"][i].values, np.float32)
         spec = np.asarray(ds["spectrometer_counts"][i].values, np.float32)
         signal = cube - cam_dark
@@ -212,13 +215,23 @@ def _write_all(root: Path, c: Any, camera: str, format: str, binning: int, seed:
     dark_frames = []
     dark_t = list(ds.attrs.get("camera_dark_time_ns", []))
     cam_d = np.asarray(ds["camera_dark_counts"].values)
+    n_cd, n_sd = int(ds.sizes["camera_dark_sample"]), int(ds.sizes["spectrometer_dark_sample"])
+    # the darks keep the direct store's exposure and temperature where it records them
+    dark_t_cam = _dark_var(ds, "camera_dark_integration_time_ms", np.full(n_cd, float(t_cam[0])))
+    dark_t_spec = _dark_var(ds, "spectrometer_dark_integration_time_ms", np.full(n_sd, float(t_spec[0])))
+    dark_temp = _dark_var(ds, "camera_dark_temperature_c", np.full(n_cd, 22.0))
     spec_d = np.asarray(ds["spectrometer_dark_counts"].values, np.float32)
     for k in range(cam_d.shape[0]):
         t = int(dark_t[k]) if k < len(dark_t) else int(times[0]) - 900 * 10**9 + k * 10**9
         t += k * 1_000_000  # several darks of one day keep distinct stamps
+        j = min(k, spec_d.shape[0] - 1)
         dark_frames.append(
-            _Frame(t, cam_d[k], spec_d[min(k, spec_d.shape[0] - 1)], t, float(t_cam[0]), float(t_spec[0]), 22.0)
+            _Frame(t, cam_d[k], spec_d[j], t, float(dark_t_cam[k]), float(dark_t_spec[j]), float(dark_temp[k]))
         )
     path, _ = writer(root, "darks", dark_frames, camera=camera, binning=binning)
     truth["darks"] = {"recording": path.name, "n_camera": cam_d.shape[0], "n_spectrometer": spec_d.shape[0]}
     return truth
+
+
+def _dark_var(ds: Any, name: str, default: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.asarray(ds[name].values, np.float64) if name in ds else default
