@@ -18,15 +18,15 @@ def build(
     out: Annotated[Path, typer.Option("--out", help="Campaign store (zarr) to write.")],
     dark: Annotated[list[Path] | None, typer.Option("--dark", help="Recording of capped darks (repeatable).")] = None,
     append: Annotated[bool, typer.Option("--append", help="Add to an existing store of the same camera.")] = False,
-    max_skew_s: Annotated[float, typer.Option("--max-skew-s", help="Largest camera–spectrometer skew [s].")] = 1.0,
+    max_skew_s: Annotated[float, typer.Option("--max-skew-s", help="Largest camera–spectrometer skew, in s.")] = 1.0,
     min_interval_s: Annotated[
-        float | None, typer.Option("--min-interval-s", help="Keep at most one sample per interval [s].")
+        float | None, typer.Option("--min-interval-s", help="Keep at most one sample per interval, in s.")
     ] = None,
     report: Annotated[Path | None, typer.Option("--report", help="Write the build report as JSON.")] = None,
     camera_integration_time_ms: Annotated[
         float | None,
         typer.Option(
-            "--camera-integration-time-ms", help="Camera exposure [ms] where the source does not record it (bags)."
+            "--camera-integration-time-ms", help="Camera exposure in ms where the source does not record it (bags)."
         ),
     ] = None,
     binning: Annotated[int, typer.Option("--binning", help="Spatial block-mean binning of every cube.")] = 1,
