@@ -246,6 +246,7 @@ def test_merge_equals_one_build_and_info_reports(
     np.testing.assert_array_equal(merged.dataset["camera_counts"].values, full.dataset["camera_counts"].values)
     info = campaign_info(tmp_path / "m.zarr")
     assert sum(info["samples_per_day"].values()) == full.n_samples == sum(info["samples_per_hour"].values())
+    assert sum(sum(h.values()) for h in info["samples_per_day_hour"].values()) == full.n_samples
     assert info["darks"]["camera"]["n"] == full.dataset.sizes["camera_dark_sample"]
     assert info["rejection_counts"] == {k: rep_a.counts[k] + rep_b.counts[k] for k in rep_a.counts}
     with pytest.raises(CampaignError, match="cameras differ"):

@@ -43,14 +43,20 @@ def campaign_info(path: str | Path) -> dict[str, Any]:
     dict
         ``n_samples``, ``camera``, ``spectrometer``, ``cube_shape``, ``samples_per_day``
         (UTC date → n), ``samples_per_hour`` (UTC hour → n), ``camera_integration_time_ms`` and
-        ``spectrometer_integration_time_ms`` (value → n) [ms], ``camera_temperature_c`` (min, max)
+        ``spectrometer_integration_time_ms`` (value → n) [ms], ``samples_per_day_hour``
+        (date → hour → n), ``camera_temperature_c`` (min, max)
         [°C], ``irradiance_counts_per_ms`` (min, max), ``darks`` and ``rejection_counts``.
     """
     c = open_campaign(path)
     ds = c.dataset
     t = c.time_ns.astype("datetime64[ns]")
-    days = Counter(str(d) for d in t.astype("datetime64[D]"))
-    hours = Counter(int(h) for h in (t.astype("datetime64[h]") - t.astype("datetime64[D]")).astype(np.int64))
+    day_of = [str(d) for d in t.astype("datetime64[D]")]
+    hour_of = [int(h) for h in (t.astype("datetime64[h]") - t.astype("datetime64[D]")).astype(np.int64)]
+    days, hours = Counter(day_of), Counter(hour_of)
+    per_day_hour: dict[str, dict[int, int]] = {}
+    for d, h in zip(day_of, hour_of, strict=True):
+        per_day_hour.setdefault(d, {})
+        per_day_hour[d][h] = per_day_hour[d].get(h, 0) + 1
     temp_var = "camera_temperature_c" if "camera_temperature_c" in ds else "truth_camera_temperature_c"
     spec = c.load_small("spectrometer_counts").astype(np.float64)
     dark = float(np.asarray(ds["spectrometer_dark_counts"].values, np.float64).mean())
@@ -72,6 +78,7 @@ def campaign_info(path: str | Path) -> dict[str, Any]:
         "cube_shape": list(c.cube_shape),
         "samples_per_day": dict(sorted(days.items())),
         "samples_per_hour": dict(sorted(hours.items())),
+        "samples_per_day_hour": {d: dict(sorted(v.items())) for d, v in sorted(per_day_hour.items())},
         "camera_integration_time_ms": dict(Counter(float(x) for x in c.load_small("camera_integration_time_ms"))),
         "spectrometer_integration_time_ms": dict(
             Counter(float(x) for x in c.load_small("spectrometer_integration_time_ms"))
@@ -93,6 +100,10 @@ def format_info(info: dict[str, Any]) -> str:
         f"{info['path']}: {info['n_samples']} samples, {info['camera']} + {info['spectrometer']}, cube {'×'.join(map(str, info['cube_shape']))}",
         "samples per day (UTC): " + ", ".join(f"{d} {n}" for d, n in info["samples_per_day"].items()),
         "samples per hour (UTC): " + ", ".join(f"{h:02d}h {n}" for h, n in info["samples_per_hour"].items()),
+        *(
+            f"  {d}: " + " ".join(f"{h:02d}h×{n}" for h, n in by_hour.items())
+            for d, by_hour in info["samples_per_day_hour"].items()
+        ),
         "camera integration times: "
         + ", ".join(f"{t:g} ms ×{n}" for t, n in info["camera_integration_time_ms"].items()),
         "spectrometer integration times: "
