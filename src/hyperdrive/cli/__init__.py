@@ -40,9 +40,9 @@ def _register_commands() -> None:
     global _registered
     if _registered:
         return
-    from hyperdrive.cli import calibration, data, demo, evaluation, simulate, terrain
+    from hyperdrive.cli import calibration, campaign, data, demo, evaluation, simulate, terrain
 
-    for module in (calibration, evaluation, simulate, data, terrain, demo):
+    for module in (calibration, evaluation, campaign, simulate, data, terrain, demo):
         module.register(app)
     _registered = True
 

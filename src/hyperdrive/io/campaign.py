@@ -51,7 +51,7 @@ Campaigns can be ~10 GB: :func:`open_campaign` never loads the counts; use
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -358,7 +358,9 @@ def open_campaign(path: str | Path) -> Campaign:
     """
     p = Path(path)
     if not p.exists():
-        raise CampaignError(f"{p}: no such campaign store; create one with 'hyperdrive simulate campaign'")
+        raise CampaignError(
+            f"{p}: no such campaign store; create one with 'hyperdrive campaign build' (recordings) or 'hyperdrive simulate campaign'"
+        )
     try:
         ds = _open_zarr(p)
     except Exception as exc:  # zarr raises many unrelated types for a damaged store
@@ -385,8 +387,15 @@ class CampaignWriter:
         ``truth_pixel_gain``, ``truth_dark_offset`` and optionally ``truth_dark_current`` (row, col, band).
     dark_metadata : dict of name → array, optional
         Any of :data:`OPTIONAL_DARK_VARIABLES`, one value per dark capture [ms, °C].
+    dark_variables : dict of name → (dim, array), optional
+        Other per-dark variables kept with their dtype, ``dim`` being ``camera_dark_sample`` or
+        ``spectrometer_dark_sample`` (e.g. the capture times of built stores).
     sample_chunk : int
         Samples per zarr chunk along ``sample``.
+    fast_compression : bool
+        Compress ``camera_counts`` with Blosc (LZ4 level 1, byte shuffle) instead of zarr's
+        default zstd: about 3–4× faster to write and faster to read, files about the same size
+        (measured on noisy synthetic counts). Readers need nothing new. Built stores use it.
 
     Use :meth:`append` for each block of samples, then :meth:`close` (or a ``with`` block).
     """
@@ -401,11 +410,14 @@ class CampaignWriter:
         spectrometer_wavelength_nm: ArrayLike,
         attrs: dict[str, object],
         static_truth: dict[str, ArrayLike] | None = None,
+        dark_variables: Mapping[str, tuple[str, ArrayLike]] | None = None,
         sample_chunk: int = 16,
         overwrite: bool = False,
-        dark_metadata: dict[str, ArrayLike] | None = None,
+        fast_compression: bool = False,
+        dark_metadata: Mapping[str, ArrayLike] | None = None,
     ) -> None:
         self.path = Path(path)
+        self._fast = bool(fast_compression)
         if self.path.exists() and not overwrite:
             raise CampaignError(
                 f"{self.path}: already exists; pass overwrite=True (CLI: --overwrite) or choose another path"
@@ -439,6 +451,7 @@ class CampaignWriter:
                 "spectrometer_dark_counts": (("spectrometer_dark_sample", "spectral_pixel"), spec_dark),
                 **{k: (static_dims[k], np.asarray(v, dtype=np.float32)) for k, v in self._static.items()},
                 **{k: (OPTIONAL_DARK_VARIABLES[k], np.asarray(v, dtype=np.float64)) for k, v in meta.items()},
+                **{k: ((dim,), np.asarray(v)) for k, (dim, v) in (dark_variables or {}).items()},
             },
             coords={
                 "band_wavelength_nm": ("band", np.asarray(band_wavelength_nm, dtype=np.float64)),
@@ -465,6 +478,7 @@ class CampaignWriter:
         spectrometer_integration_time_ms: ArrayLike,
         time_ns: ArrayLike,
         truth: dict[str, ArrayLike] | None = None,
+        sample_variables: Mapping[str, ArrayLike] | None = None,
     ) -> None:
         """Append a block of samples.
 
@@ -477,6 +491,8 @@ class CampaignWriter:
         truth : dict, optional
             Per-sample truth: ``truth_band_signal (n, band)``, ``truth_dark_scale (n,)`` and optionally
             ``truth_dark_current_scale (n,)``.
+        sample_variables : dict, optional
+            Extra ``(n,)`` variables kept with their own dtype (provenance, temperatures, ...).
         """
         cam = np.asarray(camera_counts)
         spec = np.asarray(spectrometer_counts, dtype=np.float32)
@@ -501,6 +517,11 @@ class CampaignWriter:
             known = {**OPTIONAL_TRUTH_VARIABLES, **OPTIONAL_DARK_CURRENT_TRUTH}
             dims = known.get(k, ("sample", *tuple(f"{k}_dim{i}" for i in range(np.ndim(v) - 1))))
             data[k] = (dims, np.asarray(v, dtype=np.float32))
+        for k, v in (sample_variables or {}).items():
+            arr = np.asarray(v)
+            if arr.shape != (n,):
+                raise InputError(f"sample variable {k!r} must have shape ({n},), got {arr.shape}")
+            data[k] = (("sample",), arr)
         times = np.asarray(time_ns, dtype=np.int64).astype("datetime64[ns]")
         # appending rewrites the group attributes, so every block carries them
         block = xr.Dataset(data, coords={"time": ("sample", times)}, attrs=dict(self._base.attrs))
@@ -508,7 +529,7 @@ class CampaignWriter:
             ds = xr.merge([self._base, block], combine_attrs="override")
             ds.attrs = dict(self._base.attrs)
             encoding = {
-                "camera_counts": {"chunks": (self._chunk, *self._tile_chunks())},
+                "camera_counts": {"chunks": (self._chunk, *self._tile_chunks()), **self._codec()},
                 "spectrometer_counts": {"chunks": (self._chunk * 16, self._n_pixels)},
                 "time": {"units": "nanoseconds since 1970-01-01", "dtype": "int64"},
             }
@@ -516,6 +537,13 @@ class CampaignWriter:
         else:
             block.to_zarr(self.path, append_dim="sample", consolidated=False)
         self._n += n
+
+    def _codec(self) -> dict[str, object]:
+        if not self._fast:
+            return {}
+        from zarr.codecs import BloscCodec
+
+        return {"compressors": [BloscCodec(cname="lz4", clevel=1, shuffle="shuffle")]}
 
     def _tile_chunks(self) -> tuple[int, int, int]:
         rows, cols, bands = self._shape
