@@ -13,11 +13,20 @@ Layout (``<name>`` = ``<bag name>_<index>``; any modality may be missing for a f
 Cube shapes come from ``METADATA`` (``vnir_shape``, ``swir_shape``) when present, else the published
 shapes. Frames come lazily: a :class:`DatasetFrame` holds paths and small metadata, and reads a
 cube, image or spectrum only when its property is accessed.
+
+Hostile files: only regular files are read (a FIFO or device raises instead of blocking); an
+``.npy`` header must match the file's size and the expected cube shape before anything is
+allocated, so reading one cube needs at most its file's size in memory (plus the float32 copy of
+a non-float32 cube); METADATA files are at most :data:`MAX_METADATA_BYTES`. A METADATA field of
+the wrong type (``"timestamp_ns": "abc"``) raises :class:`~hyperdrive.io.errors.FrameError` for
+that frame only; :func:`camera_items` hands such a frame on with a ``load_cube`` that raises it,
+so a batch run reports and skips it and calibrates the rest.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -28,6 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive.io._guard import load_npy, npy_header, regular_file
 from hyperdrive.io.errors import DatasetError, FrameError
 from hyperdrive.io.pairing import CameraItem, split_combined
 from hyperdrive.sensors.camera import load_camera
@@ -47,6 +57,10 @@ FOLDERS: dict[str, tuple[str, str]] = {
 }
 #: camera → cube shape of the published dataset
 PUBLISHED_SHAPES: dict[str, tuple[int, int, int]] = {cam: load_camera(cam).cube_shape() for cam in ("vnir", "swir")}
+#: largest METADATA / INSTANCE_LABELS JSON accepted [bytes]
+MAX_METADATA_BYTES = 1 << 20
+#: largest cube side a METADATA shape may state [pixels or bands]
+_MAX_SIDE = 65536
 _NAME = re.compile(r"^(?P<bag>.+)_(?P<index>\d+)$")
 #: METADATA key of each spectrometer's integration time
 _SPEC_TIME_KEYS: dict[str, str] = {"vis-nir": "vis_nir_integration_time_ms", "nir": "nir_integration_time_ms"}
@@ -55,17 +69,37 @@ _SPEC_TIME_KEYS: dict[str, str] = {"vis-nir": "vis_nir_integration_time_ms", "ni
 def _read_image(path: Path) -> NDArray[np.uint8]:
     import cv2
 
+    regular_file(path, DatasetError, "image")
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
         raise DatasetError(f"{path}: cannot decode image (corrupt or not a JPEG)")
     return np.ascontiguousarray(image[..., ::-1])
 
 
-def _load_npy(path: Path) -> NDArray[Any]:
-    try:
-        return np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise DatasetError(f"{path}: cannot read array ({exc}); the file is truncated or not an .npy") from None
+def _load_npy(path: Path, expected_size: int | None = None) -> NDArray[Any]:
+    return load_npy(path, DatasetError, expected_size=expected_size)
+
+
+def _meta_int(frame: DatasetFrame, key: str) -> int | None:
+    value = frame.metadata.get(key)
+    if value is None:
+        return None
+    if isinstance(value, float) and np.isfinite(value) and value == int(value):
+        return int(value)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise FrameError(f"{frame.metadata_path}: frame {frame.name}: METADATA {key!r} = {value!r} must be an integer [ns]")
+    return value
+
+
+def _meta_time(frame: DatasetFrame, key: str) -> float | None:
+    value = frame.metadata.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (np.isfinite(value) and value > 0):
+        raise FrameError(
+            f"{frame.metadata_path}: frame {frame.name}: METADATA {key!r} = {value!r} must be a number > 0 [ms]"
+        )
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -94,16 +128,26 @@ class DatasetFrame:
     metadata: dict[str, Any] = field(repr=False)
 
     @property
+    def metadata_path(self) -> Path:
+        """The frame's METADATA file (may not exist)."""
+        return self.files.get("metadata", self.root / FOLDERS["metadata"][0] / f"{self.name}.json")
+
+    @property
     def timestamp_ns(self) -> int | None:
-        """Camera timestamp [ns since epoch] from METADATA, None when unknown."""
-        value = self.metadata.get("timestamp_ns")
-        return None if value is None else int(value)
+        """Camera timestamp [ns since epoch] from METADATA, None when unknown.
+
+        Raises
+        ------
+        FrameError
+            The METADATA value is not an integer.
+        """
+        return _meta_int(self, "timestamp_ns")
 
     @property
     def spectrometer_timestamp_ns(self) -> int | None:
         """Spectrum timestamp [ns]; the camera timestamp when METADATA does not give one."""
-        value = self.metadata.get("spectrometer_timestamp_ns")
-        return self.timestamp_ns if value is None else int(value)
+        value = _meta_int(self, "spectrometer_timestamp_ns")
+        return self.timestamp_ns if value is None else value
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -111,9 +155,27 @@ class DatasetFrame:
         return tuple(c for c in ("vnir", "swir") if c in self.files)
 
     def cube_shape(self, camera: str) -> tuple[int, int, int]:
-        """Shape of the camera's cube: METADATA ``<camera>_shape`` or the published one."""
-        shape = self.metadata.get(f"{camera}_shape")
-        return tuple(int(s) for s in shape) if shape else PUBLISHED_SHAPES[camera]  # type: ignore[return-value]
+        """Shape of the camera's cube: METADATA ``<camera>_shape`` or the published one.
+
+        Raises
+        ------
+        FrameError
+            The METADATA shape is not three positive integers.
+        """
+        key = f"{camera}_shape"
+        shape = self.metadata.get(key)
+        if shape is None:
+            return PUBLISHED_SHAPES[camera]
+        if not (
+            isinstance(shape, list)
+            and len(shape) == 3
+            and all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= _MAX_SIDE for v in shape)
+        ):
+            raise FrameError(
+                f"{self.metadata_path}: frame {self.name}: METADATA {key!r} = {shape!r} must be "
+                f"[rows, cols, bands], three integers in 1–{_MAX_SIDE}"
+            )
+        return int(shape[0]), int(shape[1]), int(shape[2])
 
     def cube(self, camera: str) -> NDArray[np.float32]:
         """The camera's cube (rows, cols, bands) float32 [counts].
@@ -121,24 +183,24 @@ class DatasetFrame:
         Raises
         ------
         FrameError
-            The frame has no cube of this camera, or its size fits no (rows, cols, bands) shape
-            (bands ≠ 24 / 9); the message names the file.
+            The frame has no cube of this camera, its size fits no (rows, cols, bands) shape
+            (bands ≠ 24 / 9), or its METADATA shape is malformed; the message names the file.
+        DatasetError
+            The file is not a regular file, or its ``.npy`` header disagrees with its size.
         """
         if camera not in self.files:
             raise FrameError(f"frame {self.name}: no {camera.upper()} cube in {self.root}")
         path = self.files[camera]
-        data = _load_npy(path)
         shape = self.cube_shape(camera)
-        if data.shape == shape:
-            cube = data
-        elif data.size == shape[0] * shape[1] * shape[2]:
-            cube = data.reshape(shape)
-        else:
-            bands = data.shape[-1] if data.ndim == 3 else "?"
+        found, _, _ = npy_header(path, DatasetError)
+        if math.prod(found) != math.prod(shape):
+            bands = found[-1] if len(found) == 3 else "?"
             raise FrameError(
-                f"{path}: frame {self.name}: {camera.upper()} cube has shape {data.shape} ({bands} bands); "
+                f"{path}: frame {self.name}: {camera.upper()} cube has shape {found} ({bands} bands); "
                 f"expected {shape} ({shape[2]} bands of the {camera} camera)"
             )
+        data = _load_npy(path, math.prod(shape))
+        cube = data if data.shape == shape else data.reshape(shape)
         if not np.issubdtype(cube.dtype, np.number):
             raise FrameError(f"{path}: frame {self.name}: cube dtype {cube.dtype} is not numeric")
         return cube.astype(np.float32, copy=False)
@@ -166,7 +228,9 @@ class DatasetFrame:
     @property
     def instances(self) -> Any:
         """Parsed ``INSTANCE_LABELS`` JSON or None."""
-        return json.loads(self.files["instances"].read_text()) if "instances" in self.files else None
+        if "instances" not in self.files:
+            return None
+        return _read_json(self.files["instances"], "INSTANCE_LABELS")
 
     @property
     def spectra(self) -> dict[str, NDArray[np.float64]] | None:
@@ -180,7 +244,12 @@ class DatasetFrame:
         if "spectra" not in self.files:
             return None
         path = self.files["spectra"]
-        data = _load_npy(path).astype(np.float64).reshape(-1)
+        found, _, dtype = npy_header(path, DatasetError)
+        if math.prod(found) != 384:
+            raise FrameError(f"{path}: frame {self.name}: spectrum has {math.prod(found)} values, expected 384 (256 + 128)")
+        if dtype.kind not in "iuf":
+            raise FrameError(f"{path}: frame {self.name}: spectrum dtype {dtype} is not real numbers")
+        data = _load_npy(path, 384).astype(np.float64).reshape(-1)
         if data.size != 384:
             raise FrameError(f"{path}: frame {self.name}: spectrum has {data.size} values, expected 384 (256 + 128)")
         if not np.all(np.isfinite(data)):
@@ -198,12 +267,24 @@ class DatasetFrame:
         """Integration time of ``device`` (``vnir``, ``swir``, ``vis-nir``, ``nir``) [ms].
 
         Cameras: METADATA or None; spectrometers: METADATA or the spectrometer's default.
+
+        Raises
+        ------
+        FrameError
+            The METADATA value is not a number > 0.
         """
         if device in _SPEC_TIME_KEYS:
-            value = self.metadata.get(_SPEC_TIME_KEYS[device])
+            value = _meta_time(self, _SPEC_TIME_KEYS[device])
             return float(load_spectrometer(device).default_integration_time_ms if value is None else value)
-        value = self.metadata.get(f"{device}_integration_time_ms")
-        return None if value is None else float(value)
+        return _meta_time(self, f"{device}_integration_time_ms")
+
+
+def _read_json(path: Path, what: str) -> Any:
+    regular_file(path, DatasetError, f"{what} file", max_bytes=MAX_METADATA_BYTES)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as exc:
+        raise DatasetError(f"{path}: cannot parse {what} JSON ({exc})") from None
 
 
 class Dataset:
@@ -293,10 +374,7 @@ def open_dataset(path: str | Path) -> Dataset:
         assert match is not None
         metadata: dict[str, Any] = {}
         if "metadata" in found:
-            try:
-                metadata = json.loads(found["metadata"].read_text(encoding="utf-8"))
-            except (OSError, ValueError) as exc:
-                raise DatasetError(f"{found['metadata']}: cannot parse METADATA JSON ({exc})") from None
+            metadata = _read_json(found["metadata"], "METADATA")
             if not isinstance(metadata, dict):
                 raise DatasetError(f"{found['metadata']}: METADATA must be a JSON object")
         frames.append(DatasetFrame(name, match["bag"], int(match["index"]), root, found, metadata))
@@ -308,11 +386,20 @@ def camera_items(dataset: Dataset, *, max_skew_s: float = 1.0) -> Iterator[Camer
     """Camera frames of ``dataset`` with their own ``SOLAR_SPECTRA`` reading, in dataset order.
 
     A frame whose spectrum is missing, or recorded more than ``max_skew_s`` [s] from the camera
-    (METADATA timestamps), comes with ``dropped_reason`` set.
+    (METADATA timestamps), comes with ``dropped_reason`` set. A frame whose METADATA has a field
+    of the wrong type comes with loaders that raise its :class:`FrameError`.
     """
     limit_ns = round(max_skew_s * 1e9)
     for frame in dataset:
-        t_cam, t_spec = frame.timestamp_ns, frame.spectrometer_timestamp_ns
+        try:
+            t_cam, t_spec = frame.timestamp_ns, frame.spectrometer_timestamp_ns
+            times = {c: frame.integration_time_ms(c) for c in frame.cameras}
+            times.update({PAIRINGS[c]: frame.integration_time_ms(PAIRINGS[c]) for c in frame.cameras})
+        except FrameError as exc:
+            # one frame's bad METADATA: hand it on failing, so a batch run reports it and carries on
+            for camera in frame.cameras:
+                yield CameraItem(frame.name, camera, None, partial(_raise, exc), partial(_raise, exc))
+            continue
         skew = None if t_cam is None or t_spec is None else abs(t_cam - t_spec)
         reason = None
         if "spectra" not in frame.files:
@@ -330,8 +417,12 @@ def camera_items(dataset: Dataset, *, max_skew_s: float = 1.0) -> Iterator[Camer
                 spectrum_source=str(frame.files.get("spectra", "")),
                 spectrum_timestamp_ns=t_spec,
                 skew_ns=skew,
-                spectrometer_integration_time_ms=frame.integration_time_ms(spectrometer),
-                camera_integration_time_ms=frame.integration_time_ms(camera),
+                spectrometer_integration_time_ms=times[spectrometer],
+                camera_integration_time_ms=times[camera],
                 fwhm_nm=load_camera(camera).fwhm_nm,
                 dropped_reason=reason,
             )
+
+
+def _raise(exc: FrameError) -> NDArray[Any]:
+    raise exc

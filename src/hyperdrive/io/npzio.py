@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from hyperdrive._util import atomic_path
 from hyperdrive.errors import InputError
+from hyperdrive.io._guard import MAX_ARRAY_BYTES, READ_ERRORS, load_npz_member, regular_file
 from hyperdrive.io.errors import CubeFileError
 
 __all__ = ["CubeRecord", "load_cube_npz", "save_cube_npz"]
@@ -131,29 +132,68 @@ def save_cube_npz(path: str | Path, record: CubeRecord, *, compress: bool = Fals
     return target
 
 
-def load_cube_npz(path: str | Path) -> CubeRecord:
+def load_cube_npz(path: str | Path, *, max_bytes: int = MAX_ARRAY_BYTES) -> CubeRecord:
     """Read a cube written by :func:`save_cube_npz`.
+
+    Memory bound: at most ``max_bytes`` plus the decoded arrays' float32/float64 conversions (the
+    cube of a float32 file is not copied). Every entry's declared shape is checked against its zip
+    entry's declared size, and the sum of those against ``max_bytes``, before any entry is inflated,
+    so a zip bomb or an edited ``.npy`` header is refused without allocating.
+
+    Parameters
+    ----------
+    path : str or Path
+    max_bytes : int
+        Largest total uncompressed size of the entries [bytes] (default 1 GiB).
 
     Raises
     ------
     CubeFileError
-        Missing, corrupt or foreign file; the message names the file.
+        Missing, corrupt, foreign or oversized file, not a regular file, NaN/inf wavelengths; the
+        message names the file and entry.
     """
     p = Path(path)
-    if not p.is_file():
-        raise CubeFileError(f"{p}: no such cube file")
+    regular_file(p, CubeFileError, "cube file")
     try:
-        with open(p, "rb") as fh, np.load(fh, allow_pickle=False) as data:
-            names = set(data.files)
-            missing = {"cube", "wavelength_nm", "meta"} - names
-            if missing:
-                raise CubeFileError(f"{p}: not a hyperdrive cube file (missing entries {sorted(missing)})")
-            meta = json.loads(str(data["meta"][()]))
-            arrays = {name: data[name] for name in ("cube", "wavelength_nm", "fwhm_nm", "mask") if name in names}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        archive = zipfile.ZipFile(p)
+    except READ_ERRORS as exc:
         raise CubeFileError(f"{p}: cannot read cube file ({exc}); the file is truncated or not an .npz") from None
+    with archive:
+        try:
+            infos = archive.infolist()
+        except READ_ERRORS as exc:  # pragma: no cover - infolist reads nothing new
+            raise CubeFileError(f"{p}: cannot list the .npz entries ({exc})") from None
+        names = {i.filename.removesuffix(".npy") for i in infos}
+        missing = {"cube", "wavelength_nm", "meta"} - names
+        if missing:
+            raise CubeFileError(f"{p}: not a hyperdrive cube file (missing entries {sorted(missing)})")
+        wanted = [n for n in ("meta", "cube", "wavelength_nm", "fwhm_nm", "mask") if n in names]
+        budget = int(max_bytes)
+        total = sum(archive.getinfo(n + ".npy").file_size for n in wanted)
+        if total > budget:
+            raise CubeFileError(
+                f"{p}: entries declare {total} bytes uncompressed, more than max_bytes={budget}; "
+                "pass a larger max_bytes if the file is genuine"
+            )
+        arrays = {n: load_npz_member(archive, n, str(p), CubeFileError, budget=budget) for n in wanted}
+    meta_arr = arrays.pop("meta")
+    if meta_arr.shape != () or meta_arr.dtype.kind != "U":
+        raise CubeFileError(f"{p}: 'meta' entry is not a 0-d text array (got {meta_arr.dtype} {meta_arr.shape})")
+    try:
+        meta = json.loads(str(meta_arr[()]))
+    except (ValueError, RecursionError) as exc:
+        raise CubeFileError(f"{p}: 'meta' entry is not JSON ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
         raise CubeFileError(f"{p}: 'meta' entry is not hyperdrive cube metadata")
+    if not isinstance(meta.get("metadata", {}), dict):
+        raise CubeFileError(f"{p}: 'meta' field 'metadata' must be a JSON object")
+    for name, arr in arrays.items():
+        kinds = "u" if name == "mask" else "iuf"
+        if arr.dtype.kind not in kinds:
+            raise CubeFileError(f"{p}: entry {name!r} has dtype {arr.dtype}; expected real numbers")
+    for name in ("wavelength_nm", "fwhm_nm"):
+        if name in arrays and not np.all(np.isfinite(arrays[name])):
+            raise CubeFileError(f"{p}: entry {name!r} holds NaN or inf [nm]; the file is corrupt")
     try:
         return CubeRecord(
             cube=arrays["cube"],

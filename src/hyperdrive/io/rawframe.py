@@ -7,11 +7,15 @@ little-endian, ``nr_rows × nr_cols`` values of ``byte_depth`` bytes: ``float`` 
 ``unsigned int`` with byte depth 2 → uint16) and ``<stem>.raw.xml`` the vendor metadata (format of
 ``data/hyper_drive/blank_ximea.raw.xml``). Either path may be passed to :func:`read_raw_frame`.
 The file size is checked against the header before any pixel is read.
+
+Memory bound of :func:`read_raw_frame`: the pixel file's size (which must equal the declared
+``rows × cols × byte_depth``, each side ≤ :data:`MAX_FRAME_SIDE`) plus a sidecar of at most
+:data:`MAX_SIDECAR_BYTES`. Both files must be regular files (a FIFO or device is refused), and
+every sidecar number is validated (finite, in range) before a header is returned.
 """
 
 from __future__ import annotations
 
-import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -22,10 +26,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive._util import atomic_path
 from hyperdrive.errors import InputError
+from hyperdrive.io._guard import regular_file
 from hyperdrive.io.errors import RawFrameError
 
 __all__ = [
     "DATA_TYPES",
+    "MAX_FRAME_SIDE",
+    "MAX_SIDECAR_BYTES",
     "RawFrame",
     "RawFrameHeader",
     "header_for",
@@ -41,6 +48,10 @@ DATA_TYPES: dict[tuple[str, int], np.dtype[np.generic]] = {
     ("unsigned int", 2): np.dtype("<u2"),
     ("uint16", 2): np.dtype("<u2"),
 }
+#: largest frame side a sidecar may declare (sensors here are ≤ 2048 pixels wide) [pixels]
+MAX_FRAME_SIDE = 65536
+#: largest sidecar accepted (vendor sidecars are ~2 KiB) [bytes]
+MAX_SIDECAR_BYTES = 1 << 20
 _DTYPE_NAMES: dict[str, tuple[str, int]] = {"float32": ("float", 4), "uint16": ("unsigned int", 2)}
 
 
@@ -110,6 +121,15 @@ class RawFrame:
     header: RawFrameHeader
     path: Path
 
+    @property
+    def saturation_value(self) -> float:
+        """Count at which this camera saturates, from the sidecar [counts].
+
+        The sensor's own value (the SWIR camera saturates at 7100 counts, below its 13-bit
+        ``2**13 - 1 = 8191``); validated finite, > 0 and ≤ ``max_value`` when the frame was read.
+        """
+        return self.header.saturation_value
+
 
 def raw_paths(path: str | Path) -> tuple[Path, Path]:
     """Return ``(<stem>.raw, <stem>.raw.xml)`` for a path to either file (or to ``<stem>``)."""
@@ -127,10 +147,12 @@ def raw_paths(path: str | Path) -> tuple[Path, Path]:
 def _parse_time_ns(text: str, source: str) -> int:
     raw = text.strip().rstrip("Z")
     main, _, frac = raw.partition(".")
+    if frac and not (frac.isascii() and frac.isdigit()):
+        raise RawFrameError(f"{source}: acquisition_time {text!r} has a fractional second that is not digits")
     try:
         whole = datetime.strptime(main, "%Y-%m-%dT%H:%M:%S").replace(tzinfo=UTC)
         frac_ns = int((frac + "000000000")[:9]) if frac else 0
-    except ValueError:
+    except (ValueError, OverflowError):
         raise RawFrameError(
             f"{source}: acquisition_time {text!r} is not an ISO time like 2023-02-08T23:08:30.763760Z"
         ) from None
@@ -151,12 +173,26 @@ def _attr(elem: ET.Element, name: str, source: str) -> str:
     return value
 
 
-def _num(elem: ET.Element, name: str, source: str) -> float:
-    raw = _attr(elem, name, source)
+def _finite(raw: str, what: str, source: str) -> float:
     try:
-        return float(raw)
+        value = float(raw)
     except ValueError:
-        raise RawFrameError(f"{source}: attribute {name}={raw!r} of <{elem.tag}> is not a number") from None
+        raise RawFrameError(f"{source}: {what}={raw!r} is not a number; fix or re-export the sidecar") from None
+    if not np.isfinite(value):
+        raise RawFrameError(f"{source}: {what}={raw!r} is not finite; fix or re-export the sidecar")
+    return value
+
+
+def _num(elem: ET.Element, name: str, source: str, default: str | None = None) -> float:
+    raw = elem.get(name, default) if default is not None else _attr(elem, name, source)
+    assert raw is not None
+    return _finite(raw, f"attribute {name} of <{elem.tag}>", source)
+
+
+def _int(value: float, what: str, source: str, low: int, high: int) -> int:
+    if value != int(value) or not low <= value <= high:
+        raise RawFrameError(f"{source}: {what}={value!r} must be an integer in [{low}, {high}]")
+    return int(value)
 
 
 def read_raw_header(path: str | Path) -> RawFrameHeader:
@@ -174,18 +210,23 @@ def read_raw_header(path: str | Path) -> RawFrameHeader:
     Raises
     ------
     RawFrameError
-        Missing file, malformed XML or missing fields; the message names the file.
+        Missing or non-regular file, sidecar over :data:`MAX_SIDECAR_BYTES`, malformed XML,
+        missing fields, or a number that is not finite or out of range (sides 1–:data:`MAX_FRAME_SIDE`,
+        ``0 < saturation_value ≤ max_value``, integration time > 0 ms); the message names the file.
     """
     _, xml_path = raw_paths(path)
     source = str(xml_path)
-    if not xml_path.is_file():
+    if not xml_path.exists():
         raise RawFrameError(
             f"{source}: no such raw-frame sidecar; a raw frame <stem>.raw needs <stem>.raw.xml beside it"
         )
+    regular_file(xml_path, RawFrameError, "raw-frame sidecar", max_bytes=MAX_SIDECAR_BYTES)
     try:
         root = ET.parse(xml_path).getroot()
     except ET.ParseError as exc:
         raise RawFrameError(f"{source}: not well-formed XML ({exc}); the sidecar is truncated or corrupt") from None
+    except (OSError, UnicodeError, RecursionError) as exc:
+        raise RawFrameError(f"{source}: cannot read the sidecar ({exc})") from None
     fmt = root.find("data_format")
     info = root.find("data_info")
     if root.tag != "array" or fmt is None or info is None:
@@ -197,32 +238,39 @@ def read_raw_header(path: str | Path) -> RawFrameHeader:
     }
     temp = props.pop("temperature_c", None)
     depth = props.pop("sensor bit depth", None)
-    try:
-        header = RawFrameHeader(
-            rows=int(_num(fmt, "nr_rows", source)),
-            cols=int(_num(fmt, "nr_cols", source)),
-            byte_depth=int(_num(fmt, "byte_depth", source)),
-            data_type=_attr(fmt, "data_type", source),
-            max_value=_num(fmt, "max_value", source),
-            saturation_value=_num(fmt, "saturation_value", source),
-            no_data_value=float(fmt.get("no_data_value", "0")),
-            integration_time_ms=_num(info, "integration_time_ms", source),
-            timestamp_ns=_parse_time_ns(_attr(info, "acquisition_time", source), source),
-            temperature_c=float(temp) if temp is not None else None,
-            sensor_bit_depth=int(depth) if depth is not None else None,
-            offset_row=int(float(fmt.get("offset_sensor_y", "0"))),
-            offset_col=int(float(fmt.get("offset_sensor_x", "0"))),
-            properties=props,
-        )
-    except ValueError as exc:
-        raise RawFrameError(f"{source}: a property is not a number ({exc})") from None
+    side = MAX_FRAME_SIDE
+    header = RawFrameHeader(
+        rows=_int(_num(fmt, "nr_rows", source), "nr_rows", source, 1, side),
+        cols=_int(_num(fmt, "nr_cols", source), "nr_cols", source, 1, side),
+        byte_depth=_int(_num(fmt, "byte_depth", source), "byte_depth", source, 1, 8),
+        data_type=_attr(fmt, "data_type", source),
+        max_value=_num(fmt, "max_value", source),
+        saturation_value=_num(fmt, "saturation_value", source),
+        no_data_value=_num(fmt, "no_data_value", source, "0"),
+        integration_time_ms=_num(info, "integration_time_ms", source),
+        timestamp_ns=_parse_time_ns(_attr(info, "acquisition_time", source), source),
+        temperature_c=_finite(temp, "property temperature_c", source) if temp is not None else None,
+        sensor_bit_depth=(
+            _int(_finite(depth, "property 'sensor bit depth'", source), "sensor bit depth", source, 1, 32)
+            if depth is not None
+            else None
+        ),
+        offset_row=_int(_num(fmt, "offset_sensor_y", source, "0"), "offset_sensor_y", source, 0, side),
+        offset_col=_int(_num(fmt, "offset_sensor_x", source, "0"), "offset_sensor_x", source, 0, side),
+        properties=props,
+    )
     if (header.data_type, header.byte_depth) not in DATA_TYPES:
         raise RawFrameError(
             f"{source}: data_type {header.data_type!r} with byte_depth {header.byte_depth} is not supported "
             f"(supported: {sorted(DATA_TYPES)})"
         )
-    if header.rows <= 0 or header.cols <= 0:
-        raise RawFrameError(f"{source}: frame size {header.rows}×{header.cols} is not positive")
+    if not 0 < header.saturation_value <= header.max_value:
+        raise RawFrameError(
+            f"{source}: saturation_value={header.saturation_value} must be > 0 and ≤ max_value={header.max_value} "
+            "[counts]; fix the sidecar"
+        )
+    if header.integration_time_ms <= 0:
+        raise RawFrameError(f"{source}: integration_time_ms={header.integration_time_ms} must be > 0 [ms]")
     return header
 
 
@@ -252,16 +300,22 @@ def read_raw_frame(path: str | Path) -> RawFrame:
     """
     raw_path, _ = raw_paths(path)
     header = read_raw_header(path)
-    if not raw_path.is_file():
+    if not raw_path.exists():
         raise RawFrameError(f"{raw_path}: no such raw pixel file (the sidecar {raw_path.name}.xml exists)")
-    size = os.path.getsize(raw_path)
+    size = regular_file(raw_path, RawFrameError, "raw pixel file")
     if size != header.nbytes:
         what = "truncated" if size < header.nbytes else "longer than its header says"
         raise RawFrameError(
             f"{raw_path}: file is {size} bytes but its header declares {header.rows}×{header.cols}×"
             f"{header.byte_depth} = {header.nbytes} bytes ({what}); re-export the frame or fix the sidecar"
         )
-    pixels = np.fromfile(raw_path, dtype=header.dtype).reshape(header.rows, header.cols)
+    try:
+        pixels = np.fromfile(raw_path, dtype=header.dtype, count=header.rows * header.cols)
+    except OSError as exc:
+        raise RawFrameError(f"{raw_path}: cannot read pixels ({exc})") from None
+    if pixels.size != header.rows * header.cols:
+        raise RawFrameError(f"{raw_path}: file shrank while it was read; read it again")
+    pixels = pixels.reshape(header.rows, header.cols)
     pixels = pixels.astype(header.dtype.newbyteorder("="), copy=False)
     if pixels.dtype.kind == "f" and not np.all(np.isfinite(pixels)):
         raise RawFrameError(f"{raw_path}: pixel data holds NaN or inf; the file is corrupt")

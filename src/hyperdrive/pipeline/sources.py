@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.io._guard import load_npy
 from hyperdrive.io.dataset import camera_items, is_dataset, open_dataset
 from hyperdrive.io.errors import FrameError
 from hyperdrive.io.pairing import CameraItem, TopicHints, classify_spectrum, split_combined
@@ -73,12 +74,10 @@ class _BagSource(Source):
 
 
 def _load_npy(path: Path, what: str) -> NDArray[Any]:
-    if not path.is_file():
+    if not path.exists():
         raise InputError(f"{path}: no such {what} file")
-    try:
-        return np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        raise FrameError(f"{path}: cannot read {what} ({exc})") from None
+    # regular files only, header checked against the file size before reading
+    return load_npy(path, FrameError)
 
 
 class _SingleSource(Source):

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.errors import SensorFileError
+from hyperdrive.io._guard import regular_file
 
 __all__ = [
     "BUILTIN_CAMERAS",
@@ -34,6 +35,15 @@ __all__ = [
     "VirtualBand",
     "load_camera",
 ]
+
+#: largest ADC depth accepted [bits] (``2**bit_depth - 1`` must stay a small count)
+MAX_BIT_DEPTH = 32
+#: largest sensor side accepted [pixels]
+MAX_SENSOR_SIDE = 65536
+#: largest mosaic pattern side accepted [pixels]
+MAX_PATTERN_SIDE = 64
+#: largest camera XML accepted (the vendor files are ≤ 300 KB) [bytes]
+MAX_CAMERA_XML_BYTES = 16 << 20
 
 #: Built-in camera names and the vendor XML shipped for each.
 BUILTIN_CAMERAS: dict[str, str] = {"vnir": "ximea.xml", "swir": "imec.xml"}
@@ -259,9 +269,19 @@ def _text(elem: ET.Element, tag: str, source: str) -> str:
 def _number(elem: ET.Element, tag: str, source: str) -> float:
     raw = _text(elem, tag, source)
     try:
-        return float(raw)
+        value = float(raw)
     except ValueError:
         raise SensorFileError(f"{source}: <{tag}> in <{elem.tag}> is {raw!r}, not a number") from None
+    if not np.isfinite(value):
+        raise SensorFileError(f"{source}: <{tag}> in <{elem.tag}> is {raw!r}, not a finite number")
+    return value
+
+
+def _integer(elem: ET.Element, tag: str, source: str, low: int, high: int) -> int:
+    value = _number(elem, tag, source)
+    if value != int(value) or not low <= value <= high:
+        raise SensorFileError(f"{source}: <{tag}> in <{elem.tag}> is {value!r}; expected an integer in [{low}, {high}]")
+    return int(value)
 
 
 def _values(elem: ET.Element | None, what: str, source: str) -> NDArray[np.float64]:
@@ -275,7 +295,7 @@ def _values(elem: ET.Element | None, what: str, source: str) -> NDArray[np.float
     except ValueError:
         raise SensorFileError(f"{source}: <{what}> holds a value that is not a number") from None
     expected = elem.get("nr_elements")
-    if expected is not None and int(expected) != arr.size:
+    if expected is not None and (not expected.strip().isdigit() or int(expected) != arr.size):
         raise SensorFileError(
             f"{source}: <{what}> declares {expected} values but holds {arr.size}; the file is truncated or edited"
         )
@@ -299,8 +319,8 @@ def _parse(root: ET.Element, name: str, source: str) -> CameraModel:
     if area is None:
         raise SensorFileError(f"{source}: missing <filter_area> in <filter_zone>")
     samples = _values(root.find("filter_info/calibration_info/sample_points_nm"), "sample_points_nm", source)
-    pattern_rows = int(_number(zone, "pattern_height", source))
-    pattern_cols = int(_number(zone, "pattern_width", source))
+    pattern_rows = _integer(zone, "pattern_height", source, 1, MAX_PATTERN_SIDE)
+    pattern_cols = _integer(zone, "pattern_width", source, 1, MAX_PATTERN_SIDE)
     band_elems = zone.findall("bands/band")
     if not band_elems:
         raise SensorFileError(f"{source}: <bands> holds no <band>")
@@ -362,24 +382,42 @@ def _parse(root: ET.Element, name: str, source: str) -> CameraModel:
             )
         )
     fwc = info.find("full_well_capacity_e")
+    side = MAX_SENSOR_SIDE
+    sensor_rows = _integer(info, "height_px", source, 1, side)
+    sensor_cols = _integer(info, "width_px", source, 1, side)
+    geometry = {tag: _integer(area, tag, source, 0, side) for tag in ("offset_y", "offset_x", "height", "width")}
+    if (
+        geometry["offset_y"] + geometry["height"] > sensor_rows
+        or geometry["offset_x"] + geometry["width"] > sensor_cols
+        or geometry["height"] < pattern_rows
+        or geometry["width"] < pattern_cols
+    ):
+        raise SensorFileError(
+            f"{source}: filter area {geometry} does not hold one {pattern_rows}×{pattern_cols} mosaic cell inside "
+            f"the {sensor_rows}×{sensor_cols} sensor"
+        )
+    gain = _number(info, "overall_gain", source) if info.find("overall_gain") is not None else 1.0
+    full_well = _number(info, "full_well_capacity_e", source) if fwc is not None else None
+    if gain <= 0 or (full_well is not None and full_well <= 0):
+        raise SensorFileError(f"{source}: overall_gain and full_well_capacity_e must be > 0")
     return CameraModel(
         name=name,
         sensor_type=info.get("sensor_type", ""),
-        sensor_rows=int(_number(info, "height_px", source)),
-        sensor_cols=int(_number(info, "width_px", source)),
-        bit_depth=int(_number(info, "bit_depth", source)),
-        filter_offset_row=int(_number(area, "offset_y", source)),
-        filter_offset_col=int(_number(area, "offset_x", source)),
-        filter_rows=int(_number(area, "height", source)),
-        filter_cols=int(_number(area, "width", source)),
+        sensor_rows=sensor_rows,
+        sensor_cols=sensor_cols,
+        bit_depth=_integer(info, "bit_depth", source, 1, MAX_BIT_DEPTH),
+        filter_offset_row=geometry["offset_y"],
+        filter_offset_col=geometry["offset_x"],
+        filter_rows=geometry["height"],
+        filter_cols=geometry["width"],
         pattern_rows=pattern_rows,
         pattern_cols=pattern_cols,
         sample_points_nm=samples,
         bands=tuple(bands),
         correction_matrices=matrices,
         optical_components=tuple(optics),
-        overall_gain=_number(info, "overall_gain", source) if info.find("overall_gain") is not None else 1.0,
-        full_well_capacity_e=_number(info, "full_well_capacity_e", source) if fwc is not None else None,
+        overall_gain=gain,
+        full_well_capacity_e=full_well,
         source=source,
     )
 
@@ -396,6 +434,8 @@ def _parse_text(text: str, name: str, source: str) -> CameraModel:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
         raise SensorFileError(f"{source}: not well-formed XML ({exc}); the file is truncated or corrupt") from None
+    except RecursionError:
+        raise SensorFileError(f"{source}: XML nested too deeply; the file is corrupt") from None
     return _parse(root, name, source)
 
 
@@ -415,7 +455,9 @@ def load_camera(name_or_path: str | Path) -> CameraModel:
     Raises
     ------
     SensorFileError
-        The file is missing, malformed or truncated; the message names the file and element.
+        The file is missing, not a regular file, larger than :data:`MAX_CAMERA_XML_BYTES`,
+        malformed or truncated, or a number is not finite or out of range (bit depth 1–32,
+        sensor sides ≤ 65536, filter area inside the sensor); the message names the file and element.
 
     Examples
     --------
@@ -427,8 +469,9 @@ def load_camera(name_or_path: str | Path) -> CameraModel:
     if key.lower() in BUILTIN_CAMERAS:
         return _load_builtin(key.lower())
     path = Path(name_or_path)
-    if not path.is_file():
+    if not path.exists():
         raise SensorFileError(f"{path}: no such camera file; use one of {sorted(BUILTIN_CAMERAS)} or a vendor XML path")
+    regular_file(path, SensorFileError, "camera file", max_bytes=MAX_CAMERA_XML_BYTES)
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:

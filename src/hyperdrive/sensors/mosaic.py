@@ -163,7 +163,8 @@ def demosaic(
     Raises
     ------
     InputError
-        Frame shape differs from the sensor, non-numeric dtype, NaN/inf, or a bad ``border``.
+        Frame shape differs from the sensor, non-numeric dtype, NaN/inf, a bad ``border``, or a
+        ``saturation_value`` that is not a finite count > 0.
     ConfigurationError
         Unknown correction name.
 
@@ -180,6 +181,16 @@ def demosaic(
         raise InputError(
             f"border={border!r} must be an integer ≥ 0 smaller than half the mosaic grid {grid_rows}×{grid_cols}"
         )
+    if saturation_value is not None:
+        try:
+            ok = bool(np.isfinite(float(saturation_value)) and float(saturation_value) > 0)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise InputError(
+                f"saturation_value={saturation_value!r} must be a finite count > 0 (the raw-frame sidecar's "
+                "saturation_value, or None for 2**bit_depth - 1) [counts]"
+            )
     positions, matrix = _positions(camera, correction)
     # the median needs the neighbours of the border cells: decimate the whole grid, crop afterwards
     gather_border = 0 if median else int(border)
