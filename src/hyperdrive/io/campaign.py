@@ -34,6 +34,13 @@ so that the expected white in counts is
 
 Campaigns can be ~10 GB: :func:`open_campaign` never loads the counts; use
 :meth:`Campaign.sample_blocks` or :meth:`Campaign.pixel_tiles` to stream them.
+
+Hostile stores: declared sizes are checked before anything is read — sides of at most
+:data:`MAX_SIDE`, at most :data:`MAX_DARK_CAPTURES` dark captures, and every chunk of the
+per-sample vectors and wavelength coordinates must be stored (a store declaring 10⁹ samples in
+three stored chunks is refused). Memory bound of :func:`open_campaign`: the per-sample vectors and
+coordinates it validates (≈ 24 bytes per sample). Any error of zarr or its codecs while reading
+(a damaged chunk) becomes a :class:`~hyperdrive.errors.CampaignError` naming the variable.
 """
 
 from __future__ import annotations
@@ -41,9 +48,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import xarray as xr
+import zarr
 from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.errors import CampaignError, InputError
@@ -79,6 +88,18 @@ OPTIONAL_TRUTH_VARIABLES: dict[str, tuple[str, ...]] = {
     "truth_dark_offset": ("row", "col", "band"),
     "truth_dark_scale": ("sample",),
 }
+#: largest row, col, band, spectral-pixel or sample-dimension size a store may declare
+MAX_SIDE = 1 << 20
+#: largest number of dark captures a store may declare (campaigns take tens)
+MAX_DARK_CAPTURES = 10_000
+#: variables open_campaign reads in full: every chunk of them must be stored
+_DENSE = (
+    "time",
+    "camera_integration_time_ms",
+    "spectrometer_integration_time_ms",
+    "band_wavelength_nm",
+    "spectrometer_wavelength_nm",
+)
 _SAMPLE_VARS = (
     "camera_counts",
     "spectrometer_counts",
@@ -154,8 +175,14 @@ class Campaign:
         return all(name in self.dataset for name in OPTIONAL_TRUTH_VARIABLES)
 
     def load_small(self, name: str) -> NDArray[np.generic]:
-        """Load a (small) variable fully, e.g. integration times or spectrometer counts."""
-        return np.asarray(self.dataset[name].values)
+        """Load a (small) variable fully, e.g. integration times or spectrometer counts.
+
+        Raises
+        ------
+        CampaignError
+            A chunk of the variable cannot be read or decoded.
+        """
+        return _read(self.dataset[name], f"{self.path}: variable {name!r}")
 
     def sample_blocks(self, block: int = 32) -> Iterator[tuple[slice, NDArray[np.uint16]]]:
         """Yield ``(sample_slice, camera_counts[sample_slice])`` blocks in sample order.
@@ -167,7 +194,7 @@ class Campaign:
         var = self.dataset["camera_counts"]
         for start in range(0, self.n_samples, block):
             sl = slice(start, min(start + block, self.n_samples))
-            yield sl, np.asarray(var.isel(sample=sl).values)
+            yield sl, _read(var.isel(sample=sl), f"{self.path}: camera_counts samples {sl.start}–{sl.stop - 1}")
 
     def pixel_tiles(
         self, tile_rows: int = 64, tile_cols: int = 64
@@ -183,7 +210,8 @@ class Campaign:
         for r0 in range(0, rows, tile_rows):
             for c0 in range(0, cols, tile_cols):
                 rs, cs = slice(r0, min(r0 + tile_rows, rows)), slice(c0, min(c0 + tile_cols, cols))
-                yield rs, cs, np.asarray(var.isel(row=rs, col=cs).values)
+                where = f"{self.path}: camera_counts rows {r0}–{rs.stop - 1}, cols {c0}–{cs.stop - 1}"
+                yield rs, cs, _read(var.isel(row=rs, col=cs), where)
 
 
 def expected_white_counts(
@@ -218,6 +246,44 @@ def expected_white_counts(
     return gain[None] * signal[:, None, None, :] + dark[None] * scale[:, None, None, None]
 
 
+def _read(var: xr.DataArray, where: str) -> NDArray[Any]:
+    """``var``'s values; a damaged chunk (zstd, reshape, ...) becomes a CampaignError naming ``where``."""
+    try:
+        return np.asarray(var.values)
+    except MemoryError:
+        raise CampaignError(f"{where}: too large to load; the store's declared sizes are wrong") from None
+    except Exception as exc:  # zarr and its codecs raise many unrelated types for a damaged chunk
+        raise CampaignError(
+            f"{where}: cannot read ({type(exc).__name__}: {exc}); the store is damaged — rewrite it"
+        ) from None
+
+
+def _stored_sizes(p: Path, ds: xr.Dataset) -> list[str]:
+    """Problems with declared sizes, found from the metadata and the stored chunk keys only."""
+    problems = [f"dimension {dim!r} declares {n} entries (at most {MAX_SIDE})" for dim, n in ds.sizes.items() if n > MAX_SIDE]
+    for dim in ("camera_dark_sample", "spectrometer_dark_sample"):
+        if ds.sizes.get(dim, 0) > MAX_DARK_CAPTURES:
+            problems.append(f"{dim!r} declares {ds.sizes[dim]} dark captures (at most {MAX_DARK_CAPTURES})")
+    if problems:
+        return problems
+    try:
+        group = zarr.open_group(p, mode="r")
+        for name in _DENSE:
+            if name in group:
+                arr = group[name]
+                if not isinstance(arr, zarr.Array):
+                    continue
+                stored, expected = arr.nchunks_initialized, arr.nchunks
+                if stored != expected:
+                    problems.append(
+                        f"{name!r} declares {arr.shape[0]} entries in {expected} chunks but {stored} are stored "
+                        "(truncated or edited store)"
+                    )
+    except Exception as exc:  # zarr raises many unrelated types for a damaged store
+        problems.append(f"cannot list the stored chunks ({type(exc).__name__}: {exc})")
+    return problems
+
+
 def _validate(ds: xr.Dataset, where: str) -> None:
     problems: list[str] = []
     for name, dims in {**REQUIRED_VARIABLES, **REQUIRED_COORDS}.items():
@@ -246,15 +312,22 @@ def _validate(ds: xr.Dataset, where: str) -> None:
             if not ok:
                 problems.append(f"attribute {attr!r} must be a positive number, got {ds.attrs[attr]!r}")
         for name in ("camera_integration_time_ms", "spectrometer_integration_time_ms"):
-            t = np.asarray(ds[name].values, dtype=np.float64)
+            t = _numbers(ds[name], f"{where}: variable {name!r}")
             if not np.all(np.isfinite(t) & (t > 0)):
                 problems.append(f"{name!r} must be finite and > 0 ms everywhere")
         for name in ("band_wavelength_nm", "spectrometer_wavelength_nm"):
-            w = np.asarray(ds[name].values, dtype=np.float64)
+            w = _numbers(ds[name], f"{where}: coordinate {name!r}")
             if not (np.all(np.isfinite(w)) and np.all(np.diff(w) > 0)):
                 problems.append(f"{name!r} must be finite and strictly increasing [nm]")
     if problems:
         raise CampaignError(f"{where}: not a valid campaign store: " + "; ".join(problems))
+
+
+def _numbers(var: xr.DataArray, where: str) -> NDArray[np.float64]:
+    values = _read(var, where)
+    if values.dtype.kind not in "iuf":
+        raise CampaignError(f"{where}: dtype {values.dtype} is not real numbers")
+    return values.astype(np.float64, copy=False)
 
 
 def _open_zarr(p: Path) -> xr.Dataset:
@@ -273,7 +346,8 @@ def open_campaign(path: str | Path) -> Campaign:
     Raises
     ------
     CampaignError
-        Missing or inconsistent variables, dims or attributes; the message lists every problem.
+        Missing or inconsistent variables, dims or attributes, sizes beyond the stated bounds, or
+        a damaged chunk; the message lists every problem (or names the variable).
 
     Examples
     --------
@@ -287,6 +361,9 @@ def open_campaign(path: str | Path) -> Campaign:
         ds = _open_zarr(p)
     except Exception as exc:  # zarr raises many unrelated types for a damaged store
         raise CampaignError(f"{p}: cannot open as zarr ({type(exc).__name__}: {exc})") from None
+    problems = _stored_sizes(p, ds)
+    if problems:
+        raise CampaignError(f"{p}: not a valid campaign store: " + "; ".join(problems))
     _validate(ds, str(p))
     return Campaign(p, ds)
 
