@@ -5,6 +5,13 @@
 time order, spectra (small) as a list. :class:`BagWriter` writes messages to a new bag and
 :func:`write_cube_bag` writes reflectance cubes back as ``DataCube`` messages.
 
+Hostile bags: only regular files are read (a ROS 2 folder's files too); ROS 1 and MCAP files have
+their record lengths and offsets walked first (:mod:`hyperdrive.io._bagcheck`), so no record or
+chunk claims more bytes than the file holds (a chunk at most 1024× its stored size + 1 MiB); the
+memory bound is then one decoded chunk plus the message being decoded. Any error of rosbags,
+apsw, sqlite or a codec while opening or iterating becomes a :class:`BagError` naming the file
+(and topic and time, where known).
+
 Unknown message types: a topic that the :class:`~hyperdrive.io.pairing.TopicHints` name as a
 camera or spectrometer topic but that carries another type raises :class:`BagError`; other topics
 of unknown types (TF, diagnostics, ...) are ignored and listed in ``BagReader.ignored_topics``.
@@ -27,6 +34,8 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 
 from hyperdrive.errors import ConfigurationError
+from hyperdrive.io._bagcheck import check_bag_file
+from hyperdrive.io._guard import regular_file
 from hyperdrive.io.errors import BagError, FrameError
 from hyperdrive.io.messages import (
     DATACUBE,
@@ -131,12 +140,17 @@ class BagReader:
         """Open the bag and check its message types."""
         if not self.path.exists():
             raise BagError(f"{self.path}: no such bag (pass a ROS 1 .bag file or a ROS 2 bag folder)")
+        files = sorted(self.path.iterdir()) if self.path.is_dir() else [self.path]
+        for file in files:
+            check_bag_file(file, regular_file(file, BagError, "bag file"))
         flavour: Literal["ros1", "ros2"] = "ros1" if self.path.is_file() and self.path.suffix == ".bag" else "ros2"
         try:
             reader = AnyReader([self.path], default_typestore=typestore(flavour))
             reader.open()
         except (AnyReaderError, OSError, ValueError, KeyError) as exc:
             raise BagError(f"{self.path}: cannot open bag ({exc})") from None
+        except Exception as exc:  # rosbags/apsw/codecs raise many unrelated types on a damaged bag
+            raise BagError(f"{self.path}: cannot open bag ({type(exc).__name__}: {exc})") from None
         self._reader = reader
         usable = []
         for conn in reader.connections:
@@ -173,7 +187,18 @@ class BagReader:
         conns = [c for c in self.reader.connections if c.msgtype in types]
         if not conns:
             return
-        for conn, time_ns, raw in self.reader.messages(connections=conns):
+        stream = self.reader.messages(connections=conns)
+        last = "the first message"
+        while True:
+            try:
+                conn, time_ns, raw = next(stream)
+            except StopIteration:
+                return
+            except Exception as exc:  # apsw.CorruptError, rosbags ReaderError, codec errors of a damaged bag
+                raise BagError(
+                    f"{self.path}: cannot read past {last} ({type(exc).__name__}: {exc}); the bag is damaged"
+                ) from None
+            last = f"{conn.topic} at {time_ns} ns"
             try:
                 msg = self.reader.deserialize(raw, conn.msgtype)
             except Exception as exc:  # rosbags raises assorted low-level errors on corrupt data
