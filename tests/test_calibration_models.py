@@ -161,6 +161,13 @@ def test_predict_validates_and_matches_features(campaign) -> None:
         model.predict(-spec, t)
     with pytest.raises(InputError, match="> 0 ms"):
         model.predict(spec, 0.0)
+    for tiny in (1e-40, 1e-45, 5e-324):  # t_base / t beyond float32: the white would be inf/NaN
+        with pytest.raises(InputError, match="too small"):
+            model.predict(spec, tiny)
+    with pytest.raises(InputError, match="a number"):
+        model.predict(spec, None)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="not finite"):
+        model.predict(spec * np.float32(1e37), t)
 
 
 def test_model_reflectance_shorthand_uses_model_references(campaign) -> None:

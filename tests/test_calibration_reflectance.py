@@ -54,6 +54,8 @@ def test_nan_input_mask_and_never_inf() -> None:
         ({"saturation_count": 0.0}, "saturation_count"),
         ({"integration_time_ms": -1.0}, "integration_time_ms"),
         ({"base_integration_time_ms": np.nan}, "base_integration_time_ms"),
+        ({"integration_time_ms": None}, "integration_time_ms must be a number"),
+        ({"saturation_count": "abc"}, "saturation_count must be a number"),
     ],
 )
 def test_errors(kwargs: dict, match: str) -> None:
@@ -112,3 +114,20 @@ def test_properties(dark: float, signal: float, t_new: float, t_base: float, fra
 def test_never_inf(raw: float, white: float, dark: float) -> None:
     r = reflectance(np.array([[[raw]]]), np.array([[[dark]]]), np.array([[[white]]]), **KW)
     assert not np.isinf(r[0, 0, 0])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.uint16])
+def test_float32_overflow_is_nan_with_a_reason(dtype: type) -> None:
+    """t_s = 1e40: (I − dark)·g exceeds float32; the NaN must carry INVALID_DENOMINATOR."""
+    raw = np.array([[[100, 200, 5000]]], dtype=dtype)
+    white = np.full((1, 1, 3), 0.5)
+    r, mask = reflectance(
+        raw, np.zeros((1, 1, 3)), white, saturation_count=D, integration_time_ms=1e-40,
+        base_integration_time_ms=1.0, return_mask=True,
+    )
+    assert np.all(np.isnan(r[0, 0, :2]))
+    assert mask[0, 0, :2].tolist() == [INVALID_DENOMINATOR, INVALID_DENOMINATOR]
+    assert mask[0, 0, 2] == INVALID_SATURATED
+    assert np.all(mask[np.isnan(r)] != 0)
+    out, m = minmax_reflectance(np.array([[[1e308]]]), np.zeros((1, 1, 1)), np.array([[[1e-300]]]), return_mask=True)
+    assert np.isnan(out[0, 0, 0]) and m[0, 0, 0] == INVALID_DENOMINATOR

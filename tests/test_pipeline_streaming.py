@@ -496,3 +496,56 @@ def test_soak_background_accounting(rng: np.random.Generator) -> None:
     assert s.pending == 0
     assert s.received == 300 == s.calibrated + s.dropped_queue + s.dropped_no_spectrum
     assert s.results == n_results > 0
+
+
+@pytest.mark.parametrize(
+    "cube",
+    [
+        np.ones((4, 5, 6), np.complex64),
+        np.ones((4, 5, 6), bool),
+        np.full((4, 5, 6), "1"),
+        np.full((4, 5, 6), None, dtype=object),
+    ],
+    ids=["complex", "bool", "str", "object"],
+)
+def test_push_frame_refuses_non_real_cubes(rng: np.random.Generator, cube: np.ndarray) -> None:
+    mv = _model(rng, (4, 5, 6), VNIR_WL)
+    cal = Calibrator(mv)
+    with pytest.raises(InputError, match=r"dtype .* is not real numbers"):
+        cal.push_frame("vnir", cube, 10 * MS, 10.0)
+    assert cal.stats.received == 0 and cal.stats.balanced
+
+
+def test_push_spectrum_refuses_text(rng: np.random.Generator) -> None:
+    cal = Calibrator(_model(rng, (4, 5, 6), VNIR_WL))
+    with pytest.raises(InputError, match=r"dtype <U1 is not real numbers"):
+        cal.push_spectrum("vis-nir", np.array(["a", "b"]), 0, 0.5)
+    with pytest.raises(InputError, match="not real numbers"):
+        cal.push_spectrum("vis-nir", [1.0, "x"], 0, 0.5)
+
+
+def test_poll_accounts_for_every_frame_when_one_fails(rng: np.random.Generator) -> None:
+    mv = _model(rng, (4, 5, 6), VNIR_WL)
+    bad_level = 7777.0
+
+    def predict(counts: np.ndarray, t: float) -> np.ndarray:
+        if counts[0] == bad_level:
+            raise InputError("model refuses this spectrum")
+        return FakeWhite.predict(mv, counts, t)
+
+    mv.predict = predict  # type: ignore[method-assign]
+    cal = Calibrator(mv, max_queue=8)
+    refl = rng.uniform(0.1, 0.9, (4, 5, 6)).astype(np.float32)
+    for t_ms in (0, 1, 3, 4):  # frames at 0 and 1 ms pair with the bad spectrum, 3 and 4 ms with the good one
+        cal.push_frame("vnir", _frame(mv, refl, 1000.0, 10.0), t_ms * MS, 10.0)
+    cal.push_spectrum("vis-nir", np.full(8, bad_level), 1 * MS, 10.0)
+    cal.push_spectrum("vis-nir", np.full(8, 1000.0), 3 * MS + MS // 2, 10.0)
+    with pytest.raises(InputError, match="refuses this spectrum"):
+        list(cal.poll())
+    s = cal.stats
+    assert s.failed == 1 and s.calibrated == 0 and s.pending == 3 and s.balanced
+    with pytest.raises(InputError, match="refuses this spectrum"):
+        list(cal.poll())  # the second frame pairs with the same bad spectrum
+    out = list(cal.flush())
+    s = cal.stats
+    assert len(out) == 2 and s.failed == 2 and s.calibrated == 2 and s.pending == 0 and s.balanced

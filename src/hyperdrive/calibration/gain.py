@@ -34,7 +34,8 @@ __all__ = [
 
 #: raw count at or above the saturation count
 INVALID_SATURATED = np.uint8(1)
-#: white − dark ≤ DENOMINATOR_EPS (no usable reference signal)
+#: white − dark ≤ DENOMINATOR_EPS (no usable reference signal), or a ratio beyond float32's range
+#: (a denominator too small for its numerator)
 INVALID_DENOMINATOR = np.uint8(2)
 #: NaN or inf in an input
 INVALID_INPUT = np.uint8(4)
@@ -81,7 +82,10 @@ def _dark(dark: ArrayLike, shape: tuple[int, ...]) -> NDArray[Any]:
 
 
 def _positive(value: float, name: str) -> float:
-    v = float(value)
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number > 0, got {value!r}") from None
     if not (np.isfinite(v) and v > 0):
         raise InputError(f"{name} must be finite and > 0, got {value!r}")
     return v
@@ -110,7 +114,9 @@ def _finish(num: NDArray[np.float64], den: NDArray[np.float64], mask: NDArray[np
     ok = mask == 0
     out = np.full(num.shape, np.nan, dtype=np.float32)
     out[ok] = (num[ok] / den[ok]).astype(np.float32)
-    out[~np.isfinite(out)] = np.nan  # float32 overflow of a huge ratio
+    overflow = ~np.isfinite(out) & ok  # float32 overflow of a huge ratio: NaN with its reason
+    out[overflow] = np.nan
+    mask[overflow] |= INVALID_DENOMINATOR
     return out
 
 
@@ -285,4 +291,6 @@ def apply_reflectance_gain(
                 m[sat] |= INVALID_SATURATED
                 if static_mask is not None:
                     m |= static_mask[sl]
+                # float32 overflow of (I − dark) · g: NaN above, and it needs a reason too
+                m[(m == 0) & np.isnan(o)] |= INVALID_DENOMINATOR
     return res, mask

@@ -10,7 +10,9 @@ makes values slightly below 0 or above 1, and clipping would bias averages.
 
 Invalid pixels come back NaN (never ±inf) and, with ``return_mask=True``, a uint8 bit mask says why:
 :data:`INVALID_SATURATED` (raw count ≥ saturation), :data:`INVALID_DENOMINATOR` (denominator
-≤ :data:`DENOMINATOR_EPS`) and :data:`INVALID_INPUT` (NaN/inf in counts, dark or white).
+≤ :data:`DENOMINATOR_EPS`, or a ratio beyond float32's range) and :data:`INVALID_INPUT` (NaN/inf
+in counts, dark or white): every NaN of the result has at least one bit set. Scalars
+(``saturation_count``, integration times) must be finite numbers > 0, else :class:`InputError`.
 """
 
 from __future__ import annotations

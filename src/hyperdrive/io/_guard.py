@@ -12,6 +12,7 @@ import lzma
 import math
 import os
 import stat
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -23,7 +24,15 @@ from numpy.typing import NDArray
 
 from hyperdrive.errors import HyperdriveError
 
-__all__ = ["MAX_ARRAY_BYTES", "READ_ERRORS", "load_npy", "load_npz_member", "npy_header", "regular_file"]
+__all__ = [
+    "MAX_ARRAY_BYTES",
+    "READ_ERRORS",
+    "load_npy",
+    "load_npz_member",
+    "npy_header",
+    "regular_file",
+    "regular_tree",
+]
 
 #: low-level errors of reading a damaged file or zip entry (inflate, lzma, truncated header)
 READ_ERRORS: tuple[type[BaseException], ...] = (
@@ -37,12 +46,40 @@ READ_ERRORS: tuple[type[BaseException], ...] = (
     zipfile.BadZipFile,
     zlib.error,
     lzma.LZMAError,
+    tokenize.TokenError,
+    RecursionError,
+    MemoryError,
 )
 
 #: largest array an ``.npz`` member may declare (uncompressed) unless the caller allows more [bytes]
 MAX_ARRAY_BYTES = 1 << 30
 #: largest ``.npy`` header accepted (NumPy writes ≤ 4 KiB for any sane shape) [bytes]
 _MAX_HEADER_BYTES = 1 << 16
+
+
+def regular_tree(root: Path, error: type[HyperdriveError], what: str) -> None:
+    """Check that every entry under the folder ``root`` is a folder or a regular file (symlinks followed).
+
+    A FIFO, socket, device or dangling/looping symlink anywhere in a store would block or fail
+    deep inside a third-party reader; this walk finds it first (one ``stat`` per symlink).
+    """
+    stack = [root]
+    while stack:
+        folder = stack.pop()
+        try:
+            entries = list(os.scandir(folder))
+        except OSError as exc:
+            raise error(f"{folder}: cannot list {what} folder ({exc.strerror})") from None
+        for entry in entries:
+            try:
+                if entry.is_dir(follow_symlinks=False):
+                    stack.append(Path(entry.path))
+                    continue
+                ok = entry.is_file(follow_symlinks=True)
+            except OSError:
+                ok = False
+            if not ok:
+                regular_file(Path(entry.path), error, f"file of the {what}")
 
 
 def regular_file(path: Path, error: type[HyperdriveError], what: str, *, max_bytes: int | None = None) -> int:

@@ -56,6 +56,7 @@ import zarr
 from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.errors import CampaignError, InputError
+from hyperdrive.io._guard import regular_file, regular_tree
 
 __all__ = [
     "OPTIONAL_TRUTH_VARIABLES",
@@ -195,6 +196,22 @@ class Campaign:
         for start in range(0, self.n_samples, block):
             sl = slice(start, min(start + block, self.n_samples))
             yield sl, _read(var.isel(sample=sl), f"{self.path}: camera_counts samples {sl.start}–{sl.stop - 1}")
+
+    def dark_blocks(self, block: int = 32) -> Iterator[NDArray[np.uint16]]:
+        """Yield ``camera_dark_counts`` in blocks of ``block`` captures (memory bound: one block) [counts].
+
+        Raises
+        ------
+        CampaignError
+            A chunk cannot be read or decoded.
+        """
+        if block < 1:
+            raise InputError(f"block must be ≥ 1, got {block}")
+        var = self.dataset["camera_dark_counts"]
+        n = int(self.dataset.sizes["camera_dark_sample"])
+        for start in range(0, n, block):
+            sl = slice(start, min(start + block, n))
+            yield _read(var.isel(camera_dark_sample=sl), f"{self.path}: camera_dark_counts captures {sl.start}–{sl.stop - 1}")
 
     def pixel_tiles(
         self, tile_rows: int = 64, tile_cols: int = 64
@@ -357,6 +374,10 @@ def open_campaign(path: str | Path) -> Campaign:
     p = Path(path)
     if not p.exists():
         raise CampaignError(f"{p}: no such campaign store; create one with 'hyperdrive simulate campaign'")
+    if p.is_dir():
+        regular_tree(p, CampaignError, "campaign store")
+    else:
+        regular_file(p, CampaignError, "campaign store")
     try:
         ds = _open_zarr(p)
     except Exception as exc:  # zarr raises many unrelated types for a damaged store

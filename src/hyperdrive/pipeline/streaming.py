@@ -17,7 +17,7 @@ maps on a worker thread (bounded hand-off) while the caller pairs and calibrates
 Frames wait in one bounded queue. When it is full the *oldest* waiting frame is dropped and
 counted, so the calibrator never falls behind the cameras. Every frame received is accounted for:
 
-``received == calibrated + dropped_queue + dropped_no_spectrum + pending``
+``received == calibrated + dropped_queue + dropped_no_spectrum + failed + pending``
 
 (:class:`StreamStats`). A frame waits until its pairing is decided: a spectrum at or after its
 timestamp has arrived (spectra of one spectrometer are assumed to arrive in time order), or the
@@ -58,6 +58,7 @@ from hyperdrive.pipeline.streaming_types import (
     _Done,
     _Frame,
     _nearest,
+    _real_array,
     stats_mapping,
 )
 from hyperdrive.sensors.spectrometer import PAIRINGS
@@ -196,7 +197,7 @@ class Calibrator:
         self._held: dict[str, deque[_Done]] = {cam: deque() for cam in models}
         self._newest_done_ns: dict[str, int] = {}
         self._n = dict.fromkeys(
-            ("received", "calibrated", "dropped_queue", "dropped_no_spectrum", "white", "spectra", "results"), 0
+            ("received", "calibrated", "dropped_queue", "dropped_no_spectrum", "failed", "white", "spectra", "results"), 0
         )
 
     # -- input ----------------------------------------------------------------------------------
@@ -218,10 +219,15 @@ class Calibrator:
             Capture time [ns since epoch, UTC].
         integration_time_ms : float
             Camera integration time of the frame [ms].
+
+        Raises
+        ------
+        InputError
+            Not a real-valued (integer or float) cube, wrong shape, NaN/inf counts, bad time.
         """
         if camera not in self._white:
             raise ConfigurationError(f"no white model for camera {camera!r}; this calibrator takes {self.cameras}")
-        arr = np.asarray(cube)
+        arr = _real_array(cube, f"{camera} frame at {timestamp_ns} ns")
         dark = self._white[camera].dark
         if arr.ndim != 3 or (dark.ndim == 3 and arr.shape != dark.shape):
             raise InputError(f"{camera} frame at {timestamp_ns} ns has shape {arr.shape}, expected {dark.shape}")
@@ -253,12 +259,17 @@ class Calibrator:
             [ns since epoch, UTC].
         integration_time_ms : float
             [ms].
+
+        Raises
+        ------
+        InputError
+            Not a finite, real-valued 1-D array of the model's length, or a bad time.
         """
         if spectrometer not in self._spectra:
             raise ConfigurationError(
                 f"spectrometer {spectrometer!r} is not paired with a streamed camera; expected one of {sorted(self._spectra)}"
             )
-        c = np.asarray(counts, dtype=np.float64)
+        c = _real_array(counts, f"{spectrometer} spectrum at {timestamp_ns} ns").astype(np.float64, copy=False)
         if c.ndim != 1 or c.size == 0 or not np.isfinite(c).all():
             raise InputError(f"{spectrometer} spectrum at {timestamp_ns} ns must be a finite 1-D array, got {c.shape}")
         expected = self._n_pixels[spectrometer]
@@ -305,6 +316,7 @@ class Calibrator:
         return StreamStats(
             received=n["received"],
             calibrated=n["calibrated"] - sum(len(h) for h in self._held.values()),
+            failed=n["failed"],
             dropped_queue=n["dropped_queue"],
             dropped_no_spectrum=n["dropped_no_spectrum"],
             pending=pending,
@@ -356,25 +368,45 @@ class Calibrator:
         if w is not None:
             w.raise_error()
             yield from w.drain()
-        for fr, spec in self._take_ready(final):
-            if spec is None:
+        ready = self._take_ready(final)
+        taken = 0  # frames of ``ready`` accounted for; the rest go back to the queue whatever happens
+        try:
+            for fr, spec in ready:
+                taken += 1
+                if spec is None:
+                    with self._lock:
+                        self._n["dropped_no_spectrum"] += 1
+                    continue
+                try:
+                    done = self._calibrate(fr, spec)
+                except BaseException:
+                    with self._lock:
+                        self._n["failed"] += 1
+                    raise
+                yield from self._hold(done)
+        finally:
+            if taken < len(ready):
                 with self._lock:
-                    self._n["dropped_no_spectrum"] += 1
-                continue
-            done = self._calibrate(fr, spec)
-            with self._lock:
-                self._n["calibrated"] += 1
-                self._held[done.camera].append(done)
-                prev = self._newest_done_ns.get(done.camera)
-                self._newest_done_ns[done.camera] = done.timestamp_ns if prev is None else max(prev, done.timestamp_ns)
-            for parts in self._emit(final=False):
-                yield from self._complete(parts)
+                    self._queue.extendleft(fr for fr, _ in reversed(ready[taken:]))
+                    while len(self._queue) > self.max_queue:
+                        self._queue.popleft()
+                        self._n["dropped_queue"] += 1
         for parts in self._emit(final=final):
             yield from self._complete(parts)
         if w is not None:
             if final:
                 w.join()
             yield from w.drain()
+
+    def _hold(self, done: _Done) -> Iterator[CalibratedFrame]:
+        """Count a calibrated frame, hold it for pairing and yield the captures it completes."""
+        with self._lock:
+            self._n["calibrated"] += 1
+            self._held[done.camera].append(done)
+            prev = self._newest_done_ns.get(done.camera)
+            self._newest_done_ns[done.camera] = done.timestamp_ns if prev is None else max(prev, done.timestamp_ns)
+        for parts in self._emit(final=False):
+            yield from self._complete(parts)
 
     def _complete(self, parts: list[_Done]) -> Iterator[CalibratedFrame]:
         if self._worker is None:

@@ -80,7 +80,9 @@ class CalibratedFrame:
 class StreamStats:
     """Frame accounting of a :class:`Calibrator` [frames].
 
-    ``received == calibrated + dropped_queue + dropped_no_spectrum + pending`` always holds.
+    ``received == calibrated + dropped_queue + dropped_no_spectrum + failed + pending`` always
+    holds; ``failed`` counts frames whose calibration raised (the error reached the caller of
+    ``poll``/``flush``; the other frames it had taken wait for the next call).
     """
 
     received: int
@@ -91,11 +93,13 @@ class StreamStats:
     white_regenerations: int
     spectra_received: int
     results: int
+    failed: int = 0
 
     @property
     def balanced(self) -> bool:
         """True when every received frame is accounted for."""
-        return self.received == self.calibrated + self.dropped_queue + self.dropped_no_spectrum + self.pending
+        accounted = self.calibrated + self.dropped_queue + self.dropped_no_spectrum + self.failed + self.pending
+        return self.received == accounted
 
 
 @dataclass
@@ -128,6 +132,7 @@ def stats_mapping(stats: StreamStats) -> Mapping[str, int]:
         "white_regenerations": stats.white_regenerations,
         "spectra_received": stats.spectra_received,
         "results": stats.results,
+        "failed": stats.failed,
     }
 
 
@@ -157,6 +162,17 @@ def _check_time(t: float, what: str) -> float:
     if not (np.isfinite(v) and v > 0):
         raise InputError(f"{what}: integration time must be finite and > 0 ms, got {t!r}")
     return v
+
+
+def _real_array(values: Any, what: str) -> NDArray[Any]:
+    """``values`` as an integer or float array; InputError for bool, complex, text or objects."""
+    try:
+        arr = np.asarray(values)
+    except (TypeError, ValueError) as exc:  # ragged nested sequences
+        raise InputError(f"{what}: not an array of numbers ({exc})") from None
+    if arr.dtype.kind not in "iuf":
+        raise InputError(f"{what}: dtype {arr.dtype} is not real numbers; pass integer or float counts")
+    return arr
 
 
 def _check_timestamp(ts: int) -> int:

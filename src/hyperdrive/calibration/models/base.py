@@ -154,13 +154,10 @@ class Preprocessing:
     @classmethod
     def from_campaign(cls, campaign: Campaign) -> Preprocessing:
         """Derive the constants from a campaign (darks streamed; base times = median integration times)."""
-        ds = campaign.dataset
         mapping = nearest_indices(campaign.spectrometer_wavelength_nm, campaign.band_wavelength_nm)
-        var = ds["camera_dark_counts"]
-        n_dark = int(ds.sizes["camera_dark_sample"])
         cam_min: NDArray[np.float32] | None = None
-        for start in range(0, n_dark, _DARK_BLOCK):
-            block = dark_reference(np.asarray(var.isel(camera_dark_sample=slice(start, start + _DARK_BLOCK)).values))
+        for darks in campaign.dark_blocks(_DARK_BLOCK):
+            block = dark_reference(darks)
             cam_min = block if cam_min is None else np.minimum(cam_min, block)
         assert cam_min is not None
         spec_min = dark_reference(campaign.load_small("spectrometer_dark_counts"))
@@ -289,7 +286,9 @@ class WhiteModel(ABC):
         Raises
         ------
         InputError
-            Wrong length, NaN/inf or negative counts, or a non-positive integration time.
+            Wrong length, NaN/inf or negative counts, a non-positive integration time or one whose
+            scale factor ``t_base / t`` leaves float32's range (t ≲ 1e-38 ms), or a white reference
+            that would not be finite (counts × scale beyond the model's range).
         """
         s = np.asarray(spectrometer_counts)
         if s.shape != (self.preprocessing.n_pixels,):
@@ -302,11 +301,30 @@ class WhiteModel(ABC):
             raise InputError("spectrometer_counts contains NaN or inf; pass a raw spectrum [counts]")
         if np.any(s < 0):
             raise InputError("spectrometer_counts has negative values; raw counts are ≥ 0")
-        t = float(spectrometer_integration_time_ms)
+        try:
+            t = float(spectrometer_integration_time_ms)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"spectrometer_integration_time_ms must be a number [ms], got {spectrometer_integration_time_ms!r}"
+            ) from None
         if not (np.isfinite(t) and t > 0):
             raise InputError(f"spectrometer_integration_time_ms must be finite and > 0 ms, got {t}")
+        with np.errstate(over="ignore", divide="ignore"):
+            scale = np.float32(self.preprocessing.spectrometer_base_integration_time_ms) / np.float32(t)
+        if not np.isfinite(scale):
+            raise InputError(
+                f"spectrometer_integration_time_ms={t} is too small: the time scale t_base / t is beyond float32; "
+                "pass the integration time in ms"
+            )
         x = self.preprocessing.features(s[None, :], np.asarray([t]))
-        return self.predict_features(x)[0]
+        with np.errstate(over="ignore", invalid="ignore"):
+            white = self.predict_features(x)[0]
+        if not np.all(np.isfinite(white)):
+            raise InputError(
+                f"the white reference for this spectrum at {t} ms is not finite (features up to {float(np.max(x)):.3g}, "
+                "beyond the model's range); check the spectrum's units [counts] and integration time [ms]"
+            )
+        return white
 
     def reflectance(
         self,
