@@ -19,6 +19,7 @@ and prints, per reader, the inputs run, accepted, refused (documented error), an
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -87,8 +88,12 @@ def _seed_campaign(d: Path, rng: np.random.Generator) -> Path:
         spectrometer_dark_counts=rng.uniform(1, 5, (2, pixels)).astype(np.float32),
         band_wavelength_nm=[700.0, 800.0, 900.0],
         spectrometer_wavelength_nm=np.linspace(500, 1100, pixels),
-        attrs={"camera": "vnir", "spectrometer": "vis-nir", "camera_saturation_count": 1023,
-               "spectrometer_saturation_count": 65535},
+        attrs={
+            "camera": "vnir",
+            "spectrometer": "vis-nir",
+            "camera_saturation_count": 1023,
+            "spectrometer_saturation_count": 65535,
+        },
         sample_chunk=2,
     ) as writer:
         for b in range(2):
@@ -104,8 +109,13 @@ def _seed_campaign(d: Path, rng: np.random.Generator) -> Path:
 
 def _record(rng: np.random.Generator) -> CubeRecord:
     cube = rng.uniform(0, 1, (4, 5, 3)).astype(np.float32)
-    return CubeRecord(cube, np.array([700.0, 800.0, 900.0]), np.array([10.0, 10.0, 10.0]),
-                      metadata={"frame": "a_0"}, mask=(cube > 0.9).astype(np.uint8))
+    return CubeRecord(
+        cube,
+        np.array([700.0, 800.0, 900.0]),
+        np.array([10.0, 10.0, 10.0]),
+        metadata={"frame": "a_0"},
+        mask=(cube > 0.9).astype(np.uint8),
+    )
 
 
 def _seed_npz(d: Path, rng: np.random.Generator) -> Path:
@@ -124,8 +134,13 @@ def _seed_dataset(d: Path, rng: np.random.Generator) -> Path:
         name = f"bag_{i}"
         np.save(root / "SWIR_RAW" / f"{name}.npy", rng.uniform(0, 8000, 4 * 5 * 9).astype(np.float32))
         np.save(root / "SOLAR_SPECTRA" / f"{name}.npy", rng.uniform(100, 60000, 384).astype(np.float32))
-        meta = {"timestamp_ns": T0 + i * 10**9, "spectrometer_timestamp_ns": T0 + i * 10**9 + 5,
-                "swir_integration_time_ms": 1.0, "nir_integration_time_ms": 50.0, "swir_shape": [4, 5, 9]}
+        meta = {
+            "timestamp_ns": T0 + i * 10**9,
+            "spectrometer_timestamp_ns": T0 + i * 10**9 + 5,
+            "swir_integration_time_ms": 1.0,
+            "nir_integration_time_ms": 50.0,
+            "swir_shape": [4, 5, 9],
+        }
         (root / "METADATA" / f"{name}.json").write_text(json.dumps(meta))
     return root
 
@@ -139,12 +154,23 @@ def _seed_bag(fmt: str) -> Callable[[Path, np.random.Generator], Path]:
             for i in range(2):
                 t = T0 + i * 10**8
                 cube = rng.uniform(0, 8000, (4, 3, 9)).astype(np.float32)
-                w.write("/imec/cube_data", cube_message(cube, timestamp_ns=t, wavelength_nm=swir.wavelength_nm,
-                                                        flavour=flavour), t)
+                w.write(
+                    "/imec/cube_data",
+                    cube_message(cube, timestamp_ns=t, wavelength_nm=swir.wavelength_nm, flavour=flavour),
+                    t,
+                )
                 s = rng.uniform(0, 60000, 128).astype(np.float32)
-                w.write("/ibsen_nir/spectral_data", spectrum_message(
-                    s, timestamp_ns=t + 3, wavelength_nm=np.linspace(900, 1700, 128), integration_time_ms=50.0,
-                    flavour=flavour), t + 3)
+                w.write(
+                    "/ibsen_nir/spectral_data",
+                    spectrum_message(
+                        s,
+                        timestamp_ns=t + 3,
+                        wavelength_nm=np.linspace(900, 1700, 128),
+                        integration_time_ms=50.0,
+                        flavour=flavour,
+                    ),
+                    t + 3,
+                )
         return path
 
     return seed
@@ -158,7 +184,7 @@ def _read_raw(p: Path) -> None:
 
 def _read_camera(p: Path) -> None:
     cam = load_camera(p)
-    cam.saturation_count, cam.cube_shape(), cam.responses  # noqa: B018
+    _ = cam.saturation_count, cam.cube_shape(), cam.responses
     if cam.sensor_rows * cam.sensor_cols <= 1 << 22:
         demosaic(np.zeros((cam.sensor_rows, cam.sensor_cols), np.uint16), cam, return_mask=True)
 
@@ -174,10 +200,8 @@ def _read_campaign(p: Path) -> None:
 
 def _read_dataset(p: Path) -> None:
     for frame in open_dataset(p):
-        try:
-            frame.spectra  # noqa: B018
-        except (FrameError, DatasetError):
-            pass
+        with contextlib.suppress(FrameError, DatasetError):
+            _ = frame.spectra
     for item in camera_items(open_dataset(p)):
         try:
             item.load_cube()
@@ -221,8 +245,20 @@ READERS: dict[str, Reader] = {
 
 
 # -- mutations -------------------------------------------------------------------------------------
-_HOSTILE_NUMBERS = [b"0", b"-1", b"1000000000", b"9223372036854775808", b"1e400", b"nan", b"inf", b"-inf",
-                    b"abc", b"4294967295", b"1e-45", b"3.5"]
+_HOSTILE_NUMBERS = [
+    b"0",
+    b"-1",
+    b"1000000000",
+    b"9223372036854775808",
+    b"1e400",
+    b"nan",
+    b"inf",
+    b"-inf",
+    b"abc",
+    b"4294967295",
+    b"1e-45",
+    b"3.5",
+]
 _HOSTILE_JSON: list[Any] = ["abc", 5, -1, 10**9, 10**19, 1e300, None, [], {}, True, [5], [1, 2], "nan"]
 _NUMBER = re.compile(rb"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 
@@ -358,7 +394,7 @@ class Outcome:
 
 
 def _child(reader: Reader, path: Path, fd: int) -> None:
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    _, hard = resource.getrlimit(resource.RLIMIT_AS)
     with open("/proc/self/statm") as fh:
         vm = int(fh.read().split()[0]) * resource.getpagesize()
     cap = vm + ADDRESS_HEADROOM
@@ -373,7 +409,7 @@ def _child(reader: Reader, path: Path, fd: int) -> None:
         status, detail = "refused", f"{type(exc).__name__}: {exc}"
     except MemoryError as exc:
         status, detail = "memory", f"MemoryError: {exc}"
-    except BaseException as exc:  # noqa: BLE001 - every other exception is the finding
+    except BaseException as exc:  # every other exception is the finding
         status, detail = "undocumented", f"{type(exc).__module__}.{type(exc).__name__}: {exc}"[:2000]
     peak = tracemalloc.get_traced_memory()[1]
     if status != "memory" and peak > MEMORY_BOUND:
@@ -432,8 +468,9 @@ def _warm() -> None:
     load_camera("swir")
 
 
-def fuzz(readers: list[str], inputs_per_reader: int, *, seed: int = 0, timeout_s: float = 10.0,
-         workdir: Path | None = None) -> list[Outcome]:
+def fuzz(
+    readers: list[str], inputs_per_reader: int, *, seed: int = 0, timeout_s: float = 10.0, workdir: Path | None = None
+) -> list[Outcome]:
     """Run ``inputs_per_reader`` mutated inputs for each reader; deterministic for a given ``seed``."""
     _warm()
     outcomes: list[Outcome] = []
@@ -500,8 +537,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     outcomes = fuzz(names, per, seed=args.seed, timeout_s=args.timeout)
     summary = Summary.of(outcomes)
-    print(f"{len(outcomes)} inputs, seed {args.seed}, {time.perf_counter() - t0:.1f} s, "
-          f"time limit {args.timeout} s, tracemalloc bound {MEMORY_BOUND >> 20} MiB")
+    print(
+        f"{len(outcomes)} inputs, seed {args.seed}, {time.perf_counter() - t0:.1f} s, "
+        f"time limit {args.timeout} s, tracemalloc bound {MEMORY_BOUND >> 20} MiB"
+    )
     print(summary.table())
     for o in summary.failures[: args.show]:
         print(f"\n[{o.status}] {o.reader}: {o.mutation}\n  {o.detail}")

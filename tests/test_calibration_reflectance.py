@@ -122,12 +122,18 @@ def test_float32_overflow_is_nan_with_a_reason(dtype: type) -> None:
     raw = np.array([[[100, 200, 5000]]], dtype=dtype)
     white = np.full((1, 1, 3), 0.5)
     r, mask = reflectance(
-        raw, np.zeros((1, 1, 3)), white, saturation_count=D, integration_time_ms=1e-40,
-        base_integration_time_ms=1.0, return_mask=True,
+        raw,
+        np.zeros((1, 1, 3)),
+        white,
+        saturation_count=D,
+        integration_time_ms=1e-40,
+        base_integration_time_ms=1.0,
+        return_mask=True,
     )
     assert np.all(np.isnan(r[0, 0, :2]))
     assert mask[0, 0, :2].tolist() == [INVALID_DENOMINATOR, INVALID_DENOMINATOR]
     assert mask[0, 0, 2] == INVALID_SATURATED
     assert np.all(mask[np.isnan(r)] != 0)
     out, m = minmax_reflectance(np.array([[[1e308]]]), np.zeros((1, 1, 1)), np.array([[[1e-300]]]), return_mask=True)
-    assert np.isnan(out[0, 0, 0]) and m[0, 0, 0] == INVALID_DENOMINATOR
+    assert np.isnan(out[0, 0, 0])
+    assert m[0, 0, 0] == INVALID_DENOMINATOR

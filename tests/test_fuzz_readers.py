@@ -20,7 +20,8 @@ import pytest
 _PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "fuzz_readers.py"
 if "fuzz_readers" not in sys.modules:
     _SPEC = importlib.util.spec_from_file_location("fuzz_readers", _PATH)
-    assert _SPEC is not None and _SPEC.loader is not None
+    assert _SPEC is not None
+    assert _SPEC.loader is not None
     sys.modules["fuzz_readers"] = importlib.util.module_from_spec(_SPEC)
     _SPEC.loader.exec_module(sys.modules["fuzz_readers"])
 fz = sys.modules["fuzz_readers"]

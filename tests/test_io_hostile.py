@@ -26,13 +26,13 @@ from hyperdrive.io.envi import load_cube_envi
 from hyperdrive.io.errors import BagError, CubeFileError, DatasetError, FrameError, RawFrameError
 from hyperdrive.io.npzio import load_cube_npz
 from hyperdrive.io.rawframe import header_for, read_raw_frame, read_raw_header, write_raw_frame
-from hyperdrive.io.rosbag import BagReader
 from hyperdrive.sensors.camera import load_camera
 
 _PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "fuzz_readers.py"
 if "fuzz_readers" not in sys.modules:  # the harness, shared with tests/test_fuzz_readers.py
     _SPEC = importlib.util.spec_from_file_location("fuzz_readers", _PATH)
-    assert _SPEC is not None and _SPEC.loader is not None
+    assert _SPEC is not None
+    assert _SPEC.loader is not None
     sys.modules["fuzz_readers"] = importlib.util.module_from_spec(_SPEC)
     _SPEC.loader.exec_module(sys.modules["fuzz_readers"])
 fz = sys.modules["fuzz_readers"]
@@ -85,7 +85,7 @@ def test_sidecar_properties_validated(tmp_path: Path) -> None:
     header = header_for(frame, integration_time_ms=5.0, timestamp_ns=0, saturation_value=10.0, sensor_bit_depth=13)
     _, xml = write_raw_frame(tmp_path / "f", frame, header)
     xml.write_text(xml.read_text().replace('name="sensor bit depth" value="13"', 'name="sensor bit depth" value="99"'))
-    with pytest.raises(RawFrameError, match="sensor bit depth=99.0 must be an integer in"):
+    with pytest.raises(RawFrameError, match=r"sensor bit depth=99\.0 must be an integer in"):
         read_raw_header(xml)
 
 
@@ -139,7 +139,7 @@ def test_camera_filter_area_inside_sensor(tmp_path: Path) -> None:
     path = fz._seed_camera(tmp_path, _rng())
     text = path.read_text()
     path.write_text(re.sub(r"<offset_x>[^<]*</offset_x>", "<offset_x>60000</offset_x>", text, count=1))
-    with pytest.raises(SensorFileError, match="filter area .* inside the 512×640 sensor"):
+    with pytest.raises(SensorFileError, match=r"filter area .* inside the 512×640 sensor"):
         load_camera(path)
 
 
@@ -217,7 +217,8 @@ def test_npy_header_declaring_a_huge_cube(tmp_path: Path) -> None:
     path.write_bytes(data.replace(b"(180,)", b"(10000000000,)"))
     out = _bounded(lambda p: open_dataset(p)["bag_0"].cube("swir"), root, DatasetError, FrameError)
     assert out.status == "refused", out
-    assert "header declares shape (10000000000,)" in out.detail and out.peak_bytes < 16 << 20
+    assert "header declares shape (10000000000,)" in out.detail
+    assert out.peak_bytes < 16 << 20
 
 
 def test_fifo_in_dataset_is_reported_and_skipped_by_calibrate(tmp_path: Path) -> None:
@@ -285,7 +286,8 @@ def test_campaign_fifo_refused(tmp_path: Path) -> None:
     (store / "time" / "zarr.json").unlink()
     os.mkfifo(store / "time" / "zarr.json")
     out = _bounded(open_campaign, store, CampaignError)  # type: ignore[arg-type]
-    assert out.status == "refused" and "is a FIFO" in out.detail, out
+    assert out.status == "refused", out
+    assert "is a FIFO" in out.detail
 
 
 # -- bags ------------------------------------------------------------------------------------------

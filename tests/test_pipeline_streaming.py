@@ -513,7 +513,8 @@ def test_push_frame_refuses_non_real_cubes(rng: np.random.Generator, cube: np.nd
     cal = Calibrator(mv)
     with pytest.raises(InputError, match=r"dtype .* is not real numbers"):
         cal.push_frame("vnir", cube, 10 * MS, 10.0)
-    assert cal.stats.received == 0 and cal.stats.balanced
+    assert cal.stats.received == 0
+    assert cal.stats.balanced
 
 
 def test_push_spectrum_refuses_text(rng: np.random.Generator) -> None:
@@ -543,9 +544,16 @@ def test_poll_accounts_for_every_frame_when_one_fails(rng: np.random.Generator) 
     with pytest.raises(InputError, match="refuses this spectrum"):
         list(cal.poll())
     s = cal.stats
-    assert s.failed == 1 and s.calibrated == 0 and s.pending == 3 and s.balanced
+    assert s.failed == 1
+    assert s.calibrated == 0
+    assert s.pending == 3
+    assert s.balanced
     with pytest.raises(InputError, match="refuses this spectrum"):
         list(cal.poll())  # the second frame pairs with the same bad spectrum
     out = list(cal.flush())
     s = cal.stats
-    assert len(out) == 2 and s.failed == 2 and s.calibrated == 2 and s.pending == 0 and s.balanced
+    assert len(out) == 2
+    assert s.failed == 2
+    assert s.calibrated == 2
+    assert s.pending == 0
+    assert s.balanced

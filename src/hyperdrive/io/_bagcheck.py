@@ -27,7 +27,7 @@ _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def _fail(path: Path, offset: int, problem: str) -> BagError:
-    return BagError(f"{path}: record at byte {offset}: {problem}; the bag is truncated or corrupt")
+    return BagError(f"{path}: cannot open bag (record at byte {offset}: {problem}); the bag is truncated or corrupt")
 
 
 def _inflation_ok(uncompressed: int, stored: int) -> bool:

@@ -100,7 +100,16 @@ def regular_file(path: Path, error: type[HyperdriveError], what: str, *, max_byt
     return int(st.st_size)
 
 
-def _read_header(fh: IO[bytes], where: str, error: type[HyperdriveError]) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
+def _open(path: Path, error: type[HyperdriveError]) -> IO[bytes]:
+    try:
+        return open(path, "rb")
+    except OSError as exc:
+        raise error(f"{path}: cannot open ({exc.strerror})") from None
+
+
+def _read_header(
+    fh: IO[bytes], where: str, error: type[HyperdriveError]
+) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
     try:
         version = npy_format.read_magic(fh)
         if version == (1, 0):
@@ -113,6 +122,8 @@ def _read_header(fh: IO[bytes], where: str, error: type[HyperdriveError]) -> tup
         raise error(f"{where}: not a readable .npy array header ({exc}); the file is truncated or corrupt") from None
     if dtype.hasobject:
         raise error(f"{where}: array dtype {dtype} holds Python objects; hyperdrive never loads pickles")
+    if dtype.itemsize == 0:
+        raise error(f"{where}: array dtype {dtype} has no size; the header is corrupt")
     if any(int(s) < 0 for s in shape):
         raise error(f"{where}: array header declares a negative shape {shape}")
     return tuple(int(s) for s in shape), bool(fortran), dtype
@@ -127,7 +138,7 @@ def _read_body(
 ) -> NDArray[Any]:
     nbytes = _declared_bytes(shape, dtype)
     flat = np.empty(math.prod(shape), dtype=dtype)
-    view = memoryview(flat).cast("B") if nbytes else memoryview(b"")
+    view = memoryview(flat.view(np.uint8)) if nbytes else memoryview(b"")  # type: ignore[arg-type]
     got = 0
     try:
         while got < nbytes:
@@ -149,11 +160,7 @@ def npy_header(path: Path, error: type[HyperdriveError]) -> tuple[tuple[int, ...
     object dtype, or a declared shape × item size that is not the size of the data on disk.
     """
     size = regular_file(path, error, ".npy array")
-    try:
-        fh = open(path, "rb")
-    except OSError as exc:
-        raise error(f"{path}: cannot open ({exc.strerror})") from None
-    with fh:
+    with _open(path, error) as fh:
         shape, fortran, dtype = _read_header(fh, str(path), error)
         _check_size(shape, dtype, fh.tell(), size, str(path), error)
     return shape, fortran, dtype
@@ -185,11 +192,7 @@ def load_npy(path: Path, error: type[HyperdriveError], *, expected_size: int | N
         Element count the caller expects; a header declaring another count is refused before reading.
     """
     size = regular_file(path, error, ".npy array")
-    try:
-        fh = open(path, "rb")
-    except OSError as exc:
-        raise error(f"{path}: cannot open ({exc.strerror})") from None
-    with fh:
+    with _open(path, error) as fh:
         shape, fortran, dtype = _read_header(fh, str(path), error)
         _check_size(shape, dtype, fh.tell(), size, str(path), error)
         if expected_size is not None and math.prod(shape) != expected_size:

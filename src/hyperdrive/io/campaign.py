@@ -211,7 +211,9 @@ class Campaign:
         n = int(self.dataset.sizes["camera_dark_sample"])
         for start in range(0, n, block):
             sl = slice(start, min(start + block, n))
-            yield _read(var.isel(camera_dark_sample=sl), f"{self.path}: camera_dark_counts captures {sl.start}–{sl.stop - 1}")
+            yield _read(
+                var.isel(camera_dark_sample=sl), f"{self.path}: camera_dark_counts captures {sl.start}–{sl.stop - 1}"
+            )
 
     def pixel_tiles(
         self, tile_rows: int = 64, tile_cols: int = 64
@@ -277,7 +279,9 @@ def _read(var: xr.DataArray, where: str) -> NDArray[Any]:
 
 def _stored_sizes(p: Path, ds: xr.Dataset) -> list[str]:
     """Problems with declared sizes, found from the metadata and the stored chunk keys only."""
-    problems = [f"dimension {dim!r} declares {n} entries (at most {MAX_SIDE})" for dim, n in ds.sizes.items() if n > MAX_SIDE]
+    problems = [
+        f"dimension {dim!r} declares {n} entries (at most {MAX_SIDE})" for dim, n in ds.sizes.items() if n > MAX_SIDE
+    ]
     for dim in ("camera_dark_sample", "spectrometer_dark_sample"):
         if ds.sizes.get(dim, 0) > MAX_DARK_CAPTURES:
             problems.append(f"{dim!r} declares {ds.sizes[dim]} dark captures (at most {MAX_DARK_CAPTURES})")

@@ -87,7 +87,9 @@ def _meta_int(frame: DatasetFrame, key: str) -> int | None:
     if isinstance(value, float) and np.isfinite(value) and value == int(value):
         return int(value)
     if isinstance(value, bool) or not isinstance(value, int):
-        raise FrameError(f"{frame.metadata_path}: frame {frame.name}: METADATA {key!r} = {value!r} must be an integer [ns]")
+        raise FrameError(
+            f"{frame.metadata_path}: frame {frame.name}: METADATA {key!r} = {value!r} must be an integer [ns]"
+        )
     return value
 
 
@@ -192,7 +194,9 @@ class DatasetFrame:
             raise FrameError(f"frame {self.name}: no {camera.upper()} cube in {self.root}")
         path = self.files[camera]
         shape = self.cube_shape(camera)
-        found, _, _ = npy_header(path, DatasetError)
+        found, _, dtype = npy_header(path, DatasetError)
+        if dtype.kind not in "iuf":
+            raise FrameError(f"{path}: frame {self.name}: cube dtype {dtype} is not real numbers")
         if math.prod(found) != math.prod(shape):
             bands = found[-1] if len(found) == 3 else "?"
             raise FrameError(
@@ -201,8 +205,6 @@ class DatasetFrame:
             )
         data = _load_npy(path, math.prod(shape))
         cube = data if data.shape == shape else data.reshape(shape)
-        if not np.issubdtype(cube.dtype, np.number):
-            raise FrameError(f"{path}: frame {self.name}: cube dtype {cube.dtype} is not numeric")
         return cube.astype(np.float32, copy=False)
 
     @property
@@ -246,7 +248,9 @@ class DatasetFrame:
         path = self.files["spectra"]
         found, _, dtype = npy_header(path, DatasetError)
         if math.prod(found) != 384:
-            raise FrameError(f"{path}: frame {self.name}: spectrum has {math.prod(found)} values, expected 384 (256 + 128)")
+            raise FrameError(
+                f"{path}: frame {self.name}: spectrum has {math.prod(found)} values, expected 384 (256 + 128)"
+            )
         if dtype.kind not in "iuf":
             raise FrameError(f"{path}: frame {self.name}: spectrum dtype {dtype} is not real numbers")
         data = _load_npy(path, 384).astype(np.float64).reshape(-1)

@@ -197,7 +197,8 @@ class Calibrator:
         self._held: dict[str, deque[_Done]] = {cam: deque() for cam in models}
         self._newest_done_ns: dict[str, int] = {}
         self._n = dict.fromkeys(
-            ("received", "calibrated", "dropped_queue", "dropped_no_spectrum", "failed", "white", "spectra", "results"), 0
+            ("received", "calibrated", "dropped_queue", "dropped_no_spectrum", "failed", "white", "spectra", "results"),
+            0,
         )
 
     # -- input ----------------------------------------------------------------------------------
