@@ -80,6 +80,14 @@ def test_sidecar_numbers_validated(tmp_path: Path, name: str, value: str, match:
         read_raw_frame(raw)
 
 
+def test_sidecar_with_unknown_encoding(tmp_path: Path) -> None:
+    raw = fz._seed_raw(tmp_path, _rng())
+    xml = raw.with_name("frame.raw.xml")
+    xml.write_bytes(xml.read_bytes().replace(b'encoding="utf-8"', b'encoding="utf-inf"'))
+    with pytest.raises(RawFrameError, match=r"cannot read the sidecar .*unknown encoding"):
+        read_raw_frame(raw)
+
+
 def test_sidecar_properties_validated(tmp_path: Path) -> None:
     frame = np.zeros((2, 3), np.float32)
     header = header_for(frame, integration_time_ms=5.0, timestamp_ns=0, saturation_value=10.0, sensor_bit_depth=13)

@@ -225,8 +225,8 @@ def read_raw_header(path: str | Path) -> RawFrameHeader:
         root = ET.parse(xml_path).getroot()
     except ET.ParseError as exc:
         raise RawFrameError(f"{source}: not well-formed XML ({exc}); the sidecar is truncated or corrupt") from None
-    except (OSError, UnicodeError, RecursionError) as exc:
-        raise RawFrameError(f"{source}: cannot read the sidecar ({exc})") from None
+    except (OSError, UnicodeError, LookupError, ValueError, RecursionError) as exc:  # LookupError: bad encoding=
+        raise RawFrameError(f"{source}: cannot read the sidecar ({type(exc).__name__}: {exc})") from None
     fmt = root.find("data_format")
     info = root.find("data_info")
     if root.tag != "array" or fmt is None or info is None:

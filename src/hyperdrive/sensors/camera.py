@@ -434,8 +434,8 @@ def _parse_text(text: str, name: str, source: str) -> CameraModel:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
         raise SensorFileError(f"{source}: not well-formed XML ({exc}); the file is truncated or corrupt") from None
-    except RecursionError:
-        raise SensorFileError(f"{source}: XML nested too deeply; the file is corrupt") from None
+    except (RecursionError, LookupError, ValueError) as exc:
+        raise SensorFileError(f"{source}: cannot parse the XML ({type(exc).__name__}: {exc})") from None
     return _parse(root, name, source)
 
 
