@@ -8,7 +8,8 @@ of the wrong type, and the file replaced by a FIFO, a symlink to ``/dev/zero``, 
 looping symlink, or a folder. Each input runs in a forked child with a time limit, an address-space
 cap and tracemalloc; an input passes when the reader returns or raises one of its documented
 :class:`~hyperdrive.errors.HyperdriveError` subclasses, within the time limit and the memory
-bound. ``tests/test_fuzz_readers.py`` runs a few hundred inputs in CI; the long run is
+bound (``MEMORY_FLOOR`` + the reader's stated bytes per input byte, e.g. 1100× for formats whose
+chunks may inflate; tracemalloc counts Python and NumPy allocations, the address-space cap the rest). ``tests/test_fuzz_readers.py`` runs a few hundred inputs in CI; the long run is
 
     python benchmarks/fuzz_readers.py --inputs 10000 --reader all [--seed 0] [--timeout 10]
 
@@ -55,8 +56,9 @@ from hyperdrive.io.rosbag import BAG_FORMATS, BagReader, BagWriter
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.mosaic import demosaic
 
-#: peak Python/NumPy allocation (tracemalloc) one input may reach: seeds are a few KiB to ~200 KiB,
-#: so a reader that believed a declared size would go far past it [bytes]
+#: fixed part of the memory bound of every input: interpreter, XML trees, xarray objects [bytes]
+MEMORY_FLOOR = 32 << 20
+#: ceiling of the bound, whatever the input size (seeds are KiB, so a believed declared size goes far past) [bytes]
 MEMORY_BOUND = 256 << 20
 #: hard address-space headroom of a child over the parent's, so a blow-up fails fast [bytes]
 ADDRESS_HEADROOM = 3 << 30
@@ -226,20 +228,26 @@ class Reader:
     seed: Callable[[Path, np.random.Generator], Path]
     read: Callable[[Path], None]
     documented: tuple[type[HyperdriveError], ...]
+    #: the docstring's bound as bytes allocated per input byte (×3 ENVI, 1024× chunk inflation of bags, ...)
+    bytes_factor: int = 8
+
+    def memory_bound(self, input_bytes: int) -> int:
+        """Stated memory bound for an input of ``input_bytes`` [bytes] (tracemalloc peak)."""
+        return min(MEMORY_BOUND, MEMORY_FLOOR + self.bytes_factor * input_bytes)
 
 
 READERS: dict[str, Reader] = {
     r.name: r
     for r in (
-        Reader("raw", _seed_raw, _read_raw, (RawFrameError,)),
-        Reader("camera", _seed_camera, _read_camera, (SensorFileError, InputError)),
-        Reader("campaign", _seed_campaign, _read_campaign, (CampaignError, InputError)),  # InputError: NaN darks
-        Reader("npz", _seed_npz, load_cube_npz, (CubeFileError,)),  # type: ignore[arg-type]
-        Reader("dataset", _seed_dataset, _read_dataset, (DatasetError, FrameError)),
-        Reader("ros1", _seed_bag("ros1"), _read_bag, (BagError,)),
-        Reader("mcap", _seed_bag("ros2-mcap"), _read_bag, (BagError,)),
-        Reader("sqlite", _seed_bag("ros2-sqlite3"), _read_bag, (BagError,)),
-        Reader("envi", _seed_envi, load_cube_envi, (CubeFileError,)),  # type: ignore[arg-type]
+        Reader("raw", _seed_raw, _read_raw, (RawFrameError,), 4),
+        Reader("camera", _seed_camera, _read_camera, (SensorFileError, InputError), 64),  # XML tree ≈ 40× text
+        Reader("campaign", _seed_campaign, _read_campaign, (CampaignError, InputError), 64),  # InputError: NaN darks
+        Reader("npz", _seed_npz, load_cube_npz, (CubeFileError,), 1100),  # type: ignore[arg-type]  # deflate ≤ 1032:1
+        Reader("dataset", _seed_dataset, _read_dataset, (DatasetError, FrameError), 8),
+        Reader("ros1", _seed_bag("ros1"), _read_bag, (BagError,), 1100),
+        Reader("mcap", _seed_bag("ros2-mcap"), _read_bag, (BagError,), 1100),
+        Reader("sqlite", _seed_bag("ros2-sqlite3"), _read_bag, (BagError,), 1100),
+        Reader("envi", _seed_envi, load_cube_envi, (CubeFileError,), 8),  # type: ignore[arg-type]
     )
 }
 
@@ -393,7 +401,20 @@ class Outcome:
     seconds: float = 0.0
 
 
-def _child(reader: Reader, path: Path, fd: int) -> None:
+def _input_bytes(path: Path) -> int:
+    """Bytes of the regular files that make up an input (the files beside a file input, or a folder's tree)."""
+    files = path.rglob("*") if path.is_dir() else path.parent.glob("*")
+    total = 0
+    for p in files:
+        try:
+            if p.is_file():
+                total += p.stat().st_size
+        except OSError:
+            pass
+    return total
+
+
+def _child(reader: Reader, path: Path, fd: int, bound: int) -> None:
     _, hard = resource.getrlimit(resource.RLIMIT_AS)
     with open("/proc/self/statm") as fh:
         vm = int(fh.read().split()[0]) * resource.getpagesize()
@@ -412,14 +433,15 @@ def _child(reader: Reader, path: Path, fd: int) -> None:
     except BaseException as exc:  # every other exception is the finding
         status, detail = "undocumented", f"{type(exc).__module__}.{type(exc).__name__}: {exc}"[:2000]
     peak = tracemalloc.get_traced_memory()[1]
-    if status != "memory" and peak > MEMORY_BOUND:
-        status, detail = "memory", f"tracemalloc peak {peak} bytes > {MEMORY_BOUND} ({detail})"
+    if status != "memory" and peak > bound:
+        status, detail = "memory", f"tracemalloc peak {peak} bytes > bound {bound} ({detail})"
     os.write(fd, json.dumps([status, detail[:2000], peak]).encode())
     os.close(fd)
 
 
 def run_one(reader: Reader, path: Path, mutation: str, timeout_s: float) -> Outcome:
     """Run ``reader`` on ``path`` in a forked child with a time limit and memory caps."""
+    bound = reader.memory_bound(_input_bytes(path))
     r, w = os.pipe()
     start = time.perf_counter()
     sys.stdout.flush()
@@ -428,7 +450,7 @@ def run_one(reader: Reader, path: Path, mutation: str, timeout_s: float) -> Outc
     if pid == 0:  # pragma: no cover - the child
         os.close(r)
         try:
-            _child(reader, path, w)
+            _child(reader, path, w, bound)
         finally:
             os._exit(0)
     os.close(w)
@@ -539,7 +561,8 @@ def main(argv: list[str] | None = None) -> int:
     summary = Summary.of(outcomes)
     print(
         f"{len(outcomes)} inputs, seed {args.seed}, {time.perf_counter() - t0:.1f} s, "
-        f"time limit {args.timeout} s, tracemalloc bound {MEMORY_BOUND >> 20} MiB"
+        f"time limit {args.timeout} s, tracemalloc bound {MEMORY_FLOOR >> 20} MiB + k × input size "
+        f"(at most {MEMORY_BOUND >> 20} MiB)"
     )
     print(summary.table())
     for o in summary.failures[: args.show]:

@@ -4,7 +4,7 @@ Each reader gets :data:`INPUTS_PER_READER` mutated inputs built from a small see
 (bit flips, truncation, insertions, edited header numbers and JSON values, huge declared sizes,
 NaN/inf, FIFOs and symlinks). An input passes when the reader returns or raises one of its
 documented :class:`~hyperdrive.errors.HyperdriveError` subclasses, inside the per-input time
-limit and under the harness's tracemalloc bound (``MEMORY_BOUND``). The same seed gives the same
+limit and under the reader's stated memory bound (``Reader.memory_bound``, tracemalloc). The same seed gives the same
 inputs. The long run: ``python benchmarks/fuzz_readers.py --inputs 10000 --reader all``.
 """
 
@@ -68,7 +68,7 @@ def test_harness_detects_undocumented_errors_hangs_and_memory(tmp_path: Path) ->
         time.sleep(60)
 
     def hogs(path: Path) -> None:
-        np.ones(fz.MEMORY_BOUND // 8 + (1 << 20))
+        np.ones(fz.MEMORY_FLOOR // 8 + (1 << 20))  # over the bound of an empty input
 
     p = tmp_path / "x"
     p.write_bytes(b"")
