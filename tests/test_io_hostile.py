@@ -320,6 +320,16 @@ def test_ros1_chunk_size_checked(tmp_path: Path) -> None:
         fz._read_bag(bag)
 
 
+def test_rosbag2_metadata_of_the_wrong_type(tmp_path: Path) -> None:
+    bag = fz._seed_bag("ros2-sqlite3")(tmp_path, _rng())
+    meta = bag / "metadata.yaml"
+    text = meta.read_text()
+    assert "message_count: 2" in text
+    meta.write_text(text.replace("message_count: 2", "message_count: abc", 1))
+    with pytest.raises(BagError, match=r"declares message count 'abc'; the bag metadata is corrupt"):
+        fz._read_bag(bag)
+
+
 def test_sqlite_corruption_is_a_bag_error(tmp_path: Path) -> None:
     bag = fz._seed_bag("ros2-sqlite3")(tmp_path, _rng())
     db = next(bag.glob("*.db3"))

@@ -154,6 +154,11 @@ class BagReader:
         self._reader = reader
         usable = []
         for conn in reader.connections:
+            if isinstance(conn.msgcount, bool) or not isinstance(conn.msgcount, int) or conn.msgcount < 0:
+                self.close()
+                raise BagError(
+                    f"{self.path}: topic {conn.topic} declares message count {conn.msgcount!r}; the bag metadata is corrupt"
+                )
             if conn.msgtype in _KNOWN:
                 usable.append(conn)
             elif self.hints.is_hinted(conn.topic):
