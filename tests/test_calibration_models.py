@@ -166,8 +166,10 @@ def test_predict_validates_and_matches_features(campaign) -> None:
             model.predict(spec, tiny)
     with pytest.raises(InputError, match="a number"):
         model.predict(spec, None)  # type: ignore[arg-type]
-    with pytest.raises(InputError, match="not finite"):
-        model.predict(spec * np.float32(1e37), t)
+    # a white beyond float32 (features × coefficients overflow) is refused, not returned as inf
+    model.predict_features = lambda x: np.full((len(x), *model.cube_shape), np.inf, np.float32)  # type: ignore[method-assign]
+    with pytest.raises(InputError, match=r"white reference .* is not finite"):
+        model.predict(spec, t)
 
 
 def test_model_reflectance_shorthand_uses_model_references(campaign) -> None:

@@ -316,12 +316,12 @@ class WhiteModel(ABC):
                 f"spectrometer_integration_time_ms={t} is too small: the time scale t_base / t is beyond float32; "
                 "pass the integration time in ms"
             )
-        x = self.preprocessing.features(s[None, :], np.asarray([t]))
-        with np.errstate(over="ignore", invalid="ignore"):
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported below, as an InputError
+            x = self.preprocessing.features(s[None, :], np.asarray([t]))
             white = self.predict_features(x)[0]
         if not np.all(np.isfinite(white)):
             raise InputError(
-                f"the white reference for this spectrum at {t} ms is not finite (features up to {float(np.max(x)):.3g}, "
+                f"the white reference for this spectrum at {t} ms is not finite (features up to {float(np.nanmax(x)):.3g}, "
                 "beyond the model's range); check the spectrum's units [counts] and integration time [ms]"
             )
         return white
