@@ -452,6 +452,9 @@ def load_camera(name_or_path: str | Path) -> CameraModel:
     -------
     CameraModel
 
+    Memory bound: the XML text and its element tree, about 40× the file (a file is at most
+    :data:`MAX_CAMERA_XML_BYTES`); the arrays it keeps are a few hundred KiB.
+
     Raises
     ------
     SensorFileError
