@@ -163,6 +163,15 @@ def test_predict_validates_and_matches_features(campaign) -> None:
         model.predict(-spec, t)
     with pytest.raises(InputError, match="> 0 ms"):
         model.predict(spec, 0.0)
+    for tiny in (1e-40, 1e-45, 5e-324):  # t_base / t beyond float32: the white would be inf/NaN
+        with pytest.raises(InputError, match="too small"):
+            model.predict(spec, tiny)
+    with pytest.raises(InputError, match="a number"):
+        model.predict(spec, None)  # type: ignore[arg-type]
+    # a white beyond float32 (features × coefficients overflow) is refused, not returned as inf
+    model.predict_features = lambda x: np.full((len(x), *model.cube_shape), np.inf, np.float32)  # type: ignore[method-assign]
+    with pytest.raises(InputError, match=r"white reference .* is not finite"):
+        model.predict(spec, t)
 
 
 def test_model_reflectance_shorthand_uses_model_references(campaign) -> None:

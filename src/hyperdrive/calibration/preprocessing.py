@@ -270,13 +270,10 @@ class Preprocessing:
             raise InputError(f"unknown dark {dark!r}; choose one of {', '.join(DARK_MODES)}")
         if features not in FEATURE_KINDS:
             raise InputError(f"unknown features {features!r}; choose one of {', '.join(FEATURE_KINDS)}")
-        ds = campaign.dataset
         mapping = nearest_indices(campaign.spectrometer_wavelength_nm, campaign.band_wavelength_nm)
-        var = ds["camera_dark_counts"]
-        n_dark = int(ds.sizes["camera_dark_sample"])
         cam_min: NDArray[np.float32] | None = None
-        for start in range(0, n_dark, _DARK_BLOCK):
-            block = dark_reference(np.asarray(var.isel(camera_dark_sample=slice(start, start + _DARK_BLOCK)).values))
+        for darks in campaign.dark_blocks(_DARK_BLOCK):
+            block = dark_reference(darks)
             cam_min = block if cam_min is None else np.minimum(cam_min, block)
         assert cam_min is not None
         spec_min = dark_reference(campaign.load_small("spectrometer_dark_counts"))

@@ -41,14 +41,15 @@ def read_npy(path: str | Path, what: str = "array") -> NDArray[Any]:
         Missing, unreadable, not an ``.npy``, pickled objects, or a non-numeric dtype; the message
         names the file.
     """
+    from hyperdrive.io._guard import load_npy
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise FileFormatError(f"{p}: no such {what} file")
-    try:
-        data = np.load(p, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
-        reason = "pickled objects are refused" if "pickle" in str(exc) else str(exc)
-        raise FileFormatError(f"{p}: not a readable .npy {what} ({reason}); save it with numpy.save") from None
+    try:  # regular files only, the header checked against the file's size before anything is read
+        data = load_npy(p, FileFormatError)
+    except FileFormatError as exc:
+        raise FileFormatError(f"not a readable .npy {what}: {exc}; save it with numpy.save") from None
     if not isinstance(data, np.ndarray) or not (np.issubdtype(data.dtype, np.number) or data.dtype == np.bool_):
         raise FileFormatError(f"{p}: the {what} must be a numeric .npy array, got dtype {getattr(data, 'dtype', '?')}")
     return data
