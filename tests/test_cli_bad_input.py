@@ -33,6 +33,7 @@ def env(tmp_path_factory: pytest.TempPathFactory) -> Env:
 
     root = tmp_path_factory.mktemp("bad_input")
     e: Env = {"root": root}
+    (root / "empty_src").mkdir()
     for cam in ("vnir", "swir"):
         e[f"{cam}_store"] = simulate_campaign(
             root / f"{cam}.zarr", camera=cam, preset="tiny", seed=1, show_progress=False
@@ -148,6 +149,17 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
     ("train-device", lambda e: ["train", S(e["swir_store"]), "--device", "tpu"], "--device"),
     ("train-seed-negative", lambda e: ["train", S(e["swir_store"]), "--seed", "-1"], "--seed"),
     ("train-out-under-a-file", lambda e: ["train", S(e["swir_store"]), "--out", S(e["garbage"] / "m.npz")], "garbage"),
+    ("train-features", lambda e: ["train", S(e["swir_store"]), "--features", "best"], "--features"),
+    ("train-dark", lambda e: ["train", S(e["swir_store"]), "--dark", "guess"], "--dark"),
+    ("train-white", lambda e: ["train", S(e["swir_store"]), "--white-reflectance", "x"], "--white-reflectance"),
+    # campaign build | info | merge, simulate campaign-recording
+    ("campaign-build-empty", lambda e: ["campaign", "build", S(e["root"] / "empty_src"), "--camera", "swir",
+                                        "--out", S(e["root"] / "b.zarr")], "empty_src"),
+    ("campaign-info-missing", lambda e: ["campaign", "info", S(e["root"] / "none.zarr")], "none.zarr"),
+    ("campaign-merge-missing", lambda e: ["campaign", "merge", S(e["root"] / "a.zarr"), S(e["root"] / "c.zarr"),
+                                          "--out", S(e["root"] / "m.zarr")], "a.zarr"),
+    ("recording-format", lambda e: ["simulate", "campaign-recording", S(e["root"] / "rec"), "--camera", "swir",
+                                    "--format", "tape"], "tape"),
     # heldout
     ("heldout-preset", lambda e: ["heldout", S(e["root"] / "ho"), "--preset", "x"], "--preset"),
     ("heldout-seed", lambda e: ["heldout", S(e["root"] / "ho"), "--seed", "-1"], "--seed"),
