@@ -549,3 +549,38 @@ def test_cli_simulate_campaign_recording(tmp_path: Path, capsys: pytest.CaptureF
         ["simulate", "campaign-recording", str(tmp_path / "x"), "--format", "hdf5"], capsys, "unknown recording format"
     )
     _one_line_exit_2(["simulate", "campaign-recording", str(out)], capsys, "already exists")
+
+
+SYSTEM_PYTHON = Path("/usr/bin/python3")
+
+
+def _has_real_rosbag() -> bool:
+    if not SYSTEM_PYTHON.is_file():
+        return False
+    probe = subprocess.run([str(SYSTEM_PYTHON), "-c", "import rosbag, genpy.dynamic"], capture_output=True)
+    return probe.returncode == 0
+
+
+@pytest.mark.skipif(not _has_real_rosbag(), reason="Debian python3-rosbag and python3-genpy are not installed")
+def test_bags_written_by_the_real_ros1_library_with_int16_cubes_build(
+    recordings: dict[str, Path], built: dict[str, tuple[Path, BuildReport]], tmp_path: Path
+) -> None:
+    script = Path(__file__).with_name("rosbag_real_rewrite.py")
+    real = []
+    for src in _day_paths(recordings["ros1"], "ros1"):
+        dst = tmp_path / src.name
+        done = subprocess.run([str(SYSTEM_PYTHON), str(script), str(src), str(dst)], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        assert int(done.stdout.strip()) > 0
+        real.append(dst)
+    with BagReader(real[0]) as bag:  # the int16 definition is what the bag now stores
+        defs = [c.msgdef for c in bag.reader.connections if c.msgtype.endswith("DataCube")]
+    assert defs
+    assert all("int16[] data" in str(d) for d in defs)
+    report = _build(recordings["ros1"], "ros1", tmp_path / "real.zarr", sources=real)
+    direct_path, direct_report = built["ros1"]
+    assert report.n_samples == direct_report.n_samples > 0
+    got, want = open_campaign(tmp_path / "real.zarr"), open_campaign(direct_path)
+    # the same frames as the rosbags-written bags, rounded to whole counts by the int16 variant
+    np.testing.assert_array_equal(got.load_small("camera_counts"), want.load_small("camera_counts"))
+    np.testing.assert_array_equal(got.time_ns, want.time_ns)
