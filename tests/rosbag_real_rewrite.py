@@ -44,7 +44,7 @@ def main(src: str, dst: str) -> None:
             if msg._type == "hyper_drive/DataCube":
                 new = cube_cls()
                 new.header = msg.header
-                new.data = [int(round(v)) for v in msg.data]
+                new.data = [round(v) for v in msg.data]
                 for field in ("width", "height", "lam", "central_wavelengths", "qe", "fwhm_nm"):
                     setattr(new, field, getattr(msg, field))
                 msg, n = new, n + 1
