@@ -139,7 +139,8 @@ def calibrate_command(
         dark_scaling=dark_scaling,
     )
     if summary.done + summary.skipped == 0:  # nothing usable was written: not a success
-        first = f"; first error: {summary.warnings[0]}" if summary.warnings else ""
+        distinct = list(dict.fromkeys(w.split(": ", 1)[-1] for w in summary.warnings))  # one line per kind of error
+        first = f"; errors: {' | '.join(distinct[:3])}" if distinct else ""
         raise InputError(f"no camera frame was calibrated ({summary}){first}")
     typer.echo(str(summary))
     for warning in summary.warnings:

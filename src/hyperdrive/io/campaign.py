@@ -336,14 +336,17 @@ def _stored_sizes(p: Path, ds: xr.Dataset) -> list[str]:
     if problems:
         return problems
     try:
-        group = zarr.open_group(p, mode="r")
+        # the per-array metadata (as _open_zarr), not a consolidated copy that an edit leaves stale
+        group = zarr.open_group(p, mode="r", use_consolidated=False)
         for name in _DENSE:
             if name in group:
                 arr = group[name]
                 if not isinstance(arr, zarr.Array):
                     continue
                 stored, expected = arr.nchunks_initialized, arr.nchunks
-                if stored != expected:
+                # zarr leaves out chunks equal to the fill value, so a missing chunk is an error only if
+                # more than one chunk's worth of data is missing (a truncated or edited store)
+                if stored < expected - 1:
                     problems.append(
                         f"{name!r} declares {arr.shape[0]} entries in {expected} chunks but {stored} are stored "
                         "(truncated or edited store)"

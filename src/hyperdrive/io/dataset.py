@@ -66,30 +66,6 @@ _NAME = re.compile(r"^(?P<bag>.+)_(?P<index>\d+)$")
 _SPEC_TIME_KEYS: dict[str, str] = {"vis-nir": "vis_nir_integration_time_ms", "nir": "nir_integration_time_ms"}
 
 
-def _check_metadata(path: Path, metadata: dict[str, Any]) -> None:
-    """Reject METADATA values of the keys hyperdrive reads that it could not use (names file and key)."""
-
-    def bad(key: str, want: str) -> DatasetError:
-        return DatasetError(f"{path}: METADATA {key!r} is {metadata[key]!r}; expected {want}")
-
-    def is_int(v: Any) -> bool:
-        return isinstance(v, int) and not isinstance(v, bool)
-
-    for key in ("timestamp_ns", "spectrometer_timestamp_ns"):
-        if metadata.get(key) is not None and not (is_int(metadata[key]) and metadata[key] >= 0):
-            raise bad(key, "an integer ≥ 0 [ns]")
-    for cam in ("vnir", "swir"):
-        key = f"{cam}_shape"
-        v = metadata.get(key)
-        if v is not None and not (isinstance(v, list) and len(v) == 3 and all(is_int(s) and s > 0 for s in v)):
-            raise bad(key, "[rows, cols, bands] of positive integers")
-    for key in ("vnir_integration_time_ms", "swir_integration_time_ms", *_SPEC_TIME_KEYS.values()):
-        v = metadata.get(key)
-        ok = isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) and v > 0
-        if v is not None and not ok:
-            raise bad(key, "a finite number > 0 [ms]")
-
-
 def _read_image(path: Path) -> NDArray[np.uint8]:
     import cv2
 
@@ -405,7 +381,7 @@ def open_dataset(path: str | Path) -> Dataset:
             metadata = _read_json(found["metadata"], "METADATA")
             if not isinstance(metadata, dict):
                 raise DatasetError(f"{found['metadata']}: METADATA must be a JSON object")
-            _check_metadata(found["metadata"], metadata)
+            # values are checked per frame when read (FrameError): one bad frame is reported and skipped
         frames.append(DatasetFrame(name, match["bag"], int(match["index"]), root, found, metadata))
     frames.sort(key=lambda f: (f.bag, f.index))
     return Dataset(root, frames)
