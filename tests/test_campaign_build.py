@@ -367,7 +367,10 @@ def test_bad_inputs_give_one_line_and_exit_2(
     assert not (tmp_path / "c.zarr").exists()
 
 
-def test_mlr_on_built_store_matches_direct_store(built: dict[str, tuple[Path, BuildReport]], tmp_path: Path) -> None:
+@pytest.mark.parametrize("method", ["mlr", "lowrank"])
+def test_model_on_built_store_matches_direct_store(
+    built: dict[str, tuple[Path, BuildReport]], tmp_path: Path, method: str
+) -> None:
     from hyperdrive.calibration.evaluate import evaluate_white_model
     from hyperdrive.calibration.models import train_white_model
 
@@ -377,7 +380,7 @@ def test_mlr_on_built_store_matches_direct_store(built: dict[str, tuple[Path, Bu
     )
     mse = {}
     for name, path in (("built", built["dataset"][0]), ("direct", direct)):
-        model = train_white_model(path, "mlr", show_progress=False)
+        model = train_white_model(path, method, show_progress=False)
         mse[name] = evaluate_white_model(model, held_out, subset="all").noisy.mse
     assert abs(mse["built"] - mse["direct"]) <= MSE_RATIO_TOLERANCE * mse["direct"]
 
