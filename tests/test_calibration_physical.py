@@ -179,3 +179,25 @@ def test_cli_train_options(sim_swir: Path, tmp_path: Path, capsys: pytest.Captur
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert err.count("hyperdrive: error:") == 3
+
+
+def test_streaming_and_dask_use_the_frame_dark(sim_swir: Path, tmp_path: Path) -> None:
+    from hyperdrive.io.campaign import open_campaign
+    from hyperdrive.pipeline.streaming import Calibrator, _WhiteState
+
+    c = open_campaign(sim_swir)
+    model = train_white_model(c, "physical", show_progress=False)
+    spec = np.asarray(c.load_small("spectrometer_counts")[12], dtype=np.float64)
+    raw = np.asarray(c.load_small("camera_counts")[30], dtype=np.float32)
+    for t_ms, temp in ((1.0, 24.0), (4.0, 33.0)):
+        want = model.reflectance(raw, model.predict(spec, 50.0, temp), integration_time_ms=t_ms, temperature_c=temp)
+        cal = Calibrator(swir_model=model, indices=())
+        cal.push_spectrum("nir", spec, 0, 50.0, temperature_c=temp)
+        cal.push_frame("swir", raw, 0, t_ms, temperature_c=temp)
+        (res,) = cal.flush()
+        np.testing.assert_allclose(res.reflectance["swir"], want, rtol=1e-5, atol=1e-6)
+        state = _WhiteState(model, "swir")  # the per-chunk path of calibrate-distributed
+        state.update(spec, 50.0, 0.0, temperature_c=temp)
+        np.testing.assert_allclose(state.reflectance(raw, t_ms, temperature_c=temp), want, rtol=1e-5, atol=1e-6)
+    with pytest.raises(InputError, match="temperature_c"):
+        Calibrator(swir_model=model, indices=()).push_frame("swir", raw, 0, 1.0, temperature_c=float("nan"))

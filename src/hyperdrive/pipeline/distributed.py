@@ -231,15 +231,24 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
         spectra = np.asarray(ds["spectrometer_counts"].isel(sample=sl).values, dtype=np.float64)
         t_cam = np.asarray(ds["camera_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
         t_spec = np.asarray(ds["spectrometer_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
+        nan = np.full(stop - start, np.nan)
+        temp_cam, temp_spec = (
+            np.asarray(ds[name].isel(sample=sl).values, dtype=np.float64) if name in ds else nan
+            for name in ("camera_temperature_c", "spectrometer_temperature_c")
+        )
     except Exception as exc:  # a damaged chunk surfaces as any of zarr's or the codecs' exception types
         raise InputError(
             f"{store}: cannot read frames {start}–{stop - 1} ({type(exc).__name__}: {exc}); the store is damaged"
         ) from None
     state = _WhiteState(model, str(getattr(model.preprocessing, "camera", "camera")), dark_scaling=dark_scaling)
     refl = np.empty(counts.shape, dtype=np.float32)
+
+    def temp(values: NDArray[np.float64], k: int) -> float | None:  # recorded sensor temperature [°C], if any
+        return float(values[k]) if np.isfinite(values[k]) else None
+
     for k in range(counts.shape[0]):
-        state.update(spectra[k], float(t_spec[k]), 0.0)
-        refl[k] = state.reflectance(counts[k], float(t_cam[k]))
+        state.update(spectra[k], float(t_spec[k]), 0.0, temperature_c=temp(temp_spec, k))
+        refl[k] = state.reflectance(counts[k], float(t_cam[k]), temperature_c=temp(temp_cam, k))
     import zarr
 
     zarr.open_array(str(Path(out) / REFLECTANCE_VARIABLE), mode="r+")[start:stop] = refl

@@ -55,17 +55,30 @@ class WhiteState:
         self._dark_counts64: NDArray[np.float64] | None = None
         self._dark_counts32: NDArray[np.float32] | None = None
         self._gain: tuple[float, NDArray[np.float32], float] | None = None
+        # with a camera dark model the frame's own dark is subtracted and W − d_ref is the signal (k = 1)
+        self._modelled = getattr(pp, "camera_dark", None) is not None
+        self._frame_dark: dict[tuple[float, float | None], tuple[NDArray[np.float32], NDArray[np.float64], float]] = {}
 
-    def spectrum_features(self, counts: NDArray[np.float64], t_ms: float) -> NDArray[np.float64]:
+    def spectrum_features(
+        self, counts: NDArray[np.float64], t_ms: float, temperature_c: float | None = None
+    ) -> NDArray[np.float64]:
         """The model's spectrum features (the quantity compared against ``tolerance``)."""
-        feats = getattr(self.model.preprocessing, "features", None)
+        pp = self.model.preprocessing
+        feats = getattr(pp, "features", None)
         if feats is None:
             return counts / t_ms
+        if temperature_c is not None and getattr(pp, "spectrometer_dark", None) is not None:
+            return np.asarray(feats(counts, t_ms, temperature_c), dtype=np.float64).ravel()
         return np.asarray(feats(counts, t_ms), dtype=np.float64).ravel()
 
-    def update(self, counts: NDArray[np.float64], t_ms: float, tolerance: float) -> bool:
-        """Predict a new white when the spectrum features moved more than ``tolerance``; True if so."""
-        f = self.spectrum_features(counts, t_ms)
+    def update(
+        self, counts: NDArray[np.float64], t_ms: float, tolerance: float, *, temperature_c: float | None = None
+    ) -> bool:
+        """Predict a new white when the spectrum features moved more than ``tolerance``; True if so.
+
+        ``temperature_c`` is the spectrometer's [°C] (used with a model's spectrometer dark model).
+        """
+        f = self.spectrum_features(counts, t_ms, temperature_c)
         if self.features is not None:
             ref = float(np.linalg.norm(self.features))
             if float(np.linalg.norm(f - self.features)) <= tolerance * max(ref, 1e-12):
@@ -97,15 +110,32 @@ class WhiteState:
                 self.white,
                 saturation_count=self.saturation,
                 scale=self.base_ms / t_ms,
-                denominator_dark_scale=dark_denominator_scale(self.dark_scaling, self.base_ms / t_ms),
+                denominator_dark_scale=1.0
+                if self._modelled
+                else dark_denominator_scale(self.dark_scaling, self.base_ms / t_ms),
                 return_mask=False,
                 white_reflectance=getattr(self.model.preprocessing, "white_reflectance", None),
             )
             self._gain = (t_ms, g, _abs_max(g))
         return self._gain[1]
 
+    def _dark_of_frame(self, t_ms: float, temperature_c: float | None) -> tuple[NDArray[Any], NDArray[Any], float]:
+        """The modelled dark of a frame (float32, float64, max |dark|), cached per exposure and temperature."""
+        key = (float(t_ms), None if temperature_c is None else round(float(temperature_c), 2))
+        if key not in self._frame_dark:
+            if len(self._frame_dark) > 16:
+                self._frame_dark.clear()
+            d32 = np.ascontiguousarray(self.model.preprocessing.camera_dark_at(t_ms, temperature_c), dtype=np.float32)
+            self._frame_dark[key] = (d32, d32.astype(np.float64), _abs_max(d32))
+        return self._frame_dark[key]
+
     def reflectance(
-        self, raw: NDArray[Any], t_ms: float, *, out: NDArray[np.float32] | None = None
+        self,
+        raw: NDArray[Any],
+        t_ms: float,
+        *,
+        out: NDArray[np.float32] | None = None,
+        temperature_c: float | None = None,
     ) -> NDArray[np.float32]:
         """Eq. 19: ((I_raw/D_I − I_dark/D_I)·t_base/t_new) / (f(S) − k·I_dark/D_I), NaN where saturated/invalid.
 
@@ -119,6 +149,9 @@ class WhiteState:
             Integration time of ``raw`` [ms].
         out : (rows, cols, bands) float32 ndarray, optional
             Buffer to write into.
+        temperature_c : float, optional
+            Camera sensor temperature [°C]. With a camera dark model the frame's own dark at its exposure
+            and temperature is subtracted and ``W − d_ref`` is the white signal (k = 1).
 
         Returns
         -------
@@ -130,6 +163,10 @@ class WhiteState:
         assert self._dark_counts64 is not None
         a = np.asarray(raw)
         dark = self._dark_counts64 if a.dtype == np.float64 else self._dark_counts32
+        dark_bound = self._dark_bound
+        if self._modelled:
+            d32, d64, dark_bound = self._dark_of_frame(t_ms, temperature_c)
+            dark = d64 if a.dtype == np.float64 else d32
         res, _ = apply_reflectance_gain(
             a,
             dark,
@@ -137,6 +174,6 @@ class WhiteState:
             saturation_count=self.saturation,
             out=out,
             gain_bound=self._gain[2],
-            dark_bound=self._dark_bound,
+            dark_bound=dark_bound,
         )
         return res

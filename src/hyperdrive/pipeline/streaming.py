@@ -58,7 +58,9 @@ from hyperdrive.pipeline.streaming_types import (
     _Done,
     _Frame,
     _nearest,
+    _Reading,
     _real_array,
+    _temperature,
     stats_mapping,
 )
 from hyperdrive.sensors.spectrometer import PAIRINGS
@@ -189,9 +191,7 @@ class Calibrator:
                 self._wavelengths[cam] = np.asarray(wl, dtype=np.float64)
         self._lock = threading.Lock()
         self._queue: deque[_Frame] = deque()
-        self._spectra: dict[str, list[tuple[int, NDArray[np.float64], float]]] = {
-            s: [] for s in self._spectrometer.values()
-        }
+        self._spectra: dict[str, list[_Reading]] = {s: [] for s in self._spectrometer.values()}
         self._max_spectra = int(max_spectra)
         self._newest_frame_ns: int | None = None
         self._held: dict[str, deque[_Done]] = {cam: deque() for cam in models}
@@ -207,7 +207,14 @@ class Calibrator:
         """Cameras this calibrator accepts."""
         return tuple(self._white)
 
-    def push_frame(self, camera: str, cube: ArrayLike, timestamp_ns: int, integration_time_ms: float) -> None:
+    def push_frame(
+        self,
+        camera: str,
+        cube: ArrayLike,
+        timestamp_ns: int,
+        integration_time_ms: float,
+        temperature_c: float | None = None,
+    ) -> None:
         """Queue one demosaiced camera frame.
 
         Parameters
@@ -241,12 +248,17 @@ class Calibrator:
             if len(self._queue) >= self.max_queue:
                 self._queue.popleft()
                 self._n["dropped_queue"] += 1
-            self._queue.append(_Frame(camera, arr, ts, t))
+            self._queue.append(_Frame(camera, arr, ts, t, _temperature(temperature_c, camera, timestamp_ns)))
             if self._newest_frame_ns is None or ts > self._newest_frame_ns:
                 self._newest_frame_ns = ts
 
     def push_spectrum(
-        self, spectrometer: str, counts: ArrayLike, timestamp_ns: int, integration_time_ms: float
+        self,
+        spectrometer: str,
+        counts: ArrayLike,
+        timestamp_ns: int,
+        integration_time_ms: float,
+        temperature_c: float | None = None,
     ) -> None:
         """Store one spectrometer reading of the white tile.
 
@@ -260,6 +272,8 @@ class Calibrator:
             [ns since epoch, UTC].
         integration_time_ms : float
             [ms].
+        temperature_c : float, optional
+            Spectrometer temperature [°C] (the Spectra ``temp``), for a model's spectrometer dark model.
 
         Raises
         ------
@@ -283,7 +297,7 @@ class Calibrator:
         with self._lock:
             self._n["spectra"] += 1
             buf = self._spectra[spectrometer]
-            bisect.insort(buf, (ts, c, t), key=lambda e: e[0])
+            bisect.insort(buf, (ts, c, t, _temperature(temperature_c, spectrometer, timestamp_ns)), key=lambda e: e[0])
             if len(buf) > self._max_spectra:
                 del buf[0]
 
@@ -326,8 +340,8 @@ class Calibrator:
             results=n["results"],
         )
 
-    def _take_ready(self, final: bool) -> list[tuple[_Frame, tuple[int, NDArray[np.float64], float] | None]]:
-        ready: list[tuple[_Frame, tuple[int, NDArray[np.float64], float] | None]] = []
+    def _take_ready(self, final: bool) -> list[tuple[_Frame, _Reading | None]]:
+        ready: list[tuple[_Frame, _Reading | None]] = []
         with self._lock:
             keep: deque[_Frame] = deque()
             for fr in self._queue:
@@ -350,10 +364,10 @@ class Calibrator:
                         del buf[0]
         return ready
 
-    def _calibrate(self, fr: _Frame, spec: tuple[int, NDArray[np.float64], float]) -> _Done:
+    def _calibrate(self, fr: _Frame, spec: _Reading) -> _Done:
         state = self._white[fr.camera]
-        ts_s, counts, t_s = spec
-        regenerated = state.update(counts, t_s, self.spectrum_tolerance)
+        ts_s, counts, t_s, temp_s = spec
+        regenerated = state.update(counts, t_s, self.spectrum_tolerance, temperature_c=temp_s)
         exposure = None
         if regenerated:
             self._n["white"] += 1
@@ -361,7 +375,7 @@ class Calibrator:
                 exposure = suggest_integration_time(
                     state.white, camera=fr.camera, base_integration_time_ms=state.base_ms, dark=state.dark
                 )
-        refl = state.reflectance(fr.cube, fr.integration_time_ms)
+        refl = state.reflectance(fr.cube, fr.integration_time_ms, temperature_c=fr.temperature_c)
         return _Done(fr.camera, fr.timestamp_ns, refl, ts_s, fr.integration_time_ms, regenerated, exposure)
 
     def _process(self, *, final: bool) -> Iterator[CalibratedFrame]:

@@ -108,6 +108,24 @@ class _Frame:
     cube: NDArray[Any]
     timestamp_ns: int
     integration_time_ms: float
+    temperature_c: float | None = None
+
+
+#: one buffered spectrometer reading: (time [ns], counts, integration time [ms], temperature [°C] or None)
+_Reading = tuple[int, NDArray[np.float64], float, float | None]
+
+
+def _temperature(value: float | None, device: str, timestamp_ns: int) -> float | None:
+    """A pushed sensor temperature [°C], checked (None: not recorded)."""
+    if value is None:
+        return None
+    try:
+        t = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{device} at {timestamp_ns} ns: temperature_c must be a number [°C], got {value!r}") from None
+    if not np.isfinite(t):
+        raise InputError(f"{device} at {timestamp_ns} ns: temperature_c must be finite [°C], got {value!r}")
+    return t
 
 
 @dataclass
@@ -136,9 +154,7 @@ def stats_mapping(stats: StreamStats) -> Mapping[str, int]:
     }
 
 
-def _nearest(
-    buf: list[tuple[int, NDArray[np.float64], float]], ts: int, max_skew: int
-) -> tuple[int, NDArray[np.float64], float] | None:
+def _nearest(buf: list[_Reading], ts: int, max_skew: int) -> _Reading | None:
     if not buf:
         return None
     i = bisect.bisect_left(buf, ts, key=lambda e: e[0])
