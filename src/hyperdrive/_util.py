@@ -84,7 +84,8 @@ def _umask() -> int:
     return mask
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """True when process ``pid`` runs (this one included); owners of stale temporaries are dead ones."""
     if pid == os.getpid():
         return True
     try:
@@ -120,7 +121,7 @@ def remove_stale_temps(folder: str | Path, *, recursive: bool = False) -> list[P
     removed = []
     for path in sorted(root.rglob(f"*{TEMP_MARK}*") if recursive else root.glob(f"*{TEMP_MARK}*")):
         match = _TEMP_RE.match(path.name)
-        if match is None or _pid_alive(int(match["pid"])):
+        if match is None or pid_alive(int(match["pid"])):
             continue
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path, ignore_errors=True)

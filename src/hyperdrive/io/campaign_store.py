@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive._util import pid_alive
 from hyperdrive.io.campaign import Campaign
 
 __all__ = [
@@ -187,14 +188,6 @@ def store_samples(campaign: Campaign) -> StoreSamples:
         prov[kind] = listed if len(listed) == m else [f"{campaign.path.name}|{kind}_dark|{i}" for i in range(m)]
     return StoreSamples(sources, entries, variables, darks, prov)
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
     return True
 
 
@@ -215,7 +208,7 @@ def recover(out: Path) -> None:
         return
     for old in sorted(parent.glob(f".{out.name}.old-*")):
         pid = _pid_of(old)
-        if pid is not None and _alive(pid) and pid != os.getpid():
+        if pid is not None and pid_alive(pid) and pid != os.getpid():
             continue
         if not out.exists():
             os.replace(old, out)
@@ -223,7 +216,7 @@ def recover(out: Path) -> None:
             shutil.rmtree(old, ignore_errors=True)
     for tmp in parent.glob(f".{out.name}.build-*"):
         pid = _pid_of(tmp)
-        if pid is None or not _alive(pid) or pid == os.getpid():
+        if pid is None or not pid_alive(pid) or pid == os.getpid():
             shutil.rmtree(tmp, ignore_errors=True)
 
 
