@@ -70,3 +70,30 @@ def test_tilted_plane_composes_attitude_and_heading() -> None:
     tilt, facing = _tilted_plane(0.0, 0.0, 0.0, 0.0, 3.0)  # right side down 3°: faces right (east heading north)
     assert tilt == pytest.approx(3.0)
     assert facing == pytest.approx(90.0)
+
+
+def test_scenario_file_sets_the_physical_settings(tmp_path) -> None:
+    import json
+
+    from hyperdrive.cli import run
+    from hyperdrive.io.campaign import open_campaign
+    from hyperdrive.simulation.scenario import default_scenario, load_scenario
+
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps({"spectrometer_tile": {"sky_view": 0.55}, "attitude_std_deg": 0.0}))
+    sc = load_scenario(f)
+    assert sc.spectrometer_tile.sky_view == 0.55
+    assert sc.spectrometer_tile.tilt_deg == SPECTROMETER_TILE.tilt_deg  # keys left out keep their defaults
+    assert sc.camera_target == default_scenario().camera_target
+    assert sc.attitude_std_deg == 0.0
+    assert run(["simulate", "campaign", str(tmp_path / "c.zarr"), "--camera", "swir", "--preset", "tiny",
+                "--scenario", str(f)]) == 0  # fmt: skip
+    assert open_campaign(tmp_path / "c.zarr").dataset.attrs["spectrometer_tile_sky_view"] == 0.55
+    for bad in ({"tile": {}}, {"camera_target": {"sky_view": 2}}, {"attitude_std_deg": "x"}):
+        f.write_text(json.dumps(bad))
+        with pytest.raises(ConfigurationError):
+            load_scenario(f)
+    f.write_text("{")
+    assert (
+        run(["simulate", "drive", str(tmp_path / "d"), "--preset", "tiny", "--frames", "1", "--scenario", str(f)]) == 2
+    )

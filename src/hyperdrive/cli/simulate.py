@@ -30,12 +30,20 @@ def campaign(
         int, typer.Option("--unit-seed", min=0, help="Camera/spectrometer unit (fixed patterns).")
     ] = 0,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing store.")] = False,
+    scenario: Annotated[
+        Path | None, typer.Option("--scenario", help="JSON of physical settings (panel and tile geometry).")
+    ] = None,
 ) -> None:
     """Simulate a calibration campaign (camera + spectrometer on white references) with ground truth."""
     from hyperdrive.simulation.campaign import campaign_summary, simulate_campaign
+    from hyperdrive.simulation.scenario import default_scenario, load_scenario
 
+    sc = default_scenario() if scenario is None else load_scenario(scenario)
     start = time.perf_counter()
-    path = simulate_campaign(out, camera=camera, preset=preset, seed=seed, unit_seed=unit_seed, overwrite=overwrite)
+    path = simulate_campaign(
+        out, camera=camera, preset=preset, seed=seed, unit_seed=unit_seed, overwrite=overwrite,
+        camera_target=sc.camera_target, spectrometer_tile=sc.spectrometer_tile,
+    )  # fmt: skip
     typer.echo(campaign_summary(path, time.perf_counter() - start))
 
 

@@ -34,10 +34,15 @@ def run_drive(
         bool, typer.Option("--raw", help="Also write raw sensor frames RAW/<name>_{vnir,swir}.raw (preset paper).")
     ] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Write into a non-empty folder.")] = False,
+    scenario: Annotated[
+        Path | None, typer.Option("--scenario", help="JSON of physical settings (tile geometry, robot attitude).")
+    ] = None,
 ) -> None:
     """Simulate a field drive: VNIR/SWIR cubes, RGB, labels, spectrometer readings and ground truth."""
     from hyperdrive.simulation.drive import simulate_drive
+    from hyperdrive.simulation.scenario import default_scenario, load_scenario
 
+    sc = default_scenario() if scenario is None else load_scenario(scenario)
     start = time.perf_counter()
     path = simulate_drive(
         out,
@@ -49,6 +54,8 @@ def run_drive(
         frame_interval_s=interval,
         raw=raw,
         overwrite=overwrite,
+        spectrometer_tile=sc.spectrometer_tile,
+        attitude_std_deg=sc.attitude_std_deg,
     )
     typer.echo(f"wrote {frames} drive frames ({preset}, seed {seed}) to {path} in {time.perf_counter() - start:.1f} s")
 
