@@ -107,7 +107,24 @@ def test_real_swir_sidecar_saturation_value_is_exposed(tmp_path: Path) -> None:
     frame = read_raw_frame(tmp_path / "swir.raw")
     assert frame.saturation_value == 7100.0
     assert frame.header.max_value == 8191.0
-    assert load_camera("swir").saturation_count == 8191
+    assert load_camera("swir").saturation_count == 8191  # the ADC maximum
+    assert load_camera("swir").saturation_value == 7100  # what calibration uses (D_I and the saturation flag)
+    assert load_camera("vnir").saturation_value == load_camera("vnir").saturation_count == 1023
+
+
+def test_campaigns_and_models_use_the_sidecar_saturation(tmp_path: Path) -> None:
+    from hyperdrive.calibration.models import train_white_model
+    from hyperdrive.io.campaign import open_campaign
+    from hyperdrive.simulation.campaign import simulate_campaign
+
+    c = open_campaign(simulate_campaign(tmp_path / "s.zarr", camera="swir", preset="tiny", show_progress=False))
+    assert c.camera_saturation_count == 7100
+    model = train_white_model(c, "physical", show_progress=False)
+    assert model.preprocessing.camera_saturation_count == 7100  # recorded in the model file
+    raw = np.full(model.cube_shape, 7200.0, np.float32)  # above the saturation value, below the ADC maximum
+    refl, mask = model.reflectance(raw, model.predict(c.load_small("spectrometer_counts")[0], 50.0), return_mask=True)
+    assert np.all(np.isnan(refl))
+    assert np.all(mask != 0)
 
 
 @pytest.mark.parametrize("kind", ["fifo", "devzero"])

@@ -51,7 +51,7 @@ def test_demosaic_of_raw_frame_is_the_written_cube(raw_drive: Path, camera: str)
     assert header.integration_time_ms == meta[f"{camera}_integration_time_ms"]
     assert header.timestamp_ns == meta["timestamp_ns"]
     assert header.temperature_c == meta["temperature_c"]
-    assert header.saturation_value == cam.saturation_count
+    assert header.saturation_value == cam.saturation_value  # the driver's value (SWIR 7100), as the real sidecar
     assert header.sensor_bit_depth == cam.bit_depth
     assert json.loads((raw_drive / "drive.json").read_text())["raw_frames"] is True
 

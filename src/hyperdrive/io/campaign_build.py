@@ -176,7 +176,7 @@ class _Builder:
     def read(self, path: Path, *, dark: bool, staging: Any, existing: set[str], seen: set[str]) -> None:
         tally = {"cubes": 0, "spectra": 0, "unreadable": 0}
         self.report.sources.append({"path": str(path), "kind": source_kind(path), "darks": dark, "read": tally})
-        sat_cam = float(self.model.saturation_count)
+        sat_cam = float(self.model.saturation_value)
         sat_spec = float(self.spec_model.saturation_count)
         for rec in read_source(path, camera=self.camera):
             if isinstance(rec, Unreadable):

@@ -112,7 +112,7 @@ def write_built_store(
         {
             "camera": b.camera,
             "spectrometer": b.spec_model.name,
-            "camera_saturation_count": int(b.model.saturation_count),
+            "camera_saturation_count": int(b.model.saturation_value),
             "spectrometer_saturation_count": int(b.spec_model.saturation_count),
             "built_from_recordings": True,
             "binning": int(b.binning),

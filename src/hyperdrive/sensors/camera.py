@@ -47,6 +47,8 @@ MAX_CAMERA_XML_BYTES = 16 << 20
 
 #: Built-in camera names and the vendor XML shipped for each.
 BUILTIN_CAMERAS: dict[str, str] = {"vnir": "ximea.xml", "swir": "imec.xml"}
+#: the raw-frame sidecar each built-in camera's driver writes (its ``saturation_value`` is the camera's)
+BUILTIN_SIDECARS: dict[str, str] = {"vnir": "blank_ximea.raw.xml", "swir": "blank_imec.raw.xml"}
 
 
 @dataclass(frozen=True)
@@ -187,11 +189,24 @@ class CameraModel:
     overall_gain: float = 1.0
     full_well_capacity_e: float | None = None
     source: str = ""
+    saturation_value_counts: float | None = None
 
     @property
     def saturation_count(self) -> int:
         """Largest digital count the ADC can report, ``2**bit_depth - 1`` [counts]."""
         return int(2**self.bit_depth - 1)
+
+    @property
+    def saturation_value(self) -> int:
+        """Count from which the camera's response is unreliable [counts]: the driver's sidecar
+        ``saturation_value`` where known (the real SWIR camera: 7100 of 8191), else :attr:`saturation_count`.
+
+        Calibration normalizes by it (D_I, eq. 8) and flags counts at or above it; simulated frames
+        still reach the ADC maximum, as the measured dark frame does.
+        """
+        if self.saturation_value_counts is None:
+            return self.saturation_count
+        return int(self.saturation_value_counts)
 
     @property
     def n_mosaic(self) -> int:
@@ -424,9 +439,17 @@ def _parse(root: ET.Element, name: str, source: str) -> CameraModel:
 
 @cache
 def _load_builtin(name: str) -> CameraModel:
-    resource = resources.files("hyperdrive.data.hyper_drive").joinpath(BUILTIN_CAMERAS[name])
-    text = resource.read_text(encoding="utf-8")
-    return _parse_text(text, name, f"<built-in {name}: {BUILTIN_CAMERAS[name]}>")
+    import dataclasses
+
+    data = resources.files("hyperdrive.data.hyper_drive")
+    text = data.joinpath(BUILTIN_CAMERAS[name]).read_text(encoding="utf-8")
+    model = _parse_text(text, name, f"<built-in {name}: {BUILTIN_CAMERAS[name]}>")
+    sidecar = ET.fromstring(data.joinpath(BUILTIN_SIDECARS[name]).read_text(encoding="utf-8"))
+    fmt = sidecar.find(".//data_format")
+    value = None if fmt is None else fmt.get("saturation_value")
+    if value is None:
+        return model
+    return dataclasses.replace(model, saturation_value_counts=float(value))
 
 
 def _parse_text(text: str, name: str, source: str) -> CameraModel:

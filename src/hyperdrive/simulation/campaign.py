@@ -335,7 +335,8 @@ def simulate_campaign(
     attrs: dict[str, object] = {
         "camera": camera,
         "spectrometer": spec_model.name,
-        "camera_saturation_count": int(cam_model.saturation_count),
+        # D_I: the driver's saturation value (SWIR 7100), not the ADC maximum (8191)
+        "camera_saturation_count": int(cam_model.saturation_value),
         "spectrometer_saturation_count": int(spec_model.saturation_count),
         "simulated": True,
         "simulator_version": SIMULATOR_VERSION,

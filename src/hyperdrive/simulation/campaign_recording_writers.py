@@ -147,7 +147,7 @@ def _raw_frame(cube: NDArray[np.uint16], camera: str, binning: int) -> NDArray[n
 def _raw(root: Path, name: str, frames: list[_Frame], *, camera: str, binning: int) -> Written:
     folder = root / name
     folder.mkdir(parents=True)
-    sat = float(load_camera(camera).saturation_count)
+    sat = float(load_camera(camera).saturation_value)
     faults: list[tuple[str, str]] = []
     rows: list[list[Any]] = []
     for k, f in enumerate(frames):

@@ -247,7 +247,7 @@ def raw_frames(
             frame,
             integration_time_ms=times[c],
             timestamp_ns=int(time_ns),
-            saturation_value=float(sensor.camera.saturation_count),
+            saturation_value=float(sensor.camera.saturation_value),
             temperature_c=temperature_c,
             sensor_bit_depth=sensor.camera.bit_depth,
         )
