@@ -82,6 +82,18 @@ def _build(rec: Path, fmt: str, out: Path, **kw: Any) -> BuildReport:
     )
 
 
+def _killed_build(tmp_path: Path, *args: str) -> None:
+    """Run ``hyperdrive campaign build ARGS`` in a subprocess and SIGKILL it once its staging file exists."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    cmd = [sys.executable, "-m", "hyperdrive", "campaign", "build", *args]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None and not any(tmp_path.glob(".c.zarr.build-*/staging.u16")):
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+
 @pytest.fixture(scope="module")
 def built(recordings: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, BuildReport]]:
     base = tmp_path_factory.mktemp("built")
@@ -199,30 +211,8 @@ def test_sigkill_during_append_leaves_a_valid_store_and_rerun_completes(
     rec, out = recordings["ros1"], tmp_path / "c.zarr"
     days = _day_paths(rec, "ros1")
     first = _build(rec, "ros1", out, sources=days[:1])
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    cmd = [
-        sys.executable,
-        "-m",
-        "hyperdrive",
-        "campaign",
-        "build",
-        *map(str, days[1:]),
-        "--camera",
-        "vnir",
-        "--out",
-        str(out),
-        "--append",
-        "--camera-integration-time-ms",
-        "0.5",
-        "--dark",
-        str(_dark_path(rec, "ros1")),
-    ]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None and not any(tmp_path.glob(".c.zarr.build-*/staging.u16")):
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    _killed_build(tmp_path, *map(str, days[1:]), "--camera", "vnir", "--out", str(out), "--append",
+                  "--camera-integration-time-ms", "0.5", "--dark", str(_dark_path(rec, "ros1")))  # fmt: skip
     mid = open_campaign(out)
     assert mid.n_samples in (first.n_samples, built["ros1"][1].n_samples)
     assert len(set(store_samples(mid).keys)) == mid.n_samples
@@ -423,27 +413,8 @@ def test_sigkill_during_a_first_build_leaves_no_store_or_a_whole_one(
     recordings: dict[str, Path], tmp_path: Path
 ) -> None:
     rec, out = recordings["dataset"], tmp_path / "c.zarr"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    cmd = [
-        sys.executable,
-        "-m",
-        "hyperdrive",
-        "campaign",
-        "build",
-        *map(str, _day_paths(rec, "dataset")),
-        "--camera",
-        "vnir",
-        "--out",
-        str(out),
-        "--dark",
-        str(_dark_path(rec, "dataset")),
-    ]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None and not any(tmp_path.glob(".c.zarr.build-*/staging.u16")):
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    _killed_build(tmp_path, *map(str, _day_paths(rec, "dataset")), "--camera", "vnir", "--out", str(out),
+                  "--dark", str(_dark_path(rec, "dataset")))  # fmt: skip
     if out.exists():
         assert open_campaign(out).n_samples == 60
     rep = _build(rec, "dataset", out, append=out.exists())

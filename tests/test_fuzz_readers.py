@@ -10,21 +10,14 @@ inputs. The long run: ``python benchmarks/fuzz_readers.py --inputs 10000 --reade
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "fuzz_readers.py"
-if "fuzz_readers" not in sys.modules:
-    _SPEC = importlib.util.spec_from_file_location("fuzz_readers", _PATH)
-    assert _SPEC is not None
-    assert _SPEC.loader is not None
-    sys.modules["fuzz_readers"] = importlib.util.module_from_spec(_SPEC)
-    _SPEC.loader.exec_module(sys.modules["fuzz_readers"])
-fz = sys.modules["fuzz_readers"]
+import fuzz_harness
+
+fz = fuzz_harness.load()
 
 #: mutated inputs per reader in CI (9 readers → 324 inputs)
 INPUTS_PER_READER = 36

@@ -6,19 +6,18 @@ Cases that used to hang (FIFOs, huge declared sizes) run in a forked child with 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import re
 import sqlite3
 import struct
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import fuzz_harness
 from hyperdrive.errors import CampaignError, HyperdriveError, SensorFileError
 from hyperdrive.io.campaign import open_campaign
 from hyperdrive.io.dataset import camera_items, open_dataset
@@ -28,14 +27,7 @@ from hyperdrive.io.npzio import load_cube_npz
 from hyperdrive.io.rawframe import header_for, read_raw_frame, read_raw_header, write_raw_frame
 from hyperdrive.sensors.camera import load_camera
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "fuzz_readers.py"
-if "fuzz_readers" not in sys.modules:  # the harness, shared with tests/test_fuzz_readers.py
-    _SPEC = importlib.util.spec_from_file_location("fuzz_readers", _PATH)
-    assert _SPEC is not None
-    assert _SPEC.loader is not None
-    sys.modules["fuzz_readers"] = importlib.util.module_from_spec(_SPEC)
-    _SPEC.loader.exec_module(sys.modules["fuzz_readers"])
-fz = sys.modules["fuzz_readers"]
+fz = fuzz_harness.load()
 
 #: per-case limit for inputs that used to hang [s] (generous: the machine may be busy)
 CASE_TIMEOUT_S = 60.0
