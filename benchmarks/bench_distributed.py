@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from bench_white_models import paper_scale_campaign
 from hyperdrive.calibration.models import train_white_model
-from hyperdrive.pipeline.distributed import fit_mlr_distributed
+from hyperdrive.pipeline.distributed.run import fit_mlr_distributed
 
 
 def run(path: Path, workers: int, tile_rows: int, tile_cols: int) -> None:

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from hyperdrive.pipeline.streaming import Calibrator
+from hyperdrive.pipeline.streaming.calibrator import Calibrator
 from hyperdrive.registration import Registrar
 from hyperdrive.sensors.camera import load_camera
 

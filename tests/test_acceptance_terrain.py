@@ -14,10 +14,10 @@ import pytest
 
 from hyperdrive.calibration.models import train_white_model
 from hyperdrive.calibration.split import day_number, leave_day_out
+from hyperdrive.demo.stages import DemoState, _registrar, held_out_days
+from hyperdrive.demo.terrain import stage_moisture, stage_targets, stage_vegetation
 from hyperdrive.io.campaign import open_campaign
-from hyperdrive.pipeline.batch import calibrate_run
-from hyperdrive.pipeline.demo_stages import DemoState, _registrar, held_out_days
-from hyperdrive.pipeline.demo_terrain import stage_moisture, stage_targets, stage_vegetation
+from hyperdrive.pipeline.batch.run import calibrate_run
 from hyperdrive.simulation.campaign import campaign_days, simulate_campaign
 from hyperdrive.simulation.drive import simulate_drive
 from hyperdrive.simulation.testbed import simulate_testbed
@@ -94,7 +94,7 @@ def test_moisture_regression_on_calibrated_testbed(state: DemoState) -> None:
 
 
 def test_targets_on_the_held_out_day_beat_the_baselines(state: DemoState, monkeypatch: pytest.MonkeyPatch) -> None:
-    import hyperdrive.pipeline.demo_terrain as dt
+    import hyperdrive.demo.terrain as dt
 
     monkeypatch.setattr(dt, "METHODS", METHODS)
     stage_targets(state)
@@ -129,7 +129,7 @@ def test_vegetation_iou_close_to_true_reflectance(state: DemoState) -> None:
 
 
 def test_moisture_model_holds_on_another_days_testbed(state: DemoState) -> None:
-    from hyperdrive.pipeline.demo_terrain import box_pixels
+    from hyperdrive.demo.terrain import box_pixels
     from hyperdrive.terrain import fit_moisture_model
 
     day = campaign_days(open_campaign(state.campaigns["vnir"]))[state.held_out[0]]

@@ -183,7 +183,7 @@ def test_cli_train_options(sim_swir: Path, tmp_path: Path, capsys: pytest.Captur
 
 def test_streaming_and_dask_use_the_frame_dark(sim_swir: Path, tmp_path: Path) -> None:
     from hyperdrive.io.campaign import open_campaign
-    from hyperdrive.pipeline.streaming import Calibrator, _WhiteState
+    from hyperdrive.pipeline.streaming.calibrator import Calibrator, _WhiteState
 
     c = open_campaign(sim_swir)
     model = train_white_model(c, "physical", show_progress=False)

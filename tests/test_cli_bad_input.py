@@ -27,7 +27,7 @@ def env(tmp_path_factory: pytest.TempPathFactory) -> Env:
     """Tiny campaigns and models of both cameras, a one-frame drive, its calibrated run and registered cube."""
     from hyperdrive.calibration.models import train_white_model
     from hyperdrive.io.npzio import CubeRecord, save_cube_npz
-    from hyperdrive.pipeline.batch import calibrate_run
+    from hyperdrive.pipeline.batch.run import calibrate_run
     from hyperdrive.simulation.campaign import simulate_campaign
     from hyperdrive.simulation.drive import simulate_drive
 

@@ -250,7 +250,7 @@ def test_fifo_in_dataset_is_reported_and_skipped_by_calibrate(tmp_path: Path) ->
     meta.write_text(json.dumps({**json.loads(meta.read_text()), "timestamp_ns": "abc"}))
 
     def run(out: Path) -> None:
-        from hyperdrive.pipeline.batch import calibrate_run
+        from hyperdrive.pipeline.batch.run import calibrate_run
 
         s = calibrate_run(root, out_dir=out, vnir_model=FakeModel("vnir"), swir_model=FakeModel("swir"))
         manifest = json.loads((out / "manifest.json").read_text())

@@ -1,4 +1,4 @@
-"""Tests of hyperdrive.pipeline.batch: the `calibrate` engine on datasets, bags and single cubes."""
+"""Tests of hyperdrive.pipeline.batch.run: the `calibrate` engine on datasets, bags and single cubes."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from hyperdrive.io.envi import load_cube_envi
 from hyperdrive.io.messages import cube_message, spectrum_message
 from hyperdrive.io.npzio import load_cube_npz
 from hyperdrive.io.rosbag import BagWriter
-from hyperdrive.pipeline.batch import MANIFEST_NAME, calibrate_run, detect_source
+from hyperdrive.pipeline.batch.run import MANIFEST_NAME, calibrate_run, detect_source
 from hyperdrive.sensors.camera import load_camera
 
 SHAPES = {"vnir": (4, 5, 24), "swir": (3, 3, 9)}
@@ -465,7 +465,7 @@ def test_bag_out_round_trip(tmp_path, rng, models, bag_format, suffix):
 
 def test_bag_out_from_dataset_and_errors(tmp_path, rng, models):
     from hyperdrive.io.rosbag import BagReader
-    from hyperdrive.pipeline.outputs import reflectance_topic
+    from hyperdrive.pipeline.batch.outputs import reflectance_topic
 
     root, _ = _dataset(tmp_path, rng, models, n=2)
     summary = _run(root, tmp_path / "out", models, bag_out=tmp_path / "r.bag")

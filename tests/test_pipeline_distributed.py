@@ -1,4 +1,4 @@
-"""Tests of hyperdrive.pipeline.distributed on a 2-worker local Dask cluster (tiny campaign)."""
+"""Tests of hyperdrive.pipeline.distributed.run on a 2-worker local Dask cluster (tiny campaign)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.io.campaign import CampaignWriter
-from hyperdrive.pipeline.distributed import (
+from hyperdrive.pipeline.distributed.run import (
     calibrate_store,
     calibrate_store_distributed,
     dask_client,
@@ -115,7 +115,7 @@ def test_calibrate_store_writes_a_labelled_consolidated_dataset(tmp_path: Path, 
     import xarray as xr
 
     from hyperdrive.calibration.models import train_white_model
-    from hyperdrive.pipeline.manifest import sha256
+    from hyperdrive.pipeline.batch.manifest import sha256
 
     path = _campaign(tmp_path / "c.zarr", rng, n=7)
     model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
@@ -143,7 +143,7 @@ def test_calibrate_store_writes_a_labelled_consolidated_dataset(tmp_path: Path, 
 
 def test_failed_calibrate_store_leaves_nothing_and_a_retry_works(tmp_path: Path, rng, monkeypatch) -> None:
     from hyperdrive.calibration.models import train_white_model
-    from hyperdrive.pipeline import distributed
+    from hyperdrive.pipeline.distributed import run as distributed
 
     path = _campaign(tmp_path / "c.zarr", rng, n=7)
     model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from hyperdrive.io.npzio import load_cube_npz
-from hyperdrive.pipeline.batch import MANIFEST_NAME
+from hyperdrive.pipeline.batch.run import MANIFEST_NAME
 from test_pipeline_batch import FakeModel, _dataset, _run
 
 TESTS = Path(__file__).parent
@@ -150,7 +150,7 @@ _CHILD = textwrap.dedent(
     import os, signal, sys
     sys.path[:0] = [{tests!r}, {src!r}]
     from test_pipeline_batch import FakeModel, _run
-    import hyperdrive.pipeline.outputs as outputs
+    import hyperdrive.pipeline.batch.outputs as outputs
 
     kind, n = sys.argv[1], int(sys.argv[2])
     calls = 0
@@ -207,7 +207,7 @@ def test_a_full_disk_stops_the_run_naming_the_file(tmp_path, models, clean, monk
 
     from hyperdrive._util import atomic_path
     from hyperdrive.errors import DiskFullError
-    from hyperdrive.pipeline.outputs import FORMATS
+    from hyperdrive.pipeline.batch.outputs import FORMATS
 
     def full(path: Path, record) -> list[Path]:
         with atomic_path(path.with_suffix(".npz")):

@@ -1,4 +1,4 @@
-"""Tests of hyperdrive.pipeline.streaming (Calibrator) with small synthetic white models."""
+"""Tests of hyperdrive.pipeline.streaming.calibrator (Calibrator) with small synthetic white models."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 
 from conftest import FLOAT32_ATOL
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.pipeline.streaming import (
+from hyperdrive.pipeline.streaming.calibrator import (
     Calibrator,
     normalized_difference_nearest,
     otsu_mask,

@@ -7,7 +7,7 @@ import pytest
 from skimage.filters import threshold_multiotsu, threshold_otsu
 
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.pipeline.stream_maps import otsu_mask
+from hyperdrive.pipeline.streaming.maps import otsu_mask
 from hyperdrive.terrain.segmentation import (
     iou,
     multi_otsu_thresholds,

@@ -50,7 +50,7 @@ def _registry(module: str, name: str) -> Callable[[], Iterable[str]]:
 
 
 #: choices of options that several commands share
-CUBE_FORMATS = choice(_registry("hyperdrive.pipeline.outputs", "FORMATS"))
+CUBE_FORMATS = choice(_registry("hyperdrive.pipeline.batch.outputs", "FORMATS"))
 DARK_SCALINGS = choice(_registry("hyperdrive.calibration.gain", "DARK_SCALINGS"))
 BAG_FORMATS = choice(_registry("hyperdrive.io.rosbag", "BAG_FORMATS"))
 SPLITS = choice(_registry("hyperdrive.calibration.split", "SPLITS"))
@@ -60,4 +60,4 @@ CAMERAS = choice(lambda: ("vnir", "swir"))
 DEVICES = choice(lambda: ("cpu", "cuda"))
 INTERPOLATIONS = choice(_registry("hyperdrive.registration.warp", "INTERPOLATIONS"))
 THRESHOLD_METHODS = choice(_registry("hyperdrive.terrain.segmentation", "THRESHOLD_METHODS"))
-DEMO_PRESETS = choice(_registry("hyperdrive.pipeline.demo", "MLP_MAX_EPOCHS"))
+DEMO_PRESETS = choice(_registry("hyperdrive.demo.run", "MLP_MAX_EPOCHS"))

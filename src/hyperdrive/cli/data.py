@@ -120,7 +120,7 @@ def calibrate_command(
 
     Exits 2 when no frame was calibrated (all dropped or failed); the manifest says why.
     """
-    from hyperdrive.pipeline.batch import calibrate_run
+    from hyperdrive.pipeline.batch.run import calibrate_run
 
     summary = calibrate_run(
         input_path,

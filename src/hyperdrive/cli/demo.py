@@ -22,8 +22,8 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Simulate, train, evaluate, calibrate a drive, map terrain and write report.html under OUT."""
-        from hyperdrive.pipeline.demo import run_demo
-        from hyperdrive.report.demo_report import plain_summary
+        from hyperdrive.demo.report import plain_summary
+        from hyperdrive.demo.run import run_demo
 
         result = run_demo(out, preset=preset, seed=seed, show_progress=True, device=device)
         typer.echo(f"demo finished in {sum(result.stage_seconds.values()):.1f} s")
@@ -44,7 +44,7 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of split and augmentation."),
     ) -> None:
         """Fit the per-pixel MLR model tile by tile on Dask (identical to 'hyperdrive train --method mlr')."""
-        from hyperdrive.pipeline.distributed import fit_mlr_distributed
+        from hyperdrive.pipeline.distributed.run import fit_mlr_distributed
 
         fit_mlr_distributed(
             campaign, split=split, augment=not no_augment, seed=seed, tile_rows=tile_rows, tile_cols=tile_cols,
@@ -68,7 +68,7 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Reflectance of every frame of each store, partitioned by frame, written as zarr."""
-        from hyperdrive.pipeline.distributed import calibrate_store_distributed, dask_client
+        from hyperdrive.pipeline.distributed.run import calibrate_store_distributed, dask_client
 
         out.mkdir(parents=True, exist_ok=True)
         with dask_client(workers=workers, scheduler=scheduler) as client:

@@ -1,4 +1,4 @@
-"""Calibration pipelines: batch runs over recorded data (:mod:`.batch`) and streaming (:mod:`.streaming`).
+"""Calibration pipelines: batch runs over recordings (:mod:`.batch`), streaming on the robot (:mod:`.streaming`) and Dask (:mod:`.distributed`).
 
 Names load lazily so that ``import hyperdrive.pipeline`` stays cheap.
 """
@@ -10,9 +10,9 @@ from typing import Any
 
 #: public name → submodule that defines it
 _LAZY: dict[str, str] = {
-    "Calibrator": "hyperdrive.pipeline.streaming",
-    "calibrate_run": "hyperdrive.pipeline.batch",
-    "RunSummary": "hyperdrive.pipeline.batch",
+    "Calibrator": "hyperdrive.pipeline.streaming.calibrator",
+    "calibrate_run": "hyperdrive.pipeline.batch.run",
+    "RunSummary": "hyperdrive.pipeline.batch.run",
 }
 
 __all__ = sorted(_LAZY)

@@ -1,7 +1,7 @@
 """Self-contained HTML report: inline CSS, figures as base64 PNG, no scripts, no external resources.
 
 A report is a list of :class:`Section` objects, each with paragraphs, tables and figures; the
-demo (:mod:`hyperdrive.pipeline.demo`) fills them. The page needs nothing but itself: open it from
+demo (:mod:`hyperdrive.demo.run`) fills them. The page needs nothing but itself: open it from
 a USB stick on a machine without network.
 """
 

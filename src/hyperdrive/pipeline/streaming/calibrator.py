@@ -43,13 +43,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive.calibration.exposure import suggest_integration_time
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.pipeline.exposure import suggest_integration_time
-from hyperdrive.pipeline.stream_buffers import CubePool
-from hyperdrive.pipeline.stream_maps import STREAM_INDICES, TerrainMaps, normalized_difference_nearest, otsu_mask
-from hyperdrive.pipeline.stream_white import WhiteState
-from hyperdrive.pipeline.stream_worker import ResultWorker
-from hyperdrive.pipeline.streaming_types import (
+from hyperdrive.pipeline.streaming.buffers import CubePool
+from hyperdrive.pipeline.streaming.maps import STREAM_INDICES, TerrainMaps, normalized_difference_nearest, otsu_mask
+from hyperdrive.pipeline.streaming.records import (
     CalibratedFrame,
     StreamStats,
     WhiteModelLike,
@@ -63,6 +61,8 @@ from hyperdrive.pipeline.streaming_types import (
     _temperature,
     stats_mapping,
 )
+from hyperdrive.pipeline.streaming.white import WhiteState
+from hyperdrive.pipeline.streaming.worker import ResultWorker
 from hyperdrive.sensors.spectrometer import PAIRINGS
 
 __all__ = [
@@ -78,7 +78,7 @@ __all__ = [
 
 #: denominators (white − dark) at or below this are invalid → NaN reflectance [normalized counts]
 DENOMINATOR_EPS = 1e-6
-#: the white state under its former name (used by :mod:`hyperdrive.pipeline.distributed`)
+#: the white state under its former name (used by :mod:`hyperdrive.pipeline.distributed.run`)
 _WhiteState = WhiteState
 #: captures handed to the background worker at most (the hand-off queue bound) [captures]
 _MAX_IN_FLIGHT = 2
@@ -112,7 +112,7 @@ class Calibrator:
     indices : sequence of str
         Terrain maps to compute, names of :data:`STREAM_INDICES`.
     suggest_exposure : bool
-        Attach an :class:`~hyperdrive.pipeline.exposure.ExposureSuggestion` when the white changes.
+        Attach an :class:`~hyperdrive.calibration.exposure.ExposureSuggestion` when the white changes.
     max_spectra : int
         Spectra kept per spectrometer for pairing [spectra].
     register_cube : bool
@@ -123,7 +123,7 @@ class Calibrator:
         0 (default): safe recycling, where a registered cube is reused only once no result or view
         references it, so results you keep are never overwritten. N > 0: recycle N cubes in turn, so
         a result's ``.registered`` is overwritten N captures later; copy it to keep it longer
-        (:mod:`~hyperdrive.pipeline.stream_buffers`) [cubes].
+        (:mod:`~hyperdrive.pipeline.streaming.buffers`) [cubes].
     background : bool
         Register and compute maps on one worker thread; at most two captures wait for it, so
         ``poll`` blocks (backpressure) rather than queueing without bound. Results keep their order.
@@ -514,7 +514,7 @@ class Calibrator:
         return wl
 
     def _buffer(self) -> NDArray[np.float32] | None:
-        """The cube to register into (:class:`~hyperdrive.pipeline.stream_buffers.CubePool`), None to allocate."""
+        """The cube to register into (:class:`~hyperdrive.pipeline.streaming.buffers.CubePool`), None to allocate."""
         shape = getattr(self._registrar, "output_shape", None)
         if shape is None or getattr(self._registrar, "layout", "bsq") != "bsq":
             return None

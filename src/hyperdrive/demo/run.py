@@ -30,8 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hyperdrive.errors import ConfigurationError
-from hyperdrive.pipeline.demo_stages import (
+from hyperdrive.demo.stages import (
     DEMO_FRAMES,
     METHODS,
     MLP_MAX_EPOCHS,
@@ -43,7 +42,8 @@ from hyperdrive.pipeline.demo_stages import (
     stage_register,
     stage_simulate,
 )
-from hyperdrive.pipeline.demo_terrain import stage_moisture, stage_targets, stage_vegetation
+from hyperdrive.demo.terrain import stage_moisture, stage_targets, stage_vegetation
+from hyperdrive.errors import ConfigurationError
 
 __all__ = ["DEMO_FRAMES", "METHODS", "MLP_MAX_EPOCHS", "STAGES", "DemoResult", "run_demo"]
 
@@ -83,8 +83,8 @@ def _clean(value: Any) -> Any:
 
 
 def _stage_report(st: DemoState) -> Path:
+    from hyperdrive.demo.report import demo_sections, summary_rows
     from hyperdrive.report import write_report
-    from hyperdrive.report.demo_report import demo_sections, summary_rows
 
     doc = {
         "preset": st.preset,

@@ -1,12 +1,12 @@
-"""Tests of hyperdrive.pipeline.exposure (integration-time suggestions, eq. 12 linearity)."""
+"""Tests of hyperdrive.calibration.exposure (integration-time suggestions, eq. 12 linearity)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from hyperdrive.calibration.exposure import suggest_integration_time, suggest_spectrometer_time
 from hyperdrive.errors import InputError
-from hyperdrive.pipeline.exposure import suggest_integration_time, suggest_spectrometer_time
 
 REL = 1e-9
 

@@ -10,8 +10,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive.calibration.exposure import ExposureSuggestion
 from hyperdrive.errors import InputError
-from hyperdrive.pipeline.exposure import ExposureSuggestion
 
 __all__ = ["CalibratedFrame", "StreamStats", "WhiteModelLike", "stats_mapping"]
 

@@ -21,7 +21,7 @@ from hyperdrive.calibration.gain import (
     reflectance_gain,
 )
 from hyperdrive.errors import InputError
-from hyperdrive.pipeline.streaming_types import WhiteModelLike
+from hyperdrive.pipeline.streaming.records import WhiteModelLike
 
 __all__ = ["WhiteState"]
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from hyperdrive.cli import run
+from hyperdrive.demo.run import DEMO_FRAMES, METHODS, STAGES, run_demo
 from hyperdrive.errors import ConfigurationError
 from hyperdrive.evaluation import BASELINES, target_masks
 from hyperdrive.io.npzio import load_cube_npz
-from hyperdrive.pipeline.demo import DEMO_FRAMES, METHODS, STAGES, run_demo
 from test_report import CHROMIUM, render_in_chromium
 
 

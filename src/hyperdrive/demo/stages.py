@@ -238,7 +238,7 @@ def recordings(st: DemoState) -> list[tuple[str, Path]]:
 
 def stage_calibrate(st: DemoState) -> None:
     """``calibrate_run`` on the drive and the testbed with the best model of each camera."""
-    from hyperdrive.pipeline.batch import calibrate_run
+    from hyperdrive.pipeline.batch.run import calibrate_run
 
     for name, src in [*recordings(st), ("testbed", st.testbed)]:
         out = st.out / "calibrated" / name

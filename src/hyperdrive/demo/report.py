@@ -1,4 +1,4 @@
-"""Sections of the demo's ``report.html``, built from the demo state (:mod:`hyperdrive.pipeline.demo`).
+"""Sections of the demo's ``report.html``, built from the demo state (:mod:`hyperdrive.demo.run`).
 
 They mirror the paper: Table III per method and sensor, error maps and the radial error profile,
 white spectra predicted vs true, Spectralon / grey-tile recovery against naive min–max over the day

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive.pipeline.demo_stages import (
+from hyperdrive.demo.stages import (
     CAMERAS,
     DRY_MAX_PCT,
     METHODS,

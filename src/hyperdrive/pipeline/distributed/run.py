@@ -221,7 +221,7 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
     import xarray as xr
 
     from hyperdrive.calibration.models import load_white_model
-    from hyperdrive.pipeline.streaming import _WhiteState
+    from hyperdrive.pipeline.streaming.calibrator import _WhiteState
 
     model = load_white_model(model_path)
     sl = slice(start, stop)
@@ -287,7 +287,7 @@ def _output_dataset(model: Any, model_path: Path, ds: Any, store: Path, chunk: i
     import xarray as xr
 
     from hyperdrive import __version__
-    from hyperdrive.pipeline.manifest import sha256
+    from hyperdrive.pipeline.batch.manifest import sha256
 
     n, rows, cols, bands = ds["camera_counts"].shape
     pre = model.preprocessing

@@ -13,7 +13,7 @@ options skips frames whose outputs still match the size and SHA-256 recorded in 
 frame (corrupt file, band count disagreeing with the model, NaN spectrum) is recorded as
 ``failed`` with its error and the run carries on. Counts are per camera frame (a dataset frame with
 a VNIR and a SWIR cube counts twice). With ``bag_out`` the reflectance cubes also go to a ROS bag
-(:func:`~hyperdrive.pipeline.outputs.write_reflectance_bag`).
+(:func:`~hyperdrive.pipeline.batch.outputs.write_reflectance_bag`).
 
 Parts: inputs in :mod:`.sources`, manifest and summary in :mod:`.manifest`, cube files and the
 bag in :mod:`.outputs`.
@@ -37,9 +37,9 @@ from hyperdrive.io.errors import FrameError
 from hyperdrive.io.npzio import CubeRecord
 from hyperdrive.io.pairing import CameraItem
 from hyperdrive.io.rosbag import BAG_FORMATS
-from hyperdrive.pipeline.manifest import MANIFEST_NAME, Manifest, RunSummary, mask_summary, sha256, verified
-from hyperdrive.pipeline.outputs import FORMATS, output_files, output_target, write_reflectance_bag
-from hyperdrive.pipeline.sources import SOURCES, detect_source
+from hyperdrive.pipeline.batch.manifest import MANIFEST_NAME, Manifest, RunSummary, mask_summary, sha256, verified
+from hyperdrive.pipeline.batch.outputs import FORMATS, output_files, output_target, write_reflectance_bag
+from hyperdrive.pipeline.batch.sources import SOURCES, detect_source
 
 __all__ = ["FORMATS", "MANIFEST_NAME", "SOURCES", "RunSummary", "calibrate_run", "detect_source"]
 
@@ -246,7 +246,7 @@ def calibrate_run(
         Also write every reflectance cube of the output folder as ``hyper_drive/DataCube``
         messages with the input timestamps to this bag (replaced when the run completes), on
         ``/ximea/reflectance`` and ``/imec/reflectance`` (derived from the input topics, see
-        :func:`~hyperdrive.pipeline.outputs.reflectance_topic`).
+        :func:`~hyperdrive.pipeline.batch.outputs.reflectance_topic`).
     bag_format : {"ros1", "rosbag2", "ros2-sqlite3", "ros2-mcap"}
         ``ros1``: a ``.bag`` file; the others a ROS 2 bag folder (``rosbag2`` = sqlite3).
     dark_scaling : {"paper", "fixed"}
