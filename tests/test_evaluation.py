@@ -61,7 +61,8 @@ def test_leave_one_day_out_end_to_end(tmp_path: Path) -> None:
         tmp_path / "lodo", preset="tiny", methods=("mlr", "physical"), frames=2, held_out=("wet",),
         show_progress=False,
     )  # fmt: skip
-    assert report.methods == ["mlr", "physical", *BASELINES]
+    # each model with its tilt correction, and without it (``-no-imu``), beside the baselines
+    assert report.methods == ["mlr", "physical", "mlr-no-imu", "physical-no-imu", *BASELINES]
     saved = json.loads((tmp_path / "lodo" / "heldout.json").read_text())
     assert saved["days"]["wet"]["vnir_train_samples"] > 0
     for cam in ("vnir", "swir"):

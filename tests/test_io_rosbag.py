@@ -179,3 +179,61 @@ def test_combined_spectra_times(tmp_path):
     assert items["swir"].spectrometer_integration_time_ms is None
     with BagReader(_combined_bag(tmp_path, 50.0)) as bag, pytest.raises(BagError, match=r"one integrationTime \(50"):
         list(bag_camera_items(bag))
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "ros2-sqlite3"])
+def test_imu_attitude_paired_with_each_spectrum(tmp_path, fmt, rng):
+    """``sensor_msgs/Imu`` orientations (REP 103) reach each camera item as (pitch, roll, heading) [deg]."""
+    from hyperdrive.io.messages import imu_message
+    from hyperdrive.io.rosbag import bag_camera_items
+
+    path = _bag_path(tmp_path, fmt)
+    _write_drive(path, fmt, rng)
+    flavour = BAG_FORMATS[fmt][0]
+    extra = tmp_path / ("with_imu.bag" if fmt == "ros1" else "with_imu")
+    with BagReader(path) as src, BagWriter(extra, format=fmt) as w:
+        for conn, t, raw in src.reader.messages():
+            w.write_serialized(conn.topic, conn.msgtype, raw, t)
+        for i in range(30):  # 100 Hz IMU around the 3 captures, pitching 0.1° per sample
+            t = T0 - 20_000_000 + i * 10_000_000
+            w.write("/imu/data", imu_message(0.1 * i, -1.0, 250.0, timestamp_ns=t, flavour=flavour), t)
+        w.write("/imu/data", _zero_orientation(flavour, T0 + 3), T0 + 3)  # "no orientation": skipped
+    with BagReader(extra) as bag:
+        times, _rows = bag.attitudes()
+        assert times.size == 30
+        assert np.all(np.diff(times) > 0)
+        items = [i for i in bag_camera_items(bag) if i.camera == "vnir"]
+    assert len(items) == 3
+    for n, item in enumerate(items):
+        # the VIS-NIR reading of capture n is at T0 + n·100 ms + 3 ns: the IMU sample 2 + 10 n
+        assert item.attitude_deg == pytest.approx((0.1 * (2 + 10 * n), -1.0, 250.0), abs=1e-6)
+    with BagReader(path) as bag:  # no IMU: no attitude
+        assert all(i.attitude_deg is None for i in bag_camera_items(bag))
+
+
+def _zero_orientation(flavour, t):
+    from hyperdrive.io.messages import imu_message
+
+    msg = imu_message(0.0, 0.0, 0.0, timestamp_ns=t, flavour=flavour)
+    store = typestore(flavour)
+    msg.orientation = store.types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=0.0)
+    return msg
+
+
+def test_several_imu_topics_need_a_choice(tmp_path, rng):
+    from hyperdrive.io.messages import imu_message
+
+    path = tmp_path / "two.bag"
+    _write_drive(path, "ros1", rng, n=1)
+    out = tmp_path / "two_imu.bag"
+    with BagReader(path) as src, BagWriter(out, format="ros1") as w:
+        for conn, t, raw in src.reader.messages():
+            w.write_serialized(conn.topic, conn.msgtype, raw, t)
+        w.write("/imu/a", imu_message(1.0, 0.0, 0.0, timestamp_ns=T0, flavour="ros1"), T0)
+        w.write("/imu/b", imu_message(2.0, 0.0, 0.0, timestamp_ns=T0, flavour="ros1"), T0)
+    with BagReader(out) as bag:
+        with pytest.raises(BagError, match="several IMU topics"):
+            bag.attitudes()
+        assert bag.attitudes("/imu/b")[1][0, 0] == pytest.approx(2.0)
+        with pytest.raises(BagError, match="no sensor_msgs/msg/Imu"):
+            bag.attitudes("/imu/c")

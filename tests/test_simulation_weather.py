@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.sensors.geometry import tilted_plane as _tilted_plane
 from hyperdrive.simulation.campaign import CAMERA_TARGET, SPECTROMETER_TILE, occluder_sky_view
-from hyperdrive.simulation.drive import _tilted_plane
 from hyperdrive.simulation.presets import preset_days
 from hyperdrive.simulation.sun import CloudProcess
 from hyperdrive.simulation.weather import day_from_dict, day_to_dict, generate_days, resolve_days
@@ -97,3 +97,19 @@ def test_scenario_file_sets_the_physical_settings(tmp_path) -> None:
     assert (
         run(["simulate", "drive", str(tmp_path / "d"), "--preset", "tiny", "--frames", "1", "--scenario", str(f)]) == 2
     )
+
+
+def test_tile_shade_blocks_the_direct_sun_on_the_tile_only(tmp_path) -> None:
+    """``tile_shade_fraction=1``: every tile reading loses the direct sun, the scene keeps it."""
+    from hyperdrive.io.dataset import open_dataset
+    from hyperdrive.simulation.drive import simulate_drive
+
+    kw = {"frames": 1, "preset": "tiny", "seed": 2, "day": "clear", "show_progress": False}
+    lit = next(iter(open_dataset(simulate_drive(tmp_path / "lit", **kw))))
+    shaded = next(iter(open_dataset(simulate_drive(tmp_path / "shaded", tile_shade_fraction=1.0, **kw))))
+    assert shaded.metadata["tile_shaded"] is True
+    assert lit.metadata["tile_shaded"] is False
+    assert shaded.spectrum_for("vnir").sum() < 0.5 * lit.spectrum_for("vnir").sum()
+    np.testing.assert_array_equal(shaded.cube("vnir"), lit.cube("vnir"))
+    with pytest.raises(InputError):
+        simulate_drive(tmp_path / "bad", tile_shade_fraction=1.5, **kw)

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive.calibration.attitude import TileCorrection
 from hyperdrive.calibration.dark import DarkModel, fit_dark_model
 from hyperdrive.calibration.normalize import dark_reference
 from hyperdrive.calibration.wavelengths import nearest_indices, response_weights
@@ -78,6 +79,9 @@ class Preprocessing:
         temperature. None: the paper's minimum of the darks (eqs. 9–10).
     reference_temperature_c : float, optional
         Temperature assumed for readings without one (the campaign's median sample temperature) [°C].
+    tile_correction : TileCorrection, optional
+        How to bring a tilted spectrometer tile's reading to a level tile's
+        (:mod:`~hyperdrive.calibration.attitude`), fitted on the training days; None: no correction.
     """
 
     camera: str
@@ -96,6 +100,7 @@ class Preprocessing:
     camera_dark: DarkModel | None = None
     spectrometer_dark: DarkModel | None = None
     reference_temperature_c: float | None = None
+    tile_correction: TileCorrection | None = None
 
     def __post_init__(self) -> None:
         nb, npx = self.band_wavelength_nm.shape[0], self.spectrometer_wavelength_nm.shape[0]
@@ -325,6 +330,7 @@ class Preprocessing:
             "reference_temperature_c": self.reference_temperature_c,
             "camera_dark": _dark_meta(self.camera_dark),
             "spectrometer_dark": _dark_meta(self.spectrometer_dark),
+            "tile_correction": None if self.tile_correction is None else self.tile_correction.to_metadata(),
         }
 
     def to_arrays(self) -> dict[str, NDArray[Any]]:
@@ -367,6 +373,9 @@ class Preprocessing:
             reference_temperature_c=None
             if meta.get("reference_temperature_c") is None
             else float(meta["reference_temperature_c"]),
+            tile_correction=None
+            if meta.get("tile_correction") is None
+            else TileCorrection.from_metadata(meta["tile_correction"]),
         )
 
 

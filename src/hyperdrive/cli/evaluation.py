@@ -24,6 +24,13 @@ def heldout(
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of simulations and trainings.")] = 0,
     mlp_epochs: Annotated[int, typer.Option("--mlp-epochs", min=1, help="Epoch cap of mlp trainings.")] = 60,
     device: Annotated[str, typer.Option("--device", callback=_opt.DEVICES, help="cpu or cuda (mlp only).")] = "cpu",
+    imu: Annotated[
+        bool,
+        typer.Option(
+            "--imu/--no-imu",
+            help="Correct the spectrometer tile for the robot's recorded pitch and roll (and also score without).",
+        ),
+    ] = True,
 ) -> None:
     """Leave one day out: train without each day, drive on it, score Spectralon and grey tiles per band."""
     from rich.console import Console
@@ -35,7 +42,7 @@ def heldout(
     held = None if days is None else tuple(d.strip() for d in days.split(",") if d.strip())
     report = leave_one_day_out(
         out, preset=preset, seed=seed, methods=names, frames=frames, held_out=held,
-        method_options={"mlp": {"max_epochs": mlp_epochs}}, device=device, show_progress=True,
+        method_options={"mlp": {"max_epochs": mlp_epochs}}, device=device, imu=imu, show_progress=True,
     )  # fmt: skip
     console = Console(file=sys.stdout, width=160)
     day_keys = list(report.days)

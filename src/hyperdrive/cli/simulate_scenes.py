@@ -56,6 +56,7 @@ def run_drive(
         overwrite=overwrite,
         spectrometer_tile=sc.spectrometer_tile,
         attitude_std_deg=sc.attitude_std_deg,
+        tile_shade_fraction=sc.tile_shade_fraction,
     )
     typer.echo(f"wrote {frames} drive frames ({preset}, seed {seed}) to {path} in {time.perf_counter() - start:.1f} s")
 

@@ -131,7 +131,12 @@ def stage_targets(st: DemoState) -> None:
     calibrators: dict[str, dict[str, Any]] = {}
     for cam in CAMERAS:
         c = open_campaign(st.campaigns[cam])
-        cal: dict[str, Any] = {m: model_calibrator(st.models[(cam, m)]) for m in METHODS if (cam, m) in st.models}
+        # each model's production path: the tile levelled by the frame's recorded attitude (IMU), as `calibrate`
+        cal: dict[str, Any] = {
+            m: model_calibrator(st.models[(cam, m)], st.models[(cam, m)].preprocessing.tile_correction)
+            for m in METHODS
+            if (cam, m) in st.models
+        }
         capture = noon_capture(c, st.splits[cam].train)
         cal.update(baseline_calibrators(Preprocessing.from_campaign(c), capture,
                                         Preprocessing.from_campaign(c, features="response")))  # fmt: skip

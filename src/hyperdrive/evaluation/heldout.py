@@ -104,6 +104,10 @@ def summarize(rows: list[dict[str, Any]], methods: list[str]) -> dict[str, Any]:
     return out
 
 
+#: suffix of a model scored without the attitude correction
+NO_IMU = "-no-imu"
+
+
 def leave_one_day_out(
     out: str | Path,
     *,
@@ -116,6 +120,7 @@ def leave_one_day_out(
     method_options: dict[str, dict[str, Any]] | None = None,
     device: str = "cpu",
     drive_options: dict[str, Any] | None = None,
+    imu: bool = True,
     show_progress: bool = True,
 ) -> HeldOutReport:
     """Score every white model and baseline on drives of days held out of training.
@@ -143,6 +148,10 @@ def leave_one_day_out(
     drive_options : dict, optional
         Extra physical settings of the drives (:func:`~hyperdrive.simulation.drive.simulate_drive`
         keywords, e.g. ``attitude_std_deg``).
+    imu : bool
+        Correct each model's spectrum for the robot's recorded attitude
+        (the model's :attr:`~hyperdrive.calibration.preprocessing.Preprocessing.tile_correction`, fitted on
+        the training days) and also score the model without it, as ``<method>-no-imu``.
     show_progress : bool
         Progress on stderr.
 
@@ -192,7 +201,10 @@ def leave_one_day_out(
                 model = train_white_model(
                     c, m, split=split, seed=seed, device=device, show_progress=False, **options.get(m, {})
                 )
-                cal[m] = model_calibrator(model)
+                tile = model.preprocessing.tile_correction
+                cal[m] = model_calibrator(model, tile if imu else None)
+                if imu and tile is not None:
+                    cal[f"{m}{NO_IMU}"] = model_calibrator(model)
             pre = Preprocessing.from_campaign(c)
             weighted = Preprocessing.from_campaign(c, features="response")
             capture = noon_capture(c, split.train)
@@ -210,7 +222,8 @@ def leave_one_day_out(
             for frame, info in drive_frames(drive, cam):
                 for r in score_frame(frame, info, calibrators[cam]):
                     rows.append({"day": key, **r})
-    method_names = list(methods) + list(BASELINES)
+    scored = {r["method"] for r in rows}
+    method_names = [*methods, *(f"{m}{NO_IMU}" for m in methods if f"{m}{NO_IMU}" in scored), *BASELINES]
     report = HeldOutReport(
         rows, day_info, {c: [float(v) for v in opened[c].band_wavelength_nm] for c in CAMERAS}, method_names
     )

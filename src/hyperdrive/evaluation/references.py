@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive.calibration.attitude import Attitude, TileCorrection, level_spectrum
 from hyperdrive.calibration.preprocessing import Preprocessing
 from hyperdrive.errors import InputError
 
@@ -61,6 +62,8 @@ class FrameData:
         True white signal (no dark) and true dark of the frame [counts] (simulated frames only).
     temperature_c : float or None
         Sensor temperature of the frame and its spectrum [°C], where recorded.
+    attitude : Attitude or None
+        The robot's pitch, roll and heading at the spectrum's time (IMU), where recorded.
     """
 
     name: str
@@ -72,6 +75,7 @@ class FrameData:
     oracle_white: NDArray[np.float32] | None = None
     oracle_dark: NDArray[np.float32] | None = None
     temperature_c: float | None = None
+    attitude: Attitude | None = None
 
 
 @dataclass(frozen=True)
@@ -122,11 +126,25 @@ def noon_capture(campaign: Any, candidates: NDArray[np.int64], *, utc_offset_h: 
     )
 
 
-def model_calibrator(model: Any) -> Calibrator:
-    """A white model's production path: ``predict`` the white, then ``model.reflectance`` (eq. 13)."""
+def model_calibrator(model: Any, tile_correction: TileCorrection | None = None) -> Calibrator:
+    """A white model's production path: ``predict`` the white, then ``model.reflectance`` (eq. 13).
+
+    With ``tile_correction``, a frame's spectrum is first brought to a level tile's
+    (:func:`~hyperdrive.calibration.attitude.level_spectrum`) where the frame records its attitude.
+    """
 
     def calibrate(frame: FrameData) -> NDArray[np.float32]:
-        white = model.predict(frame.spectrum, frame.spectrometer_integration_time_ms, frame.temperature_c)
+        spectrum = frame.spectrum
+        if tile_correction is not None and frame.attitude is not None:
+            spectrum = level_spectrum(
+                tile_correction,
+                model.preprocessing,
+                spectrum,
+                frame.spectrometer_integration_time_ms,
+                frame.attitude,
+                frame.temperature_c,
+            )
+        white = model.predict(spectrum, frame.spectrometer_integration_time_ms, frame.temperature_c)
         return np.asarray(
             model.reflectance(
                 frame.counts, white, integration_time_ms=frame.integration_time_ms, temperature_c=frame.temperature_c

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive.calibration.attitude import Attitude
 from hyperdrive.errors import InputError
 from hyperdrive.evaluation.references import FrameData
 
@@ -114,6 +115,9 @@ def drive_frames(folder: str | Path, camera: str) -> Iterator[tuple[FrameData, d
             np.load(white_p) if white_p.is_file() else None,
             np.load(dark_p) if dark_p.is_file() else None,
             None if frame.metadata.get("temperature_c") is None else float(frame.metadata["temperature_c"]),
+            Attitude.from_metadata(
+                frame.metadata, int(frame.metadata.get("spectrometer_timestamp_ns", frame.metadata["timestamp_ns"]))
+            ),
         )
         labels = np.load(truth_dir / f"{n}_{camera}_labels.npy")
         shadow = np.load(truth_dir / f"{n}_{camera}_shadow.npy")

@@ -428,6 +428,7 @@ def camera_items(dataset: Dataset, *, max_skew_s: float = 1.0) -> Iterator[Camer
                 dropped_reason=reason,
                 camera_temperature_c=_temperature(frame.metadata),
                 spectrometer_temperature_c=_temperature(frame.metadata, "spectrometer_temperature_c"),
+                attitude_deg=_attitude(frame.metadata),
             )
 
 
@@ -439,6 +440,15 @@ def _temperature(metadata: dict[str, Any], key: str = "temperature_c") -> float 
     except (TypeError, ValueError):
         return None
     return t if np.isfinite(t) else None
+
+
+def _attitude(metadata: dict[str, Any]) -> tuple[float, float, float] | None:
+    """METADATA ``pitch_deg``, ``roll_deg``, ``heading_deg`` [deg]; None unless all three are finite numbers."""
+    try:
+        values = tuple(float(metadata[k]) for k in ("pitch_deg", "roll_deg", "heading_deg"))
+    except (KeyError, TypeError, ValueError):
+        return None
+    return (values[0], values[1], values[2]) if all(np.isfinite(v) for v in values) else None
 
 
 def _raise(exc: FrameError) -> NDArray[Any]:

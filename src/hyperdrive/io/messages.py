@@ -36,6 +36,7 @@ __all__ = [
     "SPECTRA",
     "cube_from_message",
     "cube_message",
+    "imu_message",
     "spectrum_from_message",
     "spectrum_message",
     "stamp_ns",
@@ -46,6 +47,8 @@ DATACUBE = "hyper_drive/msg/DataCube"
 MULTIPLE_DATACUBES = "hyper_drive/msg/MultipleDataCubes"
 SPECTRA = "spectrometer_drivers/msg/Spectra"
 IMAGE = "sensor_msgs/msg/Image"
+#: the robot's attitude (``orientation`` in an east-north-up frame, REP 103)
+IMU = "sensor_msgs/msg/Imu"
 
 #: message type → ``.msg`` text (robot driver packages)
 MESSAGE_DEFINITIONS: dict[str, str] = {
@@ -178,6 +181,37 @@ def spectrum_message(
         humidity=0,
         temp=round(float(temperature_c)),
         fiber=0,
+    )
+
+
+def imu_message(
+    pitch_deg: float,
+    roll_deg: float,
+    heading_deg: float,
+    *,
+    timestamp_ns: int,
+    frame_id: str = "base_link",
+    flavour: Literal["ros1", "ros2"] = "ros2",
+) -> Any:
+    """Build a ``sensor_msgs/Imu`` message carrying an attitude [deg] as its REP 103 orientation.
+
+    Pitch nose up, roll right side down, heading clockwise from north (all positive); the angular
+    velocity and acceleration are left zero with covariance ``-1`` (not provided).
+    """
+    from hyperdrive.sensors.geometry import quaternion_from_attitude
+
+    store = typestore(flavour)
+    x, y, z, w = quaternion_from_attitude(pitch_deg, roll_deg, heading_deg)
+    vec = store.types["geometry_msgs/msg/Vector3"]
+    unknown = np.full(9, -1.0, dtype=np.float64)
+    return store.types[IMU](
+        header=_header(store, timestamp_ns, frame_id, flavour),
+        orientation=store.types["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w),
+        orientation_covariance=np.zeros(9, dtype=np.float64),
+        angular_velocity=vec(x=0.0, y=0.0, z=0.0),
+        angular_velocity_covariance=unknown,
+        linear_acceleration=vec(x=0.0, y=0.0, z=0.0),
+        linear_acceleration_covariance=unknown.copy(),
     )
 
 

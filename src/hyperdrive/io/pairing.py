@@ -218,6 +218,9 @@ class CameraItem:
         Bag topic the cube came from (None for files).
     camera_temperature_c, spectrometer_temperature_c : float or None
         Sensor temperatures where the recording has them [°C] (dark models use them).
+    attitude_deg : (pitch, roll, heading) tuple of float or None
+        The robot's attitude at the spectrum [deg] where the recording has it (an IMU); the tile
+        correction (:mod:`hyperdrive.calibration.attitude`) uses it.
     """
 
     frame: str
@@ -235,3 +238,4 @@ class CameraItem:
     source_topic: str | None = None
     camera_temperature_c: float | None = None
     spectrometer_temperature_c: float | None = None
+    attitude_deg: tuple[float, float, float] | None = None

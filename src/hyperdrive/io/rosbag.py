@@ -46,6 +46,7 @@ from hyperdrive.io.errors import BagError, FrameError
 from hyperdrive.io.messages import (
     DATACUBE,
     IMAGE,
+    IMU,
     MULTIPLE_DATACUBES,
     SPECTRA,
     cube_from_message,
@@ -56,6 +57,7 @@ from hyperdrive.io.messages import (
 )
 from hyperdrive.io.pairing import CameraItem, TopicHints, classify_cube, classify_spectrum, pair_nearest, split_combined
 from hyperdrive.sensors.camera import load_camera
+from hyperdrive.sensors.geometry import attitude_from_quaternion
 from hyperdrive.sensors.spectrometer import PAIRINGS
 
 __all__ = ["BAG_FORMATS", "BagCube", "BagReader", "BagSpectrum", "BagWriter", "bag_camera_items", "write_cube_bag"]
@@ -67,7 +69,9 @@ BAG_FORMATS: dict[str, tuple[Literal["ros1", "ros2"], StoragePlugin | None]] = {
     "ros2-mcap": ("ros2", StoragePlugin.MCAP),
     "rosbag2": ("ros2", StoragePlugin.SQLITE3),  # ROS 2's default storage
 }
-_KNOWN = {DATACUBE, MULTIPLE_DATACUBES, SPECTRA, IMAGE}
+_KNOWN = {DATACUBE, MULTIPLE_DATACUBES, SPECTRA, IMAGE, IMU}
+#: an IMU sample further than this from a spectrometer reading is not used for it [s]
+IMU_MAX_SKEW_S = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -228,6 +232,33 @@ class BagReader:
         out.sort(key=lambda s: s.timestamp_ns)
         return out
 
+    def attitudes(self, topic: str | None = None) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Every ``sensor_msgs/Imu`` orientation: times [ns] and ``(pitch, roll, heading)`` rows [deg].
+
+        ``topic`` picks one IMU topic; by default the bag must hold at most one. Samples with a zero
+        quaternion (the message's "no orientation") are skipped; other bad quaternions raise :class:`BagError`.
+        """
+        topics = sorted({c.topic for c in self.reader.connections if c.msgtype == IMU})
+        if topic is None and len(topics) > 1:
+            raise BagError(f"{self.path}: several IMU topics {topics}; pass the one to use (--imu-topic)")
+        if topic is not None and topic not in topics:
+            raise BagError(f"{self.path}: no {IMU} messages on {topic!r} (IMU topics: {topics or 'none'})")
+        times: list[int] = []
+        rows: list[tuple[float, float, float]] = []
+        for conn, _, msg in self._messages({IMU}):
+            if topic is not None and conn.topic != topic:
+                continue
+            o = msg.orientation
+            if o.x == 0 and o.y == 0 and o.z == 0 and o.w == 0:
+                continue
+            try:
+                rows.append(attitude_from_quaternion(o.x, o.y, o.z, o.w))
+            except ValueError as exc:
+                raise BagError(f"{self.path}: {conn.topic} at {stamp_ns(msg.header)} ns: {exc}") from None
+            times.append(stamp_ns(msg.header))
+        order = np.argsort(np.asarray(times, dtype=np.int64), kind="stable")
+        return np.asarray(times, dtype=np.int64)[order], np.asarray(rows, dtype=np.float64).reshape(-1, 3)[order]
+
     def cubes(self) -> Iterator[BagCube]:
         """Camera cubes one at a time (``MultipleDataCubes`` are unpacked), in bag time order."""
         index = 0
@@ -357,15 +388,26 @@ def _timelines(
     return lines
 
 
-def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0) -> Iterator[CameraItem]:
+def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0, imu_topic: str | None = None) -> Iterator[CameraItem]:
     """Camera cubes of an open bag, each paired with its spectrometer's reading nearest in time.
 
     Frame names are ``<bag stem>_<n:04d>``, ``n`` counting the camera's cubes. Cubes with no
     reading within ``max_skew_s`` [s] come with ``dropped_reason`` set; a cube whose camera cannot
     be told from content or topic raises nothing here — it is yielded with camera ``"unknown"``
-    and fails in calibration with a message naming the topic.
+    and fails in calibration with a message naming the topic. Where the bag holds ``sensor_msgs/Imu``
+    orientations (``imu_topic``, or the only IMU topic), each item carries the attitude nearest the
+    spectrometer reading (within :data:`IMU_MAX_SKEW_S`) for the tile's tilt correction.
     """
     lines = _timelines(bag.spectra(), bag.path)
+    imu_times, imu_rows = bag.attitudes(imu_topic)
+
+    def attitude_at(t_ns: int) -> tuple[float, float, float] | None:
+        if imu_times.size == 0:
+            return None
+        hit = pair_nearest([t_ns], imu_times, max_skew_s=IMU_MAX_SKEW_S)
+        j = int(hit.index[0])
+        return None if j < 0 else (float(imu_rows[j, 0]), float(imu_rows[j, 1]), float(imu_rows[j, 2]))
+
     times = {k: np.array([s.timestamp_ns for s, _ in v], dtype=np.int64) for k, v in lines.items()}
     counters: dict[str, int] = {}
     stem = bag.path.name.removesuffix(".bag")
@@ -415,4 +457,5 @@ def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0) -> Iterator[Cam
             camera_integration_time_ms=None,
             fwhm_nm=load_camera(camera).fwhm_nm,
             source_topic=cube.topic,
+            attitude_deg=attitude_at(reading.timestamp_ns),
         )

@@ -38,6 +38,12 @@ from hyperdrive._util import progress
 from hyperdrive.errors import CampaignError, ConfigurationError
 from hyperdrive.io.campaign import CampaignWriter
 from hyperdrive.sensors.camera import BUILTIN_CAMERAS, load_camera
+from hyperdrive.sensors.geometry import (  # noqa: F401  (re-exported: the simulator's geometry)
+    FERRULE_HEIGHT_M,
+    FERRULE_OCCLUDER_RADIUS_M,
+    TILE_SKY_VIEW,
+    occluder_sky_view,
+)
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 from hyperdrive.simulation import sun
 from hyperdrive.simulation.materials import material_reflectance
@@ -90,21 +96,6 @@ class Plane:
     ground_albedo: float = 0.0
 
 
-def occluder_sky_view(radius_m: float, height_m: float) -> float:
-    """Sky view of a point under a centred disc occluder: ``1 − r² / (r² + h²)`` [0–1].
-
-    The cosine-weighted (irradiance) share of the hemisphere hidden by a disc of radius ``r`` [m]
-    held ``h`` [m] above the point is ``sin² θ`` with ``tan θ = r / h``.
-    """
-    if not (radius_m >= 0 and height_m > 0 and np.isfinite(radius_m) and np.isfinite(height_m)):
-        raise ConfigurationError(f"occluder radius must be ≥ 0 m and height > 0 m, got {radius_m}, {height_m}")
-    return float(1.0 - radius_m**2 / (radius_m**2 + height_m**2))
-
-
-#: fibre ferrule above the spectrometer tile (paper Sec. III-B: "ferrules offset 4 cm above") [m]
-FERRULE_HEIGHT_M = 0.04
-#: radius of what hides the sky above the tile: an SMA905 connector nut and its holder, ≈ 10 mm across [m]
-FERRULE_OCCLUDER_RADIUS_M = 0.005
 #: distance of the camera head from the campaign panel: a 25 cm panel fills the 25° field of view [m]
 CAMERA_TARGET_DISTANCE_M = 0.125 / np.tan(np.radians(12.5))
 #: the 250 × 82 mm sensor housing (paper Sec. III-A) seen from the panel: view factor A / (π d²) [0–1]
@@ -114,9 +105,7 @@ CAMERA_HOUSING_VIEW = 0.250 * 0.082 / (np.pi * CAMERA_TARGET_DISTANCE_M**2)
 #: as the recording how-to asks), the sensor head above it hides ≈ 2 % of the sky
 CAMERA_TARGET = Plane(tilt_deg=0.0, azimuth_deg=180.0, sky_view=round(1.0 - CAMERA_HOUSING_VIEW, 4), ground_albedo=0.2)
 #: spectrometer tile: flat under its fibre ferrule, which hides 1.5 % of the sky (:func:`occluder_sky_view`)
-SPECTROMETER_TILE = Plane(
-    tilt_deg=0.0, azimuth_deg=0.0, sky_view=round(occluder_sky_view(FERRULE_OCCLUDER_RADIUS_M, FERRULE_HEIGHT_M), 4)
-)
+SPECTROMETER_TILE = Plane(tilt_deg=0.0, azimuth_deg=0.0, sky_view=TILE_SKY_VIEW)
 #: random trigger offset between a camera frame and its spectrometer reading, ± [ms] (the drive's)
 TRIGGER_JITTER_MS = 20.0
 

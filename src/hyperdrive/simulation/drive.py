@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 from hyperdrive._util import progress
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.sensors.camera import load_camera
+from hyperdrive.sensors.geometry import tilted_plane
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 from hyperdrive.simulation import sun
 from hyperdrive.simulation.dataset_writer import (
@@ -273,11 +274,13 @@ class Renderer:
         raw_rng: np.random.Generator | None = None,
         tile: Any = None,
         attitude_deg: tuple[float, float] = (0.0, 0.0),
+        tile_shaded: bool = False,
     ) -> Frame:
         """Render one frame of ``scene`` at ``time_ns`` [ns since epoch, UTC].
 
         ``tile`` is the spectrometer tile's :class:`~hyperdrive.simulation.campaign.Plane` (default
-        the campaign's); ``attitude_deg`` the robot's (pitch, roll) [deg], which tilts the tile.
+        the campaign's); ``attitude_deg`` the robot's (pitch, roll) [deg], which tilts the tile;
+        ``tile_shaded`` blocks the direct sun on the tile (the mast or a tree), not on the scene.
 
         ``raw_rng`` draws the noise of the raw-frame pixels the cube lacks (renderers with ``raw``);
         ``rng`` everything else, so a frame's other files do not depend on ``raw``.
@@ -315,9 +318,14 @@ class Renderer:
 
         plane = SPECTROMETER_TILE if tile is None else tile
         # the tile rides on the robot: the campaign geometry, turned with the heading, tilted by the attitude
-        tilt, facing = _tilted_plane(plane.tilt_deg, plane.azimuth_deg, scene.heading_deg, *attitude_deg)
+        tilt, facing = tilted_plane(plane.tilt_deg, plane.azimuth_deg, scene.heading_deg, *attitude_deg)
         tile_e = sun.irradiance_on_plane(
-            spec_sun, tilt_deg=tilt, azimuth_deg=facing, sky_view=plane.sky_view, ground_albedo=weather.ground_albedo
+            spec_sun,
+            tilt_deg=tilt,
+            azimuth_deg=facing,
+            sky_view=plane.sky_view,
+            ground_albedo=weather.ground_albedo,
+            shadowed=tile_shaded,
         )
         white = material_reflectance("spectralon")
         spec_times = {c: float(self.spectrometers[c].spectrometer.default_integration_time_ms) for c in CAMERAS}
@@ -345,6 +353,7 @@ class Renderer:
             "heading_deg": round(float(scene.heading_deg), 4),
             "pitch_deg": round(float(attitude_deg[0]), 4),
             "roll_deg": round(float(attitude_deg[1]), 4),
+            "tile_shaded": bool(tile_shaded),
             "weather": weather.name,
         }
         # the oracle's white and dark: a flat 100 % white under the frame's global light, noise-free
@@ -376,26 +385,10 @@ class Renderer:
         )
 
 
-def _tilted_plane(
-    tilt_deg: float, azimuth_deg: float, heading_deg: float, pitch_deg: float, roll_deg: float
-) -> tuple[float, float]:
-    """Tilt and facing azimuth [deg] of a plane mounted on a robot heading ``heading_deg``, pitched and rolled.
-
-    The plane's normal (tilt β towards ``azimuth_deg`` in the robot frame, 0 = forward) is turned by roll
-    (right side down positive) about the forward axis and pitch (nose up positive) about the right axis,
-    then by the heading (clockwise from north).
-    """
-    b, g = np.radians(tilt_deg), np.radians(azimuth_deg)
-    n = np.array([np.sin(b) * np.cos(g), np.sin(b) * np.sin(g), np.cos(b)])  # forward, right, up
-    p, r = np.radians(pitch_deg), np.radians(roll_deg)
-    roll = np.array([[1, 0, 0], [0, np.cos(r), np.sin(r)], [0, -np.sin(r), np.cos(r)]])
-    pitch = np.array([[np.cos(p), 0, -np.sin(p)], [0, 1, 0], [np.sin(p), 0, np.cos(p)]])
-    f, rt, up = pitch @ roll @ n
-    tilt = float(np.degrees(np.arccos(np.clip(up, -1.0, 1.0))))
-    facing = float(np.mod(np.degrees(np.arctan2(rt, f)) + heading_deg, 360.0)) if tilt > 1e-9 else 0.0
-    return tilt, facing
-
-
+#: share of drive frames with the spectrometer tile shaded: 0, because the ferrules sit on top of the sensor
+#: head, above the mast (paper Sec. III-B, Fig. 2), so the robot cannot shade its own tile; raise it for a
+#: mount below the mast's top or for driving along tree lines (the scene then stays sunlit)
+TILE_SHADE_FRACTION = 0.0
 #: standard deviation of the robot's pitch and roll over a drive (off-road UGV on a field) [deg]
 DRIVE_ATTITUDE_STD_DEG = 2.0
 
@@ -432,6 +425,7 @@ def simulate_drive(
     show_progress: bool = True,
     spectrometer_tile: Any = None,
     attitude_std_deg: float = DRIVE_ATTITUDE_STD_DEG,
+    tile_shade_fraction: float = TILE_SHADE_FRACTION,
 ) -> Path:
     """Simulate a field drive and write it in the HYPER DRIVE labeled-dataset layout.
 
@@ -469,6 +463,9 @@ def simulate_drive(
     attitude_std_deg : float
         Standard deviation of the robot's pitch and roll per frame [deg] (≥ 0); they tilt the tile
         and are recorded in the metadata (``pitch_deg``, ``roll_deg``), as an IMU would.
+    tile_shade_fraction : float
+        Share of frames whose spectrometer tile is in the shadow of the mast or a tree while the scene
+        is sunlit [0–1] (recorded as ``tile_shaded``); default 0 (:data:`TILE_SHADE_FRACTION`).
 
     Returns
     -------
@@ -488,6 +485,8 @@ def simulate_drive(
         raise InputError(f"bag_name {bag_name!r} must be non-empty without slashes or spaces")
     if not (np.isfinite(attitude_std_deg) and attitude_std_deg >= 0):
         raise InputError(f"attitude_std_deg must be finite and ≥ 0 deg, got {attitude_std_deg}")
+    if not (0.0 <= tile_shade_fraction <= 1.0):
+        raise InputError(f"tile_shade_fraction must lie in [0, 1], got {tile_shade_fraction}")
     the_day = get_day(day)
     day_name = day if isinstance(day, str) else the_day.weather.name
     binning = preset_binning(preset)
@@ -504,9 +503,10 @@ def simulate_drive(
         rng = np.random.default_rng(_seed(seed, i, "drive-noise"))
         raw_rng = np.random.default_rng(_seed(seed, i, "drive-raw")) if raw else None
         att = np.random.default_rng(_seed(seed, i, "drive-attitude")).normal(0.0, attitude_std_deg, size=2)
+        shaded = bool(np.random.default_rng(_seed(seed, i, "drive-tile-shade")).random() < tile_shade_fraction)
         frame = renderer.render(
             scene, names[i], t0 + i * step_ns, weather=the_day.weather, cloud=cloud, rng=rng, raw_rng=raw_rng,
-            tile=spectrometer_tile, attitude_deg=(float(att[0]), float(att[1])),
+            tile=spectrometer_tile, attitude_deg=(float(att[0]), float(att[1])), tile_shaded=shaded,
         )  # fmt: skip
         write_frame(path, frame)
     write_manifest(
@@ -523,6 +523,7 @@ def simulate_drive(
             "raw_frames": bool(raw),
             "day_record": day_to_dict(the_day),
             "attitude_std_deg": float(attitude_std_deg),
+            "tile_shade_fraction": float(tile_shade_fraction),
         },
     )
     return path

@@ -6,11 +6,13 @@ gives the documented defaults (each justified where it is defined), which a file
     {
       "camera_target":     {"tilt_deg": 0.0, "azimuth_deg": 180.0, "sky_view": 0.9791, "ground_albedo": 0.2},
       "spectrometer_tile": {"tilt_deg": 0.0, "azimuth_deg": 0.0, "sky_view": 0.9846, "ground_albedo": 0.0},
-      "attitude_std_deg": 2.0
+      "attitude_std_deg": 2.0,
+      "tile_shade_fraction": 0.0
     }
 
 ``camera_target`` is the campaign's white panel, ``spectrometer_tile`` the tile under the fibre (campaign
-and drive), ``attitude_std_deg`` the robot's per-frame pitch and roll spread on a drive [deg].
+and drive), ``attitude_std_deg`` the robot's per-frame pitch and roll spread on a drive [deg], ``tile_shade_fraction``
+the share of drive frames whose tile is shaded by the mast or a tree while the scene is sunlit [0–1].
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from typing import Any
 
 from hyperdrive.errors import ConfigurationError
 from hyperdrive.simulation.campaign import CAMERA_TARGET, SPECTROMETER_TILE, Plane
-from hyperdrive.simulation.drive import DRIVE_ATTITUDE_STD_DEG
+from hyperdrive.simulation.drive import DRIVE_ATTITUDE_STD_DEG, TILE_SHADE_FRACTION
 
 __all__ = ["Scenario", "default_scenario", "load_scenario"]
 
@@ -35,6 +37,7 @@ class Scenario:
     camera_target: Plane = CAMERA_TARGET
     spectrometer_tile: Plane = SPECTROMETER_TILE
     attitude_std_deg: float = DRIVE_ATTITUDE_STD_DEG
+    tile_shade_fraction: float = TILE_SHADE_FRACTION
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -80,7 +83,7 @@ def load_scenario(path: str | Path) -> Scenario:
     unknown = set(doc) - {f.name for f in dataclasses.fields(Scenario)}
     if unknown:
         raise ConfigurationError(f"{p}: unknown key(s) {', '.join(sorted(unknown))}; allowed: camera_target, "
-                                 "spectrometer_tile, attitude_std_deg")  # fmt: skip
+                                 "spectrometer_tile, attitude_std_deg, tile_shade_fraction")  # fmt: skip
     target = (
         _plane(doc["camera_target"], base.camera_target, f"{p}: camera_target")
         if "camera_target" in doc
@@ -94,4 +97,7 @@ def load_scenario(path: str | Path) -> Scenario:
     att = doc.get("attitude_std_deg", base.attitude_std_deg)
     if isinstance(att, bool) or not isinstance(att, int | float) or not (0.0 <= float(att) <= 30.0):
         raise ConfigurationError(f"{p}: attitude_std_deg must be a number in [0, 30] deg, got {att!r}")
-    return Scenario(target, tile, float(att))
+    shade = doc.get("tile_shade_fraction", base.tile_shade_fraction)
+    if isinstance(shade, bool) or not isinstance(shade, int | float) or not (0.0 <= float(shade) <= 1.0):
+        raise ConfigurationError(f"{p}: tile_shade_fraction must be a number in [0, 1], got {shade!r}")
+    return Scenario(target, tile, float(att), float(shade))

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.errors import InputError
+from hyperdrive.sensors.geometry import incidence_cosine, sun_position
 
 __all__ = [
     "BOSTON",
@@ -338,16 +339,13 @@ def solar_spectrum(
     """
     import pandas as pd
     from pvlib.atmosphere import get_relative_airmass
-    from pvlib.solarposition import get_solarposition
     from pvlib.spectrum import spectrl2
 
     t = _check_times(time_ns)
     scalar = t.ndim == 0
     t1 = np.atleast_1d(t)
     index = pd.DatetimeIndex(t1.astype("datetime64[ns]"), tz="UTC")
-    pos = get_solarposition(index, site.latitude_deg, site.longitude_deg, altitude=site.altitude_m, method="nrel_numpy")
-    zenith = np.asarray(pos["apparent_zenith"], dtype=np.float64)
-    azimuth = np.asarray(pos["azimuth"], dtype=np.float64)
+    zenith, azimuth = sun_position(t1, site.latitude_deg, site.longitude_deg, site.altitude_m)
     up = zenith < 89.5
     z_calc = np.where(up, zenith, 89.5)
     airmass = np.asarray(get_relative_airmass(z_calc, model="kasten1966"), dtype=np.float64)
@@ -428,10 +426,8 @@ def irradiance_on_plane(
         raise InputError(f"tilt_deg must be in [0, 180] and azimuth_deg finite, got {tilt_deg}, {azimuth_deg}")
     if not (0.0 <= sky_view <= 1.0) or not (0.0 <= ground_albedo <= 1.0):
         raise InputError(f"sky_view and ground_albedo must be in [0, 1], got {sky_view}, {ground_albedo}")
-    z = np.radians(np.asarray(spectrum.zenith_deg, dtype=np.float64))
-    a = np.radians(np.asarray(spectrum.azimuth_deg, dtype=np.float64))
-    b, g = np.radians(tilt_deg), np.radians(azimuth_deg)
-    cos_inc = np.cos(z) * np.cos(b) + np.sin(z) * np.sin(b) * np.cos(a - g)
+    b = np.radians(tilt_deg)
+    cos_inc = incidence_cosine(spectrum.zenith_deg, spectrum.azimuth_deg, tilt_deg, azimuth_deg)
     lit = np.clip(cos_inc, 0.0, None) * (1.0 - np.asarray(shadowed, dtype=np.float64))
     direct = spectrum.direct_normal * np.asarray(lit)[..., None]
     diffuse = spectrum.diffuse_horizontal * (0.5 * (1.0 + np.cos(b)) * sky_view)

@@ -40,6 +40,7 @@ def train_white_model(
     features: str | None = None,
     white_reflectance: Any = DEFAULT_WHITE_REFLECTANCE,
     dark: str = "auto",
+    tilt_correction: str = "auto",
     **config: Any,
 ) -> WhiteModel:
     """Train a white-reference model on a campaign.
@@ -71,6 +72,11 @@ def train_white_model(
     dark : {"auto", "model", "min"}
         Dark handling (:meth:`~hyperdrive.calibration.preprocessing.Preprocessing.from_campaign`): darks in
         exposure and temperature where the campaign's darks allow (``"auto"``), or the paper's minimum.
+    tilt_correction : {"auto", "off"}
+        ``"auto"``: where the campaign records its site (``site_latitude_deg``, ``site_longitude_deg``),
+        fit the spectrometer tile's attitude correction on the training samples
+        (:func:`~hyperdrive.calibration.attitude.fit_tile_correction`) and store it in the model, so
+        frames that record the robot's pitch, roll and heading are corrected; ``"off"``: never.
     **config
         Method options (e.g. ``block``, ``max_rank``), stored in the model's config.
 
@@ -101,7 +107,17 @@ def train_white_model(
     preprocessing = Preprocessing.from_campaign(
         campaign, features=features or cls.default_features, white_reflectance=white_reflectance, dark=dark
     )
+    if tilt_correction not in ("auto", "off"):
+        raise ConfigurationError(f"unknown tilt_correction {tilt_correction!r}; choose auto or off")
     data = TrainingData(campaign, preprocessing, split=split, augment=augment, seed=seed)
+    if tilt_correction == "auto" and campaign.dataset.attrs.get("site_latitude_deg") is not None:
+        import dataclasses
+
+        from hyperdrive.calibration.attitude import fit_tile_correction
+
+        tile = fit_tile_correction(campaign, preprocessing, samples=data.split.train)
+        preprocessing = dataclasses.replace(preprocessing, tile_correction=tile)
+        data.preprocessing = preprocessing
     full_config = {
         **config,
         "method": method,

@@ -140,6 +140,14 @@ def _calibrate_item(
     if t_cam is None:
         t_cam = float(pre.camera_base_integration_time_ms)
         manifest.assume(f"{item.camera} camera integration time not recorded: model base {t_cam} ms")
+    if item.attitude_deg is not None and item.spectrum_timestamp_ns is not None:
+        from hyperdrive.calibration.attitude import Attitude, level_for_model
+
+        try:
+            attitude = Attitude(int(item.spectrum_timestamp_ns), *item.attitude_deg)
+        except InputError as exc:
+            raise FrameError(f"frame {item.frame}: {exc}") from None
+        spectrum = level_for_model(model, spectrum, float(t_spec), attitude, item.spectrometer_temperature_c)
     white, reused = whites.get(item.camera, model, spectrum, float(t_spec), item.spectrometer_temperature_c)
     if item.camera not in darks:  # models here are duck-typed: only camera_dark_norm is required
         darks[item.camera] = np.asarray(pre.camera_dark_norm, np.float32) * np.float32(pre.camera_saturation_count)

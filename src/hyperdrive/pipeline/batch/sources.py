@@ -65,7 +65,7 @@ class _BagSource(Source):
         self.total = self.bag.count_cubes()
         if self.bag.ignored_topics:
             self.warnings.append(f"{self.path}: ignored topics of other types: {sorted(self.bag.ignored_topics)}")
-        return bag_camera_items(self.bag, max_skew_s=self.max_skew_s)
+        return bag_camera_items(self.bag, max_skew_s=self.max_skew_s, imu_topic=self.options.get("imu_topic"))
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None

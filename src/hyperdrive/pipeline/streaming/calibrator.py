@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive.calibration.attitude import Attitude, level_for_model
 from hyperdrive.calibration.exposure import suggest_integration_time
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.pipeline.streaming.buffers import CubePool
@@ -167,6 +168,7 @@ class Calibrator:
         self._white = {cam: WhiteState(m, cam, dark_scaling=dark_scaling) for cam, m in models.items()}
         self._spectrometer = {cam: PAIRINGS[cam] for cam in models}
         self._n_pixels = {PAIRINGS[cam]: getattr(m.preprocessing, "n_pixels", None) for cam, m in models.items()}
+        self._tile_models = {PAIRINGS[cam]: m for cam, m in models.items()}
         self._registrar = registrar
         self._pairing = registrar is not None and len(models) == 2
         self.spectrum_tolerance = float(spectrum_tolerance)
@@ -259,6 +261,7 @@ class Calibrator:
         timestamp_ns: int,
         integration_time_ms: float,
         temperature_c: float | None = None,
+        attitude_deg: tuple[float, float, float] | None = None,
     ) -> None:
         """Store one spectrometer reading of the white tile.
 
@@ -274,6 +277,10 @@ class Calibrator:
             [ms].
         temperature_c : float, optional
             Spectrometer temperature [°C] (the Spectra ``temp``), for a model's spectrometer dark model.
+        attitude_deg : (pitch, roll, heading), optional
+            The robot's attitude at the reading [deg] (IMU; pitch nose up, roll right side down, heading
+            clockwise from north): the reading is levelled with the model's tile correction
+            (:func:`~hyperdrive.calibration.attitude.level_for_model`) before it is stored.
 
         Raises
         ------
@@ -294,10 +301,21 @@ class Calibrator:
             )
         t = _check_time(integration_time_ms, f"{spectrometer} spectrum at {timestamp_ns} ns")
         ts = _check_timestamp(timestamp_ns)
+        temp = _temperature(temperature_c, spectrometer, timestamp_ns)
+        if attitude_deg is not None:
+            try:
+                pitch, roll, heading = (float(a) for a in attitude_deg)
+            except (TypeError, ValueError):
+                raise InputError(
+                    f"{spectrometer} spectrum at {timestamp_ns} ns: attitude_deg must be (pitch, roll, heading) "
+                    f"numbers [deg], got {attitude_deg!r}"
+                ) from None
+            attitude = Attitude(ts, pitch, roll, heading)
+            c = level_for_model(self._tile_models[spectrometer], c, t, attitude, temp)
         with self._lock:
             self._n["spectra"] += 1
             buf = self._spectra[spectrometer]
-            bisect.insort(buf, (ts, c, t, _temperature(temperature_c, spectrometer, timestamp_ns)), key=lambda e: e[0])
+            bisect.insort(buf, (ts, c, t, temp), key=lambda e: e[0])
             if len(buf) > self._max_spectra:
                 del buf[0]
 
