@@ -45,7 +45,7 @@ class LensIntrinsics:
     Attributes
     ----------
     camera_matrix : (3, 3) ndarray
-        OpenCV camera matrix ``K`` = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] [px].
+        OpenCV camera matrix ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` [px].
     dist_coeffs : (5,) ndarray
         Distortion coefficients ``(k1, k2, p1, p2, k3)`` [dimensionless].
     image_size : tuple of int or None
