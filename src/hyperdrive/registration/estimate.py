@@ -180,7 +180,7 @@ def estimate_homography_from_points(
     --------
     >>> src = [[0, 0], [10, 0], [10, 10], [0, 10]]
     >>> est = estimate_homography_from_points(src, [[5, 5], [25, 5], [25, 25], [5, 25]])
-    >>> bool(est), round(est.homography[0, 0], 6)
+    >>> bool(est), round(float(est.homography[0, 0]), 6)
     (True, 2.0)
     """
     src = _points(src_xy, "src_xy")

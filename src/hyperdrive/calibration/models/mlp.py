@@ -19,7 +19,7 @@ Differences from scikit-learn, on purpose:
 Examples
 --------
 >>> model = MLPWhiteModel.fit(data, config={"seed": 0})   # doctest: +SKIP
->>> white = model.predict(spectrum, 0.5)                  # (rows, cols, bands) float32
+>>> white = model.predict(spectrum, 0.5)                  # doctest: +SKIP
 """
 
 from __future__ import annotations
