@@ -98,6 +98,7 @@ nav:
           - hyperdrive.simulation: reference/api/simulation.md
           - hyperdrive.pipeline.batch: reference/api/pipeline-batch.md
           - hyperdrive.pipeline.streaming: reference/api/pipeline-streaming.md
+          - hyperdrive.pipeline.distributed: reference/api/pipeline-distributed.md
           - hyperdrive.demo: reference/api/demo.md
   - Explanation:
       - explanation/index.md

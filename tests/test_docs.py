@@ -92,6 +92,15 @@ def _bash_blocks(text: str) -> list[str]:
     return re.findall(r"^```bash\n(.*?)^```", text, re.M | re.S)
 
 
+def test_readme_paths_exist() -> None:
+    """Every repository path the README names in backticks (``tests/…``, ``.ci/run``, ``docs/…``) exists."""
+    text = README.read_text(encoding="utf-8")
+    paths = set(re.findall(r"(?<![\w/.])((?:tests|docs|src|benchmarks|\.ci)/[\w./-]+)", text))
+    assert paths, "the README names no repository paths"
+    missing = sorted(p for p in paths if not (ROOT / p.rstrip(".")).exists())
+    assert not missing, f"README names missing paths: {missing}"
+
+
 def test_readme_setup_commands() -> None:
     """Exactly two set-up commands: one installs and runs the demo, one is CI's test command verbatim."""
     text = README.read_text(encoding="utf-8")
@@ -137,6 +146,21 @@ def test_readme_command_table_lists_every_command() -> None:
     table = set(re.findall(r"^\| `hyperdrive ([a-z -]+)`", README.read_text(encoding="utf-8"), re.M))
     assert leaves, rendered[:500]
     assert table == leaves, f"README table: missing {sorted(leaves - table)}, unknown {sorted(table - leaves)}"
+
+
+def test_cli_commands_are_registered_at_import() -> None:
+    """A fresh interpreter that only imports ``hyperdrive.cli`` sees every command (what doc tools read)."""
+    import os
+    import subprocess
+
+    code = (
+        "import typer, hyperdrive.cli as c; g = typer.main.get_command(c.app); "
+        "print(' '.join(sorted(g.list_commands(None))))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(SRC.parent)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    table = set(re.findall(r"^\| `hyperdrive ([a-z-]+)", README.read_text(encoding="utf-8"), re.M))
+    assert set(out.split()) == table, (out, table)
 
 
 # --- packaging: py.typed ships, the version lives in one place ---------------------------------------------

@@ -10,9 +10,14 @@ that typer builds. Nothing is written by hand, so the page cannot drift from ``h
 from __future__ import annotations
 
 import inspect
+import sys
+from pathlib import Path
 from typing import Any
 
 MARKER = "<!-- hyperdrive-cli-reference -->"
+
+#: the package sources this site documents (mkdocstrings reads the same folder, ``paths: [src]``)
+SRC = Path(__file__).resolve().parents[2] / "src"
 
 
 # typer may vendor its own click, so commands and parameters are matched by shape, not by class.
@@ -29,11 +34,10 @@ def _context(command: Any, name: str | None = None) -> Any:
 def _root_command() -> Any:
     import typer
 
-    from hyperdrive import cli
+    if "hyperdrive" not in sys.modules and str(SRC) not in sys.path:
+        sys.path.insert(0, str(SRC))  # the tree being documented, not another installed copy
+    from hyperdrive import cli  # registers every command on `cli.app` at import
 
-    register = getattr(cli, "_register_commands", None)
-    if register is not None:  # commands are registered on first run; do it as the CLI does
-        register()
     return typer.main.get_command(cli.app)
 
 

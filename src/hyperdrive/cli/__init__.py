@@ -35,8 +35,8 @@ _registered = False
 
 
 def _register_commands() -> None:
-    # imported here so that `import hyperdrive.cli` stays cheap for helpers that reuse `app`;
-    # done once per process, however often `run` is called (tests call it many times)
+    # runs once, at the end of this module's import (so `app` is complete for anyone who imports it,
+    # e.g. the documentation's CLI reference); later calls do nothing
     global _registered
     if _registered:
         return
@@ -83,3 +83,6 @@ def run(argv: Sequence[str] | None = None) -> int:
 def main() -> None:
     """Console-script entry point."""
     sys.exit(run())
+
+
+_register_commands()  # every command is on `app` once `hyperdrive.cli` is imported
