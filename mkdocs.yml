@@ -108,6 +108,7 @@ nav:
       - Registration: explanation/registration.md
       - Simulation: explanation/simulation.md
       - Accuracy on held-out days: explanation/accuracy.md
+      - "The tile on a moving robot: attitude (IMU) correction": explanation/tile-attitude.md
       - Reliability: explanation/reliability.md
       - Dependencies: explanation/dependencies.md
   - Benchmarks:

@@ -524,3 +524,35 @@ def test_published_layout_without_metadata(tmp_path, rng):
     again = _run(root, tmp_path / "out2", models, bag_out=tmp_path / "p.bag")
     assert again.bag_cubes == 0
     assert any("no timestamp" in w for w in again.warnings)
+
+
+def test_bag_imu_topic_chosen_or_refused(tmp_path, rng, models):
+    """A bag with two IMU topics needs ``imu_topic``; a model without a tile correction ignores the IMU."""
+    from hyperdrive.io.errors import BagError
+    from hyperdrive.io.messages import imu_message
+
+    path = tmp_path / "imu.bag"
+    with BagWriter(path, format="ros1") as w:
+        spec = rng.uniform(20000, 40000, 256)
+        w.write(
+            "/ibsen_vnir/spectral_data",
+            spectrum_message(
+                spec, timestamp_ns=T0 + 5, wavelength_nm=np.linspace(500, 1100, 256), integration_time_ms=0.5,
+                flavour="ros1",
+            ),
+            T0 + 5,
+        )  # fmt: skip
+        refl = rng.uniform(0.1, 0.9, SHAPES["vnir"]).astype(np.float32)
+        raw = _raw_for(models["vnir"], refl, spec.astype(np.float32).astype(np.float64), 0.5)
+        w.write("/ximea/cube_data", cube_message(raw, timestamp_ns=T0, wavelength_nm=[], flavour="ros1"), T0)
+        for topic in ("/imu/a", "/imu/b"):
+            w.write(topic, imu_message(2.0, 1.0, 90.0, timestamp_ns=T0, flavour="ros1"), T0)
+    with pytest.raises(BagError, match="several IMU topics"):
+        calibrate_run(path, out_dir=tmp_path / "o1", vnir_model=models["vnir"], reflectance_fn=reference_reflectance)
+    summary = calibrate_run(
+        path, out_dir=tmp_path / "o2", vnir_model=models["vnir"], reflectance_fn=reference_reflectance,
+        imu_topic="/imu/a",
+    )  # fmt: skip
+    assert summary.done == 1
+    got = load_cube_npz(tmp_path / "o2" / "VNIR_REFLECTANCE" / "imu_0000.npz").cube
+    np.testing.assert_allclose(got, refl, atol=REFL_ATOL)

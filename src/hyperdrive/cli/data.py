@@ -115,6 +115,10 @@ def calibrate_command(
             help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)",
         ),
     ] = "paper",
+    imu_topic: Annotated[
+        str | None,
+        typer.Option("--imu-topic", help="Bag IMU topic (sensor_msgs/Imu) that levels the tile; default: the only one"),
+    ] = None,
 ) -> int:
     """Calibrate recorded frames into reflectance cubes (+ manifest.json).
 
@@ -137,6 +141,7 @@ def calibrate_command(
         bag_out=bag_out,
         bag_format=bag_format,
         dark_scaling=dark_scaling,
+        imu_topic=imu_topic,
     )
     if summary.done + summary.skipped == 0:  # nothing usable was written: not a success
         distinct = list(dict.fromkeys(w.split(": ", 1)[-1] for w in summary.warnings))  # one line per kind of error

@@ -221,6 +221,7 @@ def calibrate_run(
     bag_out: str | Path | None = None,
     bag_format: str = "ros1",
     dark_scaling: str = "paper",
+    imu_topic: str | None = None,
     show_progress: bool = True,
 ) -> RunSummary:
     """Calibrate every camera frame of a recording into reflectance cubes (eq. 19).
@@ -261,6 +262,9 @@ def calibrate_run(
         How the dark term follows integration time
         (:data:`hyperdrive.calibration.reflectance.DARK_SCALINGS`); ``"paper"`` is eq. 19 as printed.
         The streaming :class:`~hyperdrive.pipeline.streaming.Calibrator` has the same option and default.
+    imu_topic : str, optional
+        A bag's ``sensor_msgs/Imu`` topic whose orientation levels the spectrometer tile (models with a
+        tile correction; :mod:`hyperdrive.calibration.attitude`); default: the bag's only IMU topic, if any.
     show_progress : bool
 
     Returns
@@ -302,6 +306,7 @@ def calibrate_run(
         "vnir_integration_time_ms": vnir_integration_time_ms,
         "swir_integration_time_ms": swir_integration_time_ms,
         "dark_scaling": dark_scaling,
+        "imu_topic": imu_topic,
         "models": {cam: {"model": m[1], "fingerprint": m[2]} for cam, m in models.items() if m[0] is not None},
     }
     config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
@@ -330,6 +335,7 @@ def calibrate_run(
         max_skew_s=max_skew_s,
         models={c: m[0] for c, m in models.items()},
         hints=topic_hints,
+        imu_topic=imu_topic,
     )
 
     def summary() -> RunSummary:
