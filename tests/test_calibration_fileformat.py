@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hyperdrive.calibration.models import load_white_model, train_white_model
-from hyperdrive.calibration.models.fileformat import FORMAT, array_checksum, upgrade_white_model
+from hyperdrive.calibration.models import load_white_model, train_white_model, upgrade_white_model
+from hyperdrive.calibration.models.fileformat import FORMAT, array_checksum
 from hyperdrive.errors import ModelFileError
 from test_calibration_support import make_campaign
 

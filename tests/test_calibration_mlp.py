@@ -401,7 +401,7 @@ def test_fused_training_steps_equal_autograd_with_torch_adam(rng, engine: str, c
 
 # -- storage --------------------------------------------------------------------------------------
 def test_save_load_round_trip(fitted, tmp_path: Path, rng) -> None:
-    from hyperdrive.calibration.models.fileformat import load_white_model
+    from hyperdrive.calibration.models import load_white_model
 
     model, _, _ = fitted
     path = model.save(tmp_path / "mlp.npz")
@@ -451,7 +451,7 @@ def test_from_arrays_rejects_missing_and_inconsistent_arrays(fitted) -> None:
 
 
 def test_corrupt_model_file_is_rejected(fitted, tmp_path: Path) -> None:
-    from hyperdrive.calibration.models.fileformat import load_white_model
+    from hyperdrive.calibration.models import load_white_model
 
     model, _, _ = fitted
     path = model.save(tmp_path / "mlp.npz")

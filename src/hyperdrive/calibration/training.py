@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.calibration.augment import AugmentConfig, AugmentPlan, plan_augmentation
-from hyperdrive.calibration.models.base import Preprocessing
+from hyperdrive.calibration.preprocessing import Preprocessing
 from hyperdrive.calibration.split import SUBSETS, SplitIndices, split_samples
 from hyperdrive.errors import InputError
 from hyperdrive.io.campaign import Campaign

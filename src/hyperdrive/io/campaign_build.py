@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +25,7 @@ from numpy.typing import NDArray
 
 from hyperdrive.errors import CampaignError, ConfigurationError, InputError
 from hyperdrive.io.campaign import open_campaign
+from hyperdrive.io.campaign_candidates import Candidate, DarkReading
 from hyperdrive.io.campaign_checks import pair_and_check
 from hyperdrive.io.campaign_qc import (
     QCThresholds,
@@ -60,28 +60,6 @@ from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 __all__ = ["BuildReport", "Rejection", "build_campaign"]
 
 
-@dataclass
-class _Candidate:
-    rec: RecordedCube
-    slot: int  # row in the staging file
-    saturated: float
-    blocks: NDArray[np.float64]
-    mean: float
-    digest: int
-    dark_look: str | None = None  # why the frame looks capped (resolved by `resolve_darks`)
-    counts: NDArray[np.uint16] | None = None  # kept for frames that look capped
-    spectrum: RecordedSpectrum | None = None
-    skew_ns: int = -1
-
-
-@dataclass(frozen=True, eq=False)
-class _Dark:
-    rec: RecordedCube | RecordedSpectrum
-    data: NDArray[np.generic]  # (rows, cols, bands) uint16 or (n_pixels,) float32 [counts]
-    integration_time_ms: float
-    how: str  # "dark source" or "recognised: <level, structure>"
-
-
 def _bin(cube: NDArray[np.float32], b: int) -> NDArray[np.float32]:
     if b == 1:
         return cube
@@ -106,14 +84,14 @@ class _Builder:
         self.binning = binning
         self.t_cam = t_cam
         self.report = report
-        self.candidates: list[_Candidate] = []
+        self.candidates: list[Candidate] = []
         self.n_staged = 0  # cubes in the staging file (candidate slots)
         self.has_dark_sources = False
         self.spectra: list[RecordedSpectrum] = []
         # dark-looking readings of the main sources, and times of the white camera frames there
-        self.maybe_dark: list[_Dark] = []
+        self.maybe_dark: list[DarkReading] = []
         self.white_times: list[int] = []
-        self.darks: dict[str, list[_Dark]] = {"camera": [], "spectrometer": []}
+        self.darks: dict[str, list[DarkReading]] = {"camera": [], "spectrometer": []}
         self.hashes: dict[int, str] = {}  # content hash → provenance key of the first frame
         self.shape: tuple[int, int, int] | None = None
 
@@ -158,7 +136,7 @@ class _Builder:
         for c in self.candidates:
             if c.dark_look is not None and not near(c.rec.timestamp_ns, white_spectra):
                 assert c.counts is not None
-                self.darks["camera"].append(_Dark(c.rec, c.counts, self._cam_time(c.rec), c.dark_look))
+                self.darks["camera"].append(DarkReading(c.rec, c.counts, self._cam_time(c.rec), c.dark_look))
             else:
                 c.counts = None
                 kept.append(c)
@@ -193,7 +171,7 @@ class _Builder:
                 if dark or capped:
                     t_s = rec.integration_time_ms or self.spec_model.default_integration_time_ms
                     how = "dark source" if dark else f"recognised: {why}"
-                    dk = _Dark(rec, np.asarray(rec.counts, np.float32), float(t_s), how)
+                    dk = DarkReading(rec, np.asarray(rec.counts, np.float32), float(t_s), how)
                     (self.darks["spectrometer"] if dark else self.maybe_dark).append(dk)
                 else:
                     self.spectra.append(rec)
@@ -210,7 +188,7 @@ class _Builder:
             # with dark recordings given, the main sources hold samples only (a dim white can look capped)
             capped = capped and not self.has_dark_sources
             if dark:
-                self.darks["camera"].append(_Dark(rec, counts, self._cam_time(rec), "dark source"))
+                self.darks["camera"].append(DarkReading(rec, counts, self._cam_time(rec), "dark source"))
                 continue
             if not capped:
                 self.white_times.append(rec.timestamp_ns)
@@ -229,7 +207,7 @@ class _Builder:
             staging.write(counts.data.cast("B"))
             self.n_staged += 1
             self.candidates.append(
-                _Candidate(
+                Candidate(
                     rec,
                     self.n_staged - 1,
                     saturated_fraction(rec.cube, sat),
@@ -399,7 +377,7 @@ def build_campaign(
 def _write(
     work: Path,
     b: _Builder,
-    accepted: list[_Candidate],
+    accepted: list[Candidate],
     darks: dict[str, Any],
     store: StoreSamples | None,
     existing_c: Any,

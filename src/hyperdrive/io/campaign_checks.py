@@ -1,6 +1,6 @@
 """Pass-1 decisions of a campaign build: pairing by time, then the quality control of each candidate.
 
-:func:`pair_and_check` pairs the candidate frames of a :class:`~hyperdrive.io.campaign_build._Builder`
+:func:`pair_and_check` pairs the candidate frames of a :class:`~hyperdrive.io.campaign_build.BuildState`
 with spectrometer readings (bounded skew) and applies :mod:`~hyperdrive.io.campaign_qc`: saturation,
 panel shape, illumination ratio, each sample judged against the darks at its integration time and
 nearest temperature (:class:`DarkRef`). Appends borrow the store's samples where the new frames are
@@ -20,7 +20,7 @@ from hyperdrive.io.campaign_sources import SourceError
 from hyperdrive.io.pairing import pair_nearest
 
 if TYPE_CHECKING:
-    from hyperdrive.io.campaign_build import _Builder, _Candidate
+    from hyperdrive.io.campaign_candidates import BuildState, Candidate
 
 __all__ = ["MIN_SHAPE_REFERENCE", "DarkRef", "pair_and_check"]
 
@@ -29,12 +29,12 @@ MIN_SHAPE_REFERENCE = 8
 
 
 def pair_and_check(
-    b: _Builder,
+    b: BuildState,
     darks: dict[str, Any],
     max_skew_s: float,
     min_interval_s: float | None,
     existing: Campaign | None = None,
-) -> list[_Candidate]:
+) -> list[Candidate]:
     q = b.q
     if not b.candidates:
         return []
@@ -49,7 +49,7 @@ def pair_and_check(
             f"no {b.spec_model.name} reading within {max_skew_s} s of any {b.camera} frame; check the clocks or "
             "raise max_skew_s (CLI: --max-skew-s)"
         )
-    alive: list[_Candidate] = []
+    alive: list[Candidate] = []
     for c, j, skew in zip(b.candidates, pairing.index, pairing.skew_ns, strict=True):
         if j < 0:
             near = int(np.min(np.abs(times - c.rec.timestamp_ns)))
@@ -87,7 +87,7 @@ def pair_and_check(
             cube = np.asarray(existing.dataset["camera_counts"][int(i)].values)
             shapes.append(block_shape(cube) - cam_dark(float(t_old[int(i)]), None))
     dev = dict(zip(map(id, judged), shape_deviation(np.stack(shapes))[: len(judged)], strict=True)) if judged else {}
-    kept: list[_Candidate] = []
+    kept: list[Candidate] = []
     floor = q.no_signal_fraction * float(np.median(list(signal.values()))) if signal else 0.0
     for c in alive:
         d = dev.get(id(c))
@@ -124,7 +124,7 @@ def pair_and_check(
         t_old_ns, r_old = _store_ratios(existing, log_ratio)
         r_times, ratio = [*r_times, *t_old_ns], [*ratio, *r_old]
     devr = ratio_outliers(r_times, ratio, tolerance=q.ratio_tolerance)[: len(kept)] if kept else np.zeros(0)
-    final: list[_Candidate] = []
+    final: list[Candidate] = []
     for c, d in zip(kept, devr, strict=True):
         if np.isnan(d):
             b._ignore("illumination_check_undecided")

@@ -14,7 +14,7 @@ from hyperdrive.io.campaign_qc import REASONS
 from hyperdrive.io.campaign_store import SAMPLE_VARIABLES, StoreSamples, split_dark_variables
 
 if TYPE_CHECKING:
-    from hyperdrive.io.campaign_build import _Builder, _Candidate
+    from hyperdrive.io.campaign_candidates import BuildState, Candidate
 
 __all__ = ["write_built_store"]
 
@@ -33,8 +33,8 @@ def _table(values: list[str]) -> tuple[list[str], NDArray[np.int32]]:
 
 def write_built_store(
     work: Path,
-    b: _Builder,
-    accepted: list[_Candidate],
+    b: BuildState,
+    accepted: list[Candidate],
     darks: dict[str, Any],
     store: StoreSamples | None,
     existing: Campaign | None,

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,15 +22,12 @@ from numpy.typing import NDArray
 from hyperdrive._util import atomic_path
 from hyperdrive.errors import InputError
 from hyperdrive.io.rawframe import RawFrameHeader, write_raw_frame
+from hyperdrive.simulation.footprints import SUPERSAMPLE
 from hyperdrive.simulation.scenes import MATERIAL_IDS, MATERIAL_NAMES, PALETTE
-
-if TYPE_CHECKING:
-    from hyperdrive.simulation.drive import Renderer
 
 __all__ = [
     "CAMERAS",
     "RAW_FOLDER",
-    "SUPERSAMPLE",
     "Frame",
     "instance_labels",
     "prepare_output",
@@ -45,10 +42,20 @@ __all__ = [
 
 #: Hyperspectral cameras of the rig, in ``SOLAR_SPECTRA`` order of their spectrometers.
 CAMERAS: tuple[str, ...] = ("vnir", "swir")
-#: Points per axis averaged in each cube pixel footprint.
-SUPERSAMPLE = 4
 #: Folder of the raw sensor frames.
 RAW_FOLDER = "RAW"
+
+
+class RenderSettings(Protocol):
+    """What :func:`write_manifest` reads of the renderer (:class:`hyperdrive.simulation.drive.Renderer`)."""
+
+    preset: str
+    binning: int
+    unit_seed: int
+    rgb_shape: tuple[int, int]
+    cameras: dict[str, Any]
+
+    def homographies(self) -> dict[str, Any]: ...
 
 
 @dataclass
@@ -191,7 +198,7 @@ def prepare_output(out: str | Path, *, overwrite: bool) -> Path:
 
 def write_manifest(
     out: Path,
-    renderer: Renderer,
+    renderer: RenderSettings,
     *,
     kind: str,
     bag_name: str,

@@ -55,15 +55,8 @@ from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 from hyperdrive.simulation import sun
-from hyperdrive.simulation.dataset_writer import (
-    CAMERAS,
-    SUPERSAMPLE,
-    Frame,
-    prepare_output,
-    write_frame,
-    write_manifest,
-)
-from hyperdrive.simulation.footprints import footprint_points, majority
+from hyperdrive.simulation.dataset_writer import CAMERAS, Frame, prepare_output, write_frame, write_manifest
+from hyperdrive.simulation.footprints import SUPERSAMPLE, footprint_points, majority
 from hyperdrive.simulation.materials import material_reflectance
 from hyperdrive.simulation.rawsensor import RawSensor, raw_frames
 from hyperdrive.simulation.scenes import (

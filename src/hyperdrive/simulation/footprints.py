@@ -13,10 +13,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.sensors.camera import load_camera
-from hyperdrive.simulation.dataset_writer import SUPERSAMPLE
 from hyperdrive.simulation.scenes import RGB_NATIVE_SHAPE, apply_homography, load_homography
 
-__all__ = ["footprint_points", "majority"]
+__all__ = ["SUPERSAMPLE", "footprint_points", "majority"]
+
+#: Points per axis averaged in each cube pixel footprint.
+SUPERSAMPLE = 4
 
 
 def footprint_points(

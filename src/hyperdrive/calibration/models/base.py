@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Self
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive.calibration.models.fileformat import save_white_model
 from hyperdrive.calibration.preprocessing import Preprocessing
 from hyperdrive.errors import InputError
 
@@ -256,8 +257,6 @@ class WhiteModel(ABC):
 
     def save(self, path: str | Path) -> Path:
         """Write the model to one ``.npz`` file (atomic; see :mod:`~hyperdrive.calibration.models.fileformat`)."""
-        from hyperdrive.calibration.models.fileformat import save_white_model
-
         return save_white_model(self, path)
 
     def __repr__(self) -> str:

@@ -18,7 +18,7 @@ Layout of the archive (all members plain ``.npy`` arrays, read with ``allow_pick
     counts, base integration times, ``mapping_index``, parameters, ...) is caught at load time.
 
 Format 1 (hyperdrive 0.1 before this layout) kept its checksum inside the metadata and covered the
-arrays only; such files are refused with a message naming :func:`upgrade_white_model`.
+arrays only; such files are refused with a message naming :func:`~hyperdrive.calibration.models.registry.upgrade_white_model`.
 """
 
 from __future__ import annotations
@@ -27,16 +27,24 @@ import hashlib
 import json
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive._util import atomic_path
-from hyperdrive.calibration.models.base import Preprocessing, WhiteModel
-from hyperdrive.errors import ConfigurationError, ModelFileError
+from hyperdrive.calibration.preprocessing import Preprocessing
+from hyperdrive.errors import ModelFileError
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "array_checksum", "load_white_model", "save_white_model", "upgrade_white_model"]
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "ModelFile",
+    "array_checksum",
+    "build_model",
+    "read_model_file",
+    "save_white_model",
+]
 
 FORMAT = "hyperdrive-white-model"
 FORMAT_VERSION = 2
@@ -59,7 +67,27 @@ def array_checksum(arrays: dict[str, NDArray[Any]]) -> str:
     return h.hexdigest()
 
 
-def save_white_model(model: WhiteModel, path: str | Path) -> Path:
+class _Model(Protocol):
+    """What :func:`save_white_model` reads of a :class:`~hyperdrive.calibration.models.base.WhiteModel`."""
+
+    kind: ClassVar[str]
+    preprocessing: Preprocessing
+    config: dict[str, Any]
+    metrics: dict[str, Any]
+
+    def to_arrays(self) -> dict[str, NDArray[Any]]: ...
+
+
+class ModelFile(NamedTuple):
+    """The checked contents of a model file: ``kind``, metadata, preprocessing and parameter arrays."""
+
+    kind: Any
+    meta: dict[str, Any]
+    pre: dict[str, NDArray[Any]]
+    params: dict[str, NDArray[Any]]
+
+
+def save_white_model(model: _Model, path: str | Path) -> Path:
     """Write ``model`` to ``path`` atomically (an interrupted save never leaves a partial file).
 
     Parameters
@@ -104,66 +132,16 @@ def _fail(path: Path, why: str) -> ModelFileError:
     return ModelFileError(f"{path}: {why}")
 
 
-def load_white_model(path: str | Path) -> WhiteModel:
-    """Load a model written by :func:`save_white_model` (or :meth:`WhiteModel.save`).
+def read_model_file(p: Path, *, upgrade: bool = False) -> ModelFile:
+    """Read and check a model file (format, version, checksum, member list); the model is not built.
 
-    Parameters
-    ----------
-    path : str or Path
-        Model file.
-
-    Returns
-    -------
-    WhiteModel
-        An instance of the class registered under the file's ``kind``.
+    ``upgrade`` accepts format 1 (:func:`~hyperdrive.calibration.models.registry.upgrade_white_model`).
 
     Raises
     ------
     ModelFileError
-        Missing, truncated or corrupt file; an npz that is not a hyperdrive model; an unsupported
-        format version (format 1: run :func:`upgrade_white_model`); a checksum mismatch (any member,
-        the metadata included, was modified after the file was written); an unknown model kind or
-        inconsistent parameters. The message names the file and the fix.
-
-    Examples
-    --------
-    >>> model = load_white_model("vnir_mlr.npz")  # doctest: +SKIP
-    >>> white = model.predict(spectrum, 0.5)  # doctest: +SKIP
+        As :func:`~hyperdrive.calibration.models.registry.load_white_model`.
     """
-    return _load(Path(path), upgrade=False)
-
-
-def upgrade_white_model(path: str | Path, out: str | Path | None = None) -> Path:
-    """Rewrite a format-1 model file in the current format, whose checksum covers its metadata.
-
-    Format 1 checksummed the parameters but not the metadata (saturation counts, base integration
-    times, ``mapping_index``, ...): check that the file comes from where you trained it before
-    upgrading, because an edit of its metadata cannot be detected.
-
-    Parameters
-    ----------
-    path : str or Path
-        A format-1 (or current) model file.
-    out : str or Path, optional
-        Where to write the upgraded file (default: replace ``path``, atomically).
-
-    Returns
-    -------
-    Path
-        The written file.
-
-    Raises
-    ------
-    ModelFileError
-        As :func:`load_white_model`.
-    """
-    model = _load(Path(path), upgrade=True)
-    return save_white_model(model, Path(path) if out is None else Path(out))
-
-
-def _load(p: Path, *, upgrade: bool) -> WhiteModel:
-    from hyperdrive.calibration.models.registry import WHITE_MODELS
-
     if not p.is_file():
         raise _fail(p, "no such model file; train one with 'hyperdrive train CAMPAIGN --method mlr --out MODEL'")
     if not zipfile.is_zipfile(p):
@@ -184,7 +162,7 @@ def _load(p: Path, *, upgrade: bool) -> WhiteModel:
                     p,
                     "written by an older hyperdrive (model format 1, whose checksum does not cover the metadata); "
                     "retrain the model, or resave it with "
-                    "hyperdrive.calibration.models.fileformat.upgrade_white_model(path) if you trust the file",
+                    "hyperdrive.calibration.models.upgrade_white_model(path) if you trust the file",
                 )
             if version not in (FORMAT_VERSION, _V1):
                 raise _fail(
@@ -211,16 +189,17 @@ def _load(p: Path, *, upgrade: bool) -> WhiteModel:
         raise _fail(p, "checksum mismatch: the parameters were modified or damaged; re-copy or retrain the model")
     if sorted(arrays) != meta.get("arrays"):
         raise _fail(p, f"arrays {sorted(arrays)} do not match the metadata list {meta.get('arrays')}")
-    kind = meta.get("kind")
-    try:
-        cls = WHITE_MODELS[str(kind)]
-    except ConfigurationError as exc:
-        raise _fail(p, f"model kind {kind!r} cannot be loaded ({exc})") from None
     pre = {k[len(_PRE) :]: v for k, v in arrays.items() if k.startswith(_PRE)}
     params = {k[len(_PARAM) :]: v for k, v in arrays.items() if k.startswith(_PARAM)}
+    return ModelFile(meta.get("kind"), meta, pre, params)
+
+
+def build_model(p: Path, contents: ModelFile, cls: Any) -> Any:
+    """An instance of ``cls`` (the class registered under ``contents.kind``) from a checked file's contents."""
+    meta = contents.meta
     try:
-        preprocessing = Preprocessing.from_metadata(meta["preprocessing"], pre)
-        model = cls.from_arrays(preprocessing, params, dict(meta.get("config") or {}))
+        preprocessing = Preprocessing.from_metadata(meta["preprocessing"], contents.pre)
+        model = cls.from_arrays(preprocessing, contents.params, dict(meta.get("config") or {}))
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise _fail(p, f"inconsistent model contents ({type(exc).__name__}: {exc})") from None
     metrics = meta.get("metrics") or {}

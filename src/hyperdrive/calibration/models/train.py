@@ -1,0 +1,111 @@
+"""``train_white_model``: a campaign, a registry name and a split → a trained white-reference model.
+
+>>> model = train_white_model("campaign.zarr", "mlr", split="random", seed=0)  # doctest: +SKIP
+>>> model.save("vnir_mlr.npz")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hyperdrive.calibration.augment import AugmentConfig
+from hyperdrive.calibration.models.base import WhiteModel
+from hyperdrive.calibration.models.registry import DEVICES, WHITE_MODELS
+from hyperdrive.calibration.preprocessing import DEFAULT_WHITE_REFLECTANCE, Preprocessing
+from hyperdrive.calibration.split import SplitIndices
+from hyperdrive.calibration.training import TrainingData
+from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.io.campaign import Campaign, open_campaign
+
+__all__ = ["train_white_model"]
+
+
+def train_white_model(
+    campaign_or_path: Campaign | str | Path,
+    method: str,
+    *,
+    split: str | SplitIndices = "random",
+    augment: bool | AugmentConfig = True,
+    seed: int = 0,
+    device: str = "cpu",
+    show_progress: bool = True,
+    features: str | None = None,
+    white_reflectance: Any = DEFAULT_WHITE_REFLECTANCE,
+    dark: str = "auto",
+    **config: Any,
+) -> WhiteModel:
+    """Train a white-reference model on a campaign.
+
+    Parameters
+    ----------
+    campaign_or_path : Campaign, str or Path
+        An opened campaign or the path of its zarr store.
+    method : str
+        Registry name: ``"mlr"``, ``"mlp"`` or ``"lowrank"``.
+    split : str or SplitIndices
+        ``"random"`` (80/10/10), ``"by-day"`` or ``"none"`` (:mod:`~hyperdrive.calibration.split`), or
+        explicit indices (e.g. :func:`~hyperdrive.calibration.split.leave_day_out`).
+    augment : bool or AugmentConfig
+        Augmentation of the training subset (:mod:`~hyperdrive.calibration.augment`): True → one common
+        input/output scale (default mode), ``AugmentConfig(mode="paper")`` → the paper's.
+    seed : int
+        Seeds split, augmentation and model initialisation (≥ 0); same seed → identical model.
+    device : str
+        ``"cpu"`` or ``"cuda"`` (used by ``mlp``).
+    show_progress : bool
+        Progress bars on stderr.
+    features : {"nearest", "response"}, optional
+        Spectrometer features (:data:`~hyperdrive.calibration.preprocessing.FEATURE_KINDS`); default the
+        method's own (``default_features`` of its class: the paper's ``"nearest"`` for mlr, mlp, lowrank).
+    white_reflectance : float, (n_bands,) array_like, str/Path of a certificate CSV, or None
+        Certified reflectance of the campaign's white target (0.99 Spectralon by default; a path is read
+        by :func:`~hyperdrive.calibration.wavelengths.certified_reflectance`); None: 1 (the paper).
+    dark : {"auto", "model", "min"}
+        Dark handling (:meth:`~hyperdrive.calibration.preprocessing.Preprocessing.from_campaign`): darks in
+        exposure and temperature where the campaign's darks allow (``"auto"``), or the paper's minimum.
+    **config
+        Method options (e.g. ``block``, ``max_rank``), stored in the model's config.
+
+    Returns
+    -------
+    WhiteModel
+        Its ``config`` records method, options, split (kind, seed and the train/val/test indices,
+        so evaluation can recover the held-out samples), augmentation and seed; ``metrics`` holds the
+        training numbers, ``train_seconds`` included.
+    """
+    if device not in DEVICES:
+        raise ConfigurationError(f"unknown device {device!r}; choose one of {', '.join(DEVICES)}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise InputError(f"seed={seed!r} must be an integer ≥ 0")
+    cls = WHITE_MODELS[method]
+    unknown = sorted(set(config) - cls.options)
+    if unknown:
+        known = ", ".join(sorted(cls.options)) or "none"
+        raise ConfigurationError(f"unknown {method} option(s) {', '.join(unknown)}; {method} accepts: {known}")
+    campaign = campaign_or_path if isinstance(campaign_or_path, Campaign) else open_campaign(campaign_or_path)
+    start = time.perf_counter()
+    if isinstance(white_reflectance, str | Path):
+        from hyperdrive.calibration.wavelengths import certified_reflectance
+
+        white_reflectance = certified_reflectance(white_reflectance, campaign.band_wavelength_nm)
+    preprocessing = Preprocessing.from_campaign(
+        campaign, features=features or cls.default_features, white_reflectance=white_reflectance, dark=dark
+    )
+    data = TrainingData(campaign, preprocessing, split=split, augment=augment, seed=seed)
+    full_config = {
+        **config,
+        "method": method,
+        "device": device,
+        "seed": int(seed),
+        "campaign": str(campaign.path),
+        "n_campaign_samples": campaign.n_samples,
+        **data.describe(),
+    }
+    model = cls.fit(data, config=full_config, show_progress=show_progress)
+    model.config = {**full_config, **model.config}
+    model.metrics["train_seconds"] = time.perf_counter() - start
+    return model
