@@ -116,9 +116,9 @@ def test_cli_train_and_evaluate(campaign, tmp_path: Path, capsys: pytest.Capture
 @pytest.mark.parametrize(
     ("args", "match"),
     [
-        (["--method", "svm"], "--method 'svm'"),
-        (["--split", "weekly"], "--split 'weekly'"),
-        (["--device", "tpu"], "--device 'tpu'"),
+        (["--method", "svm"], "Invalid value for '--method': 'svm'"),
+        (["--split", "weekly"], "Invalid value for '--split': 'weekly'"),
+        (["--device", "tpu"], "Invalid value for '--device': 'tpu'"),
     ],
 )
 def test_cli_train_errors(campaign, tmp_path: Path, capsys: pytest.CaptureFixture[str], args, match) -> None:

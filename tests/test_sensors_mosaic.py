@@ -174,7 +174,7 @@ def test_cli_demosaic(tmp_path, capsys):
     )
     assert load_cube_envi(tmp_path / "c.hdr").metadata["correction"] == "hsi_irradiance"
     assert run(["demosaic", str(raw), "--camera", "swir", "--out", str(tmp_path / "c.tif")]) == 2
-    assert "must end in one of" in capsys.readouterr().err
+    assert "unsupported cube file suffix '.tif'; use one of" in capsys.readouterr().err
     raw.write_bytes(raw.read_bytes()[:10])
     assert run(["demosaic", str(raw), "--camera", "swir", "--out", str(tmp_path / "d.npz")]) == 2
     assert "truncated" in capsys.readouterr().err

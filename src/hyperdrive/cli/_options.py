@@ -2,14 +2,22 @@
 
 Integer ranges use typer's own ``min=``; these callbacks cover what click's ranges let through
 (NaN and inf pass ``FloatRange``) and paths that must exist.
+
+Name lists come from their registries, read on use (so that ``import`` stays cheap and a model
+registered at run time is a choice): a ``choice`` callback checks the value against the registry,
+and ``{NAME}`` in an option's help (``NAME`` a key of :data:`HELP_NAMES`) is replaced by the
+registry's names when ``--help`` is printed, for commands registered with ``cls=RegistryHelp``.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Iterable
+from typing import Any
 
 import typer
+from typer.core import TyperCommand
 
 
 def finite(minimum: float | None = None, *, strict: bool = False, unit: str = "") -> Callable[..., float | None]:
@@ -49,15 +57,56 @@ def _registry(module: str, name: str) -> Callable[[], Iterable[str]]:
     return names
 
 
+#: registries behind the options' choices, by the name their help text writes as ``{NAME}``
+HELP_NAMES: dict[str, Callable[[], Iterable[str]]] = {
+    "CUBE_FORMATS": _registry("hyperdrive.io.cubefile", "CUBE_FORMATS"),
+    "CUBE_SUFFIXES": _registry("hyperdrive.io.cubefile", "CUBE_SUFFIXES"),
+    "WHITE_MODELS": _registry("hyperdrive.calibration.models.registry", "WHITE_MODELS"),
+    "SPLITS": _registry("hyperdrive.calibration.split", "SPLITS"),
+    "DEVICES": _registry("hyperdrive.calibration.models.registry", "DEVICES"),
+    "FEATURE_KINDS": _registry("hyperdrive.calibration.preprocessing", "FEATURE_KINDS"),
+    "DARK_MODES": _registry("hyperdrive.calibration.preprocessing", "DARK_MODES"),
+    "AUGMENT_MODES": _registry("hyperdrive.calibration.augment", "AUGMENT_MODES"),
+}
+
+_PLACEHOLDER = re.compile(r"\{([A-Z_]+)\}")
+
+
+def fill_help(text: str) -> str:
+    """``text`` with each ``{NAME}`` of :data:`HELP_NAMES` replaced by the registry's names (``a | b | c``)."""
+
+    def names(match: re.Match[str]) -> str:
+        registry = HELP_NAMES.get(match[1])
+        return match[0] if registry is None else " | ".join(registry())
+
+    return _PLACEHOLDER.sub(names, text)
+
+
+class RegistryHelp(TyperCommand):
+    """A command whose options' help lists the current names of their registries (see :func:`fill_help`)."""
+
+    def format_help(self, ctx: Any, formatter: Any) -> None:
+        for param in self.params:  # the template is kept: a later --help shows a later registry
+            template = getattr(param, "_help_template", None) or getattr(param, "help", None)
+            if isinstance(template, str) and "{" in template:
+                param._help_template = template  # type: ignore[attr-defined]
+                param.help = fill_help(template)  # type: ignore[attr-defined]
+        super().format_help(ctx, formatter)
+
+
 #: choices of options that several commands share
-CUBE_FORMATS = choice(_registry("hyperdrive.pipeline.batch.outputs", "FORMATS"))
+CUBE_FORMATS = choice(HELP_NAMES["CUBE_FORMATS"])
 DARK_SCALINGS = choice(_registry("hyperdrive.calibration.gain", "DARK_SCALINGS"))
 BAG_FORMATS = choice(_registry("hyperdrive.io.rosbag", "BAG_FORMATS"))
-SPLITS = choice(_registry("hyperdrive.calibration.split", "SPLITS"))
+SPLITS = choice(HELP_NAMES["SPLITS"])
+WHITE_MODELS = choice(HELP_NAMES["WHITE_MODELS"])
+FEATURES = choice(lambda: ("default", *HELP_NAMES["FEATURE_KINDS"]()))
+DARK_MODES = choice(HELP_NAMES["DARK_MODES"])
+AUGMENT_MODES = choice(HELP_NAMES["AUGMENT_MODES"])
 PRESETS = choice(_registry("hyperdrive.simulation.presets", "PRESETS"))
 DAYS = choice(_registry("hyperdrive.simulation.sun", "DAYS"))
 CAMERAS = choice(lambda: ("vnir", "swir"))
-DEVICES = choice(lambda: ("cpu", "cuda"))
+DEVICES = choice(HELP_NAMES["DEVICES"])
 INTERPOLATIONS = choice(_registry("hyperdrive.registration.warp", "INTERPOLATIONS"))
 THRESHOLD_METHODS = choice(_registry("hyperdrive.terrain.segmentation", "THRESHOLD_METHODS"))
 DEMO_PRESETS = choice(_registry("hyperdrive.demo.run", "MLP_MAX_EPOCHS"))

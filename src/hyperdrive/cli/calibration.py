@@ -9,37 +9,46 @@ from typing import Annotated, Any
 
 import typer
 
+from hyperdrive.cli import _options as _opt
 from hyperdrive.errors import ConfigurationError
 
-#: CLI choices (checked here so the message lists them); the methods are the registry's
-METHODS = ("mlr", "mlp", "lowrank", "physical")
-SPLIT_KINDS = ("random", "by-day", "none")
-FEATURES = ("default", "nearest", "response")
-DARKS = ("auto", "model", "min")
-AUGMENT_MODES = ("common", "paper")
-DEVICES = ("cpu", "cuda")
-
-
-def _choice(value: str, allowed: tuple[str, ...], option: str) -> str:
-    if value not in allowed:
-        raise ConfigurationError(f"{option} {value!r} is not one of {', '.join(allowed)}")
-    return value
+# The choices of --method, --split, --device, --features, --dark and --augment-mode are their
+# registries' names (hyperdrive.cli._options), checked on use and listed by --help.
 
 
 def train(
     campaign: Annotated[Path, typer.Argument(help="Campaign zarr store.")],
-    method: Annotated[str, typer.Option("--method", help="mlr, mlp, lowrank or physical.")] = "mlr",
+    method: Annotated[
+        str, typer.Option("--method", callback=_opt.WHITE_MODELS, help="White model: {WHITE_MODELS}.")
+    ] = "mlr",
     out: Annotated[Path, typer.Option("--out", help="Model file to write (.npz).")] = Path("white_model.npz"),
-    split: Annotated[str, typer.Option("--split", help="random (80/10/10), by-day or none.")] = "random",
+    split: Annotated[
+        str, typer.Option("--split", callback=_opt.SPLITS, help="{SPLITS} (random: 80/10/10).")
+    ] = "random",
     no_augment: Annotated[bool, typer.Option("--no-augment", help="Turn augmentation off.")] = False,
     augment_mode: Annotated[
-        str, typer.Option("--augment-mode", help="common (one input/output scale) or paper (independent + zeroing).")
+        str,
+        typer.Option(
+            "--augment-mode",
+            callback=_opt.AUGMENT_MODES,
+            help="{AUGMENT_MODES} (common: one input/output scale; paper: independent + zeroing).",
+        ),
     ] = "common",
     features: Annotated[
-        str, typer.Option("--features", help="default (the method's), nearest (eqs. 6–7) or response (XML-weighted).")
+        str,
+        typer.Option(
+            "--features",
+            callback=_opt.FEATURES,
+            help="default (the method's) | {FEATURE_KINDS} (nearest: eqs. 4–5; response: XML-weighted).",
+        ),
     ] = "default",
     dark: Annotated[
-        str, typer.Option("--dark", help="auto, model (exposure + temperature) or min (the paper's minimum).")
+        str,
+        typer.Option(
+            "--dark",
+            callback=_opt.DARK_MODES,
+            help="{DARK_MODES} (model: exposure + temperature; min: the paper's minimum).",
+        ),
     ] = "auto",
     white_reflectance: Annotated[
         str,
@@ -48,18 +57,12 @@ def train(
         ),
     ] = "0.99",
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of split, augmentation and init.")] = 0,
-    device: Annotated[str, typer.Option("--device", help="cpu or cuda (mlp only).")] = "cpu",
+    device: Annotated[str, typer.Option("--device", callback=_opt.DEVICES, help="{DEVICES} (used by mlp).")] = "cpu",
 ) -> None:
     """Train a white-reference model on a campaign and save it."""
     from hyperdrive.calibration.augment import AugmentConfig
     from hyperdrive.calibration.models import train_white_model
 
-    _choice(method, METHODS, "--method")
-    _choice(split, SPLIT_KINDS, "--split")
-    _choice(device, DEVICES, "--device")
-    _choice(features, FEATURES, "--features")
-    _choice(dark, DARKS, "--dark")
-    _choice(augment_mode, AUGMENT_MODES, "--augment-mode")
     rho: Any
     if white_reflectance.lower() == "none":
         rho = None
@@ -105,7 +108,8 @@ def evaluate(
     from hyperdrive.calibration.models import load_white_model
     from hyperdrive.io.campaign import open_campaign
 
-    _choice(subset, SUBSETS, "--subset")
+    if subset not in SUBSETS:
+        raise ConfigurationError(f"--subset {subset!r} is not one of {', '.join(SUBSETS)}")
     white_model = load_white_model(model)
     result = evaluate_white_model(white_model, open_campaign(campaign), subset=subset)
     table = Table(
@@ -136,5 +140,5 @@ def evaluate(
 
 def register(app: typer.Typer) -> None:
     """Add ``train`` and ``evaluate`` to ``app``."""
-    app.command("train")(train)
+    app.command("train", cls=_opt.RegistryHelp)(train)
     app.command("evaluate")(evaluate)

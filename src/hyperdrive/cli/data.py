@@ -9,16 +9,13 @@ import typer
 
 from hyperdrive.cli import _options as _opt
 from hyperdrive.cli._options import finite
-from hyperdrive.errors import ConfigurationError, InputError
-
-#: output suffix → cube writer name
-_CUBE_SUFFIXES = {".npz": "npz", ".hdr": "envi"}
+from hyperdrive.errors import InputError
 
 
 def demosaic_command(
     raw: Annotated[Path, typer.Argument(help="Raw frame: <stem>.raw (+ <stem>.raw.xml sidecar) or .npy")],
     camera: Annotated[str, typer.Option("--camera", help="vnir | swir | path to a vendor XML")],
-    out: Annotated[Path, typer.Option("--out", help="Output cube: .npz or .hdr (ENVI)")],
+    out: Annotated[Path, typer.Option("--out", help="Output cube, format by suffix: {CUBE_SUFFIXES}")],
     border: Annotated[int, typer.Option(min=0, help="Mosaic cells cropped at each edge")] = 1,
     median: Annotated[bool, typer.Option("--median/--no-median", help="3×3 median per band")] = False,
     correction: Annotated[str | None, typer.Option(help="hsi_reflectance | hsi_irradiance")] = None,
@@ -26,16 +23,14 @@ def demosaic_command(
     """Demosaic a raw snapshot-mosaic frame into a (row, col, band) cube."""
     import numpy as np
 
-    from hyperdrive.io.envi import save_cube_envi
+    from hyperdrive.io.cubefile import cube_format, write_cube
     from hyperdrive.io.errors import RawFrameError
-    from hyperdrive.io.npzio import CubeRecord, save_cube_npz
+    from hyperdrive.io.npzio import CubeRecord
     from hyperdrive.io.rawframe import read_raw_frame
     from hyperdrive.sensors.camera import load_camera
     from hyperdrive.sensors.mosaic import demosaic
 
-    kind = _CUBE_SUFFIXES.get(out.suffix)
-    if kind is None:
-        raise ConfigurationError(f"{out}: output must end in one of {sorted(_CUBE_SUFFIXES)}")
+    cube_format(out)  # an unknown suffix fails before the work
     cam = load_camera(camera)
     meta: dict[str, object] = {"camera": cam.name, "source": str(raw), "border": border, "median": median}
     if raw.suffix == ".npy":
@@ -58,7 +53,7 @@ def demosaic_command(
         wavelength, fwhm = np.array([v.wavelength_nm for v in vbs]), np.array([v.fwhm_nm for v in vbs])
         meta["correction"] = correction
     record = CubeRecord(cube, wavelength, fwhm, units="counts", metadata=meta, mask=mask.astype(np.uint8))
-    written = save_cube_npz(out, record) if kind == "npz" else save_cube_envi(out, record)
+    written = write_cube(out, record)[0]
     typer.echo(f"{written}: {cube.shape[0]}×{cube.shape[1]}×{cube.shape[2]} cube, {int(mask.sum())} saturated values")
 
 
@@ -67,7 +62,9 @@ def calibrate_command(
     out: Annotated[Path, typer.Option("--out", help="Output folder")] = Path("reflectance"),
     vnir_model: Annotated[Path | None, typer.Option("--vnir-model", help="VNIR white model (.npz)")] = None,
     swir_model: Annotated[Path | None, typer.Option("--swir-model", help="SWIR white model (.npz)")] = None,
-    fmt: Annotated[str, typer.Option("--format", callback=_opt.CUBE_FORMATS, help="npz | envi")] = "npz",
+    fmt: Annotated[
+        str, typer.Option("--format", callback=_opt.CUBE_FORMATS, help="Cube files: {CUBE_FORMATS}")
+    ] = "npz",
     max_skew_s: Annotated[
         float, typer.Option("--max-skew-s", callback=finite(0.0, unit="s"), help="Max camera–spectrum skew [s]")
     ] = 1.0,
@@ -95,7 +92,7 @@ def calibrate_command(
     ] = None,
     cube: Annotated[
         Path | None,
-        typer.Option("--cube", help="Single counts cube (.npy, .npz from demosaic, ENVI .hdr) instead of INPUT"),
+        typer.Option("--cube", help="Single counts cube ({CUBE_SUFFIXES}; e.g. from demosaic) instead of INPUT"),
     ] = None,
     spectrum: Annotated[Path | None, typer.Option("--spectrum", help="Its spectrum (.npy)")] = None,
     bag_out: Annotated[
@@ -150,5 +147,5 @@ def calibrate_command(
 
 def register(app: typer.Typer) -> None:
     """Add ``demosaic`` and ``calibrate`` to ``app``."""
-    app.command("demosaic")(demosaic_command)
-    app.command("calibrate")(calibrate_command)
+    app.command("demosaic", cls=_opt.RegistryHelp)(demosaic_command)
+    app.command("calibrate", cls=_opt.RegistryHelp)(calibrate_command)

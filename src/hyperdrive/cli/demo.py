@@ -12,13 +12,13 @@ from hyperdrive.cli import _options as _opt
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
 
-    @app.command("demo")
+    @app.command("demo", cls=_opt.RegistryHelp)
     def demo(
         out: Path = typer.Option(Path("hyperdrive-demo"), "--out", help="Output folder."),
         preset: str = typer.Option("demo", "--preset", callback=_opt.DEMO_PRESETS, help="tiny | demo | paper"),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of every simulation and training."),
         device: str = typer.Option(
-            "cpu", "--device", callback=_opt.DEVICES, help="cpu | cuda: where the per-pixel MLPs train."
+            "cpu", "--device", callback=_opt.DEVICES, help="{DEVICES}: where the per-pixel MLPs train."
         ),
     ) -> None:
         """Simulate, train, evaluate, calibrate a drive, map terrain and write report.html under OUT."""
@@ -31,7 +31,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"  {label}: {value}")
         typer.echo(f"report: {result.report.resolve()}")
 
-    @app.command("fit-distributed")
+    @app.command("fit-distributed", cls=_opt.RegistryHelp)
     def fit_distributed(
         campaign: Path = typer.Argument(..., help="Campaign store (zarr)."),
         out: Path = typer.Option(..., "--out", help="Model file to write."),
@@ -39,7 +39,7 @@ def register(app: typer.Typer) -> None:
         scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
         tile_rows: int = typer.Option(64, "--tile-rows", min=1, help="Pixel tile height per task [px]."),
         tile_cols: int = typer.Option(128, "--tile-cols", min=1, help="Pixel tile width per task [px]."),
-        split: str = typer.Option("random", "--split", callback=_opt.SPLITS, help="random | by-day | none"),
+        split: str = typer.Option("random", "--split", callback=_opt.SPLITS, help="{SPLITS}"),
         no_augment: bool = typer.Option(False, "--no-augment", help="Disable augmentation."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of split and augmentation."),
     ) -> None:

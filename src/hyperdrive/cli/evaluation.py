@@ -23,7 +23,7 @@ def heldout(
     ] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of simulations and trainings.")] = 0,
     mlp_epochs: Annotated[int, typer.Option("--mlp-epochs", min=1, help="Epoch cap of mlp trainings.")] = 60,
-    device: Annotated[str, typer.Option("--device", callback=_opt.DEVICES, help="cpu or cuda (mlp only).")] = "cpu",
+    device: Annotated[str, typer.Option("--device", callback=_opt.DEVICES, help="{DEVICES} (mlp only).")] = "cpu",
 ) -> None:
     """Leave one day out: train without each day, drive on it, score Spectralon and grey tiles per band."""
     from rich.console import Console
@@ -57,4 +57,4 @@ def heldout(
 
 def register(app: typer.Typer) -> None:
     """Add ``heldout`` to ``app``."""
-    app.command("heldout")(heldout)
+    app.command("heldout", cls=_opt.RegistryHelp)(heldout)

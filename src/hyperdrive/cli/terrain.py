@@ -12,7 +12,7 @@ import typer
 from hyperdrive.cli import _options as _opt
 from hyperdrive.cli._options import finite
 from hyperdrive.errors import ConfigurationError, FileFormatError, InputError
-from hyperdrive.io.cubefile import load_cube_file, read_npy
+from hyperdrive.io.cubefile import CUBE_FORMATS, CUBE_SUFFIXES, load_cube_file, read_npy, write_cube
 
 #: native RGB frame of the HYPER DRIVE rig (rows, cols)
 RGB_NATIVE_SHAPE = (2052, 2464)
@@ -56,14 +56,14 @@ def _colour(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 
 def _save_record(path: Path, cube: np.ndarray, wl: np.ndarray, units: str, meta: dict[str, Any], fmt: str) -> Path:
-    from hyperdrive.io.npzio import CubeRecord, save_cube_npz
+    from hyperdrive.io.npzio import CubeRecord
 
     rec = CubeRecord(np.ascontiguousarray(cube), wl, units=units, metadata=meta)
-    if fmt == "envi":
-        from hyperdrive.io.envi import save_cube_envi
+    return write_cube(path.with_suffix(CUBE_FORMATS[fmt].suffix), rec)[0]
 
-        return save_cube_envi(path.with_suffix(".hdr"), rec)
-    return save_cube_npz(path.with_suffix(".npz"), rec)
+
+#: cameras whose wavelengths a plain ``.npy`` cube gets, by band count: one camera or the registered pair
+_NPY_CAMERAS = ("vnir", "swir", "vnir+swir")
 
 
 def _homographies(paths: list[Path] | None, binning: int) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +85,7 @@ def _homographies(paths: list[Path] | None, binning: int) -> tuple[np.ndarray, n
 
 def register_command(
     inputs: Annotated[
-        list[Path], typer.Argument(help="VNIR SWIR cube files (.npy/.npz/.hdr), or one calibrated run folder")
+        list[Path], typer.Argument(help="VNIR SWIR cube files ({CUBE_SUFFIXES}), or one calibrated run folder")
     ],
     out: Annotated[Path, typer.Option("--out", help="Output cube file (single frame) or folder (run)")],
     rgb: Annotated[
@@ -98,13 +98,13 @@ def register_command(
     interpolation: Annotated[
         str, typer.Option(callback=_opt.INTERPOLATIONS, help="linear | nearest | cubic")
     ] = "linear",
-    fmt: Annotated[str, typer.Option("--format", callback=_opt.CUBE_FORMATS, help="npz | envi")] = "npz",
+    fmt: Annotated[
+        str, typer.Option("--format", callback=_opt.CUBE_FORMATS, help="Output cubes: {CUBE_FORMATS}")
+    ] = "npz",
 ) -> None:
     """Warp VNIR + SWIR cubes into the RGB frame and crop to their common rectangle (33-band cube)."""
     from hyperdrive.registration import Registrar
 
-    if fmt not in ("npz", "envi"):
-        raise ConfigurationError(f"unknown --format {fmt!r}; use npz or envi")
     if binning < 1:
         raise InputError(f"--binning must be ≥ 1, got {binning}")
     pair = _homographies(homography, binning)
@@ -149,7 +149,9 @@ def _register_run(
         raise FileFormatError(f"{run}: not a calibrated run (needs VNIR_REFLECTANCE/ and SWIR_REFLECTANCE/)")
 
     def frames(d: Path) -> dict[str, Path]:
-        return {p.stem: p for p in sorted(d.iterdir()) if p.suffix in (".npz", ".hdr")}
+        cubes = {p.stem: p for p in sorted(d.iterdir()) if p.suffix in CUBE_SUFFIXES}
+        # an ENVI cube's validity mask is <frame>_mask.hdr beside <frame>.hdr: not a frame
+        return {k: p for k, p in cubes.items() if not (k.endswith("_mask") and k.removesuffix("_mask") in cubes)}
 
     fv, fs = frames(vdir), frames(sdir)
     names = sorted(set(fv) & set(fs))
@@ -163,8 +165,8 @@ def _register_run(
     registrars: dict[tuple[Any, ...], Registrar] = {}
     done: dict[str, Any] = {}
     for name in progress(names, total=len(names), description="registering"):
-        v, wl_v, units = load_cube_file(fv[name])
-        s, wl_s, _ = load_cube_file(fs[name])
+        v, wl_v, units = load_cube_file(fv[name], default_camera="vnir")
+        s, wl_s, _ = load_cube_file(fs[name], default_camera="swir")
         key = (v.shape, s.shape, None if wl_v is None else tuple(wl_v), None if wl_s is None else tuple(wl_s))
         if key not in registrars:
             registrars[key] = Registrar(
@@ -199,7 +201,7 @@ def _register_run(
 
 
 def ndvi_command(
-    cube: Annotated[Path, typer.Argument(help="Registered (or single-camera) cube: .npz, .hdr or .npy")],
+    cube: Annotated[Path, typer.Argument(help="Registered (or single-camera) cube: {CUBE_SUFFIXES}")],
     out: Annotated[Path, typer.Option("--out", help="Output folder")],
     method: Annotated[str, typer.Option(callback=_opt.THRESHOLD_METHODS, help="otsu | multi-otsu")] = "otsu",
 ) -> None:
@@ -207,9 +209,9 @@ def ndvi_command(
     from hyperdrive._util import atomic_path
     from hyperdrive.terrain.segmentation import vegetation_mask
 
-    data, wl, _ = load_cube_file(cube, default_camera="vnir")
+    data, wl, _ = load_cube_file(cube, default_camera=_NPY_CAMERAS)
     if wl is None:
-        raise FileFormatError(f"{cube}: no wavelengths; use a .npz/.hdr cube or a 24-band VNIR .npy")
+        raise FileFormatError(f"{cube}: no wavelengths; use a labelled cube file or a 24- or 33-band .npy")
     seg = vegetation_mask(data, wl, method=method)
     out.mkdir(parents=True, exist_ok=True)
     stem = cube.stem
@@ -272,9 +274,9 @@ def _read_boxes(path: Path) -> list[dict[str, Any]]:
     return out
 
 
-@moisture_app.command("fit")
+@moisture_app.command("fit", cls=_opt.RegistryHelp)
 def moisture_fit_command(
-    cubes: Annotated[list[Path], typer.Argument(help="Registered cubes of the testbed (.npz/.hdr)")],
+    cubes: Annotated[list[Path], typer.Argument(help="Registered cubes of the testbed ({CUBE_SUFFIXES})")],
     masks: Annotated[list[Path], typer.Option("--mask", help="Box-id mask .npy per cube (0 = outside), same order")],
     boxes: Annotated[
         Path,
@@ -308,9 +310,9 @@ def moisture_fit_command(
     pixels: dict[int, list[np.ndarray]] = {b["id"]: [] for b in spec}
     wl = None
     for cube_path, mask_path in zip(cubes, masks, strict=True):
-        cube, wl_c, _ = load_cube_file(cube_path)
+        cube, wl_c, _ = load_cube_file(cube_path, default_camera=_NPY_CAMERAS)
         if wl_c is None:
-            raise FileFormatError(f"{cube_path}: no wavelengths; use registered .npz/.hdr cubes")
+            raise FileFormatError(f"{cube_path}: no wavelengths; use labelled registered cubes or 33-band .npy")
         wl = wl_c
         mask = read_npy(mask_path, "box-id mask")
         if mask.shape != cube.shape[:2]:
@@ -336,9 +338,9 @@ def moisture_fit_command(
     )
 
 
-@moisture_app.command("predict")
+@moisture_app.command("predict", cls=_opt.RegistryHelp)
 def moisture_predict_command(
-    cube: Annotated[Path, typer.Argument(help="Registered cube (.npz/.hdr)")],
+    cube: Annotated[Path, typer.Argument(help="Registered cube ({CUBE_SUFFIXES})")],
     model: Annotated[Path, typer.Option("--model", help="Model JSON from 'moisture fit'")],
     out: Annotated[Path, typer.Option("--out", help="Output folder")],
     soil: Annotated[str, typer.Option(help="Which soil's model to apply")] = "sand",
@@ -348,9 +350,9 @@ def moisture_predict_command(
     from hyperdrive.terrain.moisture import load_moisture_models
 
     m = load_moisture_models(model)[soil]
-    data, wl, _ = load_cube_file(cube)
+    data, wl, _ = load_cube_file(cube, default_camera=_NPY_CAMERAS)
     if wl is None:
-        raise FileFormatError(f"{cube}: no wavelengths; use a registered .npz/.hdr cube")
+        raise FileFormatError(f"{cube}: no wavelengths; use a labelled registered cube or a 33-band .npy")
     moisture = m.predict(data, wl)
     arrays: dict[str, np.ndarray] = {"moisture_pct": moisture}
     if m.class_thresholds_pct:
@@ -365,6 +367,6 @@ def moisture_predict_command(
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
-    app.command("register")(register_command)
-    app.command("ndvi")(ndvi_command)
+    app.command("register", cls=_opt.RegistryHelp)(register_command)
+    app.command("ndvi", cls=_opt.RegistryHelp)(ndvi_command)
     app.add_typer(moisture_app, name="moisture")

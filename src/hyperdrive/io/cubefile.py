@@ -18,7 +18,7 @@ Add a format with one :class:`CubeFormat` entry in :data:`CUBE_FORMATS`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -226,18 +226,21 @@ def _named(format: str) -> CubeFormat:
     return CUBE_FORMATS[format]
 
 
-def _default_wavelengths(default_camera: str | None, n_bands: int) -> NDArray[np.float64] | None:
-    """Band centres [nm] of ``default_camera`` when it has ``n_bands`` bands; ``"vnir+swir"``: the registered pair."""
+def _default_wavelengths(default_camera: str | Sequence[str] | None, n_bands: int) -> NDArray[np.float64] | None:
+    """Band centres [nm] of the first ``default_camera`` with ``n_bands`` bands (``"vnir+swir"``: the pair)."""
     if default_camera is None:
         return None
     from hyperdrive.sensors.camera import load_camera
 
-    names = default_camera.split("+") if default_camera == "vnir+swir" else [default_camera]
-    wl = np.concatenate([np.asarray(load_camera(n).wavelength_nm, dtype=np.float64) for n in names])
-    return wl if wl.size == n_bands else None
+    for camera in [default_camera] if isinstance(default_camera, str) else default_camera:
+        names = camera.split("+") if camera == "vnir+swir" else [camera]
+        wl = np.concatenate([np.asarray(load_camera(n).wavelength_nm, dtype=np.float64) for n in names])
+        if wl.size == n_bands:
+            return wl
+    return None
 
 
-def read_cube_record(path: str | Path, *, default_camera: str | None = None) -> CubeRecord:
+def read_cube_record(path: str | Path, *, default_camera: str | Sequence[str] | None = None) -> CubeRecord:
     """Read a cube file of any :data:`CUBE_FORMATS` format as a :class:`~hyperdrive.io.npzio.CubeRecord`.
 
     A plain ``.npy`` gets ``default_camera``'s wavelengths (see :func:`load_cube_file`) and units
@@ -265,16 +268,18 @@ def read_cube_record(path: str | Path, *, default_camera: str | None = None) -> 
 
 
 def load_cube_file(
-    path: str | Path, *, default_camera: str | None = None
+    path: str | Path, *, default_camera: str | Sequence[str] | None = None
 ) -> tuple[NDArray[np.float32], NDArray[np.float64] | None, str]:
-    """Read a cube from ``.npy`` (plain array), ``.npz`` (cube record) or ``.hdr`` (ENVI), by suffix.
+    """Read a cube of any :data:`CUBE_FORMATS` format, chosen by suffix.
 
     Parameters
     ----------
     path : str or Path
-    default_camera : str, optional
-        ``vnir``, ``swir`` or a vendor XML: a plain ``.npy`` carries no wavelengths, so this
-        camera's are used when its band count matches.
+        ``.npz``, ``.hdr`` (or its ``.img``), ``.zarr`` (a folder) or ``.npy``.
+    default_camera : str or sequence of str, optional
+        ``vnir``, ``swir``, ``vnir+swir`` (a registered cube) or a vendor XML, or several to try in
+        order: a plain ``.npy`` carries no wavelengths, so the first camera whose band count
+        matches gives them.
 
     Returns
     -------

@@ -130,7 +130,9 @@ def _output_problem(rec: Any, out_dir: Path, root: Path, allowed: set[Path] | No
     full = out_dir / rel
     if rel.is_absolute() or ".." in rel.parts or not full.resolve().is_relative_to(root):
         return f"output path {path!r} leads outside the output folder"
-    if allowed is not None and full not in allowed:
+    if (
+        allowed is not None and full not in allowed and not any(q in allowed for q in full.parents)
+    ):  # zarr: a store's files
         return f"output path {path!r} is not this frame's file"
     if not full.is_file():
         return f"{path} is missing"

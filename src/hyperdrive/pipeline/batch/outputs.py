@@ -1,7 +1,7 @@
 """Outputs of ``hyperdrive calibrate``: reflectance cube files and the optional reflectance bag.
 
-Cube files: :data:`FORMATS` maps ``npz`` / ``envi`` to a writer (``<CAMERA>_REFLECTANCE/<frame>``
-+ suffix). The bag (``--bag-out``) is written once at the end of a run from the outputs the
+Cube files: :data:`FORMATS` maps each format of :data:`hyperdrive.io.cubefile.CUBE_FORMATS` (``npz``,
+``envi``, ``zarr``, ``npy``) to a writer (``<CAMERA>_REFLECTANCE/<frame>`` + suffix). The bag (``--bag-out``) is written once at the end of a run from the outputs the
 manifest lists as done (skipped frames of an earlier run included), in time order: every cube as
 a ``hyper_drive/DataCube`` message stamped with the input timestamp (header and bag time) on
 :func:`reflectance_topic` — ``/ximea/reflectance`` and ``/imec/reflectance`` for the robot's
@@ -22,12 +22,12 @@ from numpy.typing import NDArray
 
 from hyperdrive._util import TEMP_MARK, naming_disk_full, temp_prefix
 from hyperdrive.errors import ConfigurationError
-from hyperdrive.io.envi import load_cube_envi, save_cube_envi
-from hyperdrive.io.npzio import CubeRecord, load_cube_npz, save_cube_npz
+from hyperdrive.io.cubefile import CUBE_FORMATS, CUBE_SUFFIXES, cube_output_files, read_cube_record, write_cube
+from hyperdrive.io.npzio import CubeRecord
 from hyperdrive.io.pairing import TopicHints
 from hyperdrive.io.rosbag import BAG_FORMATS, write_cube_bag
 
-__all__ = ["FORMATS", "READERS", "output_files", "output_target", "reflectance_topic", "write_reflectance_bag"]
+__all__ = ["FORMATS", "output_files", "output_target", "reflectance_topic", "write_reflectance_bag"]
 
 
 def output_target(out_dir: Path, frame: str, camera: str) -> Path:
@@ -36,32 +36,25 @@ def output_target(out_dir: Path, frame: str, camera: str) -> Path:
 
 
 def output_files(out_dir: Path, frame: str, camera: str) -> set[Path]:
-    """Every file a :data:`FORMATS` writer may write for one frame and camera (cube, ENVI image, mask)."""
+    """Every path a :data:`FORMATS` writer may write for one frame and camera (cube, ENVI image, mask, zarr store)."""
     target = output_target(out_dir, frame, camera)
-    hdr = target.with_suffix(".hdr")
-    mask = hdr.with_name(hdr.stem + "_mask.hdr")
-    return {target.with_suffix(".npz"), hdr, hdr.with_suffix(".img"), mask, mask.with_suffix(".img")}
+    return cube_output_files(target.with_suffix(""))
 
 
-def _write_npz(path: Path, record: CubeRecord) -> list[Path]:
-    return [save_cube_npz(path.with_suffix(".npz"), record)]
+def _writer(name: str) -> Callable[[Path, CubeRecord], list[Path]]:
+    suffix = CUBE_FORMATS[name].suffix
 
+    def write(path: Path, record: CubeRecord) -> list[Path]:
+        written = write_cube(path.with_suffix(suffix), record)
+        if name == "zarr":  # the manifest records (and verifies) files: those of the store
+            return sorted(q for q in written[0].rglob("*") if q.is_file())
+        return written
 
-def _write_envi(path: Path, record: CubeRecord) -> list[Path]:
-    hdr = save_cube_envi(path.with_suffix(".hdr"), record)
-    files = [hdr, hdr.with_suffix(".img")]
-    if record.mask is not None:
-        mask = hdr.with_name(hdr.stem + "_mask.hdr")
-        files += [mask, mask.with_suffix(".img")]
-    return files
+    return write
 
 
 #: output format → writer(path without suffix, record) → written files
-FORMATS: dict[str, Callable[[Path, CubeRecord], list[Path]]] = {"npz": _write_npz, "envi": _write_envi}
-
-
-#: output suffix → reader of a written cube (for the bag)
-READERS: dict[str, Callable[[Path], CubeRecord]] = {".npz": load_cube_npz, ".hdr": load_cube_envi}
+FORMATS: dict[str, Callable[[Path, CubeRecord], list[Path]]] = {name: _writer(name) for name in CUBE_FORMATS}
 
 
 def reflectance_topic(camera: str, source_topic: str | None, hints: TopicHints | None = None) -> str:
@@ -97,11 +90,12 @@ def _done_cubes(manifest: dict[str, Any], out_dir: Path, warnings: list[str]) ->
     return entries
 
 
-def _read_output(out_dir: Path, entry: dict[str, Any]) -> CubeRecord:
+def _read_output(out_dir: Path, entry: dict[str, Any], camera: str) -> CubeRecord:
     for rec in entry["outputs"]:
         path = out_dir / rec["path"]
-        if path.suffix in READERS:  # the cube comes first, its mask (ENVI) after
-            return READERS[path.suffix](path)
+        store = next((q for q in path.parents if q.suffix == ".zarr"), path)  # a zarr store's files
+        if store.suffix in CUBE_SUFFIXES:  # the cube comes first, its mask (ENVI) after
+            return read_cube_record(store, default_camera=camera)
     raise ConfigurationError(f"frame {entry.get('frame')}: no cube file among its outputs {entry['outputs']}")
 
 
@@ -141,7 +135,7 @@ def write_reflectance_bag(
 
     def cubes() -> Iterator[tuple[str, int, NDArray[np.floating], NDArray[np.floating], NDArray[np.floating] | None]]:
         for t_ns, camera, entry in entries:
-            record = _read_output(root, entry)
+            record = _read_output(root, entry, camera)
             topic = reflectance_topic(camera, entry.get("source_topic"), hints)
             yield topic, t_ns, record.cube, record.wavelength_nm, record.fwhm_nm
 

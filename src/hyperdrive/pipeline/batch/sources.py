@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.io.cubefile import CUBE_SUFFIXES, load_cube_file, read_npy
+from hyperdrive.errors import ConfigurationError, FileFormatError, InputError
+from hyperdrive.io.cubefile import cube_format, load_cube_file, read_npy
 from hyperdrive.io.dataset import camera_items, is_dataset, open_dataset
 from hyperdrive.io.errors import FrameError
 from hyperdrive.io.pairing import CameraItem, TopicHints, classify_spectrum, split_combined
@@ -74,7 +74,7 @@ class _BagSource(Source):
 
 
 class _SingleSource(Source):
-    """One cube (``.npy``, ``.npz`` cube record or ENVI ``.hdr``) + one spectrum (``.npy``).
+    """One cube (any :data:`~hyperdrive.io.cubefile.CUBE_FORMATS` file) + one spectrum (``.npy``).
 
     The camera follows from the cube's size; a ``.npz``/``.hdr`` cube must hold counts (what
     ``hyperdrive demosaic`` writes), not reflectance.
@@ -117,10 +117,12 @@ class _SingleSource(Source):
 
     @staticmethod
     def _read_cube(path: Path) -> NDArray[Any]:
-        if path.suffix == ".npy":
+        try:
+            fmt = cube_format(path)
+        except FileFormatError as exc:
+            raise ConfigurationError(f"--cube {exc}") from None
+        if not fmt.labelled:  # a plain array: any shape whose size fits a model
             return read_npy(path, "cube")
-        if path.suffix not in (".npz", ".hdr", ".img"):
-            raise ConfigurationError(f"--cube {path}: unsupported cube file; use one of {list(CUBE_SUFFIXES)}")
         cube, _, units = load_cube_file(path)
         if units not in ("counts", "unknown"):
             raise FrameError(f"{path}: cube holds {units!r}, not camera counts; calibrate the raw (demosaicked) cube")
