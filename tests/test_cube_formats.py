@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -268,3 +269,65 @@ def test_demosaic_to_an_unknown_suffix_is_one_line(
         + ", ".join(CUBE_SUFFIXES)
     )
     assert not (tmp_path / "c.tif").exists()
+
+
+def _bad_cubes(folder: Path) -> dict[str, Path]:
+    """Cube files every reader must refuse: unknown suffix, missing, junk of each format, a 2-D array."""
+    folder.mkdir(parents=True, exist_ok=True)
+    bad = {name: folder / name for name in ("c.tif", "missing.npz", "missing.zarr", "junk.npz", "junk.hdr", "junk.npy")}
+    for name in ("c.tif", "junk.npz", "junk.hdr", "junk.npy"):
+        bad[name].write_bytes(b"junk")
+    bad["empty.zarr"] = folder / "empty.zarr"
+    bad["empty.zarr"].mkdir()
+    bad["flat.npy"] = folder / "flat.npy"
+    np.save(bad["flat.npy"], np.ones((4, 5), np.float32))
+    return bad
+
+
+@pytest.mark.parametrize("command", ["calibrate", "register", "ndvi", "moisture fit", "moisture predict"])
+def test_a_bad_cube_is_one_line_and_exit_2(
+    command: str, inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    e = inputs
+    if not (e["root"] / "npz" / "moisture.json").exists():
+        _chain("npz", e, capsys)
+    chain = e["root"] / "npz"
+    for name, cube in _bad_cubes(tmp_path / "bad").items():
+        argv = {
+            "calibrate": ["calibrate", "--cube", str(cube), "--spectrum", str(e["vnir_spectrum"]),
+                          "--vnir-model", str(e["vnir_model"]), "--out", str(tmp_path / "run")],
+            "register": ["register", str(cube), str(cube), "--rgb", str(e["rgb"]), "--homography", str(e["vnir_h"]),
+                         "--homography", str(e["swir_h"]), "--out", str(tmp_path / "registered")],
+            "ndvi": ["ndvi", str(cube), "--out", str(tmp_path / "ndvi")],
+            "moisture fit": ["moisture", "fit", str(cube), "--mask", str(chain / "mask.npy"),
+                             "--boxes", str(chain / "boxes.json"), "--out", str(tmp_path / "m.json")],
+            "moisture predict": ["moisture", "predict", str(cube), "--model", str(chain / "moisture.json"),
+                                 "--out", str(tmp_path / "moisture")],
+        }[command]  # fmt: skip
+        code = run(argv)
+        err = capsys.readouterr().err
+        assert code == EXIT_USER_ERROR, (name, err)
+        assert len(err.strip().splitlines()) == 1, (name, err)
+        assert err.startswith("hyperdrive: error: "), (name, err)
+        assert cube.name in err, (name, err)
+
+
+@pytest.mark.parametrize(
+    ("raw", "match"),
+    [
+        ("junk.npy", r"junk\.npy: not a readable \.npy array header"),
+        ("flat.npy", r"raw frame has shape \(4, 5\)"),
+        ("missing.raw", r"missing\.raw\.xml: no such raw-frame sidecar"),
+    ],
+)
+def test_demosaic_of_a_bad_raw_frame_is_one_line(
+    raw: str, match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = _bad_cubes(tmp_path)
+    path = bad.get(raw, tmp_path / raw)
+    code = run(["demosaic", str(path), "--camera", "vnir", "--out", str(tmp_path / "c.zarr")])
+    err = capsys.readouterr().err
+    assert code == EXIT_USER_ERROR
+    assert len(err.strip().splitlines()) == 1
+    assert re.search(match, err), err
+    assert not (tmp_path / "c.zarr").exists()

@@ -9,7 +9,7 @@ import typer
 
 from hyperdrive.cli import _options as _opt
 from hyperdrive.cli._options import finite
-from hyperdrive.errors import InputError
+from hyperdrive.errors import FileFormatError, InputError
 
 
 def demosaic_command(
@@ -23,7 +23,7 @@ def demosaic_command(
     """Demosaic a raw snapshot-mosaic frame into a (row, col, band) cube."""
     import numpy as np
 
-    from hyperdrive.io.cubefile import cube_format, write_cube
+    from hyperdrive.io.cubefile import cube_format, read_npy, write_cube
     from hyperdrive.io.errors import RawFrameError
     from hyperdrive.io.npzio import CubeRecord
     from hyperdrive.io.rawframe import read_raw_frame
@@ -34,10 +34,10 @@ def demosaic_command(
     cam = load_camera(camera)
     meta: dict[str, object] = {"camera": cam.name, "source": str(raw), "border": border, "median": median}
     if raw.suffix == ".npy":
-        try:
-            pixels = np.load(raw, allow_pickle=False)
-        except (OSError, ValueError, EOFError) as exc:
-            raise RawFrameError(f"{raw}: cannot read the raw frame ({exc}); pass a .npy array or <stem>.raw") from None
+        try:  # no pickles, the header checked against the file's size
+            pixels = read_npy(raw, "raw frame")
+        except FileFormatError as exc:
+            raise RawFrameError(f"{exc}; or pass <stem>.raw with its sidecar") from None
         saturation = None
     else:
         frame = read_raw_frame(raw)

@@ -272,7 +272,8 @@ def _registrar(folder: Path) -> Any:
 
 def stage_register(st: DemoState) -> None:
     """One :class:`Registrar` per recording; the first calibrated drive frame is written registered."""
-    from hyperdrive.io.npzio import CubeRecord, save_cube_npz
+    from hyperdrive.io.cubefile import write_cube
+    from hyperdrive.io.npzio import CubeRecord
 
     assert st.drive is not None
     assert st.testbed is not None
@@ -283,7 +284,7 @@ def stage_register(st: DemoState) -> None:
     first = _json(st.drive / "drive.json")["frames"][0]
     cubes = load_calibrated(st, name0, first)
     res = reg(cubes["vnir"], cubes["swir"])
-    save_cube_npz(
+    write_cube(
         st.out / "registered" / f"{first}.npz",
         CubeRecord(cube=np.ascontiguousarray(res.cube), wavelength_nm=res.wavelength_nm, units="reflectance",
                    metadata={"frame": first, "box_rgb": list(res.box)}),
@@ -294,10 +295,10 @@ def stage_register(st: DemoState) -> None:
 
 def load_calibrated(st: DemoState, recording: str, frame: str) -> dict[str, NDArray[np.float32]]:
     """The calibrated VNIR and SWIR cubes of one frame (written by ``calibrate_run``)."""
-    from hyperdrive.io.npzio import load_cube_npz
+    from hyperdrive.io.cubefile import read_cube_record
 
     folder = st.calibrated[recording]
-    return {c: load_cube_npz(folder / f"{c.upper()}_REFLECTANCE" / f"{frame}.npz").cube for c in CAMERAS}
+    return {c: read_cube_record(folder / f"{c.upper()}_REFLECTANCE" / f"{frame}.npz").cube for c in CAMERAS}
 
 
 def load_raw(folder: Path, frame: str) -> dict[str, NDArray[np.float32]]:
