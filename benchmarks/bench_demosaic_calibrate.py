@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/bench_demosaic_calibrate.py [--quick]``. Prints milliseconds per frame and
 the ratios to the references measured in the same process (loops over mosaic positions; the
-eq. 19 formula written out plainly). Reflectance is timed two ways: the one-shot
+eq. 11 formula written out plainly). Reflectance is timed two ways: the one-shot
 ``reflectance(...)`` function (validates and prepares the white every call) and the per-frame path
 of a prepared :class:`~hyperdrive.calibration.reflectance.ReflectanceOperator` (white reused, output
 buffer reused, as a calibration run does while the spectrum is unchanged), for float32 and uint16
@@ -52,7 +52,7 @@ def loop_demosaic(frame: np.ndarray, cam: Any, border: int = 1) -> np.ndarray:
 def plain_reflectance(
     raw: np.ndarray, dark: np.ndarray, white: np.ndarray, d: float, t: float, t0: float
 ) -> np.ndarray:
-    """Reference: eq. 19 as written."""
+    """Reference: eq. 11 as written."""
     scale = t0 / t
     return ((raw / d) * scale - (dark / d) * scale) / (white - dark / d)
 

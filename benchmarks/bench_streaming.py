@@ -5,7 +5,7 @@ SWIR frames, ~15–30 s per frame to simulate) is simulated once — 2 frames �
 with new timestamps. Each mode of :class:`~hyperdrive.pipeline.streaming.Calibrator` is fed as
 fast as it calibrates (one VNIR + one SWIR frame and both spectra per capture, the light changing
 every 5 s so the white is regenerated every 50 captures), and the sustained captures/s is printed
-next to a naive baseline run in the same process (eq. 19 written plainly at t = t_base, white predicted every
+next to a naive baseline run in the same process (eq. 11 written plainly at t = t_base, white predicted every
 frame, no registration). Then a soak of many small frames prints tracemalloc peak, RSS at start
 and end, and the frame accounting.
 
@@ -136,7 +136,7 @@ def throughput(drive: dict[str, Any], n: int, rng: np.random.Generator) -> None:
         print(f"  {label:52s} {got / dt:6.1f} captures/s ({1e3 * dt / max(got, 1):6.1f} ms each), "
               f"dropped {s.dropped_queue + s.dropped_no_spectrum}, balanced {s.balanced}")  # fmt: skip
 
-    # baseline: plain NumPy eq. 19 (t = t_base) per frame, white predicted every frame, no registration
+    # baseline: plain NumPy eq. 11 (t = t_base) per frame, white predicted every frame, no registration
     t0 = time.perf_counter()
     for k in range(n):
         i = k % len(drive["vnir"])
@@ -146,7 +146,7 @@ def throughput(drive: dict[str, Any], n: int, rng: np.random.Generator) -> None:
             refl = (raw / pp.camera_saturation_count - pp.camera_dark_norm) / (white - pp.camera_dark_norm)
             refl[raw >= pp.camera_saturation_count] = np.nan
     dt0 = time.perf_counter() - t0
-    print(f"  {'baseline: naive eq. 19 at t_base, both cameras, no regist.':52s} {n / dt0:6.1f} captures/s")
+    print(f"  {'baseline: naive eq. 11 at t_base, both cameras, no regist.':52s} {n / dt0:6.1f} captures/s")
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 

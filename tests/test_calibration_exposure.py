@@ -1,4 +1,4 @@
-"""Tests of hyperdrive.calibration.exposure (integration-time suggestions, eq. 12 linearity)."""
+"""Tests of hyperdrive.calibration.exposure (integration-time suggestions, eq. 10 linearity)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""wavelengths (eqs. 6–7), normalize (eqs. 8–10, 12), split, augment, Preprocessing."""
+"""wavelengths (eqs. 4–5), normalize (eqs. 3, 6–7, 10), split, augment, Preprocessing."""
 
 from __future__ import annotations
 
@@ -156,7 +156,7 @@ def test_preprocessing_from_campaign_and_features(tmp_path: Path) -> None:
     assert pre.spectrometer_base_integration_time_ms == float(np.median(t))
     spec = c.load_small("spectrometer_counts")
     x = pre.features(spec, t)
-    # independent per-element computation of eqs. 8–9, 12
+    # independent per-element computation of eqs. 3, 6, 10
     i, b = 3, 2
     a = pre.mapping_index[b]
     expected = (

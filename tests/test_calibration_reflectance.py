@@ -1,4 +1,4 @@
-"""Reflectance (eqs. 1, 19): hand-computed values, masks, errors and hypothesis properties."""
+"""Reflectance (eqs. 1, 11): hand-computed values, masks, errors and hypothesis properties."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ D = 4095.0
 KW = {"saturation_count": D, "integration_time_ms": 1.0, "base_integration_time_ms": 0.5}
 
 
-def test_hand_computed_eq19() -> None:
+def test_hand_computed_eq11() -> None:
     raw = np.array([[[2000.0, 4095.0, 100.0]]])
     dark = np.array([[[[50.0, 60.0, 100.0]]], [[[40.0, 70.0, 120.0]]]])  # (2, 1, 1, 3) → min [40, 60, 100]
     white = np.array([[[0.6, 0.5, 100.0 / D * 0.5]]])

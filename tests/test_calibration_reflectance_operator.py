@@ -1,4 +1,4 @@
-"""The fast eq.-19 path (ReflectanceOperator, gain kernel) against the float64 formula written out."""
+"""The fast eq. 11 path (ReflectanceOperator, gain kernel) against the float64 formula written out."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ FAST_RTOL = 4e-7
 def reference(
     raw: np.ndarray, dark: np.ndarray, white: np.ndarray, d: float, t: float, t0: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 19 in float64, masks as documented (the implementation before the fast path)."""
+    """Eq. 11 in float64, masks as documented (the implementation before the fast path)."""
     raw = raw.astype(np.float64)
     dark = (np.min(dark, axis=0) if dark.ndim == 4 else dark).astype(np.float64)
     white = white.astype(np.float64)

@@ -62,7 +62,7 @@ def reference_reflectance(
     return_mask=False,
     dark_scaling="paper",
 ):
-    """Eq. 19 written out plainly (independent of the library); ``fixed``: the dark does not scale."""
+    """Eq. 11 written out plainly (independent of the library); ``fixed``: the dark does not scale."""
     scale = base_integration_time_ms / integration_time_ms
     num = (raw / saturation_count - dark / saturation_count) * scale
     den = white - (scale if dark_scaling == "paper" else 1.0) * dark / saturation_count
@@ -81,7 +81,7 @@ def _raw_for(model, refl, spectrum, t_spec, t_cam=1.0):
     model.calls -= 1
     base = model.preprocessing.camera_base_integration_time_ms
     ts = base / t_cam
-    return ((refl * (white - ts * dark) / ts + dark) * d).astype(np.float32)  # inverse of eq. 19 ("paper")
+    return ((refl * (white - ts * dark) / ts + dark) * d).astype(np.float32)  # inverse of eq. 11 ("paper")
 
 
 def _dataset(tmp_path, rng, models, *, n=4):
@@ -306,7 +306,7 @@ TARGETS = ("spectralon", "checker_grey_1", "checker_grey_3", "checker_grey_6")
 
 #: SWIR at the paper's signal level (simulator 2.0: ~5 % of full scale at 1 ms, a dark that is 84 % stable
 #: bias) needs each frame's own dark: calibrate_run subtracts the model's dark at the frame's exposure and
-#: METADATA temperature (hyperdrive.calibration.dark), which eq. 19 with the campaign's minimum cannot do at 4 ms.
+#: METADATA temperature (hyperdrive.calibration.dark), which eq. 11 with the campaign's minimum cannot do at 4 ms.
 
 
 @pytest.fixture(scope="module")

@@ -58,7 +58,7 @@ SWIR_WL = np.linspace(1120, 1660, 4)
 def _frame(
     model: FakeWhite, refl: np.ndarray, spectrum_level: float, t_ms: float, dark_scaling: str = "paper"
 ) -> np.ndarray:
-    """Raw counts whose exact reflectance is ``refl`` under ``spectrum_level`` (inverse of eq. 19).
+    """Raw counts whose exact reflectance is ``refl`` under ``spectrum_level`` (inverse of eq. 11).
 
     R = (raw/D − d)·t_s / (W − k·d) with t_s = t_base/t and k = t_s ("paper") or 1 ("fixed").
     """

@@ -121,7 +121,7 @@ def plan_augmentation(n_samples: int, n_bands: int, *, config: AugmentConfig, se
     n_samples : int
         Samples in the training subset.
     n_bands : int
-        Bands of input and output (they are paired by eqs. 6–7).
+        Bands of input and output (they are paired by eqs. 4–5).
     config : AugmentConfig
         Settings; when ``config.enabled`` is False the plan is the identity (one replica, factor 1).
     seed : int

@@ -1,6 +1,6 @@
 """Per-pixel camera dark model in exposure and temperature, fitted from a campaign's dark captures.
 
-The paper subtracts the minimum of the capped-lens frames (eqs. 10, 12) and notes that the dark "is
+The paper subtracts the minimum of the capped-lens frames (eqs. 6–7) and notes that the dark "is
 stable once the device reaches a steady-state operating temperature" (Sec. IV-B). A sensor's dark is a
 stable bias plus a dark current that grows linearly with the exposure and exponentially with
 temperature, so darks taken at several exposures and temperatures fit::

@@ -4,9 +4,9 @@ The paper's future work ("optimal model performance requires sufficient signal, 
 work on dynamically adjusting integration times", Section V): once the white reference for the
 current sunlight is known, the integration time that puts the white target at a chosen fraction
 of saturation follows from the linear-in-time assumption behind the paper's scale factor
-``t_scale = t_base / t_new`` (eq. 12): the dark-subtracted signal grows linearly with integration
+``t_scale = t_base / t_new`` (eq. 10): the dark-subtracted signal grows linearly with integration
 time, the dark level does not (to first order). For a white cube ``W`` in normalized counts
-(eq. 7) at the base time ``t_base`` with dark level ``d`` (normalized), the white at time ``t`` is
+(eq. 3) at the base time ``t_base`` with dark level ``d`` (normalized), the white at time ``t`` is
 
 ``W(t) = d + (W - d) · t / t_base``
 
@@ -147,14 +147,14 @@ def suggest_integration_time(
     Parameters
     ----------
     white : (rows, cols, bands) array
-        Predicted white reference in normalized counts (eq. 7, 0–1 of saturation) including dark,
-        at ``base_integration_time_ms`` — what ``WhiteModel.predict`` returns (eq. 13's f(·)).
+        Predicted white reference in normalized counts (eq. 3: 0–1 of saturation) including dark,
+        at ``base_integration_time_ms`` — what ``WhiteModel.predict`` returns (I_white = f(·) of eq. 8).
     camera : str
         Camera name (selects :data:`INTEGRATION_LIMITS_MS` unless ``limits_ms`` is given).
     base_integration_time_ms : float
         Integration time the white refers to [ms].
     dark : (rows, cols, bands) array or float
-        Normalized dark level (eq. 9's ``min(I_dark)/D_I``) [0–1], broadcast against ``white``.
+        Normalized dark level (eq. 7's ``min(I_dark)/D_I``) [0–1], broadcast against ``white``.
     target_fraction : float
         Wanted white level at ``percentile`` [fraction of saturation].
     percentile : float
@@ -170,7 +170,7 @@ def suggest_integration_time(
 
     Notes
     -----
-    Assumes counts linear in integration time (eq. 12) and a dark level independent of it.
+    Assumes counts linear in integration time (eq. 10) and a dark level independent of it.
 
     Examples
     --------

@@ -1,6 +1,6 @@
-"""The per-pixel gain form of the reflectance equation (eq. 19) and its invalid-pixel mask.
+"""The per-pixel gain form of the reflectance equation (eq. 11) and its invalid-pixel mask.
 
-Eq. 19 is rearranged as ``R = (I_raw − I_dark) · g`` with
+Eq. 11 is rearranged as ``R = (I_raw − I_dark) · g`` with
 
     g = (t_s / D) / (W − k · I_dark / D),   t_s = t_base / t_new,
 
@@ -39,11 +39,11 @@ INVALID_SATURATED = np.uint8(1)
 INVALID_DENOMINATOR = np.uint8(2)
 #: NaN or inf in an input
 INVALID_INPUT = np.uint8(4)
-#: smallest usable denominator [normalized counts for eq. 19, counts for eq. 1]
+#: smallest usable denominator [normalized counts for eq. 11, counts for eq. 1]
 DENOMINATOR_EPS = 1e-6
 
 #: How the dark level follows integration time: name → factor k applied to the dark term of the
-#: denominator as a function of t_s = t_base / t_new. ``"paper"`` is eq. 19 as printed (the dark is
+#: denominator as a function of t_s = t_base / t_new. ``"paper"`` is eq. 11 as printed (the dark is
 #: scaled by t_s like the frame: exact when the dark was captured at the frame's integration time and
 #: grows in proportion to it); ``"fixed"`` treats the dark as a bias that does not depend on
 #: integration time (exact for bias-dominated sensors at millisecond exposures), so the
@@ -130,9 +130,9 @@ def reflectance_gain(
     return_mask: bool = True,
     white_reflectance: ArrayLike | None = None,
 ) -> tuple[NDArray[np.float32], NDArray[np.uint8] | None]:
-    """Per-pixel factor ``g`` with ``R = (I_raw − I_dark) · g`` (eq. 19 rearranged), and its reason mask.
+    """Per-pixel factor ``g`` with ``R = (I_raw − I_dark) · g`` (eq. 11 rearranged), and its reason mask.
 
-    ``g = (t_s / D) / (W − I_dark / D · k)`` with ``k = denominator_dark_scale`` (``t_s`` for eq. 19
+    ``g = (t_s / D) / (W − I_dark / D · k)`` with ``k = denominator_dark_scale`` (``t_s`` for eq. 11
     as the paper writes it; 1 for a dark level that does not grow with integration time, as the
     streaming calibrator uses). NaN where the denominator is ≤ :data:`DENOMINATOR_EPS` or an input
     is not finite. Float32 references are computed in float32, wider ones in float64.
@@ -146,7 +146,7 @@ def reflectance_gain(
     saturation_count : float
         D_I [counts].
     scale : float
-        ``t_s = t_base / t_new`` (eq. 12) [unitless].
+        ``t_s = t_base / t_new`` (eq. 10) [unitless].
     denominator_dark_scale : float
         Factor k of the dark term in the denominator [unitless].
     return_mask : bool

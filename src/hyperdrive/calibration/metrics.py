@@ -1,12 +1,12 @@
-"""Error metrics of white-reference models (paper Table III, eqs. 16–17), streamed over samples.
+"""Error metrics of white-reference models (paper Table III, eqs. 12–13), streamed over samples.
 
 Per pixel (r, c), over the N evaluated samples s and the B bands λ:
 
 * ``MSE(r, c) = 1/(N·B) Σ_s Σ_λ (I'_s − I_s)²`` and ``MAE(r, c) = 1/(N·B) Σ_s Σ_λ |I'_s − I_s|``
-  (eq. 16, averaged over bands too so that numbers are comparable across cameras);
+  (eq. 12, averaged over bands too so that numbers are comparable across cameras);
 * ``SAM(r, c) = 1/N Σ_s arccos( ⟨I'_s, I_s⟩ / (‖I'_s‖ ‖I_s‖) )`` [rad] — the standard spectral angle
   between the predicted and true *spectrum* of the pixel in each sample, averaged over samples.
-  The paper's eq. 17 sums over samples inside the arccos and squares sums instead of summing
+  The paper's eq. 13 sums over samples inside the arccos and squares sums instead of summing
   squares, which is not a spectral angle; we compute the standard one. A sample where either
   spectrum has zero norm has no angle: it is NaN and left out of the mean (a pixel with no valid
   sample has SAM NaN and is left out of the statistics over pixels).

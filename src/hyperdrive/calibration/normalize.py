@@ -1,9 +1,9 @@
-"""Normalization, dark references and integration-time scaling (paper eqs. 8–10, 12).
+"""Normalization, dark references and integration-time scaling (paper eqs. 3, 6–7, 10).
 
-* eq. 8: ``S_norm = S_raw / D_S`` and ``I_norm = I_raw / D_I`` with the saturation counts D.
-* eqs. 9–10: ``S_norm,z = max(0, S_norm − min(S_dark) / D_S)`` (likewise for the camera), where the
+* eq. 3: ``S_norm = S_raw / D_S`` and ``I_norm = I_raw / D_I`` with the saturation counts D.
+* eqs. 6–7: ``S_norm,z = max(0, S_norm − min(S_dark) / D_S)`` (likewise for the camera), where the
   dark reference is the per-wavelength minimum over dark captures (per pixel and band for a camera).
-* eq. 12: ``t_scale = t_base / t_new``: counts grow linearly with integration time.
+* eq. 10: ``t_scale = t_base / t_new``: counts grow linearly with integration time.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def _positive(value: float, name: str) -> float:
 
 
 def normalize_counts(counts: ArrayLike, saturation_count: float) -> NDArray[np.float32]:
-    """Scale raw counts to [0, 1] by the saturation count (paper eq. 8).
+    """Scale raw counts to [0, 1] by the saturation count (paper eq. 3).
 
     Parameters
     ----------
@@ -43,7 +43,7 @@ def normalize_counts(counts: ArrayLike, saturation_count: float) -> NDArray[np.f
 
 
 def dark_reference(dark_counts: ArrayLike, *, axis: int = 0) -> NDArray[np.float32]:
-    """Per-wavelength (per pixel and band for a camera) minimum over dark captures (paper eqs. 9–10).
+    """Per-wavelength (per pixel and band for a camera) minimum over dark captures (paper eqs. 6–7).
 
     Parameters
     ----------
@@ -67,12 +67,12 @@ def dark_reference(dark_counts: ArrayLike, *, axis: int = 0) -> NDArray[np.float
 
 
 def subtract_dark(normalized: ArrayLike, dark_normalized: ArrayLike) -> NDArray[np.float32]:
-    """Dark subtraction clamped at zero (paper eqs. 9–10): ``max(0, x − dark)``.
+    """Dark subtraction clamped at zero (paper eqs. 6–7): ``max(0, x − dark)``.
 
     Parameters
     ----------
     normalized : array_like
-        Normalized signal (eq. 8) [unitless].
+        Normalized signal (eq. 3) [unitless].
     dark_normalized : array_like, broadcastable to ``normalized``
         Normalized dark reference ``min(dark) / D`` [unitless].
 
@@ -86,7 +86,7 @@ def subtract_dark(normalized: ArrayLike, dark_normalized: ArrayLike) -> NDArray[
 
 
 def integration_time_scale(base_ms: ArrayLike, new_ms: ArrayLike) -> NDArray[np.float64]:
-    """Integration-time scale factor ``t_base / t_new`` (paper eq. 12).
+    """Integration-time scale factor ``t_base / t_new`` (paper eq. 10).
 
     Parameters
     ----------

@@ -3,7 +3,7 @@
 Two feature kinds (:data:`FEATURE_KINDS`):
 
 ``"nearest"``
-    The paper's (eqs. 6–7): the spectrometer pixel nearest to each camera band centre.
+    The paper's (eqs. 4–5): the spectrometer pixel nearest to each camera band centre.
 ``"response"``
     Ours, beyond the paper: the whole spectrometer spectrum weighted by each camera band's real
     spectral response from the vendor XML, out-of-band lobes included
@@ -56,15 +56,15 @@ class Preprocessing:
     spectrometer_wavelength_nm : (n_pixels,) ndarray
         Spectrometer pixel centres [nm].
     mapping_index : (n_bands,) ndarray of int64
-        Spectrometer pixel nearest to each camera band (eqs. 6–7).
+        Spectrometer pixel nearest to each camera band (eqs. 4–5).
     camera_saturation_count, spectrometer_saturation_count : float
-        D_I and D_S [counts] (eq. 8).
+        D_I and D_S [counts] (eq. 3).
     camera_base_integration_time_ms, spectrometer_base_integration_time_ms : float
-        t_base of each device [ms] (eq. 12).
+        t_base of each device [ms] (eq. 10).
     camera_dark_norm : (rows, cols, bands) ndarray of float32
-        ``min over camera darks / D_I`` [unitless] (eq. 10).
+        ``min over camera darks / D_I`` [unitless] (eq. 7).
     spectrometer_dark_norm : (n_pixels,) ndarray of float32
-        ``min over spectrometer darks / D_S`` [unitless] (eq. 9).
+        ``min over spectrometer darks / D_S`` [unitless] (eq. 6).
     feature_weights : (n_bands, n_pixels) ndarray of float32, optional
         Response weights of ``"response"`` features; None for the paper's nearest pixels.
     white_reflectance : (n_bands,) ndarray of float64, optional
@@ -75,7 +75,7 @@ class Preprocessing:
         (1, 1, n_pixels) model). With them, features subtract the spectrometer dark at the reading's
         exposure and temperature, training targets the camera dark at the sample's, and reflectance the
         frame's; ``camera_dark_norm`` is then the camera dark at the base time and the reference
-        temperature. None: the paper's minimum of the darks (eqs. 9–10).
+        temperature. None: the paper's minimum of the darks (eqs. 6–7).
     reference_temperature_c : float, optional
         Temperature assumed for readings without one (the campaign's median sample temperature) [°C].
     """
@@ -206,7 +206,7 @@ class Preprocessing:
         spectrometer_integration_time_ms: ArrayLike,
         temperature_c: ArrayLike | None = None,
     ) -> NDArray[np.float32]:
-        """Model features from raw spectra (eqs. 8–9, 12, 13).
+        """Model features from raw spectra (eqs. 3–6, 10).
 
         ``max(0, S/D_S − S_dark/D_S) · (t_base,S / t_S)`` sampled at ``mapping_index`` (``"nearest"``)
         or weighted by ``feature_weights`` (``"response"``).
@@ -262,7 +262,7 @@ class Preprocessing:
             :func:`~hyperdrive.calibration.wavelengths.certified_reflectance` for a certificate file);
             None keeps the targets as recorded (the paper).
         dark : {"auto", "model", "min"}
-            ``"min"``: the paper's minimum of the darks (eqs. 9–10); ``"model"``: darks in exposure and
+            ``"min"``: the paper's minimum of the darks (eqs. 6–7); ``"model"``: darks in exposure and
             temperature (:mod:`hyperdrive.calibration.dark`) for camera and spectrometer; ``"auto"``:
             the model when the campaign's darks span exposures or temperatures, else the minimum.
         """

@@ -1,7 +1,7 @@
-"""Reflectance from raw counts, dark captures and a white reference (paper eqs. 1, 13, 19).
+"""Reflectance from raw counts, dark captures and a white reference (paper eqs. 1, 9, 11).
 
-With ``t_s = t_base / t_new`` (eq. 12) and the normalized white reference W of a model
-(normalized counts including dark at ``t_base``, eq. 11), eq. 19 reads
+With ``t_s = t_base / t_new`` (eq. 10) and the normalized white reference W of a model
+(normalized counts including dark at ``t_base``, eq. 8), eq. 11 reads
 
     R = (I/D · t_s − I_dark/D · t_s) / (W − I_dark/D · t_s)
 
@@ -56,7 +56,7 @@ __all__ = [
 
 
 class ReflectanceOperator:
-    """Eq. 19 prepared for one dark and one white reference: each frame then costs two float32 passes.
+    """Eq. 11 prepared for one dark and one white reference: each frame then costs two float32 passes.
 
     What depends only on the references (the dark minimum and ``(t_s/D) / (W − dark/D·t_s)`` with
     its invalid-denominator mask) is computed once, and again only when the integration time changes
@@ -142,7 +142,7 @@ class ReflectanceOperator:
         out: NDArray[np.float32] | None = None,
         return_mask: bool = False,
     ) -> Any:
-        """Reflectance of one raw cube (eq. 19).
+        """Reflectance of one raw cube (eq. 11).
 
         Parameters
         ----------
@@ -226,7 +226,7 @@ def reflectance(
     dark_scaling: str = "paper",
     white_reflectance: ArrayLike | None = None,
 ) -> NDArray[np.float32] | tuple[NDArray[np.float32], NDArray[np.uint8]]:
-    """Reflectance cube from a raw cube and a predicted white reference (paper eq. 19).
+    """Reflectance cube from a raw cube and a predicted white reference (paper eq. 11).
 
     Parameters
     ----------
@@ -245,11 +245,11 @@ def reflectance(
     return_mask : bool
         Also return the uint8 invalid-pixel bit mask.
     dark_scaling : {"paper", "fixed"}
-        ``"paper"`` (default): eq. 19 as printed, dark × t_s in numerator and denominator;
+        ``"paper"`` (default): eq. 11 as printed, dark × t_s in numerator and denominator;
         ``"fixed"``: the dark is a bias independent of integration time (:data:`DARK_SCALINGS`).
     white_reflectance : float or (bands,) array_like, optional
         Certified reflectance ρ of the white target the model learned [unitless]; R is multiplied by
-        it (``model.preprocessing.white_reflectance``). None: 1, eq. 19 as printed.
+        it (``model.preprocessing.white_reflectance``). None: 1, eq. 11 as printed.
 
     Returns
     -------

@@ -1,10 +1,10 @@
 """The streamed (x, y) view of a campaign from which every white-reference model is fitted.
 
-* x — features of each sample's spectrum, ``Preprocessing.features`` (eqs. 8–9, 12), shared by all
+* x — features of each sample's spectrum, ``Preprocessing.features`` (eqs. 3–6, 10), shared by all
   pixels of the sample: (n, n_bands) float32.
 * y — the camera cube normalized and scaled to the base camera integration time,
-  ``camera_counts / D_I · (t_base,I / t_I)`` (eqs. 8, 12), *including* dark (the white term of
-  eq. 19 contains the dark): (n, rows, cols, bands) float32.
+  ``camera_counts / D_I · (t_base,I / t_I)`` (eqs. 3, 10), *including* dark (the white term of
+  eq. 11 contains the dark): (n, rows, cols, bands) float32.
 
 Subsets come from :mod:`~hyperdrive.calibration.split`; the training subset is augmented
 (:mod:`~hyperdrive.calibration.augment`) unless ``augmented=False`` is asked for. Nothing holds more
@@ -300,7 +300,7 @@ class TrainingData:
             yield chosen, self._x[chosen], self._targets(counts, chosen)
 
     def target_scale(self, sample_indices: NDArray[np.int64]) -> NDArray[np.float32]:
-        """``t_base,I / t_I`` of the given samples (eq. 12)."""
+        """``t_base,I / t_I`` of the given samples (eq. 10)."""
         return self._y_scale[sample_indices]
 
     def pixel_tiles(

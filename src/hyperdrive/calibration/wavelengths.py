@@ -1,4 +1,4 @@
-"""Spectrometer pixels → camera bands: the paper's nearest wavelength (eqs. 6–7) and response weights.
+"""Spectrometer pixels → camera bands: the paper's nearest wavelength (eqs. 4–5) and response weights.
 
 For every camera band centre Λ_I^(b) the spectrometer pixel a* = argmin_a |Λ_S^(a) − Λ_I^(b)| is
 chosen, which downsamples a spectrometer reading to one value per camera band. The mapping is only
@@ -28,7 +28,7 @@ def _wavelengths(values: ArrayLike, name: str) -> NDArray[np.float64]:
 
 
 def nearest_indices(source_nm: ArrayLike, target_nm: ArrayLike) -> NDArray[np.int64]:
-    """Index of the nearest source wavelength for every target wavelength (paper eqs. 6–7).
+    """Index of the nearest source wavelength for every target wavelength (paper eqs. 4–5).
 
     Parameters
     ----------

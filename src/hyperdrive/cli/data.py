@@ -109,7 +109,7 @@ def calibrate_command(
         typer.Option(
             "--dark-scaling",
             callback=_opt.DARK_SCALINGS,
-            help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)",
+            help="paper (eq. 11: dark scales with exposure) | fixed (dark is a bias)",
         ),
     ] = "paper",
 ) -> int:

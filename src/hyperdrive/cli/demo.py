@@ -64,7 +64,7 @@ def register(app: typer.Typer) -> None:
             "paper",
             "--dark-scaling",
             callback=_opt.DARK_SCALINGS,
-            help="paper (eq. 19: dark scales with exposure) | fixed (dark is a bias)",
+            help="paper (eq. 11: dark scales with exposure) | fixed (dark is a bias)",
         ),
     ) -> None:
         """Reflectance of every frame of each store, partitioned by frame, written as zarr."""

@@ -205,7 +205,7 @@ def ndvi_command(
     out: Annotated[Path, typer.Option("--out", help="Output folder")],
     method: Annotated[str, typer.Option(callback=_opt.THRESHOLD_METHODS, help="otsu | multi-otsu")] = "otsu",
 ) -> None:
-    """NDVI (eq. 14) and the Otsu vegetation mask, as PNG (viewing) and npz (data)."""
+    """NDVI (eq. 15) and the Otsu vegetation mask, as PNG (viewing) and npz (data)."""
     from hyperdrive._util import atomic_path
     from hyperdrive.terrain.segmentation import vegetation_mask
 
@@ -287,7 +287,7 @@ def moisture_fit_command(
     out: Annotated[Path, typer.Option("--out", help="Model JSON file")],
     soil: Annotated[str, typer.Option(help="Terrain label of these boxes")] = "sand",
     band_pair: Annotated[
-        tuple[float, float] | None, typer.Option(help="Fixed index bands A B [nm]; default: eq. 15 search")
+        tuple[float, float] | None, typer.Option(help="Fixed index bands A B [nm]; default: eq. 16 search")
     ] = None,
     dry_max_pct: Annotated[
         float, typer.Option(callback=finite(0.0, unit="%"), help="Boxes without 'class': dry up to this moisture [%]")
@@ -330,7 +330,7 @@ def moisture_fit_command(
     models = dict(load_moisture_models(out).models) if append and out.exists() else {}
     models[soil] = model
     SoilMoistureModels(models).save(out)
-    how = "eq. 15 search" if search is not None else "given"
+    how = "eq. 16 search" if search is not None else "given"
     typer.echo(
         f"{soil}: index ({model.band_a_nm:.0f} − {model.band_b_nm:.0f}) nm ({how}), moisture = {model.slope:.2f}·index "
         f"+ {model.intercept:.2f} %, R² {model.r2:.3f}, RMSE {model.rmse_pct:.2f} %, class thresholds "

@@ -183,7 +183,7 @@ def _vegetation(st: Any) -> Section | None:
     return Section(
         "NDVI and Otsu vegetation masks (Fig. 8)",
         paragraphs=[
-            "Registered 33-band cubes (calibrated reflectance, and raw counts as recorded), NDVI (eq. 14, "
+            "Registered 33-band cubes (calibrated reflectance, and raw counts as recorded), NDVI (eq. 15, "
             "nearest bands to 901 / 661 nm), binary Otsu; truth = any vegetation material on the RGB grid.",
             f"Mean IoU over {s.get('ndvi_frames_scored')} scored frames: raw {_fmt(s.get('ndvi_iou_raw'))}, "
             f"calibrated {_fmt(s.get('ndvi_iou_calibrated'))}.",
@@ -210,10 +210,10 @@ def _moisture(st: Any) -> Section | None:
         for k, r in res.items()
     ]  # fmt: skip
     return Section(
-        "Soil testbed: spectra, band-pair choice (eq. 15), regression (Fig. 9)",
+        "Soil testbed: spectra, band-pair choice (eq. 16), regression (Fig. 9)",
         paragraphs=[
             "Nine sand boxes (48.1 % … 0 %), three captures, calibrated and registered; moisture = mean of the ten "
-            "probe readings per box. The band pair comes from the eq. 15 search between the wettest and the driest "
+            "probe readings per box. The band pair comes from the eq. 16 search between the wettest and the driest "
             "box; classes dry (< 8 %) / moist / saturated (> 40 %) with thresholds fitted on the boxes."
         ],
         tables=[Table(cols, rows, caption="regression on all box pixels")],

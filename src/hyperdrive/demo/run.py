@@ -14,7 +14,7 @@ into the library:
 6. ``register`` — one ``Registrar`` per recording (the first registered frame is written);
 7. ``vegetation`` — NDVI + Otsu on calibrated and raw cubes, IoU against truth;
 8. ``targets`` — Spectralon and grey tiles vs naive min–max (eq. 1) with a fixed white;
-9. ``moisture`` — band-pair search (eq. 15), regression and classes on the testbed;
+9. ``moisture`` — band-pair search (eq. 16), regression and classes on the testbed;
 10. ``report`` — ``report.html`` + ``summary.json``.
 
 Everything is written under ``out``; nothing is opened.

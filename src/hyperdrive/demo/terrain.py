@@ -6,7 +6,7 @@
 * ``targets`` — Spectralon and grey tiles of every frame of the held-out days on the native camera
   grids, per band against the true reflectance, for every model beside the baselines (static white,
   spectrometer ratio, response-weighted ratio) and the oracle (:mod:`hyperdrive.evaluation`).
-* ``moisture`` — the soil testbed (calibrated, registered): band-pair search (eq. 15), regression
+* ``moisture`` — the soil testbed (calibrated, registered): band-pair search (eq. 16), regression
   on the probe means, dry / moist / saturated classes (:func:`~hyperdrive.terrain.fit_moisture_model`).
 """
 
@@ -190,7 +190,7 @@ def _class_accuracy(model: Any, data: list[tuple[NDArray[np.float32], float]], l
 
 
 def stage_moisture(st: DemoState) -> None:
-    """Band-pair search (eq. 15), regression and classes on the calibrated, registered testbed."""
+    """Band-pair search (eq. 16), regression and classes on the calibrated, registered testbed."""
     from hyperdrive.terrain import fit_moisture_model
 
     results: dict[str, dict[str, Any]] = {}

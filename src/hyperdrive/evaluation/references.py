@@ -5,9 +5,9 @@ Every calibrator maps one frame (:class:`FrameData`) to a reflectance cube (rows
 
 ``static``
     Eq. 1 with one fixed white capture of the campaign (the training capture nearest noon), scaled by
-    integration time (eq. 12): what a user without a spectrometer does.
+    integration time (eq. 10): what a user without a spectrometer does.
 ``ratio``
-    The static white scaled per band by the ratio of the spectrometer's nearest pixel (eqs. 6–7) now
+    The static white scaled per band by the ratio of the spectrometer's nearest pixel (eqs. 4–5) now
     and at the capture: the simplest use of the on-board spectrometer.
 ``ratio-weighted``
     As ``ratio`` with features weighted by each camera band's XML response
@@ -123,7 +123,7 @@ def noon_capture(campaign: Any, candidates: NDArray[np.int64], *, utc_offset_h: 
 
 
 def model_calibrator(model: Any) -> Calibrator:
-    """A white model's production path: ``predict`` the white, then ``model.reflectance`` (eq. 13)."""
+    """A white model's production path: ``predict`` the white, then ``model.reflectance`` (eq. 11)."""
 
     def calibrate(frame: FrameData) -> NDArray[np.float32]:
         white = model.predict(frame.spectrum, frame.spectrometer_integration_time_ms, frame.temperature_c)

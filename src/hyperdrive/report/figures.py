@@ -221,7 +221,7 @@ def moisture_figure(
     intercept: float,
     r2: float,
 ) -> bytes:
-    """Fig. 9: testbed spectra per box, band-pair scores (eq. 15) and the index → moisture fit.
+    """Fig. 9: testbed spectra per box, band-pair scores (eq. 16) and the index → moisture fit.
 
     Parameters
     ----------
@@ -233,7 +233,7 @@ def moisture_figure(
     pair_nm : (float, float)
         Chosen band pair (i, j) [nm].
     pair_scores : (bands, bands) array, optional
-        Objective f(i, j) of eq. 15.
+        Objective f(i, j) of eq. 16.
     index_values, moisture_values : (n,) arrays
         Index per sample [unitless] and its moisture [%] for the regression panel.
     slope, intercept, r2 : float
@@ -261,7 +261,7 @@ def moisture_figure(
             aspect="auto",
         )
         axes[1].plot([pair_nm[1]], [pair_nm[0]], "r+", ms=12)
-        fig.colorbar(im, ax=axes[1], shrink=0.8, label="f(i, j) (eq. 15)")
+        fig.colorbar(im, ax=axes[1], shrink=0.8, label="f(i, j) (eq. 16)")
         axes[1].set_xlabel("band j [nm]")
         axes[1].set_ylabel("band i [nm]")
     axes[1].set_title(f"band-pair search: {pair_nm[0]:.0f} / {pair_nm[1]:.0f} nm", fontsize=9)

@@ -201,7 +201,7 @@ class CameraModel:
         """Count from which the camera's response is unreliable [counts]: the driver's sidecar
         ``saturation_value`` where known (the real SWIR camera: 7100 of 8191), else :attr:`saturation_count`.
 
-        Calibration normalizes by it (D_I, eq. 8) and flags counts at or above it; simulated frames
+        Calibration normalizes by it (D_I, eq. 3) and flags counts at or above it; simulated frames
         still reach the ADC maximum, as the measured dark frame does.
         """
         if self.saturation_value_counts is None:

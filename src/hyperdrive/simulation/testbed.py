@@ -1,7 +1,7 @@
 """The paper's soil-moisture testbed (Sec. V-B): a 3×3 grid of sand boxes imaged three times.
 
 Box 1 is the wettest (48.1 %) and box 9 is dry (0 %); the paper extracts "wet and dry pixels
-from boxes 1 and 9, respectively" for the band-pair search (eq. band_optimization). Moisture
+from boxes 1 and 9, respectively" for the band-pair search (eq. 16). Moisture
 falls linearly from box 1 to box 9; boxes are numbered row-major as seen in the RGB image (box 1
 top left). Ten probe readings per box scatter around the box's true moisture (σ = 1 % + 4 % of
 the value, clipped at 0, 0.1 % resolution), as the paper's surface probe measured relative humidity

@@ -74,7 +74,7 @@ INDICES: dict[str, SpectralIndex] = {
         "ndvi",
         901.0,
         661.0,
-        "Rouse et al. 1974, 'Monitoring vegetation systems in the Great Plains with ERTS'; paper eq. 14 (901/661 nm)",
+        "Rouse et al. 1974, 'Monitoring vegetation systems in the Great Plains with ERTS'; paper eq. 15 (901/661 nm)",
         "vegetation vigour: near 1 for dense healthy vegetation, < 0.5 for stressed, < 0 for water",
     ),
     "ndre": SpectralIndex(
@@ -103,7 +103,7 @@ INDICES: dict[str, SpectralIndex] = {
         "smc",
         1300.0,
         1119.0,
-        "Field-calibration paper eq. 16: band pair chosen by the eq. 15 search on wet vs dry sand",
+        "Field-calibration paper eq. 17: band pair chosen by the eq. 16 search on wet vs dry sand",
         "surface soil moisture of sand (use moisture.MoistureModel to convert to %)",
     ),
 }
@@ -229,7 +229,7 @@ def spectral_index(
 
 
 def ndvi(cube: ArrayLike, wavelength_nm: ArrayLike) -> NDArray[np.float32]:
-    """NDVI = (I₉₀₁ − I₆₆₁) / (I₉₀₁ + I₆₆₁) (paper eq. 14), from the nearest available bands.
+    """NDVI = (I₉₀₁ − I₆₆₁) / (I₉₀₁ + I₆₆₁) (paper eq. 15), from the nearest available bands.
 
     Parameters
     ----------

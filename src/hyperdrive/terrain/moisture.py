@@ -1,16 +1,16 @@
-"""Soil moisture from a normalized-difference index (paper Section VII-B, eqs. 15–16).
+"""Soil moisture from a normalized-difference index (paper Section VII-B, eqs. 16–17).
 
-1. :func:`band_pair_search` — eq. 15: over all band pairs i ≠ j, the L2 distance between the
+1. :func:`band_pair_search` — eq. 16: over all band pairs i ≠ j, the L2 distance between the
    per-pixel index vectors of the wet and the dry pixel sets; the pair with the largest distance wins.
 2. :func:`fit_moisture_model` — linear regression moisture % = slope · index + intercept, with R²
    and residuals, and dry / moist / saturated thresholds fitted from labelled boxes.
 3. :class:`SoilMoistureModels` — one fitted model per soil label (the paper's future work), saved as
    JSON (never pickle) and reloadable.
 
-Unequal wet/dry set sizes (eq. 15 needs two vectors of one length): ``pairing="quantile"`` (default)
+Unequal wet/dry set sizes (eq. 16 needs two vectors of one length): ``pairing="quantile"`` (default)
 compares the sorted index values of both sets at the same ``n = min(n_wet, n_dry)`` quantile levels,
 an order-free comparison of the two distributions; ``"paired"`` requires equal sizes and compares
-pixel k with pixel k (eq. 15 literally); ``"mean"`` compares the mean index values. All three return
+pixel k with pixel k (eq. 16 literally); ``"mean"`` compares the mean index values. All three return
 an RMS (the L2 norm divided by √n), so scores do not grow with the number of pixels.
 """
 
@@ -88,7 +88,7 @@ def _mean(wet: NDArray[np.float64], dry: NDArray[np.float64]) -> NDArray[np.floa
     return np.asarray(np.abs(_pair_indices(wet).mean(axis=0) - _pair_indices(dry).mean(axis=0)))
 
 
-#: how eq. 15 compares wet and dry pixel sets (see the module docstring)
+#: how eq. 16 compares wet and dry pixel sets (see the module docstring)
 PAIRINGS: dict[str, Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]] = {
     "quantile": _quantile,
     "paired": _paired,
@@ -98,7 +98,7 @@ PAIRINGS: dict[str, Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray
 
 @dataclass(frozen=True)
 class BandPairSearch:
-    """Outcome of the eq. 15 band-pair search.
+    """Outcome of the eq. 16 band-pair search.
 
     Attributes
     ----------
@@ -107,7 +107,7 @@ class BandPairSearch:
     band_a_nm, band_b_nm : float
         Their wavelengths [nm].
     score : float
-        f(a, b) of eq. 15 (RMS form) [dimensionless].
+        f(a, b) of eq. 16 (RMS form) [dimensionless].
     scores : (bands, bands) ndarray
         f(i, j) for every pair (symmetric; NaN on the diagonal).
     """
@@ -134,7 +134,7 @@ def _pixels(values: ArrayLike, name: str, n_bands: int | None = None) -> NDArray
 def band_pair_search(
     wet_pixels: ArrayLike, dry_pixels: ArrayLike, wavelength_nm: ArrayLike, *, pairing: str = "quantile"
 ) -> BandPairSearch:
-    """Choose the band pair whose normalized difference best separates wet from dry soil (eq. 15).
+    """Choose the band pair whose normalized difference best separates wet from dry soil (eq. 16).
 
     Parameters
     ----------

@@ -220,7 +220,7 @@ class VegetationSegmentation:
     mask : (rows, cols) ndarray of bool
         True for vegetation (NDVI above the top threshold; NaN pixels are False).
     ndvi : (rows, cols) ndarray of float32
-        NDVI map (eq. 14) [dimensionless].
+        NDVI map (eq. 15) [dimensionless].
     thresholds : (k,) ndarray
         Thresholds on NDVI (one for binary Otsu) [dimensionless].
     method : str

@@ -1,8 +1,8 @@
 """White-reference model interface and the preprocessing stored with every model.
 
-A white-reference model is the paper's mapping f(S_norm,z, r, c) (eqs. 11, 19): from one
+A white-reference model is the paper's mapping f(S_norm,z, r, c) (eqs. 8, 11): from one
 spectrometer reading it predicts the camera's white-reference cube. Every model holds a
-:class:`Preprocessing` — the constants that turn a raw spectrum into model features (eqs. 6–10, 12)
+:class:`Preprocessing` — the constants that turn a raw spectrum into model features (eqs. 3–7, 10)
 — and implements :class:`WhiteModel`. Concrete models live in sibling modules and are listed in
 :data:`hyperdrive.calibration.models.registry.WHITE_MODELS`.
 
@@ -45,7 +45,7 @@ __all__ = ["Preprocessing", "WhiteModel", "frame_dark_and_white"]
 def frame_dark_and_white(
     pp: Preprocessing, white: ArrayLike, integration_time_ms: float, temperature_c: float | None, dark_scaling: str
 ) -> tuple[NDArray[np.float32], NDArray[np.float32], str]:
-    """The dark [counts] and white reference to pass to eq. 13 for one frame, and the dark scaling to use.
+    """The dark [counts] and white reference to pass to eq. 11 for one frame, and the dark scaling to use.
 
     Without a camera dark model: the model's reference dark, the white as predicted, ``dark_scaling``.
     With one: the frame's dark at its exposure [ms] and temperature [°C], and the white shifted so that
@@ -61,7 +61,7 @@ def frame_dark_and_white(
 
 
 class WhiteModel(ABC):
-    """A white-reference model f(S, r, c) (paper eqs. 11, 19).
+    """A white-reference model f(S, r, c) (paper eqs. 8, 11).
 
     Attributes
     ----------
@@ -78,7 +78,7 @@ class WhiteModel(ABC):
     kind: ClassVar[str]
     #: names of the method options ``train_white_model(..., **config)`` accepts for this kind
     options: ClassVar[frozenset[str]] = frozenset()
-    #: spectrometer features this kind trains on unless asked otherwise ("nearest": the paper's eqs. 6–7)
+    #: spectrometer features this kind trains on unless asked otherwise ("nearest": the paper's eqs. 4–5)
     default_features: ClassVar[str] = "nearest"
 
     def __init__(
@@ -118,7 +118,7 @@ class WhiteModel(ABC):
         spectrometer_integration_time_ms: float,
         temperature_c: float | None = None,
     ) -> NDArray[np.float32]:
-        """White reference cube for one raw spectrum (the term f(·) of eqs. 13/19).
+        """White reference cube for one raw spectrum (the term f(·) of eq. 11).
 
         Parameters
         ----------
@@ -190,7 +190,7 @@ class WhiteModel(ABC):
         return_mask: bool = False,
         temperature_c: float | None = None,
     ) -> Any:
-        """Eq. 19 for one raw cube of this model's camera, with the model's dark, saturation, base time and
+        """Eq. 11 for one raw cube of this model's camera, with the model's dark, saturation, base time and
         the certified reflectance of its white target.
 
         Shorthand for :func:`hyperdrive.calibration.reflectance.reflectance` with

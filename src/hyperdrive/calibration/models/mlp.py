@@ -1,4 +1,4 @@
-"""The paper's per-pixel MLP white-reference model (Section IV-B, eqs. 16–18), trained in batches.
+"""The paper's per-pixel MLP white-reference model (Section IV-B, eqs. 12–14), trained in batches.
 
 Every camera pixel ``(r, c)`` owns a network ``n_bands → 24 → 10 → 10 → n_bands`` with a ReLU after
 every layer, trained with Adam on ``MSE + α·SAM`` (α = 0.1) for at most 1000 epochs and stopped early
@@ -232,7 +232,7 @@ class MLPWhiteModel(WhiteModel):
         Returns
         -------
         (n, rows, cols, bands) ndarray of float32
-            Normalised white counts including dark, at the base camera integration time (eq. 19) [unitless].
+            Normalised white counts including dark, at the base camera integration time (eq. 11) [unitless].
 
         Raises
         ------

@@ -10,9 +10,9 @@ carried as ``(n_pixels, features, n_samples)`` so that
   input spectrum is shared by all pixels of a sample, and
 * every later layer is one ``torch.baddbmm`` over the pixel batch.
 
-The loss of pixel ``p`` is the paper's eq. (18), ``L = L_MSE + α·L_SAM`` (eqs. 16, 17): the MSE over
+The loss of pixel ``p`` is the paper's eq. (14), ``L = L_MSE + α·L_SAM`` (eqs. 12–13): the MSE over
 samples and bands, plus α times the spectral angle between the predicted and the target spectrum of
-each sample, averaged over samples (eq. 17 as printed sums over samples inside the arccos, which is
+each sample, averaged over samples (eq. 13 as printed sums over samples inside the arccos, which is
 not a spectral angle; we use the standard per-spectrum SAM). Pixels are independent, so the tile loss
 is the *sum* of the pixel losses: the gradient a pixel's weights receive is exactly the gradient of
 its own loss.
@@ -134,7 +134,7 @@ def forward_numpy(weights: list[NDArray[np.float32]], biases: list[NDArray[np.fl
 
 
 def pixel_loss(pred: torch.Tensor, target: torch.Tensor, *, alpha: float) -> torch.Tensor:
-    """Per-pixel loss ``MSE + α·SAM`` (paper eqs. 16–18).
+    """Per-pixel loss ``MSE + α·SAM`` (paper eqs. 12–14).
 
     Parameters
     ----------

@@ -7,7 +7,7 @@ pixels keeps its parameters in one flat float32 vector, layer after layer, weigh
 
     W_k : (out_k, in_k, LANES)      b_k : (out_k, LANES)
 
-and a training step (forward, the loss gradient of paper eq. 18, backward, Adam) runs as one fused
+and a training step (forward, the loss gradient of paper eq. 14, backward, Adam) runs as one fused
 loop, ``BLOCK`` = 8 samples at a time so that every weight loaded serves 8 samples. A block's
 activations stay in L1 between its forward and backward pass, and the mini-batch targets are read in
 place through the shuffle order (no per-epoch gather), the next block's rows prefetched into L2. The torch trainer
@@ -325,7 +325,7 @@ def _backward_block(theta, grad, sizes, starts, n_act, xb, acts, delta, acc):
 
 @_jit()
 def batch_gradient(theta, x, y, t_sq, order, start, stop, sizes, alpha, want_loss, loss, grad):
-    """Gradient of the mini-batch ``order[start:stop]``'s summed pixel losses (paper eq. 18) into ``grad``.
+    """Gradient of the mini-batch ``order[start:stop]``'s summed pixel losses (paper eq. 14) into ``grad``.
 
     Shapes as in :func:`train_epoch`; ``grad`` (n_params·L,) float32 is overwritten. With ``want_loss``
     the per-sample losses are added to ``loss`` (L,) float64.

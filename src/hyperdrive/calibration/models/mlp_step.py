@@ -2,7 +2,7 @@
 
 Used by :mod:`~hyperdrive.calibration.models.mlp_train`; layouts as in
 :mod:`~hyperdrive.calibration.models.mlp_core` (activations ``(pixels, features, batch)``). The loss
-is the paper's eq. 18, ``MSE + α·SAM``; its gradient is written out rather than left to autograd
+is the paper's eq. 14, ``MSE + α·SAM``; its gradient is written out rather than left to autograd
 (checked against autograd in the tests).
 """
 
@@ -95,7 +95,7 @@ def loss_gradient(
     want_loss: bool = False,
     out: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """Gradient of ``Σ_pixels pixel_loss`` (eqs. 16–18) with respect to the output layer's *pre-activation*.
+    """Gradient of ``Σ_pixels pixel_loss`` (eqs. 12–14) with respect to the output layer's *pre-activation*.
 
     Written out rather than left to autograd: the gradient of ``MSE + α·SAM`` with respect to the
     prediction is a per-spectrum combination ``a·pred + b·target``, a handful of passes over

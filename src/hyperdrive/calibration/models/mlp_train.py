@@ -15,7 +15,7 @@ activations, so everything that is not one of those is removed from the loop:
   ``(n_pixels·h₁, n_in) @ (n_in, batch)`` and its weight gradient one GEMM ``(n_pixels·h₁, batch) @ (batch, n_in)``;
   the later, block-diagonal layers are one ``bmm`` each with the batch as the long, contiguous dimension.
 
-Pixels are independent, so the chunk loss is the sum of the pixel losses (paper eq. 18) and each pixel's
+Pixels are independent, so the chunk loss is the sum of the pixel losses (paper eq. 14) and each pixel's
 weights receive exactly the gradient of its own loss; Adam (``torch.optim.Adam``'s arithmetic) is
 element-wise, hence per pixel too. Early stopping is per pixel, as in the paper's independent
 scikit-learn models; stopped pixels are dropped from every tensor once :data:`COMPACT_FRACTION` of a chunk
@@ -93,7 +93,7 @@ def train_tile(
     workers: int = 1,
     engine: str = "auto",
 ) -> TileFit:
-    """Train one independent network per pixel of a tile (loss: paper eq. 18).
+    """Train one independent network per pixel of a tile (loss: paper eq. 14).
 
     Parameters
     ----------

@@ -1,9 +1,9 @@
-"""Batch calibration of recorded data: ``hyperdrive calibrate`` (paper eqs. 11, 13, 19).
+"""Batch calibration of recorded data: ``hyperdrive calibrate`` (paper eqs. 8–9, 11).
 
 For every camera frame of the input (a dataset folder, a ROS bag, or one cube + spectrum), the
 engine pairs the frame with its spectrum (nearest in time, within ``max_skew_s``), predicts the
 white reference ``f(S)`` with the camera's white model (reused while the spectrum stays within
-``spectrum_tolerance``), applies the reflectance equation (eq. 19, dark counts =
+``spectrum_tolerance``), applies the reflectance equation (eq. 11, dark counts =
 ``camera_dark_norm · D_I``) and writes one reflectance cube per camera per frame to
 ``<out>/<CAMERA>_REFLECTANCE/<frame>.npz`` (or ``.hdr`` + ``.img``), with ``manifest.json``.
 
@@ -215,7 +215,7 @@ def calibrate_run(
     dark_scaling: str = "paper",
     show_progress: bool = True,
 ) -> RunSummary:
-    """Calibrate every camera frame of a recording into reflectance cubes (eq. 19).
+    """Calibrate every camera frame of a recording into reflectance cubes (eq. 11).
 
     Parameters
     ----------
@@ -251,7 +251,7 @@ def calibrate_run(
         ``ros1``: a ``.bag`` file; the others a ROS 2 bag folder (``rosbag2`` = sqlite3).
     dark_scaling : {"paper", "fixed"}
         How the dark term follows integration time
-        (:data:`hyperdrive.calibration.reflectance.DARK_SCALINGS`); ``"paper"`` is eq. 19 as printed.
+        (:data:`hyperdrive.calibration.reflectance.DARK_SCALINGS`); ``"paper"`` is eq. 11 as printed.
         The streaming :class:`~hyperdrive.pipeline.streaming.Calibrator` has the same option and default.
     show_progress : bool
 

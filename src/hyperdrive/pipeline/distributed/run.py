@@ -305,12 +305,12 @@ def _output_dataset(model: Any, model_path: Path, ds: Any, store: Path, chunk: i
         "model_kind": model.kind,
         "dark_scaling": dark_scaling,
         "frames_per_task": chunk,
-        "created_by": f"hyperdrive {__version__} calibrate_store_distributed (eq. 19)",
+        "created_by": f"hyperdrive {__version__} calibrate_store_distributed (eq. 11)",
     }
     refl = xr.DataArray(
         data,
         dims=("sample", "row", "col", "band"),
-        attrs={"long_name": "reflectance (eq. 19), NaN where invalid", "units": "1"},
+        attrs={"long_name": "reflectance (eq. 11), NaN where invalid", "units": "1"},
     )
     return xr.Dataset({REFLECTANCE_VARIABLE: refl}, coords=coords, attrs=attrs)
 
@@ -326,7 +326,7 @@ def calibrate_store_distributed(
     client: Any = None,
     dark_scaling: str = "paper",
 ) -> Path:
-    """Reflectance (eq. 19) of every frame of a recorded store, partitioned by frame, into zarr.
+    """Reflectance (eq. 11) of every frame of a recorded store, partitioned by frame, into zarr.
 
     Parameters
     ----------

@@ -5,7 +5,7 @@ Frames of the VNIR and SWIR cameras and spectra of their paired spectrometers ar
 spectrometer nearest in time (within ``max_skew_ns``), predicts the white reference from it —
 only when the spectrum changed by more than ``spectrum_tolerance`` since the last prediction (the
 paper: "the solar spectrum does not change on a per-minute basis") — applies the reflectance
-equation (eq. 19, ``dark_scaling`` as in ``calibrate_run``), registers VNIR and SWIR into one cube when a registrar is given, and computes
+equation (eq. 11, ``dark_scaling`` as in ``calibrate_run``), registers VNIR and SWIR into one cube when a registrar is given, and computes
 terrain maps (NDVI, its Otsu vegetation mask, the soil-moisture index).
 
 Speed (see the README's "Performance" section): reflectance is a prepared per-pixel gain

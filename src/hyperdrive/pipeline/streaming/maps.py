@@ -1,4 +1,4 @@
-"""Terrain maps of the streaming calibrator: normalized differences (eqs. 14, 16) and Otsu masks.
+"""Terrain maps of the streaming calibrator: normalized differences (eqs. 15, 17) and Otsu masks.
 
 Two ways to get registered maps (:class:`TerrainMaps`):
 
@@ -28,7 +28,7 @@ INDEX_BAND_TOLERANCE_NM = 30.0
 def normalized_difference_nearest(
     cube: NDArray[np.float32], wavelength_nm: NDArray[np.float64], a_nm: float, b_nm: float
 ) -> NDArray[np.float32]:
-    """(I_a − I_b) / (I_a + I_b) with the bands nearest to ``a_nm`` and ``b_nm`` (eqs. 14, 16).
+    """(I_a − I_b) / (I_a + I_b) with the bands nearest to ``a_nm`` and ``b_nm`` (eqs. 15, 17).
 
     Parameters
     ----------
@@ -56,8 +56,8 @@ def normalized_difference_nearest(
 
 #: terrain maps the calibrator can compute: name → (band a [nm], band b [nm], Otsu mask name or None)
 STREAM_INDICES: dict[str, tuple[float, float, str | None]] = {
-    "ndvi": (901.0, 661.0, "vegetation"),  # eq. 14
-    "smc": (1300.0, 1119.0, None),  # eq. 16, the paper's soil-moisture index for sand
+    "ndvi": (901.0, 661.0, "vegetation"),  # eq. 15
+    "smc": (1300.0, 1119.0, None),  # eq. 17, the paper's soil-moisture index for sand
 }
 
 

@@ -37,7 +37,7 @@ class CalibratedFrame:
     cameras : tuple of str
         Cameras present.
     reflectance : dict camera → (rows, cols, bands) float32
-        Reflectance cubes (eq. 19), NaN where saturated or invalid.
+        Reflectance cubes (eq. 11), NaN where saturated or invalid.
     wavelength_nm : dict camera → (bands,) array [nm]
     frame_timestamp_ns, spectrum_timestamp_ns : dict camera → int [ns]
     skew_ns : dict camera → int

@@ -1,4 +1,4 @@
-"""The cached white reference of one streamed camera and the per-frame reflectance it gives (eq. 19).
+"""The cached white reference of one streamed camera and the per-frame reflectance it gives (eq. 11).
 
 The white is predicted afresh only when the spectrum features move by more than a tolerance; for
 each white and integration time the per-pixel gain ``g = (t_s/D) / (W − k·I_dark/D)`` is computed
@@ -27,13 +27,13 @@ __all__ = ["WhiteState"]
 
 
 class WhiteState:
-    """Cached white reference of one camera and the factors of eq. 19 derived from it.
+    """Cached white reference of one camera and the factors of eq. 11 derived from it.
 
     Parameters
     ----------
     model : WhiteModelLike
         White model; ``model.preprocessing`` gives ``camera_saturation_count`` [counts],
-        ``camera_base_integration_time_ms`` [ms] and ``camera_dark_norm`` (normalized dark, eq. 9).
+        ``camera_base_integration_time_ms`` [ms] and ``camera_dark_norm`` (normalized dark, eq. 6).
     camera : str
         Camera name (for messages).
     dark_scaling : {"paper", "fixed"}
@@ -137,7 +137,7 @@ class WhiteState:
         out: NDArray[np.float32] | None = None,
         temperature_c: float | None = None,
     ) -> NDArray[np.float32]:
-        """Eq. 19: ((I_raw/D_I − I_dark/D_I)·t_base/t_new) / (f(S) − k·I_dark/D_I), NaN where saturated/invalid.
+        """Eq. 11: ((I_raw/D_I − I_dark/D_I)·t_base/t_new) / (f(S) − k·I_dark/D_I), NaN where saturated/invalid.
 
         k = t_base/t_new for ``dark_scaling="paper"``, 1 for ``"fixed"``.
 
