@@ -485,7 +485,7 @@ def test_cuda_without_cuda_raises(monkeypatch: pytest.MonkeyPatch) -> None:
 @pytest.mark.parametrize(
     ("option", "value", "message"),
     [
-        ("device", "tpu", "'device' must be 'cpu' or 'cuda'"),
+        ("device", "tpu", "'device' must be one of 'cpu', 'cuda'"),
         ("hidden", [], "'hidden' must be a non-empty list"),
         ("hidden", [24, 0], "'hidden' must be an integer ≥ 1"),
         ("lr", 0.0, r"'lr' must be finite and > 0"),

@@ -15,7 +15,10 @@ from hyperdrive.calibration.models.base import Preprocessing, WhiteModel
 from hyperdrive.calibration.models.registry import DEVICES
 from hyperdrive.calibration.split import SPLITS
 from hyperdrive.cli import EXIT_USER_ERROR, run
+from hyperdrive.demo.run import MLP_MAX_EPOCHS
 from hyperdrive.io.cubefile import CUBE_FORMATS, CUBE_SUFFIXES
+from hyperdrive.registration.warp import INTERPOLATIONS
+from hyperdrive.terrain.segmentation import THRESHOLD_METHODS
 from test_calibration_support import make_campaign
 
 
@@ -75,6 +78,10 @@ def _help(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
         (["demosaic"], "--out", lambda: list(CUBE_SUFFIXES)),
         (["ndvi"], "CUBE", lambda: list(CUBE_SUFFIXES)),
         (["moisture", "predict"], "CUBE", lambda: list(CUBE_SUFFIXES)),
+        (["register"], "--interpolation", lambda: list(INTERPOLATIONS)),
+        (["ndvi"], "--method", lambda: list(THRESHOLD_METHODS)),
+        (["demo"], "--preset", lambda: list(MLP_MAX_EPOCHS)),
+        (["demo"], "--device", lambda: list(DEVICES)),
     ],
 )
 def test_help_lists_the_registry(command, option, names, capsys: pytest.CaptureFixture[str]) -> None:

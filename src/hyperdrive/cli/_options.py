@@ -67,6 +67,9 @@ HELP_NAMES: dict[str, Callable[[], Iterable[str]]] = {
     "FEATURE_KINDS": _registry("hyperdrive.calibration.preprocessing", "FEATURE_KINDS"),
     "DARK_MODES": _registry("hyperdrive.calibration.preprocessing", "DARK_MODES"),
     "AUGMENT_MODES": _registry("hyperdrive.calibration.augment", "AUGMENT_MODES"),
+    "INTERPOLATIONS": _registry("hyperdrive.registration.warp", "INTERPOLATIONS"),
+    "THRESHOLD_METHODS": _registry("hyperdrive.terrain.segmentation", "THRESHOLD_METHODS"),
+    "DEMO_PRESETS": _registry("hyperdrive.demo.run", "MLP_MAX_EPOCHS"),
 }
 
 _PLACEHOLDER = re.compile(r"\{([A-Z_]+)\}")
@@ -107,6 +110,6 @@ PRESETS = choice(_registry("hyperdrive.simulation.presets", "PRESETS"))
 DAYS = choice(_registry("hyperdrive.simulation.sun", "DAYS"))
 CAMERAS = choice(lambda: ("vnir", "swir"))
 DEVICES = choice(HELP_NAMES["DEVICES"])
-INTERPOLATIONS = choice(_registry("hyperdrive.registration.warp", "INTERPOLATIONS"))
-THRESHOLD_METHODS = choice(_registry("hyperdrive.terrain.segmentation", "THRESHOLD_METHODS"))
-DEMO_PRESETS = choice(_registry("hyperdrive.demo.run", "MLP_MAX_EPOCHS"))
+INTERPOLATIONS = choice(HELP_NAMES["INTERPOLATIONS"])
+THRESHOLD_METHODS = choice(HELP_NAMES["THRESHOLD_METHODS"])
+DEMO_PRESETS = choice(HELP_NAMES["DEMO_PRESETS"])

@@ -15,7 +15,7 @@ def register(app: typer.Typer) -> None:
     @app.command("demo", cls=_opt.RegistryHelp)
     def demo(
         out: Path = typer.Option(Path("hyperdrive-demo"), "--out", help="Output folder."),
-        preset: str = typer.Option("demo", "--preset", callback=_opt.DEMO_PRESETS, help="tiny | demo | paper"),
+        preset: str = typer.Option("demo", "--preset", callback=_opt.DEMO_PRESETS, help="{DEMO_PRESETS}"),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of every simulation and training."),
         device: str = typer.Option(
             "cpu", "--device", callback=_opt.DEVICES, help="{DEVICES}: where the per-pixel MLPs train."

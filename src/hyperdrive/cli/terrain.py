@@ -95,9 +95,7 @@ def register_command(
         list[Path] | None, typer.Option("--homography", help="VNIR→RGB and SWIR→RGB 3×3 text files (give twice)")
     ] = None,
     binning: Annotated[int, typer.Option(help="Cubes and RGB frame reduced by this factor (simulated presets)")] = 1,
-    interpolation: Annotated[
-        str, typer.Option(callback=_opt.INTERPOLATIONS, help="linear | nearest | cubic")
-    ] = "linear",
+    interpolation: Annotated[str, typer.Option(callback=_opt.INTERPOLATIONS, help="{INTERPOLATIONS}")] = "linear",
     fmt: Annotated[
         str, typer.Option("--format", callback=_opt.CUBE_FORMATS, help="Output cubes: {CUBE_FORMATS}")
     ] = "npz",
@@ -203,7 +201,7 @@ def _register_run(
 def ndvi_command(
     cube: Annotated[Path, typer.Argument(help="Registered (or single-camera) cube: {CUBE_SUFFIXES}")],
     out: Annotated[Path, typer.Option("--out", help="Output folder")],
-    method: Annotated[str, typer.Option(callback=_opt.THRESHOLD_METHODS, help="otsu | multi-otsu")] = "otsu",
+    method: Annotated[str, typer.Option(callback=_opt.THRESHOLD_METHODS, help="{THRESHOLD_METHODS}")] = "otsu",
 ) -> None:
     """NDVI (eq. 15) and the Otsu vegetation mask, as PNG (viewing) and npz (data)."""
     from hyperdrive._util import atomic_path

@@ -120,9 +120,11 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ConfigurationError(f"mlp option 'seed' must be an integer ≥ 0, got {seed!r}")
     cfg["seed"] = int(seed)
+    from hyperdrive.calibration.models.registry import DEVICES
+
     device = cfg["device"]
-    if device not in ("cpu", "cuda"):
-        raise ConfigurationError(f"mlp option 'device' must be 'cpu' or 'cuda', got {device!r}")
+    if device not in DEVICES:
+        raise ConfigurationError(f"mlp option 'device' must be one of {', '.join(map(repr, DEVICES))}, got {device!r}")
     if device == "cuda":
         require_cuda()
     return cfg
