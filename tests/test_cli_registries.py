@@ -129,3 +129,24 @@ def test_a_registered_model_trains_saves_and_loads_through_the_cli(
     )
     assert run(["evaluate", str(campaign.path), str(out)]) == 0
     assert "MSE" in capsys.readouterr().out
+
+
+def _command_paths() -> list[list[str]]:
+    import typer
+
+    from hyperdrive.cli import _register_commands, app
+
+    _register_commands()
+
+    def walk(cmd: Any, path: list[str]) -> list[list[str]]:
+        if hasattr(cmd, "commands"):  # a group (typer may vendor click: matched by shape)
+            return [p for name, sub in sorted(cmd.commands.items()) for p in walk(sub, [*path, name])]
+        return [path]
+
+    return walk(typer.main.get_command(app), [])
+
+
+@pytest.mark.parametrize("path", _command_paths(), ids=" ".join)
+def test_no_help_shows_a_placeholder(path: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    text = _help(path, capsys)
+    assert not re.search(r"\{[A-Z_]+\}", text), text
