@@ -331,3 +331,33 @@ def test_demosaic_of_a_bad_raw_frame_is_one_line(
     assert len(err.strip().splitlines()) == 1
     assert re.search(match, err), err
     assert not (tmp_path / "c.zarr").exists()
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_register_reads_a_calibrated_run_folder_of_every_format(
+    fmt: str, inputs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    suffix = CUBE_FORMATS[fmt].suffix
+    work = inputs["root"] / fmt
+    if not (work / f"registered{suffix}").exists():
+        _chain(fmt, inputs, capsys)
+    run_dir = tmp_path / "run"
+    for cam in ("vnir", "swir"):  # one frame "f1": the chain's reflectance cube (with its ENVI image and mask)
+        source = work / f"{cam}_run" / f"{cam.upper()}_REFLECTANCE"
+        target = run_dir / f"{cam.upper()}_REFLECTANCE"
+        target.mkdir(parents=True)
+        for p in source.iterdir():
+            name = p.name.replace(f"{cam}_counts", "f1")
+            (shutil.copytree if p.is_dir() else shutil.copy2)(p, target / name)
+    e = inputs
+    _ok(["register", str(run_dir), "--homography", str(e["vnir_h"]), "--homography", str(e["swir_h"]),
+         "--format", fmt, "--out", str(tmp_path / "out")], capsys)  # fmt: skip
+    manifest = json.loads((tmp_path / "out" / "registration.json").read_text())
+    assert list(manifest["frames"]) == ["f1"]
+    assert manifest["skipped"] == []
+    single, wl, _ = load_cube_file(work / f"registered{suffix}", default_camera="vnir+swir")
+    from_run, wl_run, _ = load_cube_file(tmp_path / "out" / "REGISTERED" / f"f1{suffix}", default_camera="vnir+swir")
+    np.testing.assert_array_equal(from_run, single)
+    np.testing.assert_array_equal(wl_run, wl)
