@@ -37,7 +37,7 @@ def demosaic_command(
         try:  # no pickles, the header checked against the file's size
             pixels = read_npy(raw, "raw frame")
         except FileFormatError as exc:
-            raise RawFrameError(f"{exc}; or pass <stem>.raw with its sidecar") from None
+            raise RawFrameError(f"cannot read the raw frame: {exc}; or pass <stem>.raw with its sidecar") from None
         saturation = None
     else:
         frame = read_raw_frame(raw)
