@@ -177,12 +177,13 @@ _CHILD = textwrap.dedent(
 @pytest.mark.parametrize(
     ("fmt", "kind", "n"),
     [("npz", "replace", 1), ("npz", "replace", 2), ("npz", "replace", 6), ("npz", "replace", 10),
-     ("npz", "bag", 3), ("envi", "replace", 1)],
+     ("npz", "bag", 3), ("envi", "replace", 1), ("zarr", "replace", 1), ("zarr", "bag", 3), ("npy", "replace", 1),
+     ("npy", "bag", 3)],
 )  # fmt: skip
 def test_sigkill_then_rerun_leaves_exactly_the_uninterrupted_outputs(tmp_path, models, clean, fmt, kind, n) -> None:
     root, _, want_files, want_frames = clean
     if fmt != "npz":
-        ref = tmp_path / "ref_envi"
+        ref = tmp_path / f"ref_{fmt}"
         (ref / "bag").mkdir(parents=True)
         _run(root, ref / "out", models, bag_out=ref / "bag" / "r.bag", format=fmt)
         want_files, want_frames = _tree(ref / "out", ref / "bag"), _frames(ref / "out")
