@@ -401,7 +401,7 @@ def test_fused_training_steps_equal_autograd_with_torch_adam(rng, engine: str, c
 
 # -- storage --------------------------------------------------------------------------------------
 def test_save_load_round_trip(fitted, tmp_path: Path, rng) -> None:
-    from hyperdrive.calibration.models.fileformat import load_white_model
+    from hyperdrive.calibration.models import load_white_model
 
     model, _, _ = fitted
     path = model.save(tmp_path / "mlp.npz")
@@ -451,7 +451,7 @@ def test_from_arrays_rejects_missing_and_inconsistent_arrays(fitted) -> None:
 
 
 def test_corrupt_model_file_is_rejected(fitted, tmp_path: Path) -> None:
-    from hyperdrive.calibration.models.fileformat import load_white_model
+    from hyperdrive.calibration.models import load_white_model
 
     model, _, _ = fitted
     path = model.save(tmp_path / "mlp.npz")
@@ -485,7 +485,7 @@ def test_cuda_without_cuda_raises(monkeypatch: pytest.MonkeyPatch) -> None:
 @pytest.mark.parametrize(
     ("option", "value", "message"),
     [
-        ("device", "tpu", "'device' must be 'cpu' or 'cuda'"),
+        ("device", "tpu", "'device' must be one of 'cpu', 'cuda'"),
         ("hidden", [], "'hidden' must be a non-empty list"),
         ("hidden", [24, 0], "'hidden' must be an integer ≥ 1"),
         ("lr", 0.0, r"'lr' must be finite and > 0"),

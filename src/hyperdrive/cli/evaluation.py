@@ -23,7 +23,7 @@ def heldout(
     ] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of simulations and trainings.")] = 0,
     mlp_epochs: Annotated[int, typer.Option("--mlp-epochs", min=1, help="Epoch cap of mlp trainings.")] = 60,
-    device: Annotated[str, typer.Option("--device", callback=_opt.DEVICES, help="cpu or cuda (mlp only).")] = "cpu",
+    device: Annotated[str, typer.Option("--device", callback=_opt.DEVICES, help="{DEVICES} (mlp only).")] = "cpu",
     imu: Annotated[
         bool,
         typer.Option(
@@ -64,4 +64,4 @@ def heldout(
 
 def register(app: typer.Typer) -> None:
     """Add ``heldout`` to ``app``."""
-    app.command("heldout")(heldout)
+    app.command("heldout", cls=_opt.RegistryHelp)(heldout)

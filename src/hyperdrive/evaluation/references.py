@@ -5,9 +5,9 @@ Every calibrator maps one frame (:class:`FrameData`) to a reflectance cube (rows
 
 ``static``
     Eq. 1 with one fixed white capture of the campaign (the training capture nearest noon), scaled by
-    integration time (eq. 12): what a user without a spectrometer does.
+    integration time (eq. 10): what a user without a spectrometer does.
 ``ratio``
-    The static white scaled per band by the ratio of the spectrometer's nearest pixel (eqs. 6–7) now
+    The static white scaled per band by the ratio of the spectrometer's nearest pixel (eqs. 4–5) now
     and at the capture: the simplest use of the on-board spectrometer.
 ``ratio-weighted``
     As ``ratio`` with features weighted by each camera band's XML response
@@ -127,7 +127,7 @@ def noon_capture(campaign: Any, candidates: NDArray[np.int64], *, utc_offset_h: 
 
 
 def model_calibrator(model: Any, tile_correction: TileCorrection | None = None) -> Calibrator:
-    """A white model's production path: ``predict`` the white, then ``model.reflectance`` (eq. 13).
+    """A white model's production path: ``predict`` the white, then ``model.reflectance`` (eq. (11)).
 
     With ``tile_correction``, a frame's spectrum is first brought to a level tile's
     (:func:`~hyperdrive.calibration.attitude.level_spectrum`) where the frame records its attitude.

@@ -1,4 +1,4 @@
-"""The paper's per-pixel MLP white-reference model (Section IV-B, eqs. 16–18), trained in batches.
+"""The paper's per-pixel MLP white-reference model (Section IV-B, eqs. 12–14), trained in batches.
 
 Every camera pixel ``(r, c)`` owns a network ``n_bands → 24 → 10 → 10 → n_bands`` with a ReLU after
 every layer, trained with Adam on ``MSE + α·SAM`` (α = 0.1) for at most 1000 epochs and stopped early
@@ -120,9 +120,11 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ConfigurationError(f"mlp option 'seed' must be an integer ≥ 0, got {seed!r}")
     cfg["seed"] = int(seed)
+    from hyperdrive.calibration.models.registry import DEVICES
+
     device = cfg["device"]
-    if device not in ("cpu", "cuda"):
-        raise ConfigurationError(f"mlp option 'device' must be 'cpu' or 'cuda', got {device!r}")
+    if device not in DEVICES:
+        raise ConfigurationError(f"mlp option 'device' must be one of {', '.join(map(repr, DEVICES))}, got {device!r}")
     if device == "cuda":
         require_cuda()
     return cfg
@@ -232,7 +234,7 @@ class MLPWhiteModel(WhiteModel):
         Returns
         -------
         (n, rows, cols, bands) ndarray of float32
-            Normalised white counts including dark, at the base camera integration time (eq. 19) [unitless].
+            Normalised white counts including dark, at the base camera integration time (eq. 11) [unitless].
 
         Raises
         ------
