@@ -10,11 +10,10 @@ import pytest
 
 from conftest import FLOAT32_ATOL
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.pipeline.streaming.calibrator import (
-    Calibrator,
-    normalized_difference_nearest,
-    otsu_mask,
-)
+from hyperdrive.pipeline.streaming.calibrator import Calibrator
+from hyperdrive.pipeline.streaming.maps import TerrainMaps
+from hyperdrive.terrain.indices import normalized_difference
+from hyperdrive.terrain.segmentation import otsu_split
 
 MS = 1_000_000  # ns per ms
 
@@ -231,7 +230,7 @@ def test_vnir_swir_pairs_registered_with_maps(rng: np.random.Generator) -> None:
         assert r.registered is not None
         assert r.registered.shape == (3, 4, 10)
         assert set(r.maps) == {"ndvi", "vegetation", "smc"}
-        expected = normalized_difference_nearest(r.registered, r.registered_wavelength_nm, 1300.0, 1119.0)
+        expected = normalized_difference(r.registered, r.registered_wavelength_nm, 1300.0, 1119.0).map
         np.testing.assert_array_equal(r.maps["smc"], expected)
     s = cal.stats
     assert s.calibrated == 8
@@ -294,22 +293,26 @@ def test_results_generator_feeds_events(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(out[0].reflectance["vnir"], 0.3, atol=1e-4)
 
 
-def test_normalized_difference_and_otsu_reference() -> None:
-    cube = np.zeros((2, 2, 3), np.float32)
-    cube[..., 0] = [[0.1, 0.2], [0.0, 0.4]]  # 661-ish
-    cube[..., 2] = [[0.5, 0.2], [0.0, 0.1]]  # 901-ish
-    wl = np.array([660.0, 780.0, 900.0])
-    nd = normalized_difference_nearest(cube, wl, 901.0, 661.0)
-    np.testing.assert_allclose(nd[0], [0.4 / 0.6, 0.0], atol=FLOAT32_ATOL)
-    assert np.isnan(nd[1, 0])
-    np.testing.assert_allclose(nd[1, 1], -0.3 / 0.5, atol=FLOAT32_ATOL)
+def test_streaming_maps_are_the_terrain_library_reference() -> None:
+    """The calibrator's maps are terrain/'s normalized difference (eq. 14) and Otsu split, known values."""
     from skimage.filters import threshold_otsu
 
-    v = np.array([[0.1, 0.15, 0.8], [0.85, np.nan, 0.9]], np.float32)
-    mask = otsu_mask(v)
-    thr = threshold_otsu(v[np.isfinite(v)])
-    np.testing.assert_array_equal(mask, np.nan_to_num(v, nan=-1) > thr)
-    assert not otsu_mask(np.full((2, 2), 0.5, np.float32)).any()
+    cube = np.zeros((2, 3, 3), np.float32)
+    cube[..., 0] = [[0.1, 0.2, 0.3], [0.0, 0.4, 0.05]]  # 661-ish
+    cube[..., 2] = [[0.5, 0.2, 0.6], [0.0, 0.1, 0.7]]  # 901-ish
+    wl = np.array([660.0, 780.0, 900.0])
+    maps = TerrainMaps(["ndvi"]).on_cube(cube, wl, prefix="")
+    nd = maps["ndvi"]
+    np.testing.assert_allclose(nd[0], [0.4 / 0.6, 0.0, 0.3 / 0.9], atol=FLOAT32_ATOL)
+    assert np.isnan(nd[1, 0])
+    np.testing.assert_allclose(nd[1, 1:], [-0.3 / 0.5, 0.65 / 0.75], atol=FLOAT32_ATOL)
+    np.testing.assert_array_equal(nd, normalized_difference(cube, wl, 901.0, 661.0).map)
+    finite = nd[np.isfinite(nd)]
+    np.testing.assert_array_equal(maps["vegetation"], np.nan_to_num(nd, nan=-1) > threshold_otsu(finite))
+    np.testing.assert_array_equal(maps["vegetation"], otsu_split(nd)[1])
+    assert not otsu_split(np.full((2, 2), 0.5, np.float32))[1].any()
+    # a cube without bands near both wavelengths gives no map rather than a far-off band
+    assert TerrainMaps(["ndvi", "smc"]).on_cube(cube, wl, prefix="").keys() == {"ndvi", "vegetation"}
 
 
 def test_errors(rng: np.random.Generator) -> None:
@@ -388,12 +391,12 @@ def test_maps_only_mode_registers_native_index_maps(rng: np.random.Generator) ->
     for f, r in zip(fast, full, strict=True):
         assert f.registered is None
         assert set(f.maps) == {"ndvi", "vegetation", "smc"}
-        nd = normalized_difference_nearest(f.reflectance["vnir"], VNIR_WL, 901.0, 661.0)
-        smc = normalized_difference_nearest(f.reflectance["swir"], SWIR_WL, 1300.0, 1119.0)
+        nd = normalized_difference(f.reflectance["vnir"], VNIR_WL, 901.0, 661.0).map
+        smc = normalized_difference(f.reflectance["swir"], SWIR_WL, 1300.0, 1119.0).map
         want = ref_reg(nd, smc).cube
         np.testing.assert_allclose(f.maps["ndvi"], want[..., 0], atol=1e-6)
         np.testing.assert_allclose(f.maps["smc"], want[..., 1], atol=1e-6)
-        np.testing.assert_array_equal(f.maps["vegetation"], otsu_mask(f.maps["ndvi"]))
+        np.testing.assert_array_equal(f.maps["vegetation"], otsu_split(f.maps["ndvi"])[1])
         assert f.maps["ndvi"].shape == r.maps["ndvi"].shape == reg.output_shape[:2]
         # the index of interpolated bands differs from the interpolated index only where the scene varies
         assert float(np.nanmean(np.abs(f.maps["ndvi"] - r.maps["ndvi"]))) < 0.2

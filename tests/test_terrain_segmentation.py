@@ -7,7 +7,6 @@ import pytest
 from skimage.filters import threshold_multiotsu, threshold_otsu
 
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.pipeline.streaming.maps import otsu_mask
 from hyperdrive.terrain.segmentation import (
     iou,
     multi_otsu_thresholds,
@@ -47,7 +46,6 @@ def test_otsu_with_many_ties_equals_skimage_exactly(rng: np.random.Generator) ->
         threshold, mask = otsu_split(values)
         assert threshold == float(ref)
         np.testing.assert_array_equal(mask, np.isfinite(values) & (values > ref))
-        np.testing.assert_array_equal(otsu_mask(values), mask)  # the streaming maps use the same split
         assert otsu_threshold(values) == threshold
         for nbins in (7, 300):
             assert otsu_split(values, nbins=nbins)[0] == float(threshold_otsu(finite, nbins=nbins))

@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 from hyperdrive.calibration.exposure import suggest_integration_time
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.pipeline.streaming.buffers import CubePool
-from hyperdrive.pipeline.streaming.maps import STREAM_INDICES, TerrainMaps, normalized_difference_nearest, otsu_mask
+from hyperdrive.pipeline.streaming.maps import TerrainMaps
 from hyperdrive.pipeline.streaming.records import (
     CalibratedFrame,
     StreamStats,
@@ -65,19 +65,8 @@ from hyperdrive.pipeline.streaming.white import WhiteState
 from hyperdrive.pipeline.streaming.worker import ResultWorker
 from hyperdrive.sensors.spectrometer import PAIRINGS
 
-__all__ = [
-    "STREAM_INDICES",
-    "CalibratedFrame",
-    "Calibrator",
-    "StreamStats",
-    "WhiteModelLike",
-    "normalized_difference_nearest",
-    "otsu_mask",
-    "stats_mapping",
-]
+__all__ = ["CalibratedFrame", "Calibrator", "StreamStats", "WhiteModelLike", "stats_mapping"]
 
-#: denominators (white − dark) at or below this are invalid → NaN reflectance [normalized counts]
-DENOMINATOR_EPS = 1e-6
 #: the white state under its former name (used by :mod:`hyperdrive.pipeline.distributed.run`)
 _WhiteState = WhiteState
 #: captures handed to the background worker at most (the hand-off queue bound) [captures]
@@ -110,7 +99,9 @@ class Calibrator:
         A frame this much older than the newest frame is decided with the spectra at hand
         (default ``2 × max_skew_ns``) [ns].
     indices : sequence of str
-        Terrain maps to compute, names of :data:`STREAM_INDICES`.
+        Terrain maps to compute, names of :data:`hyperdrive.terrain.indices.INDICES` (computed with
+        :func:`hyperdrive.terrain.indices.normalized_difference`; NDVI also gives its Otsu
+        vegetation mask, :func:`hyperdrive.terrain.segmentation.otsu_split`).
     suggest_exposure : bool
         Attach an :class:`~hyperdrive.calibration.exposure.ExposureSuggestion` when the white changes.
     max_spectra : int

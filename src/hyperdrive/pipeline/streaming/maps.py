@@ -18,73 +18,30 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.errors import ConfigurationError
+from hyperdrive.terrain.indices import INDICES, normalized_difference
+from hyperdrive.terrain.segmentation import otsu_split
 
-__all__ = ["INDEX_BAND_TOLERANCE_NM", "STREAM_INDICES", "TerrainMaps", "normalized_difference_nearest", "otsu_mask"]
+__all__ = ["INDEX_BAND_TOLERANCE_NM", "OTSU_MASKS", "TerrainMaps"]
 
 #: an index is computed only where the cube has bands within this distance of both wavelengths [nm]
 INDEX_BAND_TOLERANCE_NM = 30.0
 
-
-def normalized_difference_nearest(
-    cube: NDArray[np.float32], wavelength_nm: NDArray[np.float64], a_nm: float, b_nm: float
-) -> NDArray[np.float32]:
-    """(I_a − I_b) / (I_a + I_b) with the bands nearest to ``a_nm`` and ``b_nm`` (eqs. 14, 16).
-
-    Parameters
-    ----------
-    cube : (rows, cols, bands) ndarray [reflectance]
-    wavelength_nm : (bands,) ndarray [nm]
-    a_nm, b_nm : float
-        Wanted band centres [nm].
-
-    Returns
-    -------
-    (rows, cols) ndarray of float32
-        NaN where the sum is 0 or an input is NaN.
-    """
-    ia = int(np.argmin(np.abs(wavelength_nm - a_nm)))
-    ib = int(np.argmin(np.abs(wavelength_nm - b_nm)))
-    a = np.asarray(cube[..., ia], dtype=np.float32)
-    b = np.asarray(cube[..., ib], dtype=np.float32)
-    total = np.add(a, b)
-    out = np.subtract(a, b)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out /= total
-    np.copyto(out, np.float32(np.nan), where=total == 0)
-    return out
+#: index name (of :data:`hyperdrive.terrain.indices.INDICES`) → name of its Otsu mask in the maps
+#: (vegetation above the NDVI threshold, paper Section VII-A)
+OTSU_MASKS: dict[str, str] = {"ndvi": "vegetation"}
 
 
-#: terrain maps the calibrator can compute: name → (band a [nm], band b [nm], Otsu mask name or None)
-STREAM_INDICES: dict[str, tuple[float, float, str | None]] = {
-    "ndvi": (901.0, 661.0, "vegetation"),  # eq. 14
-    "smc": (1300.0, 1119.0, None),  # eq. 16, the paper's soil-moisture index for sand
-}
+def _index(cube: NDArray[np.float32], wl: NDArray[np.float64], name: str) -> NDArray[np.float32]:
+    """The library's normalized difference (eqs. 14, 16) of index ``name`` on ``cube``."""
+    idx = INDICES[name]
+    return normalized_difference(cube, wl, idx.band_a_nm, idx.band_b_nm, max_distance_nm=INDEX_BAND_TOLERANCE_NM).map
 
 
-def otsu_mask(values: NDArray[np.float32], *, nbins: int = 256) -> NDArray[np.bool_]:
-    """Binary Otsu split of the finite values: True above the threshold (vegetation for NDVI).
-
-    :func:`hyperdrive.terrain.segmentation.otsu_split` (``skimage.filters.threshold_otsu``
-    exactly, on a fast histogram).
-
-    Parameters
-    ----------
-    values : (rows, cols) ndarray
-    nbins : int
-        Histogram bins.
-
-    Returns
-    -------
-    (rows, cols) ndarray of bool
-        All False when fewer than two distinct finite values exist (NaN is never True).
-    """
-    from hyperdrive.terrain.segmentation import otsu_split
-
-    return otsu_split(values, nbins=nbins)[1]
-
-
-def _covers(wl: NDArray[np.float64], a_nm: float, b_nm: float) -> bool:
-    return bool(min(np.abs(wl - a_nm).min(), np.abs(wl - b_nm).min()) <= INDEX_BAND_TOLERANCE_NM)
+def _covers(wl: NDArray[np.float64], name: str) -> bool:
+    """Whether ``wl`` [nm] has bands within :data:`INDEX_BAND_TOLERANCE_NM` of both of the index's wavelengths."""
+    idx = INDICES[name]
+    far = max(np.abs(wl - idx.band_a_nm).min(), np.abs(wl - idx.band_b_nm).min())
+    return bool(far <= INDEX_BAND_TOLERANCE_NM)
 
 
 class TerrainMaps:
@@ -93,13 +50,14 @@ class TerrainMaps:
     Parameters
     ----------
     indices : sequence of str
-        Names of :data:`STREAM_INDICES`.
+        Names of :data:`hyperdrive.terrain.indices.INDICES`; those of :data:`OTSU_MASKS` also give
+        their Otsu mask.
     """
 
     def __init__(self, indices: Sequence[str]) -> None:
-        unknown = [i for i in indices if i not in STREAM_INDICES]
+        unknown = [i for i in indices if i not in INDICES]
         if unknown:
-            raise ConfigurationError(f"unknown terrain indices {unknown}; choose from {sorted(STREAM_INDICES)}")
+            raise ConfigurationError(f"unknown terrain indices {unknown}; choose from {sorted(INDICES)}")
         self.indices = tuple(indices)
         self._map_registrars: dict[tuple[int, int], Any] = {}
 
@@ -107,13 +65,12 @@ class TerrainMaps:
         """Maps of one cube (rows, cols, bands) with band wavelengths ``wl`` [nm]; keys ``prefix + name``."""
         out: dict[str, NDArray[Any]] = {}
         for name in self.indices:
-            a_nm, b_nm, mask_name = STREAM_INDICES[name]
-            if not _covers(wl, a_nm, b_nm):
+            if not _covers(wl, name):
                 continue
-            values = normalized_difference_nearest(cube, wl, a_nm, b_nm)
+            values = _index(cube, wl, name)
             out[prefix + name] = values
-            if mask_name is not None:
-                out[prefix + mask_name] = otsu_mask(values)
+            if name in OTSU_MASKS:
+                out[prefix + OTSU_MASKS[name]] = otsu_split(values)[1]
         return out
 
     def registered_from_native(
@@ -135,10 +92,9 @@ class TerrainMaps:
         """
         native: dict[str, list[tuple[str, NDArray[np.float32]]]] = {"vnir": [], "swir": []}
         for name in self.indices:
-            a_nm, b_nm, _ = STREAM_INDICES[name]
-            cam = next((c for c in ("vnir", "swir") if _covers(wl[c], a_nm, b_nm)), None)
+            cam = next((c for c in ("vnir", "swir") if _covers(wl[c], name)), None)
             if cam is not None:  # an index across both cameras needs the registered cube
-                native[cam].append((name, normalized_difference_nearest(cubes[cam], wl[cam], a_nm, b_nm)))
+                native[cam].append((name, _index(cubes[cam], wl[cam], name)))
         nv, ns = len(native["vnir"]), len(native["swir"])
         if nv + ns == 0:
             return {}
@@ -158,9 +114,8 @@ class TerrainMaps:
         for k, (name, _) in enumerate(native["swir"]):
             out[name] = planes[max(nv, 1) + k]
         for name in list(out):
-            mask_name = STREAM_INDICES[name][2]
-            if mask_name is not None:
-                out[mask_name] = otsu_mask(out[name])
+            if name in OTSU_MASKS:
+                out[OTSU_MASKS[name]] = otsu_split(out[name])[1]
         return out
 
     def _map_registrar(self, registrar: Any, nv: int, ns: int) -> Any:
