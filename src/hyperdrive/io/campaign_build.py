@@ -53,7 +53,7 @@ from hyperdrive.io.campaign_store import (
     sample_key,
     store_samples,
 )
-from hyperdrive.io.pairing import pair_nearest
+from hyperdrive.io.pairing import pair_nearest, seconds_to_ns
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 
@@ -140,11 +140,12 @@ class _Builder:
         white (not dark-looking) reading, or a dark-looking reading within ``max_skew_s`` of a white
         frame, belongs to a sample (dawn, dusk, a cloud edge) that the quality control judges.
         """
+        limit_ns = seconds_to_ns(max_skew_s)
         white_cubes = np.sort(np.asarray(self.white_times, dtype=np.int64))
         white_spectra = np.sort(np.asarray([r.timestamp_ns for r in self.spectra], dtype=np.int64))
 
         def near(t: int, times: NDArray[np.int64]) -> bool:
-            return bool(pair_nearest([t], times, max_skew_s=max_skew_s).index[0] >= 0)
+            return bool(pair_nearest([t], times, max_skew_ns=limit_ns).index[0] >= 0)
 
         for dk in self.maybe_dark:
             assert isinstance(dk.rec, RecordedSpectrum)

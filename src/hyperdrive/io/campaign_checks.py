@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from hyperdrive.io.campaign import Campaign
 from hyperdrive.io.campaign_qc import band_image, block_shape, image_blocks, ratio_outliers, shape_deviation
 from hyperdrive.io.campaign_sources import SourceError
-from hyperdrive.io.pairing import pair_nearest
+from hyperdrive.io.pairing import pair_nearest, seconds_to_ns
 
 if TYPE_CHECKING:
     from hyperdrive.io.campaign_build import _Builder, _Candidate
@@ -43,7 +43,7 @@ def pair_and_check(
             f"no {b.spec_model.name} spectrometer readings in the sources; the {b.camera} camera is calibrated against them"
         )
     times = np.array([s.timestamp_ns for s in b.spectra], dtype=np.int64)
-    pairing = pair_nearest([c.rec.timestamp_ns for c in b.candidates], times, max_skew_s=max_skew_s)
+    pairing = pair_nearest([c.rec.timestamp_ns for c in b.candidates], times, max_skew_ns=seconds_to_ns(max_skew_s))
     if pairing.n_dropped == len(b.candidates):
         raise SourceError(
             f"no {b.spec_model.name} reading within {max_skew_s} s of any {b.camera} frame; check the clocks or "

@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from hyperdrive.io._guard import load_npy, npy_header, regular_file
 from hyperdrive.io.errors import DatasetError, FrameError
-from hyperdrive.io.pairing import CameraItem, split_combined
+from hyperdrive.io.pairing import CameraItem, seconds_to_ns, split_combined
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 
@@ -394,7 +394,7 @@ def camera_items(dataset: Dataset, *, max_skew_s: float = 1.0) -> Iterator[Camer
     (METADATA timestamps), comes with ``dropped_reason`` set. A frame whose METADATA has a field
     of the wrong type comes with loaders that raise its :class:`FrameError`.
     """
-    limit_ns = round(max_skew_s * 1e9)
+    limit_ns = seconds_to_ns(max_skew_s)
     for frame in dataset:
         try:
             t_cam, t_spec = frame.timestamp_ns, frame.spectrometer_timestamp_ns

@@ -27,6 +27,7 @@ __all__ = [
     "classify_cube",
     "classify_spectrum",
     "pair_nearest",
+    "seconds_to_ns",
     "spectrometer_for",
     "split_combined",
 ]
@@ -148,8 +149,29 @@ class Pairing:
     n_dropped: int
 
 
-def pair_nearest(camera_time_ns: ArrayLike, spectrum_time_ns: ArrayLike, *, max_skew_s: float = 1.0) -> Pairing:
-    """Pair every camera frame with the spectrum nearest in time, dropping pairs beyond ``max_skew_s``.
+def seconds_to_ns(seconds: float, *, name: str = "max_skew_s") -> int:
+    """A user-facing duration [s] as integer nanoseconds (rounded), the unit pairing works in.
+
+    Raises
+    ------
+    InputError
+        ``seconds`` is not a finite number ≥ 0 (``name`` says which option).
+    """
+    try:
+        value = float(seconds)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}={seconds!r} must be a finite number ≥ 0 [s]") from None
+    if not np.isfinite(value) or value < 0:
+        raise InputError(f"{name}={seconds} must be a finite number ≥ 0 [s]")
+    return round(value * 1e9)
+
+
+def pair_nearest(camera_time_ns: ArrayLike, spectrum_time_ns: ArrayLike, *, max_skew_ns: int) -> Pairing:
+    """Pair every camera frame with the spectrum nearest in time, dropping pairs beyond ``max_skew_ns``.
+
+    The one pairing rule of the package (batch, campaign building and the streaming calibrator):
+    nearest timestamp, ties to the earlier spectrum (already fully integrated when the frame was
+    taken), integer nanoseconds throughout.
 
     Parameters
     ----------
@@ -157,18 +179,19 @@ def pair_nearest(camera_time_ns: ArrayLike, spectrum_time_ns: ArrayLike, *, max_
         Camera timestamps [ns].
     spectrum_time_ns : (n_spectra,) array_like of int
         Spectrum timestamps [ns], any order.
-    max_skew_s : float
-        Largest accepted time difference [s]; frames without a partner are dropped and counted.
+    max_skew_ns : int
+        Largest accepted time difference [ns] (:func:`seconds_to_ns` converts an option in
+        seconds); frames without a partner are dropped and counted.
 
     Examples
     --------
-    >>> pair_nearest([0, 10, 5_000_000_000], [1, 9], max_skew_s=1.0).index.tolist()
+    >>> pair_nearest([0, 10, 5_000_000_000], [1, 9], max_skew_ns=1_000_000_000).index.tolist()
     [0, 1, -1]
     """
     cam = np.asarray(camera_time_ns, dtype=np.int64).reshape(-1)
     spec = np.asarray(spectrum_time_ns, dtype=np.int64).reshape(-1)
-    if not np.isfinite(max_skew_s) or max_skew_s < 0:
-        raise InputError(f"max_skew_s={max_skew_s} must be a finite number ≥ 0 [s]")
+    if isinstance(max_skew_ns, bool) or not isinstance(max_skew_ns, int | np.integer) or max_skew_ns < 0:
+        raise InputError(f"max_skew_ns={max_skew_ns!r} must be an integer ≥ 0 [ns]")
     index = np.full(cam.shape, -1, dtype=np.int64)
     skew = np.full(cam.shape, -1, dtype=np.int64)
     if spec.size and cam.size:
@@ -180,7 +203,7 @@ def pair_nearest(camera_time_ns: ArrayLike, spectrum_time_ns: ArrayLike, *, max_
         d_right = np.abs(sorted_t[right] - cam)
         best = np.where(d_left <= d_right, left, right)
         best_skew = np.minimum(d_left, d_right)
-        ok = best_skew <= round(max_skew_s * 1e9)
+        ok = best_skew <= int(max_skew_ns)
         index[ok] = order[best[ok]]
         skew[ok] = best_skew[ok]
     return Pairing(index=index, skew_ns=skew, n_dropped=int(np.count_nonzero(index < 0)))

@@ -54,7 +54,15 @@ from hyperdrive.io.messages import (
     stamp_ns,
     typestore,
 )
-from hyperdrive.io.pairing import CameraItem, TopicHints, classify_cube, classify_spectrum, pair_nearest, split_combined
+from hyperdrive.io.pairing import (
+    CameraItem,
+    TopicHints,
+    classify_cube,
+    classify_spectrum,
+    pair_nearest,
+    seconds_to_ns,
+    split_combined,
+)
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS
 
@@ -365,6 +373,7 @@ def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0) -> Iterator[Cam
     be told from content or topic raises nothing here — it is yielded with camera ``"unknown"``
     and fails in calibration with a message naming the topic.
     """
+    limit_ns = seconds_to_ns(max_skew_s)
     lines = _timelines(bag.spectra(), bag.path)
     times = {k: np.array([s.timestamp_ns for s, _ in v], dtype=np.int64) for k, v in lines.items()}
     counters: dict[str, int] = {}
@@ -388,7 +397,7 @@ def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0) -> Iterator[Cam
             yield CameraItem(name, camera, cube.timestamp_ns, load, lambda: np.zeros(0), spectrum_source=cube.topic)
             continue
         spectrometer = PAIRINGS[camera]
-        pairing = pair_nearest([cube.timestamp_ns], times[spectrometer], max_skew_s=max_skew_s)
+        pairing = pair_nearest([cube.timestamp_ns], times[spectrometer], max_skew_ns=limit_ns)
         j = int(pairing.index[0])
         if j < 0:
             yield CameraItem(

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.calibration.exposure import suggest_integration_time
 from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.io.pairing import pair_nearest
 from hyperdrive.pipeline.streaming.buffers import CubePool
 from hyperdrive.pipeline.streaming.maps import TerrainMaps
 from hyperdrive.pipeline.streaming.records import (
@@ -55,7 +56,6 @@ from hyperdrive.pipeline.streaming.records import (
     _check_timestamp,
     _Done,
     _Frame,
-    _nearest,
     _Reading,
     _real_array,
     _temperature,
@@ -345,7 +345,8 @@ class Calibrator:
                 if not decided:
                     keep.append(fr)
                     continue
-                ready.append((fr, _nearest(buf, fr.timestamp_ns, self.max_skew_ns)))
+                j = int(pair_nearest([fr.timestamp_ns], [e[0] for e in buf], max_skew_ns=self.max_skew_ns).index[0])
+                ready.append((fr, buf[j] if j >= 0 else None))
             self._queue = keep
             oldest = min((f.timestamp_ns for f in keep), default=None)
             if oldest is not None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import bisect
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -152,22 +151,6 @@ def stats_mapping(stats: StreamStats) -> Mapping[str, int]:
         "results": stats.results,
         "failed": stats.failed,
     }
-
-
-def _nearest(buf: list[_Reading], ts: int, max_skew: int) -> _Reading | None:
-    if not buf:
-        return None
-    i = bisect.bisect_left(buf, ts, key=lambda e: e[0])
-    best = None
-    for j in (i - 1, i):
-        # ties go to the earlier spectrum (already fully integrated when the frame was taken)
-        if (
-            0 <= j < len(buf)
-            and abs(buf[j][0] - ts) <= max_skew
-            and (best is None or abs(buf[j][0] - ts) < abs(best[0] - ts))
-        ):
-            best = buf[j]
-    return best
 
 
 def _check_time(t: float, what: str) -> float:
