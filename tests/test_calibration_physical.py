@@ -182,8 +182,9 @@ def test_cli_train_options(sim_swir: Path, tmp_path: Path, capsys: pytest.Captur
 
 
 def test_streaming_and_dask_use_the_frame_dark(sim_swir: Path, tmp_path: Path) -> None:
+    from hyperdrive.calibration.white_cache import WhiteCache
     from hyperdrive.io.campaign import open_campaign
-    from hyperdrive.pipeline.streaming.calibrator import Calibrator, _WhiteState
+    from hyperdrive.pipeline.streaming.calibrator import Calibrator
 
     c = open_campaign(sim_swir)
     model = train_white_model(c, "physical", show_progress=False)
@@ -196,8 +197,8 @@ def test_streaming_and_dask_use_the_frame_dark(sim_swir: Path, tmp_path: Path) -
         cal.push_frame("swir", raw, 0, t_ms, temperature_c=temp)
         (res,) = cal.flush()
         np.testing.assert_allclose(res.reflectance["swir"], want, rtol=1e-5, atol=1e-6)
-        state = _WhiteState(model, "swir")  # the per-chunk path of calibrate-distributed
-        state.update(spec, 50.0, 0.0, temperature_c=temp)
-        np.testing.assert_allclose(state.reflectance(raw, t_ms, temperature_c=temp), want, rtol=1e-5, atol=1e-6)
+        whites = WhiteCache(model, camera="swir")  # the per-chunk path of calibrate-distributed
+        whites.update(spec, 50.0, temperature_c=temp)
+        np.testing.assert_allclose(whites.reflectance(raw, t_ms, temperature_c=temp), want, rtol=1e-5, atol=1e-6)
     with pytest.raises(InputError, match="temperature_c"):
         Calibrator(swir_model=model, indices=()).push_frame("swir", raw, 0, 1.0, temperature_c=float("nan"))

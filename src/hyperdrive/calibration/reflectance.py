@@ -115,6 +115,8 @@ class ReflectanceOperator:
         # max |g| and max |dark| decide whether integer input can overflow float32; computed when first needed
         self._gain_bound: float | None = None
         self._dark_bound: float | None = None
+        # the last frame dark passed to __call__ (held, so ``is`` identifies it) and its max |dark|
+        self._frame_dark_bound: tuple[NDArray[Any], float] | None = None
 
     def gain(self, integration_time_ms: float, *, with_mask: bool = False) -> tuple[NDArray[np.float32], Any]:
         """``(g, mask)`` of :func:`reflectance_gain` at ``integration_time_ms`` [ms]; mask None unless ``with_mask``."""
@@ -141,6 +143,7 @@ class ReflectanceOperator:
         integration_time_ms: float,
         out: NDArray[np.float32] | None = None,
         return_mask: bool = False,
+        dark_counts: NDArray[Any] | None = None,
     ) -> Any:
         """Reflectance of one raw cube (eq. 19).
 
@@ -154,6 +157,10 @@ class ReflectanceOperator:
             Buffer to write into (saves an allocation per frame).
         return_mask : bool
             Also return the uint8 reason mask.
+        dark_counts : (rows, cols, bands) ndarray, optional
+            The frame's own dark to subtract instead of the reference dark (a camera dark model; the
+            gain keeps the reference dark) [counts]: float32, or float64 for float64 counts. Pass the
+            same array object for frames of one exposure, so that its bound is computed once.
 
         Returns
         -------
@@ -174,6 +181,15 @@ class ReflectanceOperator:
             dark = self._dark64
         if raw.dtype.kind != "f" and (self._gain_bound is None or self._dark_bound is None):
             self._gain_bound, self._dark_bound = _abs_max(g), _abs_max(self._dark32)
+        dark_bound = self._dark_bound
+        if dark_counts is not None:
+            if dark_counts.shape != self.shape:
+                raise InputError(f"dark_counts must have the cube's shape {self.shape}, got {dark_counts.shape}")
+            dark = dark_counts
+            if raw.dtype.kind != "f":
+                if self._frame_dark_bound is None or self._frame_dark_bound[0] is not dark_counts:
+                    self._frame_dark_bound = (dark_counts, _abs_max(dark_counts))
+                dark_bound = self._frame_dark_bound[1]
         res, mask = apply_reflectance_gain(
             raw,
             dark,
@@ -183,7 +199,7 @@ class ReflectanceOperator:
             static_mask=static,
             return_mask=return_mask,
             gain_bound=self._gain_bound,
-            dark_bound=self._dark_bound,
+            dark_bound=dark_bound,
         )
         return (res, mask) if return_mask else res
 

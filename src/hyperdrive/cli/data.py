@@ -74,7 +74,9 @@ def calibrate_command(
     spectrum_tolerance: Annotated[
         float,
         typer.Option(
-            "--spectrum-tolerance", callback=finite(0.0), help="Reuse the white while spectra change less [relative]"
+            "--spectrum-tolerance",
+            callback=finite(0.0),
+            help="Reuse the white while the model's spectrum features change less [relative L2]",
         ),
     ] = 1e-6,
     vnir_t: Annotated[

@@ -2,8 +2,8 @@
 
 For every camera frame of the input (a dataset folder, a ROS bag, or one cube + spectrum), the
 engine pairs the frame with its spectrum (nearest in time, within ``max_skew_s``), predicts the
-white reference ``f(S)`` with the camera's white model (reused while the spectrum stays within
-``spectrum_tolerance``), applies the reflectance equation (eq. 19, dark counts =
+white reference ``f(S)`` with the camera's white model (reused while the spectrum features stay
+within ``spectrum_tolerance``, :class:`~hyperdrive.calibration.white_cache.WhiteCache`), applies the reflectance equation (eq. 19, dark counts =
 ``camera_dark_norm · D_I``) and writes one reflectance cube per camera per frame to
 ``<out>/<CAMERA>_REFLECTANCE/<frame>.npz`` (or ``.hdr`` + ``.img``), with ``manifest.json``.
 
@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from hyperdrive._util import progress, remove_stale_temps
 from hyperdrive.calibration.gain import check_dark_scaling
+from hyperdrive.calibration.white_cache import WhiteCache, check_spectrum_tolerance
 from hyperdrive.errors import ConfigurationError, DiskFullError, HyperdriveError, InputError
 from hyperdrive.io.errors import FrameError
 from hyperdrive.io.npzio import CubeRecord
@@ -85,35 +86,11 @@ def _default_reflectance() -> Callable[..., Any]:
     return reflectance
 
 
-class _WhiteCache:
-    """Keeps the last white reference per camera; reuses it while the spectrum stays within tolerance."""
-
-    def __init__(self, tolerance: float) -> None:
-        self.tolerance = tolerance
-        self._last: dict[str, tuple[NDArray[np.float64], float, NDArray[np.float32]]] = {}
-        self.predicted = 0
-
-    def get(
-        self, camera: str, model: Any, spectrum: NDArray[np.float64], t_ms: float, temperature_c: float | None = None
-    ) -> tuple[NDArray[np.float32], bool]:
-        last = self._last.get(camera)
-        if last is not None and last[1] == t_ms and last[0].shape == spectrum.shape:
-            scale = max(float(np.max(np.abs(last[0]))), 1e-12)
-            if float(np.max(np.abs(spectrum - last[0]))) <= self.tolerance * scale:
-                return last[2], True
-        if temperature_c is not None and getattr(model.preprocessing, "spectrometer_dark", None) is not None:
-            white = np.asarray(model.predict(spectrum, t_ms, temperature_c), dtype=np.float32)
-        else:
-            white = np.asarray(model.predict(spectrum, t_ms), dtype=np.float32)
-        self._last[camera] = (spectrum.copy(), t_ms, white)
-        self.predicted += 1
-        return white, False
-
-
 def _calibrate_item(
     item: CameraItem,
     model: Any,
-    whites: _WhiteCache,
+    whites: dict[str, WhiteCache],
+    spectrum_tolerance: float,
     reflectance_fn: Callable[..., Any],
     darks: dict[str, NDArray[np.float32]],
     t_cam_override: float | None,
@@ -140,7 +117,10 @@ def _calibrate_item(
     if t_cam is None:
         t_cam = float(pre.camera_base_integration_time_ms)
         manifest.assume(f"{item.camera} camera integration time not recorded: model base {t_cam} ms")
-    white, reused = whites.get(item.camera, model, spectrum, float(t_spec), item.spectrometer_temperature_c)
+    cache = whites.get(item.camera)
+    if cache is None:
+        cache = whites[item.camera] = WhiteCache(model, tolerance=spectrum_tolerance, camera=item.camera)
+    white, reused = cache.lookup(spectrum, float(t_spec), temperature_c=item.spectrometer_temperature_c)
     if item.camera not in darks:  # models here are duck-typed: only camera_dark_norm is required
         darks[item.camera] = np.asarray(pre.camera_dark_norm, np.float32) * np.float32(pre.camera_saturation_count)
     rho = getattr(pre, "white_reflectance", None)  # certified reflectance of the model's white target
@@ -230,7 +210,9 @@ def calibrate_run(
     max_skew_s : float
         Largest camera–spectrum time difference [s]; frames beyond it are dropped and counted.
     spectrum_tolerance : float
-        Reuse the last white reference while max |S − S_prev| ≤ tolerance · max |S_prev| [unitless].
+        Reuse the last white reference while the model's spectrum features move by at most this,
+        relative L2 (:mod:`hyperdrive.calibration.white_cache`, the streaming calibrator's
+        definition too); the default re-predicts for every new spectrum [unitless].
     vnir_integration_time_ms, swir_integration_time_ms : float, optional
         Camera integration times [ms] where the input does not record them (``DataCube`` has no
         field for it); default: the model's base time. The assumption goes into the manifest.
@@ -268,8 +250,7 @@ def calibrate_run(
     check_dark_scaling(dark_scaling)
     if not (np.isfinite(max_skew_s) and max_skew_s >= 0):
         raise InputError(f"max_skew_s={max_skew_s} must be finite and ≥ 0 [s]")
-    if not (np.isfinite(spectrum_tolerance) and spectrum_tolerance >= 0):
-        raise InputError(f"spectrum_tolerance={spectrum_tolerance} must be finite and ≥ 0")
+    check_spectrum_tolerance(spectrum_tolerance)
     for name, value in (("vnir", vnir_integration_time_ms), ("swir", swir_integration_time_ms)):
         if value is not None and not (np.isfinite(value) and value > 0):
             raise InputError(f"{name}_integration_time_ms={value} must be finite and > 0 [ms]")
@@ -310,7 +291,7 @@ def calibrate_run(
     warnings.extend(manifest.problems)
     checked: set[tuple[str, str]] = set()
     fn = reflectance_fn or _default_reflectance()
-    whites = _WhiteCache(spectrum_tolerance)
+    whites: dict[str, WhiteCache] = {}
     darks: dict[str, NDArray[np.float32]] = {}
     overrides = {"vnir": vnir_integration_time_ms, "swir": swir_integration_time_ms}
     counts = {"done": 0, "skipped": 0, "dropped": 0, "failed": 0}
@@ -328,7 +309,7 @@ def calibrate_run(
         return RunSummary(
             out,
             manifest.path,
-            whites_predicted=whites.predicted,
+            whites_predicted=sum(c.predicted for c in whites.values()),
             warnings=list(warnings),
             bag_cubes=bag_cubes,
             **counts,
@@ -364,7 +345,15 @@ def calibrate_run(
                         f"frame {item.frame}: has a {item.camera.upper()} cube but no --{item.camera}-model was given"
                     )
                 record, info = _calibrate_item(
-                    item, model, whites, fn, darks, overrides.get(item.camera), manifest, dark_scaling
+                    item,
+                    model,
+                    whites,
+                    spectrum_tolerance,
+                    fn,
+                    darks,
+                    overrides.get(item.camera),
+                    manifest,
+                    dark_scaling,
                 )
                 files = FORMATS[format](output_target(out, item.frame, item.camera), record)
             except DiskFullError:

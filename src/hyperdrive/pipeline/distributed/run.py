@@ -221,7 +221,7 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
     import xarray as xr
 
     from hyperdrive.calibration.models import load_white_model
-    from hyperdrive.pipeline.streaming.calibrator import _WhiteState
+    from hyperdrive.calibration.white_cache import WhiteCache
 
     model = load_white_model(model_path)
     sl = slice(start, stop)
@@ -240,15 +240,16 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
         raise InputError(
             f"{store}: cannot read frames {start}–{stop - 1} ({type(exc).__name__}: {exc}); the store is damaged"
         ) from None
-    state = _WhiteState(model, str(getattr(model.preprocessing, "camera", "camera")), dark_scaling=dark_scaling)
+    camera = str(getattr(model.preprocessing, "camera", "camera"))
+    whites = WhiteCache(model, tolerance=0.0, camera=camera, dark_scaling=dark_scaling)
     refl = np.empty(counts.shape, dtype=np.float32)
 
     def temp(values: NDArray[np.float64], k: int) -> float | None:  # recorded sensor temperature [°C], if any
         return float(values[k]) if np.isfinite(values[k]) else None
 
     for k in range(counts.shape[0]):
-        state.update(spectra[k], float(t_spec[k]), 0.0, temperature_c=temp(temp_spec, k))
-        refl[k] = state.reflectance(counts[k], float(t_cam[k]), temperature_c=temp(temp_cam, k))
+        whites.update(spectra[k], float(t_spec[k]), temperature_c=temp(temp_spec, k))
+        refl[k] = whites.reflectance(counts[k], float(t_cam[k]), temperature_c=temp(temp_cam, k))
     import zarr
 
     zarr.open_array(str(Path(out) / REFLECTANCE_VARIABLE), mode="r+")[start:stop] = refl

@@ -9,7 +9,7 @@ equation (eq. 19, ``dark_scaling`` as in ``calibrate_run``), registers VNIR and 
 terrain maps (NDVI, its Otsu vegetation mask, the soil-moisture index).
 
 Speed (see the README's "Performance" section): reflectance is a prepared per-pixel gain
-(:mod:`.stream_white`); ``register_cube=False`` computes the indices on the native cubes and
+(:class:`~hyperdrive.calibration.white_cache.WhiteCache`, the white cache batch and Dask use too); ``register_cube=False`` computes the indices on the native cubes and
 registers only those maps (:mod:`.stream_maps`); registered cubes are recycled
 (:mod:`.stream_buffers`) instead of allocating 222 MB per capture; ``background=True`` registers and computes the
 maps on a worker thread (bounded hand-off) while the caller pairs and calibrates the next frames.
@@ -44,6 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.calibration.exposure import suggest_integration_time
+from hyperdrive.calibration.white_cache import WhiteCache, check_spectrum_tolerance
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.io.pairing import pair_nearest
 from hyperdrive.pipeline.streaming.buffers import CubePool
@@ -61,14 +62,11 @@ from hyperdrive.pipeline.streaming.records import (
     _temperature,
     stats_mapping,
 )
-from hyperdrive.pipeline.streaming.white import WhiteState
 from hyperdrive.pipeline.streaming.worker import ResultWorker
 from hyperdrive.sensors.spectrometer import PAIRINGS
 
 __all__ = ["CalibratedFrame", "Calibrator", "StreamStats", "WhiteModelLike", "stats_mapping"]
 
-#: the white state under its former name (used by :mod:`hyperdrive.pipeline.distributed.run`)
-_WhiteState = WhiteState
 #: captures handed to the background worker at most (the hand-off queue bound) [captures]
 _MAX_IN_FLIGHT = 2
 
@@ -87,7 +85,8 @@ class Calibrator:
         ``hyperdrive.registration.Registrar``. Used when both cameras are streamed.
     spectrum_tolerance : float
         Relative L2 change of the model's spectrum features above which the white is predicted
-        anew; below it the previous white is reused [unitless].
+        anew; below it the previous white is reused (the one definition,
+        :mod:`hyperdrive.calibration.white_cache`) [unitless].
     max_queue : int
         Frames waiting at most; when full, the oldest is dropped and counted [frames].
     max_skew_ns : int
@@ -149,18 +148,19 @@ class Calibrator:
         self._terrain = TerrainMaps(indices)
         if registered_buffers < 0:
             raise InputError(f"registered_buffers must be ≥ 0, got {registered_buffers}")
-        if not (np.isfinite(spectrum_tolerance) and spectrum_tolerance >= 0):
-            raise InputError(f"spectrum_tolerance must be ≥ 0, got {spectrum_tolerance}")
+        tolerance = check_spectrum_tolerance(spectrum_tolerance)
         if max_queue < 1 or max_spectra < 1:
             raise InputError(f"max_queue and max_spectra must be ≥ 1, got {max_queue} and {max_spectra}")
         if max_skew_ns < 0:
             raise InputError(f"max_skew_ns must be ≥ 0, got {max_skew_ns}")
-        self._white = {cam: WhiteState(m, cam, dark_scaling=dark_scaling) for cam, m in models.items()}
+        self._white = {
+            cam: WhiteCache(m, tolerance=tolerance, camera=cam, dark_scaling=dark_scaling) for cam, m in models.items()
+        }
         self._spectrometer = {cam: PAIRINGS[cam] for cam in models}
         self._n_pixels = {PAIRINGS[cam]: getattr(m.preprocessing, "n_pixels", None) for cam, m in models.items()}
         self._registrar = registrar
         self._pairing = registrar is not None and len(models) == 2
-        self.spectrum_tolerance = float(spectrum_tolerance)
+        self.spectrum_tolerance = tolerance
         self.max_queue = int(max_queue)
         self.max_skew_ns = int(max_skew_ns)
         self.max_pair_skew_ns = int(max_pair_skew_ns if max_pair_skew_ns is not None else max_skew_ns)
@@ -227,7 +227,7 @@ class Calibrator:
         if camera not in self._white:
             raise ConfigurationError(f"no white model for camera {camera!r}; this calibrator takes {self.cameras}")
         arr = _real_array(cube, f"{camera} frame at {timestamp_ns} ns")
-        dark = self._white[camera].dark
+        dark = self._white[camera].dark_norm
         if arr.ndim != 3 or (dark.ndim == 3 and arr.shape != dark.shape):
             raise InputError(f"{camera} frame at {timestamp_ns} ns has shape {arr.shape}, expected {dark.shape}")
         if arr.dtype.kind == "f" and not np.isfinite(arr).all():
@@ -359,13 +359,16 @@ class Calibrator:
     def _calibrate(self, fr: _Frame, spec: _Reading) -> _Done:
         state = self._white[fr.camera]
         ts_s, counts, t_s, temp_s = spec
-        regenerated = state.update(counts, t_s, self.spectrum_tolerance, temperature_c=temp_s)
+        regenerated = state.update(counts, t_s, temperature_c=temp_s)
         exposure = None
         if regenerated:
             self._n["white"] += 1
             if self.suggest_exposure and state.white is not None:
                 exposure = suggest_integration_time(
-                    state.white, camera=fr.camera, base_integration_time_ms=state.base_ms, dark=state.dark
+                    state.white,
+                    camera=fr.camera,
+                    base_integration_time_ms=state.base_integration_time_ms,
+                    dark=state.dark_norm,
                 )
         refl = state.reflectance(fr.cube, fr.integration_time_ms, temperature_c=fr.temperature_c)
         return _Done(fr.camera, fr.timestamp_ns, refl, ts_s, fr.integration_time_ms, regenerated, exposure)
