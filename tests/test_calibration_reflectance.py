@@ -81,6 +81,27 @@ def test_minmax_eq1() -> None:
         minmax_reflectance(np.ones((1, 1, 2)), np.zeros((1, 1, 2)), np.ones((1, 1, 3)))
 
 
+def test_minmax_eq1_with_white_dark_scale_reflectance_and_saturation() -> None:
+    """ρ · (I − D) / ((W − D_W) · s) by hand; a dark stack is reduced to its minimum; a (bands,) white broadcasts."""
+    counts = np.array([[[60.0, 210.0, 4095.0]]])
+    darks = np.array([[[[10.0, 10.0, 10.0]]], [[[12.0, 30.0, 10.0]]]])  # stack → minimum 10
+    r, mask = minmax_reflectance(
+        counts,
+        darks,
+        np.array([120.0, 120.0, 120.0]),
+        white_dark=20.0,
+        white_scale=np.array([0.5, 2.0, 1.0]),
+        white_reflectance=np.array([0.99, 0.5, 1.0]),
+        saturation_count=4095.0,
+        return_mask=True,
+    )
+    np.testing.assert_allclose(r[0, 0, :2], [0.99 * 50 / 50, 0.5 * 200 / 200], rtol=1e-7)
+    assert np.isnan(r[0, 0, 2])
+    assert mask[0, 0].tolist() == [0, 0, INVALID_SATURATED]
+    with pytest.raises(InputError, match="white_dark"):
+        minmax_reflectance(counts, 0.0, 100.0, white_dark=np.zeros(2))
+
+
 _values = st.floats(min_value=0.0, max_value=1000.0, allow_nan=False)
 _signal = st.floats(min_value=1.0, max_value=3000.0, allow_nan=False)
 _times = st.floats(min_value=0.1, max_value=10.0, allow_nan=False)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hyperdrive.calibration.reflectance import minmax_reflectance
 from hyperdrive.errors import InputError
-from hyperdrive.terrain.targets import PAPER_CLAIMS, check_targets, flatness, min_max_normalize, target_stats
+from hyperdrive.terrain.targets import PAPER_CLAIMS, check_targets, flatness, target_stats
 
 WL = np.array([670.0, 750.0, 850.0, 940.0, 1122.0, 1195.0, 1300.0, 1650.0])
 
@@ -48,12 +49,12 @@ def test_check_targets_and_min_max_baseline(rng: np.random.Generator) -> None:
     illum_now = np.linspace(1.5, 1.0, WL.size)
     dark = 50.0
     raw = refl * illum_now * 1000 + dark
-    naive = min_max_normalize(raw, illum_then * 1000 + dark, dark)
+    naive = minmax_reflectance(raw, dark, illum_then * 1000 + dark)
     rep_naive = check_targets(naive, WL, {"spectralon": spectralon}, {"spectralon": 0.99})
     assert not rep_naive["spectralon"].flatness["vnir"].passed
     assert rep_naive["spectralon"].mean_abs_deviation > s.mean_abs_deviation
     # eq. 1 by hand, and a non-positive reference → NaN
-    np.testing.assert_allclose(min_max_normalize([[150.0, 10.0]], [250.0, 10.0], 50.0), [[0.5, np.nan]])
+    np.testing.assert_allclose(minmax_reflectance([[150.0, 10.0]], 50.0, [250.0, 10.0]), [[0.5, np.nan]])
 
 
 def test_target_errors() -> None:
@@ -68,5 +69,5 @@ def test_target_errors() -> None:
     nan[..., 0] = np.nan
     with pytest.raises(InputError, match="no finite pixel"):
         target_stats(nan, np.ones((4, 4), bool))
-    with pytest.raises(InputError, match="do not broadcast"):
-        min_max_normalize(np.ones((2, 3)), np.ones(4))
+    with pytest.raises(InputError, match="does not broadcast"):
+        minmax_reflectance(np.ones((2, 3)), 0.0, np.ones(4))

@@ -309,36 +309,85 @@ def _white_reflectance(value: ArrayLike | None, bands: int) -> NDArray[np.float6
     return np.broadcast_to(rho, (bands,)).copy()
 
 
+def _broadcast_dark(dark: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    """A dark (broadcastable to ``shape``, or a stack of such along a leading axis → its minimum) as float64."""
+    d = _numeric(np.asarray(dark), name)
+    if d.ndim == len(shape) + 1:
+        if d.shape[0] == 0:
+            raise InputError(f"{name} stack is empty; pass at least one dark capture")
+        d = np.min(d, axis=0)  # in the stack's own dtype: no float64 copy of the whole stack
+    return _broadcast(d, shape, name)
+
+
+def _broadcast(a: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    arr = np.asarray(a, dtype=np.float64)
+    try:
+        return np.broadcast_to(arr, shape)
+    except ValueError:
+        raise InputError(f"{name} of shape {arr.shape} does not broadcast against the cube {shape}") from None
+
+
 def minmax_reflectance(
-    counts: ArrayLike, dark: ArrayLike, white_counts: ArrayLike, *, return_mask: bool = False
-) -> NDArray[np.float32] | tuple[NDArray[np.float32], NDArray[np.uint8]]:
-    """Naive min-max reflectance with a fixed white capture (paper eq. 1), the baseline.
+    counts: ArrayLike,
+    dark: ArrayLike,
+    white_counts: ArrayLike,
+    *,
+    white_dark: ArrayLike | None = None,
+    white_scale: ArrayLike = 1.0,
+    white_reflectance: ArrayLike | None = None,
+    saturation_count: float | None = None,
+    return_mask: bool = False,
+) -> Any:
+    """Naive min–max reflectance with a fixed white capture (paper eq. 1), the baseline.
+
+    ``R = ρ · (I − D) / ((W − D_W) · s)``: eq. 1 as printed is ``ρ = s = 1`` and ``D_W = D``; a white
+    taken at another exposure (or under another sky) is rescaled by ``s`` (e.g. ``t_I / t_W``).
 
     Parameters
     ----------
-    counts : (rows, cols, bands) array_like
+    counts : (..., bands) array_like
         Raw cube [counts].
-    dark : (rows, cols, bands) or (n, rows, cols, bands) array_like
-        Dark capture(s) [counts] (a stack → per-pixel minimum).
-    white_counts : (rows, cols, bands) array_like
-        Raw cube of a white target taken at the same integration time [counts].
+    dark : array_like
+        Dark of ``counts`` [counts]: broadcastable to the cube, or a stack of such along a leading
+        axis (→ its per-pixel minimum).
+    white_counts : array_like, broadcastable to the cube
+        Raw counts of a white target, e.g. a (bands,) Spectralon reading or a whole cube [counts].
+    white_dark : array_like, optional
+        Dark of ``white_counts`` [counts] (same forms as ``dark``); default ``dark``.
+    white_scale : float or array_like, broadcastable to the cube
+        Factor ``s`` on the white signal [unitless].
+    white_reflectance : float or (bands,) array_like, optional
+        Certified reflectance ρ of the white target [unitless]; default 1.
+    saturation_count : float, optional
+        Raw counts at or above it are NaN (``INVALID_SATURATED``) [counts].
     return_mask : bool
-        Also return the uint8 bit mask (``INVALID_DENOMINATOR``, ``INVALID_INPUT``).
+        Also return the uint8 bit mask (``INVALID_DENOMINATOR``, ``INVALID_INPUT``, ``INVALID_SATURATED``).
 
     Returns
     -------
-    (rows, cols, bands) ndarray of float32
-        ``(counts − dark) / (white − dark)``; NaN where the denominator ≤ ``DENOMINATOR_EPS`` counts.
+    (..., bands) ndarray of float32
+        Reflectance [unitless]; NaN where the denominator ≤ :data:`DENOMINATOR_EPS` counts or an
+        input is not finite (and the mask with ``return_mask``).
+
+    Examples
+    --------
+    >>> minmax_reflectance([[150.0, 10.0]], 50.0, [250.0, 10.0]).tolist()
+    [[0.5, nan]]
     """
     raw = np.asarray(counts, dtype=np.float64)
-    if raw.ndim != 3:
-        raise InputError(f"counts must be a (rows, cols, bands) cube, got shape {raw.shape}")
-    w = np.asarray(white_counts, dtype=np.float64)
-    if w.shape != raw.shape:
-        raise InputError(f"white_counts must have the cube's shape {raw.shape}, got {w.shape}")
-    dk = _dark(dark, raw.shape)
-    bad = ~(np.isfinite(raw) & np.isfinite(dk) & np.isfinite(w))
+    if raw.ndim == 0:
+        raise InputError("counts must be a (..., bands) cube, got a scalar")
+    dk = _broadcast_dark(dark, raw.shape, "dark")
+    dk_w = dk if white_dark is None else _broadcast_dark(white_dark, raw.shape, "white_dark")
+    w = _broadcast(white_counts, raw.shape, "white_counts")
+    bad = ~(np.isfinite(raw) & np.isfinite(dk) & np.isfinite(dk_w) & np.isfinite(w))
     mask = np.where(bad, INVALID_INPUT, np.uint8(0)).astype(np.uint8)
+    if saturation_count is not None:
+        mask[raw >= _positive(saturation_count, "saturation_count")] |= INVALID_SATURATED
     with np.errstate(invalid="ignore", over="ignore"):
-        out = _finish(raw - dk, w - dk, mask)
+        num = raw - dk
+        rho = _white_reflectance(white_reflectance, raw.shape[-1])
+        if rho is not None:
+            num = num * rho
+        out = _finish(num, (w - dk_w) * np.asarray(white_scale, dtype=np.float64), mask)
     return (out, mask) if return_mask else out

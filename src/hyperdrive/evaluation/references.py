@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.calibration.preprocessing import Preprocessing
+from hyperdrive.calibration.reflectance import minmax_reflectance
 from hyperdrive.errors import InputError
 
 __all__ = ["BASELINES", "CampaignCapture", "FrameData", "baseline_calibrators", "model_calibrator", "noon_capture"]
@@ -144,13 +145,17 @@ def _scaled(
     dark = pre.camera_dark_at(frame.integration_time_ms, frame.temperature_c).astype(np.float64)
     dark_w = pre.camera_dark_at(capture.integration_time_ms, capture.temperature_c).astype(np.float64)
     scale = frame.integration_time_ms / capture.integration_time_ms * np.asarray(band_factor, dtype=np.float64)
-    den = (capture.counts - dark_w) * scale
-    num = (frame.counts.astype(np.float64) - dark) * pre.white_reflectance_or_one
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(den > 1e-6, num / den, np.nan)
-    saturated = frame.counts >= pre.camera_saturation_count
-    out[saturated] = np.nan
-    return out.astype(np.float32)
+    return np.asarray(
+        minmax_reflectance(
+            frame.counts,
+            dark,
+            capture.counts,
+            white_dark=dark_w,
+            white_scale=scale,
+            white_reflectance=pre.white_reflectance_or_one,
+            saturation_count=pre.camera_saturation_count,
+        )
+    )
 
 
 def _ratio(pre: Preprocessing, capture: CampaignCapture) -> Calibrator:
@@ -176,9 +181,8 @@ def _oracle(frame: FrameData) -> NDArray[np.float32]:
         raise InputError(
             f"frame {frame.name}: no oracle white/dark (TRUTH/*_white.npy); only simulated drives have one"
         )
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = (frame.counts.astype(np.float64) - frame.oracle_dark) / frame.oracle_white
-    return np.where(frame.oracle_white > 1e-6, out, np.nan).astype(np.float32)
+    # eq. 1 with the true white signal (already without dark) as the reference
+    return np.asarray(minmax_reflectance(frame.counts, frame.oracle_dark, frame.oracle_white, white_dark=0.0))
 
 
 def baseline_calibrators(

@@ -12,7 +12,7 @@ from hyperdrive.terrain.moisture import (
     load_moisture_models,
 )
 from hyperdrive.terrain.segmentation import iou, otsu_threshold, vegetation_iou, vegetation_mask
-from hyperdrive.terrain.targets import PAPER_CLAIMS, check_targets, min_max_normalize
+from hyperdrive.terrain.targets import PAPER_CLAIMS, check_targets
 
 __all__ = [
     "INDICES",
@@ -26,7 +26,6 @@ __all__ = [
     "fit_moisture_model",
     "iou",
     "load_moisture_models",
-    "min_max_normalize",
     "ndvi",
     "normalized_difference",
     "otsu_threshold",

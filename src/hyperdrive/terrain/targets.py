@@ -3,8 +3,9 @@
 From a mask per target the per-band mean (and spread) of the calibrated cube is taken and compared
 with the target's known reflectance; the spectral flatness the paper claims is checked as pass/fail
 ("VNIR within 5 % of the mean", "SWIR within ±3 %", except the 1195 nm absorption band). The same
-numbers are computed for the naive min–max normalization of eq. 1 with a fixed white reference, so
-the dynamic calibration can be compared against it.
+numbers are computed for the naive min–max normalization of eq. 1 with a fixed white reference
+(:func:`hyperdrive.calibration.reflectance.minmax_reflectance`), so the dynamic calibration can be
+compared against it.
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ __all__ = [
     "TargetStats",
     "check_targets",
     "flatness",
-    "min_max_normalize",
     "target_stats",
 ]
 
@@ -184,7 +184,8 @@ def check_targets(
     Parameters
     ----------
     cube : (rows, cols, bands) array_like
-        Reflectance cube (dynamic calibration, or :func:`min_max_normalize` output for the baseline).
+        Reflectance cube (dynamic calibration, or the eq. 1 baseline of
+        :func:`~hyperdrive.calibration.reflectance.minmax_reflectance`).
     wavelength_nm : (bands,) array_like
         Band centres [nm].
     masks : mapping of str to (rows, cols) bool array
@@ -223,36 +224,3 @@ def check_targets(
                     )
         out[name] = TargetReport(name, stats, known, dev, float(np.mean(np.abs(dev))), checks)
     return out
-
-
-def min_max_normalize(raw: ArrayLike, white: ArrayLike, dark: ArrayLike | float = 0.0) -> NDArray[np.float32]:
-    """Naive reflectance with a fixed white reference, eq. 1: (signal − dark) / (reference − dark).
-
-    Parameters
-    ----------
-    raw : (..., bands) array_like
-        Raw cube [counts].
-    white : (bands,) or (..., bands) array_like
-        Fixed white-reference signal (e.g. a Spectralon reading taken once) [counts].
-    dark : float or array_like
-        Dark signal [counts].
-
-    Returns
-    -------
-    ndarray of float32
-        Reflectance; NaN where reference − dark ≤ 0.
-    """
-    r = np.asarray(raw, dtype=np.float64)
-    w = np.asarray(white, dtype=np.float64)
-    d = np.asarray(dark, dtype=np.float64)
-    try:
-        den = np.broadcast_to(w - d, np.broadcast_shapes(w.shape, d.shape))
-        ok = r.ndim > 0 and np.broadcast_shapes(r.shape, den.shape) == r.shape
-    except ValueError:
-        ok = False
-    if not ok:
-        raise InputError(f"white {w.shape} / dark {d.shape} do not broadcast against the cube {r.shape}")
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = (r - d) / den
-    out = np.where(den > 0, out, np.nan)
-    return out.astype(np.float32)
