@@ -9,10 +9,12 @@ import pytest
 
 from hyperdrive.errors import FileFormatError, InputError
 from hyperdrive.registration.homography import (
+    RGB_NATIVE_SHAPE,
     load_homographies,
     load_homography,
     scale_homography,
     transform_points,
+    transform_xy,
     validate_homography,
 )
 
@@ -25,8 +27,8 @@ def test_shipped_homographies_load_and_map_into_rgb_frame() -> None:
     # cube centres land inside the 2052×2464 RGB frame
     for h, (rows, cols) in ((h_v, (215, 407)), (h_s, (168, 211))):
         x, y = transform_points(h, [[(cols - 1) / 2, (rows - 1) / 2]])[0]
-        assert 0 < x < 2464
-        assert 0 < y < 2052
+        assert 0 < x < RGB_NATIVE_SHAPE[1]
+        assert 0 < y < RGB_NATIVE_SHAPE[0]
 
 
 def test_transform_points_by_hand() -> None:
@@ -36,6 +38,34 @@ def test_transform_points_by_hand() -> None:
     np.testing.assert_allclose(transform_points(h2, [[2, 4]]), [[1, 2]])  # w = 0.5·2 + 1 = 2
     with pytest.raises(InputError, match=r"\(n, 2\)"):
         transform_points(h, [1, 2, 3])
+
+
+def test_transform_xy_elementwise_any_shape() -> None:
+    h = np.array([[2.0, 0, 1], [0, 3.0, 2], [0.5, 0, 1]])
+    x, y = np.array([[0.0, 2.0], [4.0, 6.0]]), np.array([[1.0, 1.0], [0.0, 2.0]])
+    gx, gy = transform_xy(h, x, y)
+    assert gx.shape == gy.shape == (2, 2)
+    np.testing.assert_allclose(
+        np.stack([gx.ravel(), gy.ravel()], axis=1), transform_points(h, np.c_[x.ravel(), y.ravel()])
+    )
+    np.testing.assert_allclose(gx, (2 * x + 1) / (0.5 * x + 1))
+    hx, _ = transform_xy(np.array([[1.0, 0, 0], [0, 1.0, 0], [1.0, 0, 0]]), np.array([0.0]), np.array([1.0]))
+    assert np.isinf(hx[0]) or np.isnan(hx[0])  # a point at infinity, without a warning
+
+
+@pytest.mark.parametrize("camera", ["vnir", "swir"])
+@pytest.mark.parametrize("binning", [1, 2, 4, 8])
+def test_scale_homography_maps_binned_centres_of_the_shipped_pair(camera: str, binning: int) -> None:
+    """The simulator's binned drives: cube and RGB frame both reduced by b (``cube_binning = rgb_scale = b``)."""
+    h = load_homography(camera)
+    hb = scale_homography(h, cube_binning=binning, rgb_scale=binning)
+    for col, row in [(0, 0), (3, 7), (20, 11)]:
+        # binned pixel (row, col) is centred on native pixel b·i + (b − 1)/2; RGB goes back the same way
+        v = h @ np.array([binning * col + (binning - 1) / 2, binning * row + (binning - 1) / 2, 1.0])
+        expected = ((v[0] / v[2] - (binning - 1) / 2) / binning, (v[1] / v[2] - (binning - 1) / 2) / binning)
+        got = transform_xy(hb, np.array(col, float), np.array(row, float))
+        np.testing.assert_allclose([float(got[0]), float(got[1])], expected, rtol=0, atol=1e-9)
+    assert hb[2, 2] == 1.0
 
 
 def test_scale_homography_centre_rule() -> None:

@@ -11,6 +11,7 @@ import pytest
 
 from hyperdrive.cli import run
 from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.registration.homography import load_homography, scale_homography
 from hyperdrive.simulation import sun
 from hyperdrive.simulation.dataset_writer import instance_labels, segmentation_image
 from hyperdrive.simulation.drive import Renderer, footprint_points, simulate_drive
@@ -20,9 +21,7 @@ from hyperdrive.simulation.scenes import (
     MAX_MOISTURE_PCT,
     PALETTE,
     SceneSample,
-    binned_homography,
     finish_sample,
-    load_homography,
 )
 
 #: tiny preset (binning 8) shapes
@@ -94,7 +93,7 @@ def test_layout_and_shapes(drive_dir: Path) -> None:
     ]
     assert zenith[0] != zenith[1]  # the sun moves over the drive
     for camera in ("vnir", "swir"):
-        expected = binned_homography(load_homography(camera), 8)
+        expected = scale_homography(load_homography(camera), cube_binning=8, rgb_scale=8)
         np.testing.assert_allclose(manifest["homographies"][f"{camera}_to_rgb"], expected)
 
 

@@ -1,11 +1,11 @@
-"""Tests of hyperdrive.simulation.scenes: homography binning, common area, procedural scenes."""
+"""Tests of hyperdrive.simulation.scenes: common area and procedural scenes (homographies: registration's)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.registration.homography import load_homography
 from hyperdrive.simulation import scenes
 from hyperdrive.simulation.scenes import (
     MATERIAL_IDS,
@@ -14,10 +14,7 @@ from hyperdrive.simulation.scenes import (
     Ellipse,
     NoiseField,
     RotatedRect,
-    apply_homography,
-    binned_homography,
     common_area,
-    load_homography,
     make_drive_scene,
 )
 
@@ -27,34 +24,6 @@ NATIVE_CUBE = {"vnir": (215, 407), "swir": (168, 211)}
 def _hand_map(h: np.ndarray, x: float, y: float) -> tuple[float, float]:
     v = h @ np.array([x, y, 1.0])
     return v[0] / v[2], v[1] / v[2]
-
-
-@pytest.mark.parametrize("camera", ["vnir", "swir"])
-@pytest.mark.parametrize("binning", [1, 2, 4, 8])
-def test_binned_homography_maps_binned_centres(camera: str, binning: int) -> None:
-    h = load_homography(camera)
-    hb = binned_homography(h, binning)
-    for col, row in [(0, 0), (3, 7), (20, 11)]:
-        # binned pixel (row, col) is centred on native pixel b·i + (b − 1)/2; RGB goes back the same way
-        xn, yn = _hand_map(h, binning * col + (binning - 1) / 2, binning * row + (binning - 1) / 2)
-        expected = ((xn - (binning - 1) / 2) / binning, (yn - (binning - 1) / 2) / binning)
-        got = apply_homography(hb, np.array(col, float), np.array(row, float))
-        np.testing.assert_allclose([float(got[0]), float(got[1])], expected, rtol=0, atol=1e-9)
-    assert hb[2, 2] == pytest.approx(1.0)
-
-
-def test_binned_homography_rejects_bad_input() -> None:
-    with pytest.raises(InputError, match="3×3"):
-        binned_homography(np.eye(2), 2)
-    with pytest.raises(InputError, match="positive integer"):
-        binned_homography(np.eye(3), 0)
-    with pytest.raises(InputError, match="positive integer"):
-        binned_homography(np.eye(3), 1.5)  # type: ignore[arg-type]
-
-
-def test_load_homography_unknown_camera() -> None:
-    with pytest.raises(ConfigurationError, match="no homography for camera 'rgb'"):
-        load_homography("rgb")
 
 
 def test_load_homography_scales_match_resolution() -> None:

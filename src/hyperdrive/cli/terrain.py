@@ -14,9 +14,6 @@ from hyperdrive.cli._options import finite
 from hyperdrive.errors import ConfigurationError, FileFormatError, InputError
 from hyperdrive.io.cubefile import load_cube_file, read_npy
 
-#: native RGB frame of the HYPER DRIVE rig (rows, cols)
-RGB_NATIVE_SHAPE = (2052, 2464)
-
 
 def _read_rgb(path: Path) -> np.ndarray:
     if path.suffix == ".npy":
@@ -107,6 +104,8 @@ def register_command(
         raise ConfigurationError(f"unknown --format {fmt!r}; use npz or envi")
     if binning < 1:
         raise InputError(f"--binning must be ≥ 1, got {binning}")
+    from hyperdrive.registration.homography import RGB_NATIVE_SHAPE
+
     pair = _homographies(homography, binning)
     rgb_shape = (RGB_NATIVE_SHAPE[0] // binning, RGB_NATIVE_SHAPE[1] // binning)
     if len(inputs) == 1 and inputs[0].is_dir():

@@ -13,15 +13,18 @@ from hyperdrive.registration.estimate import (
     estimate_homography_from_points,
 )
 from hyperdrive.registration.homography import (
+    RGB_NATIVE_SHAPE,
     load_homographies,
     load_homography,
     scale_homography,
     transform_points,
+    transform_xy,
 )
 from hyperdrive.registration.undistort import LensIntrinsics, Undistorter, load_intrinsics, undistort
 from hyperdrive.registration.warp import Registrar, RegistrationResult, maximal_rectangle, register, valid_area
 
 __all__ = [
+    "RGB_NATIVE_SHAPE",
     "HomographyEstimate",
     "LensIntrinsics",
     "Registrar",
@@ -38,6 +41,7 @@ __all__ = [
     "register",
     "scale_homography",
     "transform_points",
+    "transform_xy",
     "undistort",
     "valid_area",
 ]

@@ -2,7 +2,7 @@
 
 Convention: a homography ``H`` acts on homogeneous pixel coordinates ``(x, y, 1)`` with
 ``x = col`` and ``y = row``, pixel *centres* at integer coordinates, and maps native cube pixels
-of a hyperspectral camera to pixels of the RGB frame (2052×2464 at full resolution).
+of a hyperspectral camera to pixels of the RGB frame (:data:`RGB_NATIVE_SHAPE`, 2052×2464, at full resolution).
 """
 
 from __future__ import annotations
@@ -17,12 +17,17 @@ from hyperdrive.errors import FileFormatError, InputError
 
 __all__ = [
     "BUILTIN_HOMOGRAPHIES",
+    "RGB_NATIVE_SHAPE",
     "load_homographies",
     "load_homography",
     "scale_homography",
     "transform_points",
+    "transform_xy",
     "validate_homography",
 ]
+
+#: Native RGB (Alvium) frame the shipped homographies map to, (rows, cols) [pixels].
+RGB_NATIVE_SHAPE: tuple[int, int] = (2052, 2464)
 
 #: camera name → shipped text file (3×3, VNIR/SWIR cube pixels → RGB pixels)
 BUILTIN_HOMOGRAPHIES: dict[str, str] = {
@@ -133,8 +138,8 @@ def scale_homography(h: ArrayLike, *, cube_binning: float = 1, rgb_scale: float 
     for label, v in (("cube_binning", cube_binning), ("rgb_scale", rgb_scale)):
         if not np.isfinite(v) or v <= 0:
             raise InputError(f"{label} must be a positive finite factor, got {v}")
-    out = np.linalg.inv(_centre_scale(float(rgb_scale))) @ m @ _centre_scale(float(cube_binning))
-    return out / out[2, 2]
+    out = np.linalg.solve(_centre_scale(float(rgb_scale)), m @ _centre_scale(float(cube_binning)))
+    return np.asarray(out / out[2, 2])
 
 
 def transform_points(h: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:
@@ -152,10 +157,34 @@ def transform_points(h: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:
     (n, 2) ndarray
         Mapped points (x, y) [px]; points at infinity become inf.
     """
-    m = np.asarray(h, dtype=np.float64)
     p = np.asarray(xy, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise InputError(f"points must have shape (n, 2) as (x, y) = (col, row), got {p.shape}")
-    q = np.c_[p, np.ones(len(p))] @ m.T
+    return np.stack(transform_xy(h, p[:, 0], p[:, 1]), axis=1)
+
+
+def transform_xy(h: ArrayLike, x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Map coordinate arrays of any (common) shape through a homography, element by element.
+
+    Parameters
+    ----------
+    h : (3, 3) array_like
+        Homography on (x, y) = (col, row).
+    x, y : array_like
+        Columns and rows of the points [px], broadcast against each other.
+
+    Returns
+    -------
+    x', y' : ndarray
+        Mapped columns and rows [px]; points at infinity become inf.
+
+    Examples
+    --------
+    >>> transform_xy(np.diag([2.0, 2.0, 1.0]), np.array([1.0]), np.array([3.0]))
+    (array([2.]), array([6.]))
+    """
+    m = np.asarray(h, dtype=np.float64)
+    xa, ya = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return q[:, :2] / q[:, 2:3]
+        w = m[2, 0] * xa + m[2, 1] * ya + m[2, 2]
+        return (m[0, 0] * xa + m[0, 1] * ya + m[0, 2]) / w, (m[1, 0] * xa + m[1, 1] * ya + m[1, 2]) / w

@@ -2,7 +2,7 @@
 
 Every frame renders one :class:`~hyperdrive.simulation.scenes.DriveScene` through the three cameras:
 the RGB image at its pixel centres, the VNIR and SWIR cubes through the shipped cube → RGB
-homographies (binned as in :func:`~hyperdrive.simulation.scenes.binned_homography`), each cube
+homographies (binned as in :func:`~hyperdrive.registration.homography.scale_homography`), each cube
 pixel averaging ``SUPERSAMPLE²`` points of its footprint so that mixed pixels at label edges look
 right. Light on a ground point (sun zenith z, azimuth A; surface tilt β facing γ)::
 
@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 
 from hyperdrive._util import progress
 from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.registration.homography import RGB_NATIVE_SHAPE, load_homography, scale_homography
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 from hyperdrive.simulation import sun
@@ -71,10 +72,7 @@ from hyperdrive.simulation.scenes import (
     MATERIAL_NAMES,
     MAX_MOISTURE_PCT,
     MOIST_MATERIALS,
-    RGB_NATIVE_SHAPE,
     Scene,
-    binned_homography,
-    load_homography,
     make_drive_scene,
 )
 from hyperdrive.simulation.sensors import REFERENCE_INTEGRATION_TIME_MS, CameraSimulator, SpectrometerSimulator
@@ -177,7 +175,7 @@ class Renderer:
         for c in CAMERAS:
             h = load_homography(c)
             out[f"{c}_to_rgb_native"] = h.tolist()
-            out[f"{c}_to_rgb"] = binned_homography(h, self.binning).tolist()
+            out[f"{c}_to_rgb"] = scale_homography(h, cube_binning=self.binning, rgb_scale=self.binning).tolist()
         return out
 
     def _tables(

@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive.registration.homography import RGB_NATIVE_SHAPE, load_homography, transform_xy
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.simulation.dataset_writer import SUPERSAMPLE
-from hyperdrive.simulation.scenes import RGB_NATIVE_SHAPE, apply_homography, load_homography
 
 __all__ = ["footprint_points", "majority"]
 
@@ -54,7 +54,7 @@ def footprint_points(
     xn, yn = xn.reshape(shape), yn.reshape(shape)
     if grid == "rgb":
         return xn.astype(np.float64), yn.astype(np.float64)
-    return apply_homography(load_homography(grid), xn, yn)
+    return transform_xy(load_homography(grid), xn, yn)
 
 
 def majority(values: NDArray[np.integer[Any]], n_classes: int) -> NDArray[np.int64]:

@@ -12,41 +12,37 @@ Binning
 A simulation preset with binning *b* shrinks every image by *b* (RGB included). A binned pixel
 ``i`` covers native pixels ``b·i … b·i + b − 1``, so its centre sits at native coordinate
 ``b·i + (b − 1)/2``. With ``S_b = [[b, 0, (b−1)/2], [0, b, (b−1)/2], [0, 0, 1]]`` the homography
-between binned grids is ``H_b = S_b⁻¹ · H · S_b`` (:func:`binned_homography`).
+between binned grids is ``H_b = S_b⁻¹ · H · S_b``
+(:func:`hyperdrive.registration.homography.scale_homography` with ``cube_binning = rgb_scale = b``).
+The homographies, their loading and point mapping are :mod:`hyperdrive.registration.homography`'s.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
-from importlib import resources
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.errors import InputError
+from hyperdrive.registration.homography import RGB_NATIVE_SHAPE, load_homography, transform_xy
 from hyperdrive.simulation.shapes import Ellipse, NoiseField, RotatedRect
 
 __all__ = [
-    "HOMOGRAPHY_FILES",
     "MATERIAL_IDS",
     "MATERIAL_NAMES",
     "MAX_MOISTURE_PCT",
     "MOIST_MATERIALS",
     "PALETTE",
-    "RGB_NATIVE_SHAPE",
     "DriveScene",
     "Ellipse",
     "NoiseField",
     "RotatedRect",
     "Scene",
     "SceneSample",
-    "apply_homography",
-    "binned_homography",
     "common_area",
     "finish_sample",
-    "load_homography",
     "make_drive_scene",
 ]
 
@@ -92,10 +88,6 @@ PALETTE: dict[str, tuple[int, int, int]] = {
     "concrete": (160, 160, 160),
     "water": (0, 128, 255),
 }
-#: Native RGB (Alvium) image size, (rows, cols) [pixels].
-RGB_NATIVE_SHAPE: tuple[int, int] = (2052, 2464)
-#: Camera name → shipped cube → RGB homography file.
-HOMOGRAPHY_FILES: dict[str, str] = {"vnir": "ximea_to_rgb_homography.txt", "swir": "imec_to_rgb_homography.txt"}
 #: Native cube size (rows, cols) of each camera (HYPER DRIVE dataset, one mosaic cell less at each border).
 _NATIVE_CUBE_SHAPE: dict[str, tuple[int, int]] = {"vnir": (215, 407), "swir": (168, 211)}
 
@@ -109,78 +101,6 @@ _OCCLUDED_SKY = (0.25, 0.85)
 _SHADOW_MARGIN_PX = 120.0
 
 
-@cache
-def _homography(camera: str) -> _Array:
-    text = resources.files("hyperdrive.data.hyper_drive").joinpath(HOMOGRAPHY_FILES[camera]).read_text()
-    return np.loadtxt(text.splitlines(), dtype=np.float64).reshape(3, 3)
-
-
-def load_homography(camera: str) -> _Array:
-    """Shipped homography mapping native cube pixels of ``camera`` to native RGB pixels.
-
-    Parameters
-    ----------
-    camera : str
-        ``"vnir"`` (XIMEA, ``ximea_to_rgb_homography.txt``) or ``"swir"`` (IMEC).
-
-    Returns
-    -------
-    (3, 3) ndarray
-        Acts on homogeneous (x, y, 1) = (col, row, 1) [pixels].
-
-    Examples
-    --------
-    >>> load_homography("vnir").shape
-    (3, 3)
-    """
-    if camera not in HOMOGRAPHY_FILES:
-        raise ConfigurationError(f"no homography for camera {camera!r}; choose one of {sorted(HOMOGRAPHY_FILES)}")
-    return _homography(camera).copy()
-
-
-def _binning_matrix(binning: int) -> _Array:
-    half = (binning - 1) / 2.0
-    return np.array([[binning, 0.0, half], [0.0, binning, half], [0.0, 0.0, 1.0]])
-
-
-def binned_homography(homography: _Array, binning: int) -> _Array:
-    """Homography between binned grids: ``H_b = S_b⁻¹ · H · S_b`` (see module docstring).
-
-    Parameters
-    ----------
-    homography : (3, 3) ndarray
-        Native cube → native RGB mapping on (x, y) = (col, row) [pixels].
-    binning : int
-        Binning factor of both the cube and the RGB image (≥ 1).
-
-    Returns
-    -------
-    (3, 3) ndarray
-        Binned cube pixel → binned RGB pixel, normalised so that ``H_b[2, 2] = 1``.
-
-    Examples
-    --------
-    >>> h = load_homography("swir")
-    >>> bool(np.allclose(binned_homography(h, 1), h / h[2, 2]))
-    True
-    """
-    h = np.asarray(homography, dtype=np.float64)
-    if h.shape != (3, 3) or not np.all(np.isfinite(h)):
-        raise InputError(f"homography must be a finite 3×3 array, got shape {h.shape}")
-    if int(binning) != binning or binning < 1:
-        raise InputError(f"binning must be a positive integer, got {binning!r}")
-    s = _binning_matrix(int(binning))
-    hb = np.linalg.solve(s, h @ s)
-    return np.asarray(hb / hb[2, 2])
-
-
-def apply_homography(homography: _Array, x: _Array, y: _Array) -> tuple[_Array, _Array]:
-    """Map points (x, y) = (col, row) [pixels] through a 3×3 homography; returns (x', y')."""
-    h = homography
-    w = h[2, 0] * x + h[2, 1] * y + h[2, 2]
-    return (h[0, 0] * x + h[0, 1] * y + h[0, 2]) / w, (h[1, 0] * x + h[1, 1] * y + h[1, 2]) / w
-
-
 def common_area(margin: float = 40.0) -> tuple[float, float, float, float]:
     """Axis-aligned box inside the RGB frame that both cube footprints cover.
 
@@ -191,7 +111,7 @@ def common_area(margin: float = 40.0) -> tuple[float, float, float, float]:
     for camera, (rows, cols) in _NATIVE_CUBE_SHAPE.items():
         cx = np.array([0.0, cols - 1, 0.0, cols - 1])
         cy = np.array([0.0, 0.0, rows - 1, rows - 1])
-        px, py = apply_homography(_homography(camera), cx, cy)
+        px, py = transform_xy(load_homography(camera), cx, cy)
         x0, x1 = max(x0, px[0], px[2]), min(x1, px[1], px[3])
         y0, y1 = max(y0, py[0], py[1]), min(y1, py[2], py[3])
     return x0 + margin, y0 + margin, x1 - margin, y1 - margin
