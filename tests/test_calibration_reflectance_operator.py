@@ -154,3 +154,20 @@ def test_property_fast_equals_reference(raw: float, dark: float, white: float, t
     want, want_mask = reference(*args, 4095.0, t, 1.0)
     np.testing.assert_array_equal(mask, want_mask)
     np.testing.assert_allclose(r, want, rtol=FAST_RTOL, atol=0)
+
+
+@pytest.mark.parametrize("dtype", [np.uint16, np.float32])
+def test_frame_dark_replaces_the_reference_dark_in_the_numerator(dtype: type, rng: np.random.Generator) -> None:
+    """``dark_counts=``: a camera dark model's frame dark is subtracted; the gain keeps the reference dark."""
+    d = 4095.0
+    raw, dark, white = _scene(rng, (9, 7, 4), d)
+    raw = raw.astype(dtype)
+    op = ReflectanceOperator(dark[0], white, saturation_count=d, base_integration_time_ms=2.0, dark_scaling="fixed")
+    frame_dark = (dark[1] * 1.5).astype(np.float32)
+    g, _ = op.gain(4.0)
+    want = (raw.astype(np.float32) - frame_dark) * g
+    want[raw >= d] = np.nan
+    np.testing.assert_array_equal(op(raw, integration_time_ms=4.0, dark_counts=frame_dark), want)
+    np.testing.assert_array_equal(op(raw, integration_time_ms=4.0, dark_counts=frame_dark), want)  # bound reused
+    with pytest.raises(InputError, match="dark_counts must have the cube's shape"):
+        op(raw, integration_time_ms=4.0, dark_counts=frame_dark[:2])

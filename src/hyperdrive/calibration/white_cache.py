@@ -1,4 +1,4 @@
-"""The white reference of one camera, predicted anew only when the spectrum moves (paper eqs. 11, 13).
+"""The white reference of one camera, predicted anew only when the spectrum moves (paper eqs. 11, 19).
 
 The paper notes that "the solar spectrum does not change on a per-minute basis": a white reference
 ``f(S)`` predicted from one spectrum serves the frames that follow while the spectrum stays close.
@@ -18,7 +18,7 @@ judged by what it does to the model's input.
 
 The cache takes the spectrum as an array: a caller may transform it first (e.g. a tile attitude
 correction) and look the white up with the result. For the frames it serves, :meth:`WhiteCache.reflectance`
-applies eq. 13 through a :class:`~hyperdrive.calibration.reflectance.ReflectanceOperator` prepared for
+applies eq. 19 through a :class:`~hyperdrive.calibration.reflectance.ReflectanceOperator` prepared for
 the current white (its per-pixel gain is computed once per white and integration time).
 """
 
@@ -216,7 +216,7 @@ class WhiteCache:
         temperature_c: float | None = None,
         out: NDArray[np.float32] | None = None,
     ) -> NDArray[np.float32]:
-        """Eq. 13 with the current white: ``((I_raw − I_dark)/D · t_s) / (W − k·I_dark/D)``, NaN where invalid.
+        """Eq. 19 with the current white: ``((I_raw − I_dark)/D · t_s) / (W − k·I_dark/D)``, NaN where invalid.
 
         ``k = t_s`` for ``dark_scaling="paper"``, 1 for ``"fixed"``. With a camera dark model the
         frame's own dark at its exposure and temperature is subtracted and ``W − d_ref`` is the

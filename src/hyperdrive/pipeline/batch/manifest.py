@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive._util import atomic_path
+from hyperdrive.calibration.gain import INVALID_DENOMINATOR, INVALID_INPUT, INVALID_SATURATED
 
 __all__ = [
     "MANIFEST_NAME",
@@ -42,7 +43,11 @@ __all__ = [
 MANIFEST_NAME = "manifest.json"
 MANIFEST_VERSION = 1
 #: mask bit → name (``reflectance(..., return_mask=True)``)
-MASK_BITS: dict[int, str] = {1: "saturated", 2: "denominator", 4: "bad_input"}
+MASK_BITS: dict[int, str] = {
+    int(INVALID_SATURATED): "saturated",
+    int(INVALID_DENOMINATOR): "denominator",
+    int(INVALID_INPUT): "bad_input",
+}
 _STATUSES = frozenset({"done", "failed", "dropped"})
 _HEX64 = re.compile(r"[0-9a-f]{64}")
 
