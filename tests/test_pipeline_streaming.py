@@ -342,6 +342,8 @@ def test_errors(rng: np.random.Generator) -> None:
         cal.push_spectrum("nir", np.ones(4), 0, 1.0)
     with pytest.raises(InputError, match="finite 1-D"):
         cal.push_spectrum("vis-nir", np.array([1.0, np.nan]), 0, 1.0)
+    with pytest.raises(InputError, match="negative values"):
+        cal.push_spectrum("vis-nir", np.array([1.0, -2.0]), 0, 1.0)
     with pytest.raises(InputError, match="integration time must be a number"):
         cal.push_spectrum("vis-nir", np.ones(4), 0, "fast")  # type: ignore[arg-type]
     cal._n_pixels["vis-nir"] = 4

@@ -269,7 +269,7 @@ class Calibrator:
         Raises
         ------
         InputError
-            Not a finite, real-valued 1-D array of the model's length, or a bad time.
+            Not a finite, non-negative, real-valued 1-D array of the model's length, or a bad time.
         """
         if spectrometer not in self._spectra:
             raise ConfigurationError(
@@ -278,6 +278,9 @@ class Calibrator:
         c = _real_array(counts, f"{spectrometer} spectrum at {timestamp_ns} ns").astype(np.float64, copy=False)
         if c.ndim != 1 or c.size == 0 or not np.isfinite(c).all():
             raise InputError(f"{spectrometer} spectrum at {timestamp_ns} ns must be a finite 1-D array, got {c.shape}")
+        if np.any(c < 0):
+            # rejected here, where the reading enters, rather than by the white model at pairing time
+            raise InputError(f"{spectrometer} spectrum at {timestamp_ns} ns has negative values; raw counts are ≥ 0")
         expected = self._n_pixels[spectrometer]
         if expected is not None and c.size != expected:
             raise InputError(
