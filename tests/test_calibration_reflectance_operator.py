@@ -171,3 +171,18 @@ def test_frame_dark_replaces_the_reference_dark_in_the_numerator(dtype: type, rn
     np.testing.assert_array_equal(op(raw, integration_time_ms=4.0, dark_counts=frame_dark), want)  # bound reused
     with pytest.raises(InputError, match="dark_counts must have the cube's shape"):
         op(raw, integration_time_ms=4.0, dark_counts=frame_dark[:2])
+
+
+def test_with_white_equals_a_fresh_operator(rng: np.random.Generator) -> None:
+    d = 4095.0
+    raw, dark, white = _scene(rng, (9, 7, 4), d)
+    raw16 = raw.astype(np.uint16)
+    op = ReflectanceOperator(dark, white, saturation_count=d, base_integration_time_ms=2.0)
+    op(raw16, integration_time_ms=4.0)  # gain and bounds of the first white in place
+    white2 = white * 1.1
+    want = ReflectanceOperator(dark, white2, saturation_count=d, base_integration_time_ms=2.0)(
+        raw16, integration_time_ms=4.0
+    )
+    np.testing.assert_array_equal(op.with_white(white2)(raw16, integration_time_ms=4.0), want)
+    with pytest.raises(InputError, match="operator's shape"):
+        op.with_white(white[:2])

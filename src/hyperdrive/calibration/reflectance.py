@@ -17,6 +17,7 @@ in counts, dark or white): every NaN of the result has at least one bit set. Sca
 
 from __future__ import annotations
 
+import copy
 from typing import Any, Literal, overload
 
 import numpy as np
@@ -118,6 +119,19 @@ class ReflectanceOperator:
         # the last frame dark passed to __call__ (held, so ``is`` identifies it) and its max |dark|
         self._frame_dark_bound: tuple[NDArray[Any], float] | None = None
 
+    def with_white(self, white: ArrayLike) -> ReflectanceOperator:
+        """This operator for another white reference of the same shape (a new prediction).
+
+        The dark and its bounds are shared with this operator; the gain is computed anew when first needed.
+        """
+        w = _numeric(np.asarray(white), "white")
+        if w.shape != self.shape:
+            raise InputError(f"white must have the operator's shape {self.shape}, got {w.shape}")
+        op = copy.copy(self)
+        op._white = w
+        op._t_ms, op._gain, op._mask, op._gain_bound = None, None, None, None
+        return op
+
     def gain(self, integration_time_ms: float, *, with_mask: bool = False) -> tuple[NDArray[np.float32], Any]:
         """``(g, mask)`` of :func:`reflectance_gain` at ``integration_time_ms`` [ms]; mask None unless ``with_mask``."""
         t = _positive(integration_time_ms, "integration_time_ms")
@@ -179,8 +193,11 @@ class ReflectanceOperator:
             if self._dark64 is None:
                 self._dark64 = self._dark.astype(np.float64, copy=False)
             dark = self._dark64
-        if raw.dtype.kind != "f" and (self._gain_bound is None or self._dark_bound is None):
-            self._gain_bound, self._dark_bound = _abs_max(g), _abs_max(self._dark32)
+        if raw.dtype.kind != "f":
+            if self._gain_bound is None:
+                self._gain_bound = _abs_max(g)
+            if self._dark_bound is None:
+                self._dark_bound = _abs_max(self._dark32)
         dark_bound = self._dark_bound
         if dark_counts is not None:
             if dark_counts.shape != self.shape:

@@ -121,8 +121,9 @@ class WhiteCache:
         self.features: NDArray[np.float64] | None = None
         self.white: NDArray[np.float32] | None = None
         self.predicted = 0
+        # the operator prepared for ``_operator_white`` (kept across whites: it holds the dark and its bounds)
         self._operator: ReflectanceOperator | None = None
-        self._dark_counts: NDArray[np.float64] | None = None
+        self._operator_white: NDArray[np.float32] | None = None
         self._frame_dark: dict[tuple[float, float | None], tuple[NDArray[np.float32], NDArray[np.float64]]] = {}
 
     def _uses_temperature(self, temperature_c: float | None) -> bool:
@@ -168,7 +169,7 @@ class WhiteCache:
             raise InputError(
                 f"{self.camera}: white model returned shape {white.shape}, expected the camera cube {self.dark_norm.shape}"
             )
-        self.features, self.white, self._operator = f, white, None
+        self.features, self.white = f, white
         self.predicted += 1
         return True
 
@@ -181,21 +182,26 @@ class WhiteCache:
         return self.white, reused
 
     def _current_operator(self) -> ReflectanceOperator:
-        if self.white is None:
+        white = self.white
+        if white is None:
             raise InputError(f"{self.camera}: no white reference yet; pair the frame with a spectrum first")
-        if self._operator is None:
-            if self._dark_counts is None or self._dark_counts.shape != self.white.shape:
-                d64 = np.broadcast_to(self.dark_norm.astype(np.float64) * self.saturation_count, self.white.shape)
-                self._dark_counts = np.ascontiguousarray(d64)
-            self._operator = ReflectanceOperator(
-                self._dark_counts,
-                self.white,
+        op = self._operator
+        if op is not None and self._operator_white is white:
+            return op
+        if op is not None and op.shape == white.shape:
+            op = op.with_white(white)  # the dark and its bounds are kept
+        else:
+            dark = np.broadcast_to(self.dark_norm.astype(np.float64) * self.saturation_count, white.shape)
+            op = ReflectanceOperator(
+                np.ascontiguousarray(dark),
+                white,
                 saturation_count=self.saturation_count,
                 base_integration_time_ms=self.base_integration_time_ms,
                 dark_scaling="fixed" if self._modelled else self.dark_scaling,
                 white_reflectance=getattr(self.model.preprocessing, "white_reflectance", None),
             )
-        return self._operator
+        self._operator, self._operator_white = op, white
+        return op
 
     def _dark_of_frame(self, integration_time_ms: float, temperature_c: float | None) -> tuple[NDArray[Any], ...]:
         """The modelled dark of a frame (float32, float64) [counts], kept per exposure and temperature."""
