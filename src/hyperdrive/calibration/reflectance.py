@@ -17,6 +17,7 @@ in counts, dark or white): every NaN of the result has at least one bit set. Sca
 
 from __future__ import annotations
 
+import copy
 from typing import Any, Literal, overload
 
 import numpy as np
@@ -115,6 +116,21 @@ class ReflectanceOperator:
         # max |g| and max |dark| decide whether integer input can overflow float32; computed when first needed
         self._gain_bound: float | None = None
         self._dark_bound: float | None = None
+        # the last frame dark passed to __call__ (held, so ``is`` identifies it) and its max |dark|
+        self._frame_dark_bound: tuple[NDArray[Any], float] | None = None
+
+    def with_white(self, white: ArrayLike) -> ReflectanceOperator:
+        """This operator for another white reference of the same shape (a new prediction).
+
+        The dark and its bounds are shared with this operator; the gain is computed anew when first needed.
+        """
+        w = _numeric(np.asarray(white), "white")
+        if w.shape != self.shape:
+            raise InputError(f"white must have the operator's shape {self.shape}, got {w.shape}")
+        op = copy.copy(self)
+        op._white = w
+        op._t_ms, op._gain, op._mask, op._gain_bound = None, None, None, None
+        return op
 
     def gain(self, integration_time_ms: float, *, with_mask: bool = False) -> tuple[NDArray[np.float32], Any]:
         """``(g, mask)`` of :func:`reflectance_gain` at ``integration_time_ms`` [ms]; mask None unless ``with_mask``."""
@@ -141,6 +157,7 @@ class ReflectanceOperator:
         integration_time_ms: float,
         out: NDArray[np.float32] | None = None,
         return_mask: bool = False,
+        dark_counts: NDArray[Any] | None = None,
     ) -> Any:
         """Reflectance of one raw cube (eq. 11).
 
@@ -154,6 +171,10 @@ class ReflectanceOperator:
             Buffer to write into (saves an allocation per frame).
         return_mask : bool
             Also return the uint8 reason mask.
+        dark_counts : (rows, cols, bands) ndarray, optional
+            The frame's own dark to subtract instead of the reference dark (a camera dark model; the
+            gain keeps the reference dark) [counts]: float32, or float64 for float64 counts. Pass the
+            same array object for frames of one exposure, so that its bound is computed once.
 
         Returns
         -------
@@ -172,8 +193,20 @@ class ReflectanceOperator:
             if self._dark64 is None:
                 self._dark64 = self._dark.astype(np.float64, copy=False)
             dark = self._dark64
-        if raw.dtype.kind != "f" and (self._gain_bound is None or self._dark_bound is None):
-            self._gain_bound, self._dark_bound = _abs_max(g), _abs_max(self._dark32)
+        if raw.dtype.kind != "f":
+            if self._gain_bound is None:
+                self._gain_bound = _abs_max(g)
+            if self._dark_bound is None:
+                self._dark_bound = _abs_max(self._dark32)
+        dark_bound = self._dark_bound
+        if dark_counts is not None:
+            if dark_counts.shape != self.shape:
+                raise InputError(f"dark_counts must have the cube's shape {self.shape}, got {dark_counts.shape}")
+            dark = dark_counts
+            if raw.dtype.kind != "f":
+                if self._frame_dark_bound is None or self._frame_dark_bound[0] is not dark_counts:
+                    self._frame_dark_bound = (dark_counts, _abs_max(dark_counts))
+                dark_bound = self._frame_dark_bound[1]
         res, mask = apply_reflectance_gain(
             raw,
             dark,
@@ -183,7 +216,7 @@ class ReflectanceOperator:
             static_mask=static,
             return_mask=return_mask,
             gain_bound=self._gain_bound,
-            dark_bound=self._dark_bound,
+            dark_bound=dark_bound,
         )
         return (res, mask) if return_mask else res
 
@@ -293,36 +326,85 @@ def _white_reflectance(value: ArrayLike | None, bands: int) -> NDArray[np.float6
     return np.broadcast_to(rho, (bands,)).copy()
 
 
+def _broadcast_dark(dark: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    """A dark (broadcastable to ``shape``, or a stack of such along a leading axis → its minimum) as float64."""
+    d = _numeric(np.asarray(dark), name)
+    if d.ndim == len(shape) + 1:
+        if d.shape[0] == 0:
+            raise InputError(f"{name} stack is empty; pass at least one dark capture")
+        d = np.min(d, axis=0)  # in the stack's own dtype: no float64 copy of the whole stack
+    return _broadcast(d, shape, name)
+
+
+def _broadcast(a: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    arr = np.asarray(a, dtype=np.float64)
+    try:
+        return np.broadcast_to(arr, shape)
+    except ValueError:
+        raise InputError(f"{name} of shape {arr.shape} does not broadcast against the cube {shape}") from None
+
+
 def minmax_reflectance(
-    counts: ArrayLike, dark: ArrayLike, white_counts: ArrayLike, *, return_mask: bool = False
-) -> NDArray[np.float32] | tuple[NDArray[np.float32], NDArray[np.uint8]]:
-    """Naive min-max reflectance with a fixed white capture (paper eq. 1), the baseline.
+    counts: ArrayLike,
+    dark: ArrayLike,
+    white_counts: ArrayLike,
+    *,
+    white_dark: ArrayLike | None = None,
+    white_scale: ArrayLike = 1.0,
+    white_reflectance: ArrayLike | None = None,
+    saturation_count: float | None = None,
+    return_mask: bool = False,
+) -> Any:
+    """Naive min–max reflectance with a fixed white capture (paper eq. 1), the baseline.
+
+    ``R = ρ · (I − D) / ((W − D_W) · s)``: eq. 1 as printed is ``ρ = s = 1`` and ``D_W = D``; a white
+    taken at another exposure (or under another sky) is rescaled by ``s`` (e.g. ``t_I / t_W``).
 
     Parameters
     ----------
-    counts : (rows, cols, bands) array_like
+    counts : (..., bands) array_like
         Raw cube [counts].
-    dark : (rows, cols, bands) or (n, rows, cols, bands) array_like
-        Dark capture(s) [counts] (a stack → per-pixel minimum).
-    white_counts : (rows, cols, bands) array_like
-        Raw cube of a white target taken at the same integration time [counts].
+    dark : array_like
+        Dark of ``counts`` [counts]: broadcastable to the cube, or a stack of such along a leading
+        axis (→ its per-pixel minimum).
+    white_counts : array_like, broadcastable to the cube
+        Raw counts of a white target, e.g. a (bands,) Spectralon reading or a whole cube [counts].
+    white_dark : array_like, optional
+        Dark of ``white_counts`` [counts] (same forms as ``dark``); default ``dark``.
+    white_scale : float or array_like, broadcastable to the cube
+        Factor ``s`` on the white signal [unitless].
+    white_reflectance : float or (bands,) array_like, optional
+        Certified reflectance ρ of the white target [unitless]; default 1.
+    saturation_count : float, optional
+        Raw counts at or above it are NaN (``INVALID_SATURATED``) [counts].
     return_mask : bool
-        Also return the uint8 bit mask (``INVALID_DENOMINATOR``, ``INVALID_INPUT``).
+        Also return the uint8 bit mask (``INVALID_DENOMINATOR``, ``INVALID_INPUT``, ``INVALID_SATURATED``).
 
     Returns
     -------
-    (rows, cols, bands) ndarray of float32
-        ``(counts − dark) / (white − dark)``; NaN where the denominator ≤ ``DENOMINATOR_EPS`` counts.
+    (..., bands) ndarray of float32
+        Reflectance [unitless]; NaN where the denominator ≤ :data:`DENOMINATOR_EPS` counts or an
+        input is not finite (and the mask with ``return_mask``).
+
+    Examples
+    --------
+    >>> minmax_reflectance([[150.0, 10.0]], 50.0, [250.0, 10.0]).tolist()
+    [[0.5, nan]]
     """
     raw = np.asarray(counts, dtype=np.float64)
-    if raw.ndim != 3:
-        raise InputError(f"counts must be a (rows, cols, bands) cube, got shape {raw.shape}")
-    w = np.asarray(white_counts, dtype=np.float64)
-    if w.shape != raw.shape:
-        raise InputError(f"white_counts must have the cube's shape {raw.shape}, got {w.shape}")
-    dk = _dark(dark, raw.shape)
-    bad = ~(np.isfinite(raw) & np.isfinite(dk) & np.isfinite(w))
+    if raw.ndim == 0:
+        raise InputError("counts must be a (..., bands) cube, got a scalar")
+    dk = _broadcast_dark(dark, raw.shape, "dark")
+    dk_w = dk if white_dark is None else _broadcast_dark(white_dark, raw.shape, "white_dark")
+    w = _broadcast(white_counts, raw.shape, "white_counts")
+    bad = ~(np.isfinite(raw) & np.isfinite(dk) & np.isfinite(dk_w) & np.isfinite(w))
     mask = np.where(bad, INVALID_INPUT, np.uint8(0)).astype(np.uint8)
+    if saturation_count is not None:
+        mask[raw >= _positive(saturation_count, "saturation_count")] |= INVALID_SATURATED
     with np.errstate(invalid="ignore", over="ignore"):
-        out = _finish(raw - dk, w - dk, mask)
+        num = raw - dk
+        rho = _white_reflectance(white_reflectance, raw.shape[-1])
+        if rho is not None:
+            num = num * rho
+        out = _finish(num, (w - dk_w) * np.asarray(white_scale, dtype=np.float64), mask)
     return (out, mask) if return_mask else out

@@ -55,7 +55,15 @@ from hyperdrive.io.messages import (
     stamp_ns,
     typestore,
 )
-from hyperdrive.io.pairing import CameraItem, TopicHints, classify_cube, classify_spectrum, pair_nearest, split_combined
+from hyperdrive.io.pairing import (
+    CameraItem,
+    TopicHints,
+    classify_cube,
+    classify_spectrum,
+    pair_nearest,
+    seconds_to_ns,
+    split_combined,
+)
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.geometry import attitude_from_quaternion
 from hyperdrive.sensors.spectrometer import PAIRINGS
@@ -398,13 +406,14 @@ def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0, imu_topic: str 
     orientations (``imu_topic``, or the only IMU topic), each item carries the attitude nearest the
     spectrometer reading (within :data:`IMU_MAX_SKEW_S`) for the tile's tilt correction.
     """
+    limit_ns = seconds_to_ns(max_skew_s)
     lines = _timelines(bag.spectra(), bag.path)
     imu_times, imu_rows = bag.attitudes(imu_topic)
 
     def attitude_at(t_ns: int) -> tuple[float, float, float] | None:
         if imu_times.size == 0:
             return None
-        hit = pair_nearest([t_ns], imu_times, max_skew_s=IMU_MAX_SKEW_S)
+        hit = pair_nearest([t_ns], imu_times, max_skew_ns=seconds_to_ns(IMU_MAX_SKEW_S))
         j = int(hit.index[0])
         return None if j < 0 else (float(imu_rows[j, 0]), float(imu_rows[j, 1]), float(imu_rows[j, 2]))
 
@@ -430,7 +439,7 @@ def bag_camera_items(bag: BagReader, *, max_skew_s: float = 1.0, imu_topic: str 
             yield CameraItem(name, camera, cube.timestamp_ns, load, lambda: np.zeros(0), spectrum_source=cube.topic)
             continue
         spectrometer = PAIRINGS[camera]
-        pairing = pair_nearest([cube.timestamp_ns], times[spectrometer], max_skew_s=max_skew_s)
+        pairing = pair_nearest([cube.timestamp_ns], times[spectrometer], max_skew_ns=limit_ns)
         j = int(pairing.index[0])
         if j < 0:
             yield CameraItem(
