@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive._kernels import kernel
 from hyperdrive.errors import InputError
 
 __all__ = [
@@ -120,6 +121,44 @@ def _finish(num: NDArray[np.float64], den: NDArray[np.float64], mask: NDArray[np
     return out
 
 
+#: raw dtypes the fused kernels take (float64 input is subtracted in float64 by the NumPy path)
+_FUSED_RAW_DTYPES = frozenset(np.dtype(t) for t in (np.uint8, np.uint16, np.int16, np.float32))
+
+
+def _fusable(*arrays: NDArray[Any]) -> bool:
+    """True when every array is C-contiguous with one shape (the fused kernels read them flat)."""
+    shape = arrays[0].shape
+    return all(a.shape == shape and a.flags.c_contiguous for a in arrays)
+
+
+def _fused_apply(
+    raw: NDArray[Any], dark: NDArray[Any], gain: NDArray[np.float32], saturation_count: float, out: NDArray[np.float32]
+) -> bool:
+    """:func:`apply_reflectance_gain` without a mask in one fused pass; False when it does not apply.
+
+    The same float32 operations as the NumPy path: ``(float32(raw) − dark) · g``, NaN where
+    ``float32(raw) ≥ float32(D)`` or the product is not finite (the NumPy path skips that test only
+    where it has proven the product finite, so the results are the same bits).
+    """
+    if raw.dtype not in _FUSED_RAW_DTYPES or dark.dtype != np.float32 or gain.dtype != np.float32:
+        return False
+    if out.dtype != np.float32 or not _fusable(raw, dark, gain, out):
+        return False
+    fn = kernel("apply_gain")
+    if fn is None:
+        return False
+    fn(raw.reshape(-1), dark.reshape(-1), gain.reshape(-1), np.float32(saturation_count), out.reshape(-1))
+    return True
+
+
+def _gain_is_narrow(dark_dtype: np.dtype[Any], white_dtype: np.dtype[Any], a: float, k: float) -> bool:
+    """True when :func:`reflectance_gain` computes in float32 (narrow references, tame factors)."""
+    return dark_dtype in _NARROW and white_dtype in _NARROW and 1e-30 < a < 1e30 and abs(k) < 1e30
+
+
+_NARROW = frozenset(np.dtype(t) for t in (np.float32, np.float16, np.uint8, np.uint16, np.int16))
+
+
 def reflectance_gain(
     dark_counts: NDArray[Any],
     white: ArrayLike,
@@ -171,8 +210,7 @@ def reflectance_gain(
     n = max((sl.stop - sl.start for sl in chunks), default=0) * int(np.prod(w.shape[1:]))
     # float32 references give a float32 gain computed in float32 (its rounding is that of the inputs');
     # anything wider, or scale factors outside float32's comfortable range, is computed in float64
-    narrow = {np.dtype(np.float32), np.dtype(np.float16), np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.int16)}
-    wide = not (np.dtype(dark_counts.dtype) in narrow and w.dtype in narrow and 1e-30 < a < 1e30 and abs(k) < 1e30)
+    wide = not _gain_is_narrow(np.dtype(dark_counts.dtype), w.dtype, a, k)
     ct = np.float64 if wide else np.float32
     den_buf = np.empty(n, dtype=ct)
     d_buf = np.empty(n, dtype=ct)
@@ -259,6 +297,8 @@ def apply_reflectance_gain(
     """
     raw = camera_counts
     res = np.empty(raw.shape, dtype=np.float32) if out is None else out
+    if not return_mask and _fused_apply(raw, dark_counts, gain, saturation_count, res):
+        return res, None
     mask = np.zeros(raw.shape, dtype=np.uint8) if return_mask else None
     floating = raw.dtype.kind == "f"
     check_finite = floating

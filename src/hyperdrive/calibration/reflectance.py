@@ -22,7 +22,9 @@ from typing import Any, Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive._kernels import kernel
 from hyperdrive.calibration.gain import (
+    _FUSED_RAW_DTYPES,
     DARK_SCALINGS,
     DENOMINATOR_EPS,
     INVALID_DENOMINATOR,
@@ -31,6 +33,9 @@ from hyperdrive.calibration.gain import (
     _abs_max,
     _dark,
     _finish,
+    _fusable,
+    _fused_apply,
+    _gain_is_narrow,
     _numeric,
     _positive,
     apply_reflectance_gain,
@@ -167,6 +172,10 @@ class ReflectanceOperator:
         if out is not None and (out.shape != self.shape or out.dtype != np.float32 or not out.flags.c_contiguous):
             raise InputError(f"out must be a C-contiguous float32 array of shape {self.shape}")
         g, static = self.gain(integration_time_ms, with_mask=return_mask)
+        if not return_mask:
+            res = np.empty(self.shape, dtype=np.float32) if out is None else out
+            if _fused_apply(raw, self._dark32, g, self.saturation_count, res):
+                return res
         dark: NDArray[np.floating[Any]] = self._dark32
         if raw.dtype == np.float64:
             if self._dark64 is None:
@@ -186,6 +195,34 @@ class ReflectanceOperator:
             dark_bound=self._dark_bound,
         )
         return (res, mask) if return_mask else res
+
+    def _once(self, raw: NDArray[Any], integration_time_ms: float) -> NDArray[np.float32] | None:
+        """The gain and its application fused in one pass, for a single frame; None when it does not apply.
+
+        Computes what :meth:`gain` and :meth:`__call__` compute, with the same float32 operations
+        in the same order (the gain is not stored): the one-shot :func:`reflectance` path.
+        """
+        t = _positive(integration_time_ms, "integration_time_ms")
+        ts = self.base_integration_time_ms / t
+        a = ts / self.saturation_count
+        k = dark_denominator_scale(self.dark_scaling, ts) / self.saturation_count
+        w, dk = self._white, self._dark32
+        if raw.dtype not in _FUSED_RAW_DTYPES or w.dtype != np.float32 or dk.dtype != np.float32:
+            return None
+        if not (_gain_is_narrow(np.dtype(self._dark.dtype), w.dtype, a, k) and _fusable(raw, w, dk)):
+            return None
+        rho = self.white_reflectance
+        fn = kernel("reflectance_once_flat" if rho is None else "reflectance_once")
+        if fn is None:
+            return None
+        res = np.empty(self.shape, dtype=np.float32)
+        consts = (np.float32(a), np.float32(-k), np.float32(DENOMINATOR_EPS), np.float32(self.saturation_count))
+        flat = (raw.reshape(-1), dk.reshape(-1), w.reshape(-1))
+        if rho is None:
+            fn(*flat, *consts, res.reshape(-1))
+        else:
+            fn(*flat, rho.astype(np.float32), *consts, res.reshape(-1))
+        return res
 
 
 @overload
@@ -279,6 +316,10 @@ def reflectance(
         dark_scaling=dark_scaling,
         white_reflectance=white_reflectance,
     )
+    if not return_mask:
+        res = op._once(raw, integration_time_ms)
+        if res is not None:
+            return res
     return op(raw, integration_time_ms=integration_time_ms, return_mask=return_mask)
 
 

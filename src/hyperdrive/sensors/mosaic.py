@@ -17,8 +17,10 @@ where *k* runs over **all** ``pattern_rows·pattern_cols`` positions in vendor b
 unselected bands included (25 for the VNIR camera, 9 for the SWIR camera). The cube's band order is
 then the order of the virtual bands in the XML (ascending wavelength for both cameras).
 
-The gather uses one precomputed flat index map per (camera, border), so a full VNIR frame
-demosaics in a few milliseconds.
+The gather is one fused pass (numba kernel of :mod:`hyperdrive._kernels`: each cube pixel's bands
+read from its mosaic cell and converted to float32 as they are written) that demosaics a full VNIR
+frame in about a millisecond; without numba, one precomputed flat index map per (camera, border)
+and ``np.take`` give the same values.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from hyperdrive._kernels import kernel
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.sensors.camera import CameraModel
 
@@ -66,6 +69,39 @@ def _index_map(geometry: _Geometry, positions: tuple[int, ...], border: int) -> 
     return index
 
 
+#: frame dtypes the fused gather takes (others use ``np.take``)
+_GATHER_DTYPES = frozenset(
+    np.dtype(t) for t in (np.uint8, np.uint16, np.int16, np.int32, np.uint32, np.float32, np.float64)
+)
+
+
+@lru_cache(maxsize=32)
+def _offsets(positions: tuple[int, ...], pattern_cols: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    pos = np.asarray(positions, dtype=np.intp)
+    return pos // pattern_cols, pos % pattern_cols
+
+
+def _gather(
+    arr: NDArray[np.generic], camera: CameraModel, positions: tuple[int, ...], border: int
+) -> NDArray[np.float32]:
+    """float32 ``(grid_rows − 2·border, grid_cols − 2·border, len(positions))`` cube of mosaic ``positions``."""
+    geometry = _geometry(camera)
+    fn = kernel("gather_cells") if arr.dtype in _GATHER_DTYPES else None
+    if fn is None:
+        cube = np.take(arr.reshape(-1), _index_map(geometry, positions, border))
+        return cube if cube.dtype == np.float32 else cube.astype(np.float32)
+    _, _, r0, c0, grid_rows, grid_cols, pr, pc = geometry
+    dr, dc = _offsets(positions, pc)
+    out = np.empty((grid_rows - 2 * border, grid_cols - 2 * border, len(positions)), dtype=np.float32)
+    fn(arr, r0 + border * pr, c0 + border * pc, pr, pc, dr, dc, out)
+    return out
+
+
+def _all_finite(arr: NDArray[np.floating]) -> bool:
+    fn = kernel("all_finite") if arr.dtype in (np.float32, np.float64) and arr.flags.c_contiguous else None
+    return bool(np.all(np.isfinite(arr))) if fn is None else bool(fn(arr.reshape(-1)))
+
+
 def _check_frame(frame: ArrayLike, camera: CameraModel) -> NDArray[np.floating | np.integer]:
     arr = np.asarray(frame)
     if arr.ndim != 2 or arr.shape != (camera.sensor_rows, camera.sensor_cols):
@@ -75,7 +111,7 @@ def _check_frame(frame: ArrayLike, camera: CameraModel) -> NDArray[np.floating |
         )
     if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
         raise InputError(f"raw frame dtype {arr.dtype} is not numeric; pass uint16 or float32 counts")
-    if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+    if np.issubdtype(arr.dtype, np.floating) and not _all_finite(arr):
         raise InputError("raw frame holds NaN or inf; raw counts must be finite")
     return arr
 
@@ -194,15 +230,11 @@ def demosaic(
     positions, matrix = _positions(camera, correction)
     # the median needs the neighbours of the border cells: decimate the whole grid, crop afterwards
     gather_border = 0 if median else int(border)
-    index = _index_map(_geometry(camera), positions, gather_border)
-    flat = arr.reshape(-1)
-    cube = np.take(flat, index)
-    if cube.dtype != np.float32:
-        cube = cube.astype(np.float32)
+    cube = _gather(arr, camera, positions, gather_border)
     mask: NDArray[np.bool_] | None = None
     if return_mask:
         sat = float(camera.saturation_count if saturation_value is None else saturation_value)
-        mask = np.take(flat >= sat, index)
+        mask = np.take(arr.reshape(-1) >= sat, _index_map(_geometry(camera), positions, gather_border))
     if matrix is not None:
         rows, cols, _ = cube.shape
         cube = (cube.reshape(-1, cube.shape[-1]) @ matrix.T.astype(np.float32)).reshape(rows, cols, -1)
@@ -240,8 +272,7 @@ def mosaic_grid_cube(frame: ArrayLike, camera: CameraModel, *, border: int = 0) 
         Position *k* along the last axis is vendor band index *k* [counts].
     """
     arr = _check_frame(frame, camera)
-    index = _index_map(_geometry(camera), tuple(range(camera.n_mosaic)), int(border))
-    return np.take(arr.reshape(-1), index).astype(np.float32, copy=False)
+    return _gather(arr, camera, tuple(range(camera.n_mosaic)), int(border))
 
 
 def mosaic(

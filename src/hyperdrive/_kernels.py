@@ -1,0 +1,147 @@
+"""Fused single-pass per-frame kernels (numba), each with a pure-NumPy twin that gives the same bits.
+
+numba is optional for these kernels: :func:`kernel` returns the compiled function when numba can
+be imported (and ``HYPERDRIVE_NUMBA=0`` is not set), else None, and every caller then runs its
+NumPy path, which computes the same float32 operations in the same order (so results are
+bit-identical; the tests compare both). Kernels are compiled on first use (and cached on disk by
+numba), never at import.
+
+The kernels take 1-D (flattened, C-contiguous) arrays and work element by element in float32
+exactly as the NumPy code does: no ``fastmath``, so no reassociation and no fused multiply-add.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ["kernel", "numba_enabled"]
+
+_LOCK = threading.Lock()
+_COMPILED: dict[str, Callable[..., Any] | None] = {}
+_NUMBA: Any = None  # the module, False when absent or disabled, None before the first look
+
+
+def numba_enabled() -> bool:
+    """True when numba can be imported and ``HYPERDRIVE_NUMBA`` is not ``"0"``."""
+    global _NUMBA
+    if _NUMBA is None:
+        if os.environ.get("HYPERDRIVE_NUMBA", "1") == "0":
+            _NUMBA = False
+        else:
+            try:
+                import numba
+            except ImportError:
+                _NUMBA = False
+            else:
+                _NUMBA = numba
+    return _NUMBA is not False
+
+
+def kernel(name: str) -> Callable[..., Any] | None:
+    """The compiled kernel ``name`` (see ``_SOURCES``), or None without numba."""
+    if name in _COMPILED:
+        return _COMPILED[name]
+    with _LOCK:
+        if name not in _COMPILED:
+            fn = None
+            if numba_enabled():
+                fn = _NUMBA.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)(_SOURCES[name])
+            _COMPILED[name] = fn
+    return _COMPILED[name]
+
+
+# ----------------------------------------------------------------------------------------------
+# reflectance (eq. 19 in gain form, hyperdrive.calibration.gain)
+
+
+def _apply_gain(raw: Any, dark: Any, gain: Any, sat: Any, out: Any) -> None:  # pragma: no cover - compiled
+    """``out = (float32(raw) − dark) · gain``; NaN where ``float32(raw) ≥ sat`` or the result is not finite."""
+    nan = np.float32(np.nan)
+    inf = np.float32(np.inf)
+    for i in range(raw.size):
+        f = np.float32(raw[i])
+        v = (f - dark[i]) * gain[i]
+        out[i] = v if (f < sat) & (np.abs(v) < inf) else nan
+
+
+def _reflectance_once(
+    raw: Any, dark: Any, white: Any, rho: Any, a: Any, negk: Any, eps: Any, sat: Any, out: Any
+) -> None:  # pragma: no cover - compiled
+    """The gain ``a / (dark·negk + white)`` (NaN unless eps < den < inf, times ``rho[band]``) fused with the apply."""
+    nan = np.float32(np.nan)
+    inf = np.float32(np.inf)
+    nb = rho.size
+    npix = raw.size // nb
+    for p in range(npix):
+        base = p * nb
+        for b in range(nb):
+            i = base + b
+            dk = dark[i]
+            den = dk * negk
+            den = den + white[i]
+            g = a / den
+            g = g if (den > eps) & (den < inf) else nan
+            g = g * rho[b]
+            f = np.float32(raw[i])
+            v = (f - dk) * g
+            out[i] = v if (f < sat) & (np.abs(v) < inf) else nan
+
+
+def _reflectance_once_flat(
+    raw: Any, dark: Any, white: Any, a: Any, negk: Any, eps: Any, sat: Any, out: Any
+) -> None:  # pragma: no cover - compiled
+    """:func:`_reflectance_once` without a white reflectance (ρ = 1 skips the multiplication)."""
+    nan = np.float32(np.nan)
+    inf = np.float32(np.inf)
+    for i in range(raw.size):
+        dk = dark[i]
+        den = dk * negk
+        den = den + white[i]
+        g = a / den
+        g = g if (den > eps) & (den < inf) else nan
+        f = np.float32(raw[i])
+        v = (f - dk) * g
+        out[i] = v if (f < sat) & (np.abs(v) < inf) else nan
+
+
+# ----------------------------------------------------------------------------------------------
+# demosaic (hyperdrive.sensors.mosaic)
+
+
+def _gather_cells(
+    frame: Any, row0: int, col0: int, pr: int, pc: int, dr: Any, dc: Any, out: Any
+) -> None:  # pragma: no cover - compiled
+    """``out[i, j, b] = float32(frame[row0 + i·pr + dr[b], col0 + j·pc + dc[b]])``."""
+    rows, cols, nb = out.shape
+    for i in range(rows):
+        r = row0 + i * pr
+        for j in range(cols):
+            c = col0 + j * pc
+            for b in range(nb):
+                out[i, j, b] = np.float32(frame[r + dr[b], c + dc[b]])
+
+
+def _all_finite(a: Any) -> bool:  # pragma: no cover - compiled
+    """True when every value of the 1-D ``a`` is finite (blocks of 4096, stops at the first bad block)."""
+    n = a.size
+    for s in range(0, n, 4096):
+        ok = True
+        for i in range(s, min(s + 4096, n)):
+            ok &= np.abs(a[i]) < np.inf
+        if not ok:
+            return False
+    return True
+
+
+_SOURCES: dict[str, Callable[..., Any]] = {
+    "apply_gain": _apply_gain,
+    "reflectance_once": _reflectance_once,
+    "reflectance_once_flat": _reflectance_once_flat,
+    "gather_cells": _gather_cells,
+    "all_finite": _all_finite,
+}

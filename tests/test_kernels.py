@@ -1,0 +1,174 @@
+"""The fused per-frame kernels (hyperdrive._kernels) against straightforward NumPy, bit for bit.
+
+Each kernel runs twice: compiled (numba) and with numba switched off (the NumPy path every caller
+falls back to without it). Both must equal a plain NumPy reference written here, including NaN,
+inf, saturated counts, invalid denominators and ragged shapes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hyperdrive import _kernels
+from hyperdrive.calibration.gain import DENOMINATOR_EPS
+from hyperdrive.calibration.reflectance import ReflectanceOperator, reflectance
+from hyperdrive.errors import InputError
+from hyperdrive.sensors.camera import load_camera
+from hyperdrive.sensors.mosaic import demosaic
+
+D = 4095.0
+
+
+@pytest.fixture(params=["numba", "numpy"])
+def engine(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run a test with the compiled kernels and again with every kernel absent (the NumPy fallback)."""
+    if request.param == "numba":
+        if not _kernels.numba_enabled():
+            pytest.skip("numba is not installed")
+    else:
+        for name in _kernels._SOURCES:
+            monkeypatch.setitem(_kernels._COMPILED, name, None)
+    return request.param
+
+
+def plain_reflectance(
+    raw: np.ndarray, dark: np.ndarray, white: np.ndarray, *, ts: float, k: float, rho: np.ndarray | None = None
+) -> np.ndarray:
+    """Eq. 19 in gain form with float32 arithmetic, written plainly: R = (I − dark)·ts/D / (W − k·dark/D)."""
+    f32 = np.float32
+    dk = dark.astype(f32)
+    with np.errstate(all="ignore"):
+        den = dk * f32(-k / D) + white.astype(f32)
+        g = f32(ts / D) / den
+        g[~((den > f32(DENOMINATOR_EPS)) & (den < np.inf))] = np.nan
+        if rho is not None:
+            g = g * rho.astype(f32)
+        if raw.dtype == np.float64:  # float64 counts: the subtraction in float64, then float32
+            sat = raw >= D
+            r = (raw - dk.astype(np.float64)).astype(f32) * g
+        else:
+            f = raw.astype(f32)
+            sat = f >= f32(D)
+            r = (f - dk) * g
+    r[sat | ~np.isfinite(r)] = np.nan
+    return r
+
+
+def _scene(rng: np.random.Generator, shape: tuple[int, ...], dtype: type) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    raw = rng.uniform(0, D * 1.05, shape)  # ~5 % saturated
+    dark = rng.uniform(0.01 * D, 0.03 * D, shape).astype(np.float32)
+    white = rng.uniform(0.3, 0.9, shape).astype(np.float32)
+    white.flat[::17] = (dark / D).flat[::17]  # white == dark → invalid denominator
+    white.flat[5::31] = np.nan
+    white.flat[7::41] = np.inf
+    raw.flat[3::13] = dark.flat[3::13]  # raw == dark → exactly 0
+    raw.flat[11 % max(raw.size, 1) :: 50] = D  # exactly at saturation
+    if np.dtype(dtype).kind == "f":
+        raw.flat[1::29] = np.nan
+        raw.flat[2::37] = np.inf
+    return raw.astype(dtype), dark, white
+
+
+@pytest.mark.parametrize("dtype", [np.uint16, np.float32, np.uint8, np.int16, np.float64])
+@pytest.mark.parametrize("shape", [(37, 23, 5), (1, 1, 1), (3, 0, 4)])
+def test_prepared_reflectance_matches_plain_numpy(engine: str, dtype: type, shape: tuple, rng) -> None:  # type: ignore[no-untyped-def]
+    raw, dark, white = _scene(rng, shape, dtype)
+    if dtype is np.uint8:
+        raw = (raw.astype(np.float64) / 20).astype(np.uint8)
+    op = ReflectanceOperator(dark, white, saturation_count=D, base_integration_time_ms=2.0)
+    out = np.empty(shape, np.float32)
+    got = op(raw, integration_time_ms=4.0, out=out)
+    assert got is out
+    np.testing.assert_array_equal(got, plain_reflectance(raw, dark, white, ts=0.5, k=0.5))
+    np.testing.assert_array_equal(op(raw, integration_time_ms=4.0), got)  # a new output too
+
+
+@pytest.mark.parametrize("dtype", [np.uint16, np.float32])
+@pytest.mark.parametrize("rho", [None, "per-band"])
+@pytest.mark.parametrize("dark_scaling", ["paper", "fixed"])
+def test_one_shot_reflectance_matches_plain_numpy(engine: str, dtype: type, rho, dark_scaling: str, rng) -> None:  # type: ignore[no-untyped-def]
+    raw, dark, white = _scene(rng, (19, 11, 6), dtype)
+    rho_v = None if rho is None else rng.uniform(0.9, 1.0, 6)
+    got = reflectance(
+        raw,
+        dark,
+        white,
+        saturation_count=D,
+        integration_time_ms=3.0,
+        base_integration_time_ms=1.5,
+        dark_scaling=dark_scaling,
+        white_reflectance=rho_v,
+    )
+    want = plain_reflectance(raw, dark, white, ts=0.5, k=0.5 if dark_scaling == "paper" else 1.0, rho=rho_v)
+    np.testing.assert_array_equal(got, want)
+    # the prepared operator gives the same bits as the one-shot function
+    op = ReflectanceOperator(
+        dark,
+        white,
+        saturation_count=D,
+        base_integration_time_ms=1.5,
+        dark_scaling=dark_scaling,
+        white_reflectance=rho_v,
+    )
+    np.testing.assert_array_equal(op(raw, integration_time_ms=3.0), got)
+
+
+def test_one_shot_with_a_dark_stack_and_mask_still_agree(engine: str, rng: np.random.Generator) -> None:
+    raw, dark, white = _scene(rng, (9, 7, 3), np.uint16)
+    stack = np.stack([dark, dark + 3, dark + 1]).astype(np.uint16)
+    kw = {"saturation_count": D, "integration_time_ms": 1.0, "base_integration_time_ms": 1.0}
+    got = reflectance(raw, stack, white, **kw)
+    with_mask, mask = reflectance(raw, stack, white, return_mask=True, **kw)
+    np.testing.assert_array_equal(got, with_mask)
+    assert np.all(mask[np.isnan(got)] != 0)
+    np.testing.assert_array_equal(got, plain_reflectance(raw, stack.min(axis=0), white, ts=1.0, k=1.0))
+
+
+def test_non_contiguous_input_takes_the_numpy_path(engine: str, rng: np.random.Generator) -> None:
+    raw, dark, white = _scene(rng, (8, 10, 4), np.float32)
+    view = np.asfortranarray(raw)
+    op = ReflectanceOperator(dark, white, saturation_count=D, base_integration_time_ms=1.0)
+    np.testing.assert_array_equal(op(view, integration_time_ms=1.0), op(raw, integration_time_ms=1.0))
+
+
+def plain_demosaic(frame: np.ndarray, cam, border: int = 1) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """One strided slice per selected band (what a user writes)."""
+    grid_rows, grid_cols = cam.mosaic_grid_shape
+    out = np.empty(cam.cube_shape(border=border), np.float32)
+    for b, band in enumerate(cam.selected_bands):
+        plane = frame[
+            cam.filter_offset_row + band.mosaic_row :: cam.pattern_rows,
+            cam.filter_offset_col + band.mosaic_col :: cam.pattern_cols,
+        ]
+        out[..., b] = plane[:grid_rows, :grid_cols][border : grid_rows - border, border : grid_cols - border]
+    return out
+
+
+@pytest.mark.parametrize("name", ["vnir", "swir"])
+@pytest.mark.parametrize("dtype", [np.uint16, np.float32, np.int32, np.float64])
+@pytest.mark.parametrize("border", [0, 1, 3])
+def test_demosaic_matches_strided_slices(engine: str, name: str, dtype: type, border: int, rng) -> None:  # type: ignore[no-untyped-def]
+    cam = load_camera(name)
+    frame = rng.integers(0, 2**16, (cam.sensor_rows, cam.sensor_cols)).astype(dtype)
+    if np.dtype(dtype).kind == "f":
+        frame += rng.random(frame.shape).astype(dtype)  # fractional counts
+    got = demosaic(frame, cam, border=border)
+    assert got.dtype == np.float32
+    assert got.flags.c_contiguous
+    np.testing.assert_array_equal(got, plain_demosaic(frame, cam, border))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_demosaic_refuses_non_finite_frames(engine: str, bad: float) -> None:
+    cam = load_camera("swir")
+    frame = np.zeros((cam.sensor_rows, cam.sensor_cols), np.float32)
+    frame[-1, -1] = bad  # outside the mosaic cells too: any non-finite count is refused
+    with pytest.raises(InputError, match="NaN or inf"):
+        demosaic(frame, cam)
+
+
+def test_demosaic_of_a_non_contiguous_frame(engine: str, rng: np.random.Generator) -> None:
+    cam = load_camera("swir")
+    frame = rng.integers(0, 4000, (cam.sensor_rows, cam.sensor_cols)).astype(np.uint16)
+    np.testing.assert_array_equal(demosaic(np.asfortranarray(frame), cam), plain_demosaic(frame, cam))
