@@ -159,10 +159,12 @@ def test_demosaic_matches_strided_slices(engine: str, name: str, dtype: type, bo
     np.testing.assert_array_equal(got, plain_demosaic(frame, cam, border))
 
 
-@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_demosaic_refuses_non_finite_frames(engine: str, bad: float) -> None:
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("bad", [np.nan, -np.nan, np.inf, -np.inf])
+def test_demosaic_refuses_non_finite_frames(engine: str, dtype: type, bad: float) -> None:
     cam = load_camera("swir")
-    frame = np.zeros((cam.sensor_rows, cam.sensor_cols), np.float32)
+    frame = np.full((cam.sensor_rows, cam.sensor_cols), np.finfo(np.float32).max, dtype)  # huge but finite: accepted
+    demosaic(frame, cam)
     frame[-1, -1] = bad  # outside the mosaic cells too: any non-finite count is refused
     with pytest.raises(InputError, match="NaN or inf"):
         demosaic(frame, cam)

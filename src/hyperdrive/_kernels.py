@@ -114,28 +114,30 @@ def _reflectance_once_flat(
 
 
 def _gather_cells(
-    frame: Any, row0: int, col0: int, pr: int, pc: int, dr: Any, dc: Any, out: Any
+    frame: Any, first: int, row_step: int, col_step: int, offsets: Any, rows: int, cols: int, out: Any
 ) -> None:  # pragma: no cover - compiled
-    """``out[i, j, b] = float32(frame[row0 + i·pr + dr[b], col0 + j·pc + dc[b]])``."""
-    rows, cols, nb = out.shape
+    """``out[(i·cols + j)·nb + b] = float32(frame[first + i·row_step + j·col_step + offsets[b]])`` (flat arrays)."""
+    nb = offsets.size
+    o = 0
     for i in range(rows):
-        r = row0 + i * pr
+        row = first + i * row_step
         for j in range(cols):
-            c = col0 + j * pc
+            base = row + j * col_step
             for b in range(nb):
-                out[i, j, b] = np.float32(frame[r + dr[b], c + dc[b]])
+                out[o] = np.float32(frame[base + offsets[b]])
+                o += 1
 
 
-def _all_finite(a: Any) -> bool:  # pragma: no cover - compiled
-    """True when every value of the 1-D ``a`` is finite (blocks of 4096, stops at the first bad block)."""
-    n = a.size
-    for s in range(0, n, 4096):
-        ok = True
-        for i in range(s, min(s + 4096, n)):
-            ok &= np.abs(a[i]) < np.inf
-        if not ok:
-            return False
-    return True
+def _max_magnitude_bits(bits: Any, magnitude_mask: Any) -> Any:  # pragma: no cover - compiled
+    """Largest ``bits & magnitude_mask`` of an unsigned-integer view of floats (an integer max: vectorised).
+
+    A float is finite exactly when its magnitude bits are below those of +inf, so one comparison of
+    this maximum tells whether a whole array is finite.
+    """
+    m = bits.dtype.type(0)
+    for i in range(bits.size):
+        m = max(m, bits[i] & magnitude_mask)
+    return m
 
 
 _SOURCES: dict[str, Callable[..., Any]] = {
@@ -143,5 +145,5 @@ _SOURCES: dict[str, Callable[..., Any]] = {
     "reflectance_once": _reflectance_once,
     "reflectance_once_flat": _reflectance_once_flat,
     "gather_cells": _gather_cells,
-    "all_finite": _all_finite,
+    "max_magnitude_bits": _max_magnitude_bits,
 }

@@ -76,9 +76,10 @@ _GATHER_DTYPES = frozenset(
 
 
 @lru_cache(maxsize=32)
-def _offsets(positions: tuple[int, ...], pattern_cols: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+def _offsets(positions: tuple[int, ...], pattern_cols: int, sensor_cols: int) -> NDArray[np.intp]:
+    """Flat sensor offset of each mosaic position from its cell's first pixel."""
     pos = np.asarray(positions, dtype=np.intp)
-    return pos // pattern_cols, pos % pattern_cols
+    return (pos // pattern_cols) * sensor_cols + pos % pattern_cols
 
 
 def _gather(
@@ -90,16 +91,29 @@ def _gather(
     if fn is None:
         cube = np.take(arr.reshape(-1), _index_map(geometry, positions, border))
         return cube if cube.dtype == np.float32 else cube.astype(np.float32)
-    _, _, r0, c0, grid_rows, grid_cols, pr, pc = geometry
-    dr, dc = _offsets(positions, pc)
-    out = np.empty((grid_rows - 2 * border, grid_cols - 2 * border, len(positions)), dtype=np.float32)
-    fn(arr, r0 + border * pr, c0 + border * pc, pr, pc, dr, dc, out)
+    _, sensor_cols, r0, c0, grid_rows, grid_cols, pr, pc = geometry
+    rows, cols = grid_rows - 2 * border, grid_cols - 2 * border
+    out = np.empty((rows, cols, len(positions)), dtype=np.float32)
+    first = (r0 + border * pr) * sensor_cols + c0 + border * pc
+    flat = np.ascontiguousarray(arr).reshape(-1)
+    fn(flat, first, pr * sensor_cols, pc, _offsets(positions, pc, sensor_cols), rows, cols, out.reshape(-1))
     return out
 
 
+#: float dtype → (unsigned view, magnitude bits, magnitude bits of +inf)
+_FLOAT_BITS = {
+    np.dtype(np.float32): (np.uint32, np.uint32(0x7FFFFFFF), np.uint32(0x7F800000)),
+    np.dtype(np.float64): (np.uint64, np.uint64(0x7FFFFFFFFFFFFFFF), np.uint64(0x7FF0000000000000)),
+}
+
+
 def _all_finite(arr: NDArray[np.floating]) -> bool:
-    fn = kernel("all_finite") if arr.dtype in (np.float32, np.float64) and arr.flags.c_contiguous else None
-    return bool(np.all(np.isfinite(arr))) if fn is None else bool(fn(arr.reshape(-1)))
+    spec = _FLOAT_BITS.get(arr.dtype)
+    fn = kernel("max_magnitude_bits") if spec is not None and arr.flags.c_contiguous else None
+    if fn is None or spec is None or arr.size == 0:
+        return bool(np.all(np.isfinite(arr)))
+    view, magnitude, inf = spec
+    return bool(fn(arr.reshape(-1).view(view), magnitude) < inf)
 
 
 def _check_frame(frame: ArrayLike, camera: CameraModel) -> NDArray[np.floating | np.integer]:
