@@ -76,7 +76,7 @@ def main() -> None:
     t_reg = best_ms(lambda: reg(vnir, swir, out=buffer), repeats)
     t_alloc = best_ms(lambda: reg(vnir, swir), repeats)
     print(f"  memory floor (np.copyto of {reg.output_shape} float32): {t_floor:.1f} ms")
-    print(f"  Registrar default (perspective, {reg._engine.threads} threads, output reused): {t_reg:.1f} ms "
+    print(f"  Registrar default ({reg.method}, {reg._engine.threads} threads, output reused): {t_reg:.1f} ms "
           f"= {t_reg / t_floor:.1f}× the floor; new output cube each call {t_alloc:.1f} ms")  # fmt: skip
     for method in ("perspective", "float-maps", "fixed-maps"):
         for threads in (1, 2):

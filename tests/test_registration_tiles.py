@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 import pytest
@@ -96,3 +98,25 @@ def test_groups_and_errors() -> None:
         Registrar((30, 40), (25, 30), RGB, (H_V, H_S), method="magic", **_kw())
     with pytest.raises(InputError, match="threads and tile_rows"):
         Registrar((30, 40), (25, 30), RGB, (H_V, H_S), threads=0, **_kw())
+
+
+#: float32 remap coordinates (≤ 2.5e-5 px at 407 px) times a gradient of ≤ 1 per px, plus OpenCV rounding
+FLOAT_MAP_ATOL = 1e-4
+
+
+def test_float_map_default_matches_the_earlier_perspective_path_at_full_size(rng: np.random.Generator) -> None:
+    """The default changed from "perspective" to "float-maps": same cube within the float32 coordinate rounding."""
+    wl_v, wl_s = [661.0, 700.0, 800.0, 901.0], [1119.0, 1300.0]
+    v = rng.random((215, 407, 4), dtype=np.float32)
+    s = rng.random((168, 211, 2), dtype=np.float32)
+    s[50, 60, 1] = np.nan  # the weighted NaN path as well
+    kw: dict[str, Any] = {"vnir_wavelength_nm": wl_v, "swir_wavelength_nm": wl_s}
+    new = Registrar(v.shape, s.shape, (2052, 2464), **kw)
+    assert new.method == "float-maps"
+    old = Registrar(v.shape, s.shape, (2052, 2464), method="perspective", **kw)
+    assert new.output_shape == old.output_shape == (1012, 1666, 6)
+    a, b = new(v, s).cube, old(v, s).cube
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+    assert np.isnan(a).any()
+    np.testing.assert_allclose(a, b, atol=FLOAT_MAP_ATOL, rtol=0)
+    assert np.nanmax(np.abs(a - b)) > 0  # the two paths do differ: the tolerance is needed

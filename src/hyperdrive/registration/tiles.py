@@ -10,13 +10,20 @@ Tiles are independent: with ``threads > 1`` a small pool of worker threads takes
 
 Warp methods (:data:`WARP_METHODS`):
 
-``"perspective"`` (default)
-    ``cv2.warpPerspective`` with the homography itself: no remap tables to read per frame.
-``"float-maps"``
-    ``cv2.remap`` with precomputed float32 coordinate maps.
+``"float-maps"`` (default)
+    ``cv2.remap`` with one precomputed interleaved float32 coordinate map (CV_32FC2) per camera,
+    computed once from the homography in float64: about twice as fast as ``warpPerspective``
+    (OpenCV 5), the coordinates rounded to float32 (≤ 3e-5 px at 400 px; the results differ from
+    ``"perspective"`` by that sub-pixel shift times the local gradient).
+``"perspective"``
+    ``cv2.warpPerspective`` with the homography itself: no remap table to read per frame.
 ``"fixed-maps"``
     ``cv2.remap`` with ``cv2.convertMaps`` fixed-point maps (CV_16SC2 + interpolation table,
     1/32 px); kept for comparison: with OpenCV 5 it measured slower than both others.
+
+Per frame the engine issues one OpenCV call per (tile, band group) and one ``cv2.split`` into views
+of the output planes (a few microseconds of Python per call; the views are not cached, as a cache
+would keep earlier output cubes alive).
 """
 
 from __future__ import annotations
@@ -34,10 +41,10 @@ from hyperdrive.errors import ConfigurationError
 
 __all__ = ["DEFAULT_TILE_ROWS", "WARP_METHODS", "CameraWarp", "TileEngine"]
 
-#: warp method names (see the module docstring)
-WARP_METHODS = ("perspective", "float-maps", "fixed-maps")
-#: output rows per tile: a 4-channel float32 scratch tile of a 1666-px-wide crop is ~0.9 MB
-DEFAULT_TILE_ROWS = 32
+#: warp method names (see the module docstring); the first is the default
+WARP_METHODS = ("float-maps", "perspective", "fixed-maps")
+#: output rows per tile: a 4-channel float32 scratch tile of a 1666-px-wide crop is ~0.4 MB (L2-sized)
+DEFAULT_TILE_ROWS = 16
 
 
 def _groups(n_bands: int) -> list[tuple[int, int, int]]:
@@ -82,7 +89,7 @@ class CameraWarp:
             if method == "fixed-maps" and flag != cv2.INTER_NEAREST:
                 self._maps = cv2.convertMaps(mx, my, cv2.CV_16SC2)
             else:
-                self._maps = (mx, my)
+                self._maps = (np.dstack([mx, my]), None)  # one CV_32FC2 map: a single read stream
 
     def tile(self, src: NDArray[np.float32], r: int, h: int, dst: NDArray[np.float32]) -> None:
         """Warp ``src`` into output rows ``r … r+h`` (``dst``: (h, cols[, channels]), contiguous)."""
@@ -94,7 +101,14 @@ class CameraWarp:
             )  # replicate: the crop lies inside the valid area; only sub-pixel rounding can touch the border
         else:
             m1, m2 = self._maps
-            cv2.remap(src, m1[r : r + h], m2[r : r + h], self.flag, dst=dst, borderMode=cv2.BORDER_REPLICATE)
+            cv2.remap(
+                src,
+                m1[r : r + h],
+                None if m2 is None else m2[r : r + h],
+                self.flag,
+                dst=dst,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
 
 
 class TileEngine:

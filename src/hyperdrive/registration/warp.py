@@ -153,8 +153,9 @@ class Registrar:
     layout : {"bsq", "bip"}
         Memory layout of ``.cube`` (always indexed (rows, cols, bands)): ``"bsq"`` (default) is a view of
         contiguous band planes, so band slices for indices are contiguous; ``"bip"`` is C-contiguous.
-    method : {"perspective", "float-maps", "fixed-maps"}
-        How each tile is warped (:data:`WARP_METHODS`); ``"perspective"`` (default) was fastest.
+    method : {"float-maps", "perspective", "fixed-maps"}
+        How each tile is warped (:data:`WARP_METHODS`); ``"float-maps"`` (default, one float32
+        coordinate map per camera computed once) is about twice as fast as ``"perspective"``.
     output_scale : float
         Register into the RGB grid scaled by this factor, ``0 < s ≤ 1`` (0.5: a 1026×1232 grid for
         the 2052×2464 frame, pixel *i* centred on RGB pixel ``2i + 0.5``); the VNIR cube is ~19×
@@ -183,7 +184,7 @@ class Registrar:
         swir_wavelength_nm: ArrayLike | None = None,
         fixed_point: bool | None = None,
         layout: str = "bsq",
-        method: str = "perspective",
+        method: str = "float-maps",
         output_scale: float = 1.0,
         threads: int | None = None,
         tile_rows: int = DEFAULT_TILE_ROWS,
