@@ -18,6 +18,7 @@ import argparse
 import gc
 import json
 import os
+import sys
 import tempfile
 import time
 import tracemalloc
@@ -27,9 +28,14 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _floors import floors_line
 from hyperdrive.pipeline.streaming.calibrator import Calibrator
 from hyperdrive.registration import Registrar
 from hyperdrive.sensors.camera import load_camera
+
+#: issue 14: sustained captures/s with full registration and indices
+TARGET_CAPTURES_PER_S = 25.0
 
 MS = 1_000_000
 
@@ -128,12 +134,15 @@ def throughput(drive: dict[str, Any], n: int, rng: np.random.Generator) -> None:
         ("maps only (register_cube=False)", {"registrar": full, "register_cube": False}),
         ("maps only, background worker", {"registrar": full, "register_cube": False, "background": True}),
     ]  # fmt: skip
+    results: dict[str, float] = {}
     for label, kw in modes:
         with Calibrator(mv, ms, max_queue=16, **kw) as cal:
             replay(cal, drive, 4)  # warm-up: first white, buffers, worker thread
             got, dt = replay(cal, drive, n)
             s = cal.stats
-        print(f"  {label:52s} {got / dt:6.1f} captures/s ({1e3 * dt / max(got, 1):6.1f} ms each), "
+        rate = got / dt
+        results[label] = rate
+        print(f"  {label:52s} {rate:6.1f} captures/s ({1e3 * dt / max(got, 1):6.1f} ms each), "
               f"dropped {s.dropped_queue + s.dropped_no_spectrum}, balanced {s.balanced}")  # fmt: skip
 
     # baseline: plain NumPy eq. 19 (t = t_base) per frame, white predicted every frame, no registration
@@ -147,6 +156,11 @@ def throughput(drive: dict[str, Any], n: int, rng: np.random.Generator) -> None:
             refl[raw >= pp.camera_saturation_count] = np.nan
     dt0 = time.perf_counter() - t0
     print(f"  {'baseline: naive eq. 19 at t_base, both cameras, no regist.':52s} {n / dt0:6.1f} captures/s")
+    best_label = max((k for k in results if k.startswith("full cube,") and "0.5" not in k), key=results.__getitem__)
+    best = results[best_label]
+    verdict = "met" if best >= TARGET_CAPTURES_PER_S else "NOT met"
+    print(f"  best full-registration mode: {best_label!r} {best:.1f} captures/s = {best * dt0 / n:.2f}× the naive "
+          f"baseline; target ≥ {TARGET_CAPTURES_PER_S:.0f}/s: {verdict}")  # fmt: skip
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 
@@ -199,6 +213,7 @@ def main() -> None:
     ap.add_argument("--captures", type=int, default=None, help="captures per mode")
     ap.add_argument("--soak", type=int, default=None, help="soak frames")
     args = ap.parse_args()
+    print(floors_line())
     rng = np.random.default_rng(0)
     drive = load_drive(args.drive, frames=2)
     throughput(drive, args.captures or (20 if args.quick else 100), rng)
