@@ -102,9 +102,13 @@ def replay(cal: Calibrator, drive: dict[str, Any], n: int) -> tuple[int, float]:
     for k in range(n):
         t = k * 100 * MS
         i = k % k_frames
-        drift = 1.0 + 0.02 * (k // 50)  # the light changes every 5 s: white reused in between
-        cal.push_spectrum("vis-nir", drive["spec_v"][i] * drift, t, 0.5)
-        cal.push_spectrum("nir", drive["spec_s"][i] * drift, t, 50.0)
+        # the light changes every 5 s (50 captures): one spectrum per window, so the white (and the
+        # exposure suggestion) is regenerated once per window and reused in between, as on a drive
+        # (the replayed frames' own spectra differ, which would regenerate it every capture)
+        j = (k // 50) % k_frames
+        drift = 1.0 + 0.02 * (k // 50)
+        cal.push_spectrum("vis-nir", drive["spec_v"][j] * drift, t, 0.5)
+        cal.push_spectrum("nir", drive["spec_s"][j] * drift, t, 50.0)
         cal.push_frame("vnir", drive["vnir"][i], t, 0.5)
         cal.push_frame("swir", drive["swir"][i], t + 2 * MS, 1.0)
         out += sum(1 for _ in cal.poll())

@@ -11,7 +11,7 @@ import pytest
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.registration import Registrar, register
 from hyperdrive.registration.homography import scale_homography
-from hyperdrive.registration.tiles import CameraWarp, _groups
+from hyperdrive.registration.tiles import CameraWarp, TileEngine, _groups
 
 H_V = np.array([[3.0, 0.05, 4.0], [-0.02, 3.1, 2.0], [1e-5, 0.0, 1.0]])
 H_S = np.array([[4.0, 0.0, 1.0], [0.02, 4.0, 0.0], [0.0, 1e-5, 1.0]])
@@ -120,3 +120,10 @@ def test_float_map_default_matches_the_earlier_perspective_path_at_full_size(rng
     assert np.isnan(a).any()
     np.testing.assert_allclose(a, b, atol=FLOAT_MAP_ATOL, rtol=0)
     assert np.nanmax(np.abs(a - b)) > 0  # the two paths do differ: the tolerance is needed
+
+
+@pytest.mark.parametrize(("rows", "tile_rows", "threads"), [(1012, 16, 2), (5, 1, 2), (100, 7, 3), (3, 32, 2)])
+def test_thread_chunks_cover_every_tile_once_in_order(rows: int, tile_rows: int, threads: int) -> None:
+    eng = TileEngine([], [], (rows, 4, 1), tile_rows=tile_rows, threads=threads)
+    assert [r for chunk in eng._chunks for r in chunk] == list(range(0, rows, tile_rows))
+    assert len(eng._chunks) <= threads * 4

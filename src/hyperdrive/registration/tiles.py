@@ -5,8 +5,8 @@ tile and every group of up to four bands one OpenCV call writes a small band-int
 tile (four channels cost barely more than one: the source coordinates are computed once per
 output pixel), which ``cv2.split`` then scatters into the contiguous band planes of the output.
 The scratch stays in the CPU cache, so the 222 MB output of a full-size frame is written once.
-Tiles are independent: with ``threads > 1`` a small pool of worker threads takes them in turn
-(OpenCV releases the GIL).
+Tiles are independent: with ``threads > 1`` a small pool of worker threads takes runs of
+consecutive tiles in turn (OpenCV releases the GIL).
 
 Warp methods (:data:`WARP_METHODS`):
 
@@ -45,6 +45,8 @@ __all__ = ["DEFAULT_TILE_ROWS", "WARP_METHODS", "CameraWarp", "TileEngine"]
 WARP_METHODS = ("float-maps", "perspective", "fixed-maps")
 #: output rows per tile: a 4-channel float32 scratch tile of a 1666-px-wide crop is ~0.4 MB (L2-sized)
 DEFAULT_TILE_ROWS = 16
+#: runs of consecutive tiles handed to each worker thread per frame
+_CHUNKS_PER_THREAD = 4
 
 
 def _groups(n_bands: int) -> list[tuple[int, int, int]]:
@@ -142,6 +144,11 @@ class TileEngine:
         self.tile_rows = max(1, int(tile_rows))
         self.threads = max(1, int(threads))
         self._starts = list(range(0, self.rows, self.tile_rows))
+        # the pool takes runs of consecutive tiles (_CHUNKS_PER_THREAD per thread): a few hand-offs
+        # per frame instead of one per tile, still enough pieces to even out a busy core
+        n = max(1, min(len(self._starts), self.threads * _CHUNKS_PER_THREAD))
+        step = -(-len(self._starts) // n)
+        self._chunks = [self._starts[i : i + step] for i in range(0, len(self._starts), step)]
         self._local = threading.local()
         self._pool: ThreadPoolExecutor | None = None
         self._pool_lock = threading.Lock()
@@ -179,17 +186,17 @@ class TileEngine:
         """Warp ``cubes`` (one per camera) into ``out``: (bands, rows, cols) planes or (rows, cols, bands)."""
         sources = [self._sources(c, cam.flag) for c, cam in zip(cubes, self.cameras, strict=True)]
 
-        def job(r: int) -> None:
-            self._tile(sources, out, r, planes)
+        def job(starts: Sequence[int]) -> None:
+            for r in starts:
+                self._tile(sources, out, r, planes)
 
         if self.threads == 1 or len(self._starts) == 1:
-            for r in self._starts:
-                job(r)
+            job(self._starts)
             return
         with self._pool_lock:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="hyperdrive-warp")
-        for _ in self._pool.map(job, self._starts):
+        for _ in self._pool.map(job, self._chunks):
             pass
 
     def _tile(
