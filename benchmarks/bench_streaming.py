@@ -94,10 +94,15 @@ def load_drive(path: Path | None, frames: int) -> dict[str, Any]:
     }
 
 
-def replay(cal: Calibrator, drive: dict[str, Any], n: int) -> tuple[int, float]:
-    """Feed ``n`` captures as fast as the calibrator takes them; (results, seconds)."""
+def replay(cal: Calibrator, drive: dict[str, Any], n: int) -> tuple[int, float, float]:
+    """Feed ``n`` captures as fast as the calibrator takes them; (results, wall seconds, CPU seconds).
+
+    CPU seconds are this process's, all threads (``time.process_time``): on a machine shared with
+    other jobs they leave out the time the others hold the cores.
+    """
     k_frames = len(drive["vnir"])
     out = 0
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for k in range(n):
         t = k * 100 * MS
@@ -113,7 +118,7 @@ def replay(cal: Calibrator, drive: dict[str, Any], n: int) -> tuple[int, float]:
         cal.push_frame("swir", drive["swir"][i], t + 2 * MS, 1.0)
         out += sum(1 for _ in cal.poll())
     out += sum(1 for _ in cal.flush())
-    return out, time.perf_counter() - t0
+    return out, time.perf_counter() - t0, time.process_time() - c0
 
 
 def throughput(drive: dict[str, Any], n: int, rng: np.random.Generator) -> None:
@@ -139,18 +144,21 @@ def throughput(drive: dict[str, Any], n: int, rng: np.random.Generator) -> None:
         ("maps only, background worker", {"registrar": full, "register_cube": False, "background": True}),
     ]  # fmt: skip
     results: dict[str, float] = {}
+    per_cpu_s: dict[str, float] = {}
     for label, kw in modes:
         with Calibrator(mv, ms, max_queue=16, **kw) as cal:
             replay(cal, drive, 4)  # warm-up: first white, buffers, worker thread
-            got, dt = replay(cal, drive, n)
+            got, dt, cpu = replay(cal, drive, n)
             s = cal.stats
         rate = got / dt
         results[label] = rate
-        print(f"  {label:52s} {rate:6.1f} captures/s ({1e3 * dt / max(got, 1):6.1f} ms each), "
+        per_cpu_s[label] = got / cpu
+        print(f"  {label:52s} {rate:6.1f} captures/s ({1e3 * dt / max(got, 1):6.1f} ms each; CPU "
+              f"{1e3 * cpu / max(got, 1):6.1f} ms each = {got / cpu:5.1f} per CPU-second), "
               f"dropped {s.dropped_queue + s.dropped_no_spectrum}, balanced {s.balanced}")  # fmt: skip
 
     # baseline: plain NumPy eq. 19 (t = t_base) per frame, white predicted every frame, no registration
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     for k in range(n):
         i = k % len(drive["vnir"])
         for m, raw, spec in ((mv, drive["vnir"][i], drive["spec_v"][i]), (ms, drive["swir"][i], drive["spec_s"][i])):
@@ -158,13 +166,19 @@ def throughput(drive: dict[str, Any], n: int, rng: np.random.Generator) -> None:
             white = m.predict(spec, 0.5)
             refl = (raw / pp.camera_saturation_count - pp.camera_dark_norm) / (white - pp.camera_dark_norm)
             refl[raw >= pp.camera_saturation_count] = np.nan
-    dt0 = time.perf_counter() - t0
-    print(f"  {'baseline: naive eq. 19 at t_base, both cameras, no regist.':52s} {n / dt0:6.1f} captures/s")
+    dt0, cpu0 = time.perf_counter() - t0, time.process_time() - c0
+    print(f"  {'baseline: naive eq. 19 at t_base, both cameras, no regist.':52s} {n / dt0:6.1f} captures/s "
+          f"(CPU {1e3 * cpu0 / n:6.1f} ms each = {n / cpu0:5.1f} per CPU-second)")  # fmt: skip
     best_label = max((k for k in results if k.startswith("full cube,") and "0.5" not in k), key=results.__getitem__)
     best = results[best_label]
     verdict = "met" if best >= TARGET_CAPTURES_PER_S else "NOT met"
     print(f"  best full-registration mode: {best_label!r} {best:.1f} captures/s = {best * dt0 / n:.2f}× the naive "
           f"baseline; target ≥ {TARGET_CAPTURES_PER_S:.0f}/s: {verdict}")  # fmt: skip
+    cpu_label = max(per_cpu_s, key=lambda k: per_cpu_s[k] if k.startswith("full cube,") and "0.5" not in k else 0.0)
+    cpu_best = per_cpu_s[cpu_label]
+    print(f"  on CPU time: {cpu_label!r} {cpu_best:.1f} captures per CPU-second (a quiet 2-core machine runs at "
+          f"least this many per second); ≥ {TARGET_CAPTURES_PER_S:.0f}: "
+          f"{'met' if cpu_best >= TARGET_CAPTURES_PER_S else 'NOT met'}")  # fmt: skip
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 
