@@ -81,6 +81,7 @@ class CameraWarp:
         self.flag = flag
         self.method = method
         self._maps: tuple[Any, Any] | None = None
+        self._tile_maps: dict[int, tuple[Any, Any]] = {}
         if method != "perspective":
             inv = np.linalg.inv(h_crop)
             x = np.arange(self.cols, dtype=np.float64)
@@ -102,15 +103,11 @@ class CameraWarp:
                 src, m, (self.cols, h), dst=dst, flags=self.flag, borderMode=cv2.BORDER_REPLICATE
             )  # replicate: the crop lies inside the valid area; only sub-pixel rounding can touch the border
         else:
-            m1, m2 = self._maps
-            cv2.remap(
-                src,
-                m1[r : r + h],
-                None if m2 is None else m2[r : r + h],
-                self.flag,
-                dst=dst,
-                borderMode=cv2.BORDER_REPLICATE,
-            )
+            maps = self._tile_maps.get(r)
+            if maps is None:  # the map rows of a tile, cut once (a benign race: both threads cut the same views)
+                m1, m2 = self._maps
+                maps = self._tile_maps[r] = (m1[r : r + h], None if m2 is None else m2[r : r + h])
+            cv2.remap(src, maps[0], maps[1], self.flag, dst=dst, borderMode=cv2.BORDER_REPLICATE)
 
 
 class TileEngine:
@@ -140,6 +137,7 @@ class TileEngine:
     ) -> None:
         self.cameras = list(cameras)
         self.dest = [np.asarray(d, dtype=np.intp) for d in dest]
+        self._dest_lists = [[int(k) for k in d] for d in self.dest]  # Python ints index views fastest
         self.rows, self.cols, self.bands = out_shape
         self.tile_rows = max(1, int(tile_rows))
         self.threads = max(1, int(threads))
@@ -205,16 +203,16 @@ class TileEngine:
         h = min(self.tile_rows, self.rows - r)
         # band planes are written in place; a band-interleaved output gets tile-local planes first,
         # interleaved at the end of the tile by one transposing copy (cache-resident)
-        target, rr = (out, r) if planes else (self._scratch("tile", (self.bands, h, self.cols)), 0)
-        for cam, dest, groups in zip(self.cameras, self.dest, sources, strict=True):
+        block = out[:, r : r + h] if planes else self._scratch("tile", (self.bands, h, self.cols))
+        for cam, dest, groups in zip(self.cameras, self._dest_lists, sources, strict=True):
             for s, e, part, weight in groups:
                 ch = 1 if part.ndim == 2 else part.shape[2]
-                shape = (h, self.cols) if ch == 1 else (h, self.cols, ch)
-                direct = ch == 1 and weight is None
-                scr = target[dest[s], rr : rr + h] if direct else self._scratch("v", shape)
-                cam.tile(part, r, h, scr)
-                if direct:
+                if ch == 1 and weight is None:  # one band: straight into its plane
+                    cam.tile(part, r, h, block[dest[s]])
                     continue
+                shape = (h, self.cols) if ch == 1 else (h, self.cols, ch)
+                scr = self._scratch("v", shape)
+                cam.tile(part, r, h, scr)
                 if weight is not None:
                     w = self._scratch("w", shape)
                     cam.tile(weight, r, h, w)
@@ -222,17 +220,12 @@ class TileEngine:
                         np.divide(scr, w, out=scr)
                     # NaN when less than half of the interpolation weight came from finite pixels
                     np.copyto(scr, np.float32(np.nan), where=w < 0.5)
-                self._deliver(scr, target, dest[s:e], rr, h)
+                if ch == 1:
+                    block[dest[s]] = scr
+                    continue
+                targets = [block[d] for d in dest[s:e]]
+                if ch > e - s:
+                    targets.append(self._scratch("pad", (h, self.cols)))
+                cv2.split(scr, targets)
         if not planes:
-            np.copyto(out[r : r + h], target.transpose(1, 2, 0))
-
-    def _deliver(
-        self, scr: NDArray[np.float32], planes: NDArray[np.float32], dest: NDArray[np.intp], r: int, h: int
-    ) -> None:
-        if scr.ndim == 2:
-            planes[dest[0], r : r + h] = scr
-            return
-        targets = [planes[d, r : r + h] for d in dest]
-        if scr.shape[2] > dest.size:
-            targets.append(self._scratch("pad", (h, self.cols)))
-        cv2.split(scr, targets)
+            np.copyto(out[r : r + h], block.transpose(1, 2, 0))
