@@ -174,3 +174,41 @@ def test_demosaic_of_a_non_contiguous_frame(engine: str, rng: np.random.Generato
     cam = load_camera("swir")
     frame = rng.integers(0, 4000, (cam.sensor_rows, cam.sensor_cols)).astype(np.uint16)
     np.testing.assert_array_equal(demosaic(np.asfortranarray(frame), cam), plain_demosaic(frame, cam))
+
+
+@pytest.mark.parametrize("n_bands", [1, 2, 4, 6, 9, 24])
+def test_registration_band_groups_are_plain_copies(engine: str, n_bands: int, rng: np.random.Generator) -> None:
+    from hyperdrive.registration.tiles import _group_parts, _groups
+
+    cube = rng.random((13, 17, n_bands), dtype=np.float32)
+    cube[2, 3, n_bands - 1] = np.nan
+    for c in (cube, np.asfortranarray(cube), cube.astype(np.float64)):
+        parts = _group_parts(c)
+        assert len(parts) == len(_groups(n_bands))
+        for (s, e, ch), part in zip(_groups(n_bands), parts, strict=True):
+            idx = list(range(s, e)) + [e - 1] * (ch - (e - s))
+            assert part.shape == (13, 17, ch)
+            assert part.flags.c_contiguous
+            np.testing.assert_array_equal(part, c[..., idx])
+
+
+def test_registration_is_the_same_bits_with_and_without_the_kernel(engine: str, rng: np.random.Generator) -> None:
+    from hyperdrive.registration import Registrar
+
+    h_v = np.array([[3.0, 0.05, 4.0], [-0.02, 3.1, 2.0], [1e-5, 0.0, 1.0]])
+    h_s = np.array([[4.0, 0.0, 1.0], [0.02, 4.0, 0.0], [0.0, 1e-5, 1.0]])
+    v = rng.random((30, 40, 7), dtype=np.float32)
+    s = rng.random((25, 30, 2), dtype=np.float32)
+    v[4, 5, 2] = np.nan
+    kw = {"vnir_wavelength_nm": np.arange(7) * 10.0 + 700, "swir_wavelength_nm": [1200.0, 1300.0]}
+    got = Registrar(v.shape, s.shape, (100, 130), (h_v, h_s), threads=1, **kw)(v, s).cube  # type: ignore[arg-type]
+    # the reference: every group copied by NumPy (what the engine does without numba)
+    saved = dict(_kernels._COMPILED)
+    try:
+        _kernels._COMPILED["split_bands"] = None
+        want = Registrar(v.shape, s.shape, (100, 130), (h_v, h_s), threads=1, **kw)(v, s).cube  # type: ignore[arg-type]
+    finally:
+        _kernels._COMPILED.clear()
+        _kernels._COMPILED.update(saved)
+    np.testing.assert_array_equal(got, want)
+    assert np.isnan(got).any()

@@ -140,10 +140,31 @@ def _max_magnitude_bits(bits: Any, magnitude_mask: Any) -> Any:  # pragma: no co
     return m
 
 
+# ----------------------------------------------------------------------------------------------
+# registration source groups (hyperdrive.registration.tiles)
+
+
+def _split_bands(
+    src: Any, nb: int, slot_band: Any, slot_off: Any, slot_ch: Any, out: Any
+) -> None:  # pragma: no cover - compiled
+    """``out[slot_off[k] + p·slot_ch[k]] = src[p·nb + slot_band[k]]`` for every pixel p and slot k (one pass over src).
+
+    Deinterleaves a band-interleaved cube into band groups stored one after another, each
+    band-interleaved itself (a copy: the values are unchanged).
+    """
+    npix = src.size // nb
+    ns = slot_band.size
+    for p in range(npix):
+        base = p * nb
+        for k in range(ns):
+            out[slot_off[k] + p * slot_ch[k]] = src[base + slot_band[k]]
+
+
 _SOURCES: dict[str, Callable[..., Any]] = {
     "apply_gain": _apply_gain,
     "reflectance_once": _reflectance_once,
     "reflectance_once_flat": _reflectance_once_flat,
     "gather_cells": _gather_cells,
     "max_magnitude_bits": _max_magnitude_bits,
+    "split_bands": _split_bands,
 }

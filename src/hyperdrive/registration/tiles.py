@@ -31,12 +31,14 @@ from __future__ import annotations
 import threading
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
 from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive._kernels import kernel
 from hyperdrive.errors import ConfigurationError
 
 __all__ = ["DEFAULT_TILE_ROWS", "WARP_METHODS", "CameraWarp", "TileEngine"]
@@ -56,6 +58,45 @@ def _groups(n_bands: int) -> list[tuple[int, int, int]]:
         e = min(s + 4, n_bands)
         out.append((s, e, 3 if e - s == 2 else e - s))
     return out
+
+
+@lru_cache(maxsize=16)
+def _split_tables(n_bands: int, n_pixels: int) -> tuple[NDArray[np.int64], ...]:
+    """Slot tables of the ``split_bands`` kernel: source band, output offset and stride per slot."""
+    band, off, step = [], [], []
+    base = 0
+    for s, e, ch in _groups(n_bands):
+        for c, b in enumerate(list(range(s, e)) + [e - 1] * (ch - (e - s))):
+            band.append(b)
+            off.append(base + c)
+            step.append(ch)
+        base += ch * n_pixels
+    return tuple(np.asarray(x, dtype=np.int64) for x in (band, off, step))
+
+
+def _group_parts(cube: NDArray[Any]) -> list[NDArray[Any]]:
+    """Each band group of :func:`_groups` as a contiguous (rows, cols, ch) array (a 2-band group padded by a repeat).
+
+    One pass of the ``split_bands`` kernel for a C-contiguous float32 cube; otherwise one NumPy
+    copy per group. Either way a copy: the same values.
+    """
+    rows, cols, nb = cube.shape
+    groups = _groups(nb)
+    fn = kernel("split_bands") if cube.dtype == np.float32 and cube.flags.c_contiguous and cube.size else None
+    if fn is None:
+        idx = [list(range(s, e)) + [e - 1] * (ch - (e - s)) for s, e, ch in groups]
+        return [
+            np.ascontiguousarray(cube[..., i] if ch != e - s else cube[..., s:e])
+            for (s, e, ch), i in zip(groups, idx, strict=True)
+        ]
+    npix = rows * cols
+    flat = np.empty(npix * sum(ch for _, _, ch in groups), dtype=np.float32)
+    fn(cube.reshape(-1), nb, *_split_tables(nb, npix), flat)
+    parts, base = [], 0
+    for _, _, ch in groups:
+        parts.append(flat[base : base + ch * npix].reshape(rows, cols, ch))
+        base += ch * npix
+    return parts
 
 
 class CameraWarp:
@@ -165,9 +206,7 @@ class TileEngine:
         """Per band group: (start, stop, value source, weight source or None) as contiguous small arrays."""
         check = flag != cv2.INTER_NEAREST  # nearest-neighbour carries NaN as it is
         out = []
-        for s, e, ch in _groups(cube.shape[2]):
-            idx = list(range(s, e)) + [e - 1] * (ch - (e - s))  # pad a 2-band group with a repeat
-            part = np.ascontiguousarray(cube[..., idx] if ch != e - s else cube[..., s:e])
+        for (s, e, ch), part in zip(_groups(cube.shape[2]), _group_parts(cube), strict=True):
             weight = None
             if check and part.dtype.kind == "f" and not np.isfinite(part).all():
                 # only groups holding NaN take the weighted path (two warps and a division)
