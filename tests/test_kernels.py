@@ -25,7 +25,7 @@ def engine(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> s
     """Run a test with the compiled kernels and again with every kernel absent (the NumPy fallback)."""
     if request.param == "numba":
         if not _kernels.numba_enabled():
-            pytest.skip("numba is not installed")
+            pytest.skip("numba is not installed (or HYPERDRIVE_NUMBA=0)")
     else:
         for name in _kernels._SOURCES:
             monkeypatch.setitem(_kernels._COMPILED, name, None)
