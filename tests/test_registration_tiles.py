@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 import pytest
@@ -9,7 +11,7 @@ import pytest
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.registration import Registrar, register
 from hyperdrive.registration.homography import scale_homography
-from hyperdrive.registration.tiles import CameraWarp, _groups
+from hyperdrive.registration.tiles import CameraWarp, TileEngine, _groups
 
 H_V = np.array([[3.0, 0.05, 4.0], [-0.02, 3.1, 2.0], [1e-5, 0.0, 1.0]])
 H_S = np.array([[4.0, 0.0, 1.0], [0.02, 4.0, 0.0], [0.0, 1e-5, 1.0]])
@@ -96,3 +98,32 @@ def test_groups_and_errors() -> None:
         Registrar((30, 40), (25, 30), RGB, (H_V, H_S), method="magic", **_kw())
     with pytest.raises(InputError, match="threads and tile_rows"):
         Registrar((30, 40), (25, 30), RGB, (H_V, H_S), threads=0, **_kw())
+
+
+#: float32 remap coordinates (≤ 2.5e-5 px at 407 px) times a gradient of ≤ 1 per px, plus OpenCV rounding
+FLOAT_MAP_ATOL = 1e-4
+
+
+def test_float_map_default_matches_the_earlier_perspective_path_at_full_size(rng: np.random.Generator) -> None:
+    """The default changed from "perspective" to "float-maps": same cube within the float32 coordinate rounding."""
+    wl_v, wl_s = [661.0, 700.0, 800.0, 901.0], [1119.0, 1300.0]
+    v = rng.random((215, 407, 4), dtype=np.float32)
+    s = rng.random((168, 211, 2), dtype=np.float32)
+    s[50, 60, 1] = np.nan  # the weighted NaN path as well
+    kw: dict[str, Any] = {"vnir_wavelength_nm": wl_v, "swir_wavelength_nm": wl_s}
+    new = Registrar(v.shape, s.shape, (2052, 2464), **kw)
+    assert new.method == "float-maps"
+    old = Registrar(v.shape, s.shape, (2052, 2464), method="perspective", **kw)
+    assert new.output_shape == old.output_shape == (1012, 1666, 6)
+    a, b = new(v, s).cube, old(v, s).cube
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+    assert np.isnan(a).any()
+    np.testing.assert_allclose(a, b, atol=FLOAT_MAP_ATOL, rtol=0)
+    assert np.nanmax(np.abs(a - b)) > 0  # the two paths do differ: the tolerance is needed
+
+
+@pytest.mark.parametrize(("rows", "tile_rows", "threads"), [(1012, 16, 2), (5, 1, 2), (100, 7, 3), (3, 32, 2)])
+def test_thread_chunks_cover_every_tile_once_in_order(rows: int, tile_rows: int, threads: int) -> None:
+    eng = TileEngine([], [], (rows, 4, 1), tile_rows=tile_rows, threads=threads)
+    assert [r for chunk in eng._chunks for r in chunk] == list(range(0, rows, tile_rows))
+    assert len(eng._chunks) <= threads * 4
