@@ -56,7 +56,7 @@ def kernel(name: str) -> Callable[..., Any] | None:
 
 
 # ----------------------------------------------------------------------------------------------
-# reflectance (eq. 19 in gain form, hyperdrive.calibration.gain)
+# reflectance (eq. 11 in gain form, hyperdrive.calibration.gain)
 
 
 def _apply_gain(raw: Any, dark: Any, gain: Any, sat: Any, out: Any) -> None:  # pragma: no cover - compiled
