@@ -120,12 +120,11 @@ def test_readme_heldout_numbers_match_the_docs() -> None:
     """Every number of the README's held-out table is the one in the accuracy page (so an update moves both)."""
     text = README.read_text(encoding="utf-8")
     section = text.split("## Accuracy on days the models never saw", 1)[1].split("\n## ", 1)[0]
-    assert "before the IMU tilt correction" in section
     rows = {
         m.group(1): re.findall(r"\d+\.\d+", m.group(2)) for m in re.finditer(r"^\| (VNIR|SWIR) \|(.*)$", section, re.M)
     }
     assert set(rows) == {"VNIR", "SWIR"}, rows
-    assert all(len(v) == 8 for v in rows.values()), rows
+    assert all(len(v) == 10 for v in rows.values()), rows  # 3 models, the same without IMU, 3 baselines, oracle
     page = (ROOT / "docs" / "explanation" / "accuracy.md").read_text(encoding="utf-8")
     tables = {cam: page.split(f"| {cam} | all days", 1)[1].split("\n\n", 1)[0] for cam in rows}
     for cam, values in rows.items():

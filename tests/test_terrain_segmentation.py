@@ -110,3 +110,32 @@ def test_iou() -> None:
         iou(a, b.ravel())
     with pytest.raises(InputError, match="valid must have shape"):
         iou(a, b, valid=np.ones(2, bool))
+
+
+def test_index_outliers_do_not_decide_the_threshold() -> None:
+    """Noise on near-zero reflectance gives NDVI far outside [-1, 1]; Otsu ignores it, the mask keeps it."""
+    from hyperdrive.pipeline.streaming.maps import TerrainMaps
+    from hyperdrive.terrain.segmentation import split_above, vegetation_mask
+
+    rng = np.random.default_rng(4)
+    wl = np.array([661.0, 901.0])
+    red = np.where(rng.random((60, 80)) < 0.5, 0.05, 0.25).astype(np.float32)  # half vegetation
+    nir = np.where(red < 0.1, 0.45, 0.3).astype(np.float32)
+    cube = np.stack([red, nir], axis=-1) + rng.normal(0, 0.005, (60, 80, 2)).astype(np.float32)
+    clean = vegetation_mask(cube, wl)
+    noisy = cube.copy()
+    noisy[:3, :, 0] = -0.011  # dark, negative red: NDVI ≈ 1.05 … 1.1
+    noisy[3:5, :, :] = [[-0.0101, 0.0099]]  # NDVI ≈ -100 (nir + red ≈ 0)
+    noisy[5, :, :] = [[0.0099, -0.0101]]  # NDVI ≈ 100
+    got = vegetation_mask(noisy, wl)
+    assert 0.1 < got.threshold < 0.6
+    assert got.threshold == pytest.approx(clean.threshold, abs=0.02)
+    assert got.mask[:3].all()  # NDVI > 1: above the threshold
+    assert not got.mask[3:5].any()
+    assert got.mask[5].all()
+    np.testing.assert_array_equal(got.mask[6:], clean.mask[6:])
+    t, mask = split_above(got.ndvi)
+    assert t == pytest.approx(got.threshold)
+    np.testing.assert_array_equal(mask, got.mask)
+    maps = TerrainMaps(("ndvi",)).on_cube(noisy, wl, prefix="")
+    np.testing.assert_array_equal(maps["vegetation"], got.mask)

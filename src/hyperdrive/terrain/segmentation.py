@@ -18,15 +18,47 @@ from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.terrain.indices import ndvi
 
 __all__ = [
+    "INDEX_RANGE",
     "THRESHOLD_METHODS",
     "VegetationSegmentation",
     "iou",
     "multi_otsu_thresholds",
     "otsu_split",
     "otsu_threshold",
+    "split_above",
     "vegetation_iou",
     "vegetation_mask",
 ]
+
+
+#: a normalized difference of non-negative reflectances lies in [-1, 1]; values outside (noise on
+#: near-zero or negative reflectance) are left out of a threshold's histogram, which they would stretch
+#: until one bin holds the whole scene
+INDEX_RANGE = (-1.0, 1.0)
+
+
+def _in_range(index: NDArray[np.float32]) -> NDArray[np.float32]:
+    """``index`` with values outside :data:`INDEX_RANGE` set to NaN (the array itself when none are)."""
+    with np.errstate(invalid="ignore"):
+        outside = (index < INDEX_RANGE[0]) | (index > INDEX_RANGE[1])
+    if not outside.any():
+        return index
+    return np.where(outside, np.float32(np.nan), index).astype(np.float32, copy=False)
+
+
+def split_above(index: ArrayLike, *, nbins: int = 256) -> tuple[float | None, NDArray[np.bool_]]:
+    """Binary Otsu on a normalized-difference map: ``(threshold, index > threshold)``.
+
+    The threshold (:func:`otsu_split`) is taken over the values within :data:`INDEX_RANGE` only; the
+    mask covers every pixel (above 1 counts as above the threshold; NaN is False; no threshold: all False).
+    """
+    values = np.asarray(index, dtype=np.float32)
+    kept = _in_range(values)
+    threshold, mask = otsu_split(kept, nbins=nbins)
+    if threshold is None or kept is values:
+        return threshold, mask
+    with np.errstate(invalid="ignore"):
+        return threshold, values > np.float32(threshold)
 
 
 def _finite_range(v: NDArray[np.float32]) -> tuple[np.float32, np.float32, NDArray[np.bool_] | None, bool] | None:
@@ -248,6 +280,10 @@ def vegetation_mask(
 ) -> VegetationSegmentation:
     """Segment vegetation by thresholding NDVI (paper Section VII-A: binary Otsu, no post-processing).
 
+    The threshold is computed over the NDVI values within :data:`INDEX_RANGE` (noise on near-zero
+    reflectance gives values far outside, which would otherwise decide the threshold); the mask covers
+    every pixel.
+
     Parameters
     ----------
     cube : (rows, cols, bands) array_like
@@ -268,7 +304,7 @@ def vegetation_mask(
     if method not in THRESHOLD_METHODS:
         raise ConfigurationError(f"unknown threshold method {method!r}; use one of {sorted(THRESHOLD_METHODS)}")
     index = ndvi(cube, wavelength_nm)
-    thresholds = THRESHOLD_METHODS[method](index, nbins, classes)
+    thresholds = THRESHOLD_METHODS[method](_in_range(index), nbins, classes)
     with np.errstate(invalid="ignore"):
         mask = index > thresholds[-1]
     return VegetationSegmentation(mask=mask, ndvi=index, thresholds=thresholds, method=method)

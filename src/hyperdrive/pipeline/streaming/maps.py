@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from hyperdrive.errors import ConfigurationError
 from hyperdrive.terrain.indices import INDICES, normalized_difference
-from hyperdrive.terrain.segmentation import otsu_split
+from hyperdrive.terrain.segmentation import split_above
 
 __all__ = ["INDEX_BAND_TOLERANCE_NM", "OTSU_MASKS", "TerrainMaps"]
 
@@ -70,7 +70,7 @@ class TerrainMaps:
             values = _index(cube, wl, name)
             out[prefix + name] = values
             if name in OTSU_MASKS:
-                out[prefix + OTSU_MASKS[name]] = otsu_split(values)[1]
+                out[prefix + OTSU_MASKS[name]] = split_above(values)[1]
         return out
 
     def registered_from_native(
@@ -115,7 +115,7 @@ class TerrainMaps:
             out[name] = planes[max(nv, 1) + k]
         for name in list(out):
             if name in OTSU_MASKS:
-                out[OTSU_MASKS[name]] = otsu_split(out[name])[1]
+                out[OTSU_MASKS[name]] = split_above(out[name])[1]
         return out
 
     def _map_registrar(self, registrar: Any, nv: int, ns: int) -> Any:
