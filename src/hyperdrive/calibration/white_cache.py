@@ -1,4 +1,4 @@
-"""The white reference of one camera, predicted anew only when the spectrum moves (paper eqs. 11, 19).
+"""The white reference of one camera, predicted anew only when the spectrum moves (paper eqs. 8, 11).
 
 The paper notes that "the solar spectrum does not change on a per-minute basis": a white reference
 ``f(S)`` predicted from one spectrum serves the frames that follow while the spectrum stays close.
@@ -81,7 +81,7 @@ class WhiteCache:
     model : WhiteModel or duck-typed
         ``model.predict(counts, t_ms[, temperature_c])`` and ``model.preprocessing`` with
         ``camera_saturation_count`` [counts], ``camera_base_integration_time_ms`` [ms],
-        ``camera_dark_norm`` (eq. 9) and optionally ``features``, ``spectrometer_dark``,
+        ``camera_dark_norm`` (eq. 6) and optionally ``features``, ``spectrometer_dark``,
         ``camera_dark`` (a camera dark model) and ``white_reflectance``.
     tolerance : float
         ``spectrum_tolerance`` (module docstring) [unitless].
@@ -114,7 +114,7 @@ class WhiteCache:
         pp = model.preprocessing
         self.saturation_count = float(pp.camera_saturation_count)
         self.base_integration_time_ms = float(pp.camera_base_integration_time_ms)
-        #: normalized camera dark (eq. 9) [unitless]
+        #: normalized camera dark (eq. 6) [unitless]
         self.dark_norm = np.asarray(pp.camera_dark_norm, dtype=np.float32)
         # with a camera dark model the frame's own dark is subtracted and W − d_ref is the signal (k = 1)
         self._modelled = getattr(pp, "camera_dark", None) is not None
@@ -222,7 +222,7 @@ class WhiteCache:
         temperature_c: float | None = None,
         out: NDArray[np.float32] | None = None,
     ) -> NDArray[np.float32]:
-        """Eq. 19 with the current white: ``((I_raw − I_dark)/D · t_s) / (W − k·I_dark/D)``, NaN where invalid.
+        """Eq. 11 with the current white: ``((I_raw − I_dark)/D · t_s) / (W − k·I_dark/D)``, NaN where invalid.
 
         ``k = t_s`` for ``dark_scaling="paper"``, 1 for ``"fixed"``. With a camera dark model the
         frame's own dark at its exposure and temperature is subtracted and ``W − d_ref`` is the
