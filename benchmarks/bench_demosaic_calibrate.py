@@ -22,7 +22,7 @@ import numpy as np
 
 from hyperdrive.calibration.reflectance import ReflectanceOperator, reflectance
 from hyperdrive.sensors.camera import load_camera
-from hyperdrive.sensors.mosaic import demosaic
+from hyperdrive.sensors.mosaic import demosaic, demosaic_reference
 
 
 def _time(fn: Callable[[], Any], repeat: int) -> float:
@@ -34,19 +34,6 @@ def _time(fn: Callable[[], Any], repeat: int) -> float:
             fn()
         best = min(best, (time.perf_counter() - t0) / repeat)
     return best * 1e3
-
-
-def loop_demosaic(frame: np.ndarray, cam: Any, border: int = 1) -> np.ndarray:
-    """Reference: one strided slice per selected band."""
-    grid_rows, grid_cols = cam.mosaic_grid_shape
-    out = np.empty(cam.cube_shape(border=border), np.float32)
-    for b, band in enumerate(cam.selected_bands):
-        plane = frame[
-            cam.filter_offset_row + band.mosaic_row :: cam.pattern_rows,
-            cam.filter_offset_col + band.mosaic_col :: cam.pattern_cols,
-        ]
-        out[..., b] = plane[:grid_rows, :grid_cols][border : grid_rows - border, border : grid_cols - border]
-    return out
 
 
 def plain_reflectance(
@@ -69,8 +56,8 @@ def main() -> None:
         cam = load_camera(name)
         frame = rng.integers(0, cam.saturation_count, (cam.sensor_rows, cam.sensor_cols)).astype(np.uint16)
         fast = _time(partial(demosaic, frame, cam), repeat)
-        ref = _time(partial(loop_demosaic, frame, cam), repeat)
-        assert np.array_equal(demosaic(frame, cam), loop_demosaic(frame, cam))
+        ref = _time(partial(demosaic_reference, frame, cam), repeat)
+        assert np.array_equal(demosaic(frame, cam), demosaic_reference(frame, cam))
         print(
             f"demosaic {name} {cam.sensor_rows}×{cam.sensor_cols} uint16       {fast:14.2f} {ref:13.2f} {ref / fast:8.1f}×"
         )

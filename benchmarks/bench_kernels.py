@@ -34,6 +34,8 @@ import cv2
 import numpy as np
 from skimage.filters import threshold_otsu
 
+from hyperdrive.sensors.mosaic import demosaic_reference
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _floors import floors_line
 from hyperdrive._kernels import numba_enabled
@@ -146,19 +148,6 @@ def bench_reflectance(rng: np.random.Generator, repeat: int, rounds: int) -> Non
     line("VNIR + SWIR float32 one-shot (sum)", t, f"≥ 1.2×: {verdict(t, 1.2)}")
 
 
-def strided(frame: np.ndarray, cam, border: int = 1) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """The user's demosaic: one strided slice per selected band."""
-    grid_rows, grid_cols = cam.mosaic_grid_shape
-    out = np.empty(cam.cube_shape(border=border), np.float32)
-    for b, band in enumerate(cam.selected_bands):
-        plane = frame[
-            cam.filter_offset_row + band.mosaic_row :: cam.pattern_rows,
-            cam.filter_offset_col + band.mosaic_col :: cam.pattern_cols,
-        ]
-        out[..., b] = plane[:grid_rows, :grid_cols][border : grid_rows - border, border : grid_cols - border]
-    return out
-
-
 def bench_demosaic(rng: np.random.Generator, repeat: int, rounds: int) -> None:
     print("demosaic (hyperdrive vs NumPy strided slices, full sensor frame):")
     for name in ("vnir", "swir"):
@@ -166,8 +155,10 @@ def bench_demosaic(rng: np.random.Generator, repeat: int, rounds: int) -> None:
         counts = rng.integers(0, cam.saturation_count, (cam.sensor_rows, cam.sensor_cols))
         for dtype in (np.float32, np.uint16):
             frame = counts.astype(dtype)
-            _same(demosaic(frame, cam), strided(frame, cam), exact=True)
-            t = pair_ms(lambda f=frame, c=cam: demosaic(f, c), lambda f=frame, c=cam: strided(f, c), repeat, rounds)
+            _same(demosaic(frame, cam), demosaic_reference(frame, cam), exact=True)
+            t = pair_ms(
+                lambda f=frame, c=cam: demosaic(f, c), lambda f=frame, c=cam: demosaic_reference(f, c), repeat, rounds
+            )
             goal = f"≥ 1.5×, ≤ 1.5 ms: {verdict(t, 1.5, 1.5)}" if name == "vnir" else "≥ 1.5×"
             line(f"{name} {cam.sensor_rows}×{cam.sensor_cols} {np.dtype(dtype).name}", t, goal)
 

@@ -15,7 +15,7 @@ from hyperdrive.calibration.gain import DENOMINATOR_EPS
 from hyperdrive.calibration.reflectance import ReflectanceOperator, reflectance
 from hyperdrive.errors import InputError
 from hyperdrive.sensors.camera import load_camera
-from hyperdrive.sensors.mosaic import demosaic
+from hyperdrive.sensors.mosaic import demosaic, demosaic_reference
 
 D = 4095.0
 
@@ -132,19 +132,6 @@ def test_non_contiguous_input_takes_the_numpy_path(engine: str, rng: np.random.G
     np.testing.assert_array_equal(op(view, integration_time_ms=1.0), op(raw, integration_time_ms=1.0))
 
 
-def plain_demosaic(frame: np.ndarray, cam, border: int = 1) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """One strided slice per selected band (what a user writes)."""
-    grid_rows, grid_cols = cam.mosaic_grid_shape
-    out = np.empty(cam.cube_shape(border=border), np.float32)
-    for b, band in enumerate(cam.selected_bands):
-        plane = frame[
-            cam.filter_offset_row + band.mosaic_row :: cam.pattern_rows,
-            cam.filter_offset_col + band.mosaic_col :: cam.pattern_cols,
-        ]
-        out[..., b] = plane[:grid_rows, :grid_cols][border : grid_rows - border, border : grid_cols - border]
-    return out
-
-
 @pytest.mark.parametrize("name", ["vnir", "swir"])
 @pytest.mark.parametrize("dtype", [np.uint16, np.float32, np.int32, np.float64])
 @pytest.mark.parametrize("border", [0, 1, 3])
@@ -156,7 +143,7 @@ def test_demosaic_matches_strided_slices(engine: str, name: str, dtype: type, bo
     got = demosaic(frame, cam, border=border)
     assert got.dtype == np.float32
     assert got.flags.c_contiguous
-    np.testing.assert_array_equal(got, plain_demosaic(frame, cam, border))
+    np.testing.assert_array_equal(got, demosaic_reference(frame, cam, border))
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -173,7 +160,7 @@ def test_demosaic_refuses_non_finite_frames(engine: str, dtype: type, bad: float
 def test_demosaic_of_a_non_contiguous_frame(engine: str, rng: np.random.Generator) -> None:
     cam = load_camera("swir")
     frame = rng.integers(0, 4000, (cam.sensor_rows, cam.sensor_cols)).astype(np.uint16)
-    np.testing.assert_array_equal(demosaic(np.asfortranarray(frame), cam), plain_demosaic(frame, cam))
+    np.testing.assert_array_equal(demosaic(np.asfortranarray(frame), cam), demosaic_reference(frame, cam))
 
 
 @pytest.mark.parametrize("n_bands", [1, 2, 4, 6, 9, 24])

@@ -36,7 +36,7 @@ from hyperdrive._kernels import kernel
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.sensors.camera import CameraModel
 
-__all__ = ["CORRECTIONS", "demosaic", "mosaic", "mosaic_grid_cube"]
+__all__ = ["CORRECTIONS", "demosaic", "demosaic_reference", "mosaic", "mosaic_grid_cube"]
 
 #: spectral corrections understood by :func:`demosaic` (names of the vendor correction matrices)
 CORRECTIONS: tuple[str, ...] = ("hsi_reflectance", "hsi_irradiance")
@@ -343,3 +343,23 @@ def mosaic(
         info = np.iinfo(out_dtype)  # type: ignore[type-var]
         frame = np.clip(np.rint(frame), info.min, info.max)
     return frame.astype(out_dtype)
+
+
+def demosaic_reference(
+    frame: NDArray[np.floating | np.integer], camera: CameraModel, border: int = 1
+) -> NDArray[np.float32]:
+    """The plain NumPy demosaic, one strided slice per selected band (no correction) [counts].
+
+    What a user writes by hand; :func:`demosaic` gives the same values faster, and the tests and the
+    benchmarks compare it with this. ``frame`` is the raw (rows, cols) sensor frame; returns the
+    ``camera.cube_shape(border=border)`` float32 cube.
+    """
+    grid_rows, grid_cols = camera.mosaic_grid_shape
+    out = np.empty(camera.cube_shape(border=border), np.float32)
+    for b, band in enumerate(camera.selected_bands):
+        plane = frame[
+            camera.filter_offset_row + band.mosaic_row :: camera.pattern_rows,
+            camera.filter_offset_col + band.mosaic_col :: camera.pattern_cols,
+        ]
+        out[..., b] = plane[:grid_rows, :grid_cols][border : grid_rows - border, border : grid_cols - border]
+    return out
