@@ -28,9 +28,10 @@ import torch
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 
-from hyperdrive.calibration.models import mlp_core, mlp_train
+from hyperdrive.calibration.models import mlp_numpy, mlp_train
 from hyperdrive.calibration.models.base import Preprocessing
 from hyperdrive.calibration.models.mlp import MLPWhiteModel
+from hyperdrive.calibration.models.mlp_numpy import TorchCompatibleGenerator
 
 SENSORS = {"VNIR": (215, 407, 24), "SWIR": (168, 211, 9)}
 HIDDEN = (24, 10, 10)
@@ -107,7 +108,7 @@ def _hyperdrive_per_pixel(x: np.ndarray, y: np.ndarray, *, epochs: int, engine: 
         patience=10,
         min_delta=1e-4,
         batch_size=BATCH,
-        generator=torch.Generator().manual_seed(0),
+        generator=TorchCompatibleGenerator(0),
         early_stopping=False,
         workers=threads if on_cpu else 1,
         engine=engine,
@@ -193,9 +194,9 @@ def _random_model(rows: int, cols: int, bands: int) -> MLPWhiteModel:
         spectrometer_dark_norm=np.zeros(bands, np.float32),
     )
     sizes = (bands, *HIDDEN, bands)
-    w, b = mlp_core.init_params(rows * cols, sizes, generator=torch.Generator().manual_seed(0))
-    weights = [t.numpy().reshape(rows, cols, *t.shape[1:]) for t in w]
-    biases = [t.numpy().reshape(rows, cols, -1) for t in b]
+    w, b = mlp_numpy.init_params(rows * cols, sizes, generator=TorchCompatibleGenerator(0))
+    weights = [t.reshape(rows, cols, *t.shape[1:]) for t in w]
+    biases = [t.reshape(rows, cols, -1) for t in b]
     return MLPWhiteModel(pre, weights, biases, np.zeros(bands, np.float32), np.ones(bands, np.float32))
 
 

@@ -3,11 +3,73 @@
 from __future__ import annotations
 
 import os
+from types import ModuleType
 
 import numpy as np
 import pytest
 
+from hyperdrive._extras import DISTRIBUTION, missing_modules
+
 os.environ.setdefault("HYPERDRIVE_NO_PROGRESS", "1")
+
+
+# -- extras -----------------------------------------------------------------------------------------
+# A test that needs an optional dependency group says so: ``@pytest.mark.extra("sim")`` (or a module's
+# ``pytestmark``), or ``skip_without("gpu")`` at the top of a module that imports one. Where the extra is
+# absent it is skipped with a reason; a test without the mark that hits a MissingExtraError fails, so the
+# core-only CI job catches a core path that needs an extra.
+def missing_extra_reason(*extras: str) -> str | None:
+    """Why a test needing ``extras`` cannot run here, or None when all are installed."""
+    for extra in extras:
+        missing = missing_modules(extra)
+        if missing:
+            return (
+                f'needs the [{extra}] extra ({", ".join(missing)} not installed): pip install "{DISTRIBUTION}[{extra}]"'
+            )
+    return None
+
+
+def skip_without(*extras: str) -> None:
+    """At module level: skip the whole module unless every extra in ``extras`` is installed."""
+    reason = missing_extra_reason(*extras)
+    if reason:
+        pytest.skip(reason, allow_module_level=True)
+
+
+@pytest.fixture
+def torch() -> ModuleType:
+    """torch (the ``[gpu]`` extra), or a skip with the reason."""
+    reason = missing_extra_reason("gpu")
+    if reason:
+        pytest.skip(reason)
+    import torch
+
+    return torch
+
+
+@pytest.fixture
+def mlp_core(torch: ModuleType) -> ModuleType:
+    """The torch module of the MLP (forward pass and loss)."""
+    from hyperdrive.calibration.models import mlp_core
+
+    return mlp_core
+
+
+@pytest.fixture
+def mlp_torch(torch: ModuleType) -> ModuleType:
+    """The torch training engine of the MLP."""
+    from hyperdrive.calibration.models import mlp_torch
+
+    return mlp_torch
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    for mark in item.iter_markers("extra"):
+        reason = missing_extra_reason(*mark.args)
+        if reason:
+            pytest.skip(reason)
+
 
 #: float32 round-off on values of order 1
 FLOAT32_ATOL = 1e-5

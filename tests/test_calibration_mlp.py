@@ -1,26 +1,31 @@
-"""Tests of the per-pixel MLP white model (hyperdrive.calibration.models.mlp, mlp_core and mlp_train).
+"""Tests of the per-pixel MLP white model (hyperdrive.calibration.models.mlp, mlp_numpy, mlp_core and mlp_train).
 
 Reference values come from plain NumPy loops over pixels, ``torch.nn.Sequential`` built per pixel
-from the stored weights, and an independent NumPy spectral angle.
+from the stored weights, and an independent NumPy spectral angle. Training needs the ``[mlp]`` extra,
+the torch references the ``[gpu]`` extra (torch); tests skip with the reason where one is absent.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from numpy.typing import NDArray
 
-from conftest import ADAM_REFERENCE_ATOL, ADAM_REFERENCE_RTOL, FLOAT32_ATOL
-from hyperdrive.calibration.models import mlp_core, mlp_train
+from conftest import ADAM_REFERENCE_ATOL, ADAM_REFERENCE_RTOL, FLOAT32_ATOL, missing_extra_reason
+from hyperdrive.calibration.models import mlp_numpy, mlp_train
 from hyperdrive.calibration.models.base import Preprocessing
 from hyperdrive.calibration.models.mlp import DEFAULT_CONFIG, MLPWhiteModel, resolve_config
+from hyperdrive.calibration.models.mlp_numpy import TorchCompatibleGenerator
 from hyperdrive.errors import ConfigurationError, InputError, ModelFileError
+
+needs_mlp = pytest.mark.extra("mlp")
+
 
 ROWS, COLS, BANDS = 6, 8, 24
 N_TRAIN, N_VAL, N_TEST = 48, 12, 40
@@ -93,6 +98,9 @@ def _power_law_data(seed: int = 0) -> tuple[FakeData, NDArray[np.float64]]:
 
 @pytest.fixture(scope="module")
 def fitted() -> tuple[MLPWhiteModel, FakeData, NDArray[np.float64]]:
+    reason = missing_extra_reason("mlp")
+    if reason:
+        pytest.skip(reason)
     data, gamma = _power_law_data()
     model = MLPWhiteModel.fit(data, config={**FAST, "max_epochs": 300, "patience": 20}, show_progress=False)  # type: ignore[arg-type]
     return model, data, gamma
@@ -145,6 +153,7 @@ def test_relu_output_is_never_negative(fitted, rng) -> None:
     assert model.predict_features(x).min() >= 0.0
 
 
+@needs_mlp
 def test_same_seed_gives_identical_weights_and_other_seed_differs() -> None:
     data, _ = _power_law_data()
     config = {**FAST, "max_epochs": 5}
@@ -156,6 +165,7 @@ def test_same_seed_gives_identical_weights_and_other_seed_differs() -> None:
     assert a.weights[0].tobytes() != c.weights[0].tobytes()
 
 
+@needs_mlp
 def test_without_validation_monitors_training_loss() -> None:
     data, _ = _power_law_data()
     data.subsets["val"] = (data.subsets["val"][0][:0], data.subsets["val"][1][:0])
@@ -164,6 +174,7 @@ def test_without_validation_monitors_training_loss() -> None:
     assert model.metrics["epochs_max"] == 3
 
 
+@needs_mlp
 def test_empty_training_subset_raises() -> None:
     data, _ = _power_law_data()
     data.subsets["train"] = (data.subsets["train"][0][:0], data.subsets["train"][1][:0])
@@ -171,6 +182,7 @@ def test_empty_training_subset_raises() -> None:
         MLPWhiteModel.fit(data, config=FAST, show_progress=False)  # type: ignore[arg-type]
 
 
+@needs_mlp
 def test_non_finite_targets_raise() -> None:
     data, _ = _power_law_data()
     data.subsets["train"][1][3, 0, 0, 0] = np.nan
@@ -179,24 +191,25 @@ def test_non_finite_targets_raise() -> None:
 
 
 # -- early stopping -------------------------------------------------------------------------------
-def _one_pixel_problem() -> tuple[torch.Tensor, ...]:
+def _one_pixel_problem() -> tuple[NDArray[np.float32], ...]:
     data, _ = _power_law_data()
     (x, y), (xv, yv) = data.subsets["train"], data.subsets["val"]
     mean, std = x.mean(axis=0), x.std(axis=0)
 
-    def prep(a: NDArray[np.float32]) -> torch.Tensor:
-        return torch.from_numpy(((a - mean) / std).astype(np.float32))
+    def prep(a: NDArray[np.float32]) -> NDArray[np.float32]:
+        return ((a - mean) / std).astype(np.float32)
 
-    def target(b: NDArray[np.float32]) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(b[:, 0, 1, :].T[None]))  # (1, bands, n)
+    def target(b: NDArray[np.float32]) -> NDArray[np.float32]:
+        return np.ascontiguousarray(b[:, 0, 1, :].T[None])  # (1, bands, n)
 
     return prep(x), target(y), prep(xv), target(yv)
 
 
+@needs_mlp
 def test_early_stopping_triggers_and_keeps_the_best_weights() -> None:
     x, y, xv, yv = _one_pixel_problem()
     opts = {"hidden": (24, 10, 10), "alpha": 0.1, "lr": 0.05, "patience": 5, "min_delta": 1e-3, "batch_size": 16}
-    fit = mlp_train.train_tile(x, y, xv, yv, max_epochs=1000, generator=torch.Generator().manual_seed(3), **opts)
+    fit = mlp_train.train_tile(x, y, xv, yv, max_epochs=1000, generator=TorchCompatibleGenerator(3), **opts)
     n_epochs = int(fit.epochs[0])
     assert fit.stopped_early[0]
     assert opts["patience"] <= n_epochs < 1000
@@ -204,16 +217,12 @@ def test_early_stopping_triggers_and_keeps_the_best_weights() -> None:
     history = []
     for e in range(1, n_epochs + 1):
         run = mlp_train.train_tile(
-            x, y, xv, yv, max_epochs=e, generator=torch.Generator().manual_seed(3), early_stopping=False, **opts
+            x, y, xv, yv, max_epochs=e, generator=TorchCompatibleGenerator(3), early_stopping=False, **opts
         )
-        w = [torch.from_numpy(a) for a in run.weights]
-        b = [torch.from_numpy(a) for a in run.biases]
-        history.append(float(mlp_core.pixel_loss(mlp_core.forward(w, b, xv), yv, alpha=0.1)[0]))
-    kept_w = [torch.from_numpy(a) for a in fit.weights]
-    kept_b = [torch.from_numpy(a) for a in fit.biases]
-    kept = float(mlp_core.pixel_loss(mlp_core.forward(kept_w, kept_b, xv), yv, alpha=0.1)[0])
+        history.append(float(_numpy_loss(mlp_numpy.forward_numpy(run.weights, run.biases, xv), yv, 0.1)[0]))
+    kept = float(_numpy_loss(mlp_numpy.forward_numpy(fit.weights, fit.biases, xv), yv, 0.1)[0])
     assert kept == pytest.approx(min(history), rel=1e-6)
-    # the CPU engine accumulates its loss in float64, pixel_loss in float32
+    # the CPU engine accumulates its loss in float64 from float32 activations
     assert fit.best_loss[0] == pytest.approx(min(history), rel=2e-5)
     assert kept < history[-1]  # the last epoch was worse: the best weights were restored
     # the stopping rule: the last `patience` epochs brought no improvement ≥ min_delta over the earlier best
@@ -251,29 +260,42 @@ def test_one_sample_path_matches_numpy_loop_and_batched_path(fitted, rng) -> Non
 def test_predict_one_equals_predict_chunked_for_any_chunking(rng, chunk: int, workers: int) -> None:
     sizes = (6, 5, 4, 6)
     n_pixels = 23  # ragged last chunk
-    gen = torch.Generator().manual_seed(1)
-    weights = [torch.randn(n_pixels, o, i, generator=gen) for i, o in itertools.pairwise(sizes)]
-    biases = [torch.randn(n_pixels, o, generator=gen) for o in sizes[1:]]
-    x = torch.from_numpy(rng.standard_normal(6).astype(np.float32))
-    ref = mlp_core.predict_chunked(weights, biases, x[None], chunk_pixels=4, workers=1)
-    got = mlp_core.predict_one(
-        weights, biases, mlp_core.pixel_last(weights, biases), x, chunk_pixels=chunk, workers=workers
+    weights = [rng.standard_normal((n_pixels, o, i)).astype(np.float32) for i, o in itertools.pairwise(sizes)]
+    biases = [rng.standard_normal((n_pixels, o)).astype(np.float32) for o in sizes[1:]]
+    x = rng.standard_normal(6).astype(np.float32)
+    ref = mlp_numpy.predict_chunked(weights, biases, x[None], chunk_pixels=4, workers=1)
+    got = mlp_numpy.predict_one(
+        weights, biases, mlp_numpy.pixel_last(weights, biases), x, chunk_pixels=chunk, workers=workers
     )
     assert got.shape == ref.shape == (1, n_pixels, 6)
-    torch.testing.assert_close(got, ref, atol=1e-5, rtol=1e-5)
+    assert got.dtype == ref.dtype == np.float32
+    np.testing.assert_allclose(got, ref, atol=1e-5, rtol=1e-5)
+    np.testing.assert_allclose(ref[0], mlp_numpy.forward_numpy(weights, biases, x[None])[:, :, 0], atol=1e-5, rtol=1e-5)
     # one layer only: nothing in the pixel-last part
-    single = mlp_core.predict_one(weights[:1], biases[:1], mlp_core.pixel_last(weights[:1], biases[:1]), x)
-    torch.testing.assert_close(single, mlp_core.predict_chunked(weights[:1], biases[:1], x[None]))
+    single = mlp_numpy.predict_one(weights[:1], biases[:1], mlp_numpy.pixel_last(weights[:1], biases[:1]), x)
+    np.testing.assert_allclose(single, mlp_numpy.predict_chunked(weights[:1], biases[:1], x[None]), atol=1e-6)
 
 
-def test_batched_forward_equals_torch_sequential_per_pixel(rng) -> None:
+def test_chunked_inference_does_not_depend_on_threads(rng) -> None:
     sizes = (BANDS, 24, 10, 10, BANDS)
-    weights, biases = mlp_core.init_params(5, sizes, generator=torch.Generator().manual_seed(0))
-    x = torch.from_numpy(rng.standard_normal((7, BANDS)).astype(np.float32))
+    weights, biases = mlp_numpy.init_params(5, sizes, generator=TorchCompatibleGenerator(0))
+    x = rng.standard_normal((7, BANDS)).astype(np.float32)
+    chunked = mlp_numpy.predict_chunked(weights, biases, x, chunk_pixels=2)  # (n, pixels, bands)
+    threaded = mlp_numpy.predict_chunked(weights, biases, x, chunk_pixels=2, workers=2)
+    np.testing.assert_array_equal(threaded, chunked)
+    np.testing.assert_allclose(
+        chunked.transpose(1, 2, 0), mlp_numpy.forward_numpy(weights, biases, x), atol=FLOAT32_ATOL, rtol=1e-5
+    )
+
+
+def test_batched_forward_equals_torch_sequential_per_pixel(rng, torch, mlp_core) -> None:
+    sizes = (BANDS, 24, 10, 10, BANDS)
+    w_np, b_np = mlp_numpy.init_params(5, sizes, generator=TorchCompatibleGenerator(0))
+    weights, biases = [torch.from_numpy(w) for w in w_np], [torch.from_numpy(b) for b in b_np]
+    x_np = rng.standard_normal((7, BANDS)).astype(np.float32)
+    x = torch.from_numpy(x_np)
     batched = mlp_core.forward(weights, biases, x)  # (pixels, bands, n)
-    chunked = mlp_core.predict_chunked(weights, biases, x, chunk_pixels=2)  # (n, pixels, bands)
-    threaded = mlp_core.predict_chunked(weights, biases, x, chunk_pixels=2, workers=2)
-    torch.testing.assert_close(threaded, chunked, rtol=0, atol=0)
+    chunked = torch.from_numpy(mlp_numpy.predict_chunked(w_np, b_np, x_np, chunk_pixels=2))  # (n, pixels, bands)
     for p in range(5):
         layers: list[torch.nn.Module] = []
         for w, b in zip(weights, biases, strict=True):
@@ -287,7 +309,7 @@ def test_batched_forward_equals_torch_sequential_per_pixel(rng) -> None:
         torch.testing.assert_close(batched[p].T, reference, atol=FLOAT32_ATOL, rtol=1e-5)
         torch.testing.assert_close(chunked[:, p], reference, atol=FLOAT32_ATOL, rtol=1e-5)
     np.testing.assert_allclose(
-        mlp_core.forward_numpy([w.numpy() for w in weights], [b.numpy() for b in biases], x.numpy()),
+        mlp_numpy.forward_numpy(w_np, b_np, x_np),
         batched.numpy(),
         atol=FLOAT32_ATOL,
         rtol=1e-5,
@@ -296,14 +318,37 @@ def test_batched_forward_equals_torch_sequential_per_pixel(rng) -> None:
 
 def test_init_params_follow_glorot_bounds_and_output_options() -> None:
     sizes = (BANDS, 24, 10, 10, BANDS)
-    bias = torch.full((4, BANDS), 0.3)
-    w, b = mlp_core.init_params(4, sizes, generator=torch.Generator().manual_seed(0), output_bias=bias)
-    assert [tuple(t.shape) for t in w] == [(4, 24, 24), (4, 10, 24), (4, 10, 10), (4, 24, 10)]
+    bias = np.full((4, BANDS), 0.3, np.float32)
+    w, b = mlp_numpy.init_params(4, sizes, generator=TorchCompatibleGenerator(0), output_bias=bias)
+    assert [t.shape for t in w] == [(4, 24, 24), (4, 10, 24), (4, 10, 10), (4, 24, 10)]
+    assert all(t.dtype == np.float32 for t in (*w, *b))
     for t, (i, o) in zip(w, itertools.pairwise(sizes), strict=True):
-        assert float(t.abs().max()) <= math.sqrt(6.0 / (i + o))
-    torch.testing.assert_close(b[-1], bias)
-    w_small, _ = mlp_core.init_params(4, sizes, generator=torch.Generator().manual_seed(0), output_weight_scale=0.1)
-    torch.testing.assert_close(w_small[-1], 0.1 * w[-1])
+        assert float(np.abs(t).max()) <= math.sqrt(6.0 / (i + o))
+    np.testing.assert_array_equal(b[-1], bias)
+    w_small, _ = mlp_numpy.init_params(4, sizes, generator=TorchCompatibleGenerator(0), output_weight_scale=0.1)
+    np.testing.assert_allclose(w_small[-1], 0.1 * w[-1], rtol=1e-6)
+
+
+@pytest.mark.parametrize("seed", [0, 3, 12345, 2**40 + 7])
+def test_numpy_generator_draws_what_torchs_cpu_generator_draws(torch, seed: int) -> None:
+    """Seeded fits stay bit-identical to those trained when torch drew the numbers."""
+    g, m = torch.Generator().manual_seed(seed), TorchCompatibleGenerator(seed)
+    for _ in range(2):
+        np.testing.assert_array_equal(m.rand_float32((37, 5, 7)), torch.rand((37, 5, 7), generator=g).numpy())
+        assert m.randint64(2**62) == int(torch.randint(0, 2**62, (1,), generator=g))
+        for n in (0, 1, 2, 50, 1001):
+            np.testing.assert_array_equal(m.randperm(n), torch.randperm(n, generator=g).numpy())
+
+
+@pytest.mark.parametrize(("n", "pixels"), [(1, 3), (7, 30), (48, 16), (200, 23), (333, 64)])
+def test_mean_target_sums_in_torchs_order(torch, rng, n: int, pixels: int) -> None:
+    """The initial output bias equals torch's float32 mean over the (n, P, B) tile that fit passes."""
+    tile = rng.uniform(0.2, 1.5, (n, pixels, BANDS)).astype(np.float32)
+    y = tile.transpose(1, 2, 0)  # (P, B, n) view, as MLPWhiteModel.fit hands it to train_tile
+    expected = torch.from_numpy(tile).permute(1, 2, 0).mean(dim=2).numpy()
+    if torch.backends.cpu.get_cpu_capability() == "AVX2" or pixels * BANDS % 64 == 0:
+        np.testing.assert_array_equal(mlp_numpy.mean_target(y), expected)
+    np.testing.assert_allclose(mlp_numpy.mean_target(y), y.mean(axis=2, dtype=np.float64), rtol=1e-6)
 
 
 # -- loss -----------------------------------------------------------------------------------------
@@ -320,7 +365,7 @@ def _numpy_loss(pred: NDArray[np.float64], target: NDArray[np.float64], alpha: f
     return out
 
 
-def test_pixel_loss_matches_numpy_mse_plus_sam(rng) -> None:
+def test_pixel_loss_matches_numpy_mse_plus_sam(rng, torch, mlp_core) -> None:
     pred = rng.uniform(0.0, 1.0, (4, BANDS, 9))
     target = rng.uniform(0.0, 1.0, (4, BANDS, 9))
     pred[1, :, 2] = 0.0  # an all-zero (dead) prediction: angle π/2
@@ -333,7 +378,7 @@ def test_pixel_loss_matches_numpy_mse_plus_sam(rng) -> None:
     )
 
 
-def test_sam_of_identical_and_scaled_spectra_is_zero_and_gradients_stay_finite(rng) -> None:
+def test_sam_of_identical_and_scaled_spectra_is_zero_and_gradients_stay_finite(rng, torch, mlp_core) -> None:
     target = torch.from_numpy(rng.uniform(0.1, 1.0, (2, BANDS, 3)).astype(np.float32))
     pred = (2.0 * target).clone()
     pred[1, :, 0] = 0.0
@@ -346,29 +391,34 @@ def test_sam_of_identical_and_scaled_spectra_is_zero_and_gradients_stay_finite(r
     assert torch.isfinite(pred.grad).all()
 
 
-def test_hand_written_gradients_match_autograd(rng) -> None:
+def test_hand_written_gradients_match_autograd(rng, torch, mlp_core) -> None:
+    from hyperdrive.calibration.models import mlp_step
+
     sizes = (BANDS, 24, 10, 10, BANDS)
-    weights, biases = mlp_core.init_params(3, sizes, generator=torch.Generator().manual_seed(1))
-    params = [t.double().requires_grad_(True) for t in (*weights, *biases)]
+    weights, biases = mlp_numpy.init_params(3, sizes, generator=TorchCompatibleGenerator(1))
+    params = [torch.from_numpy(t).double().requires_grad_(True) for t in (*weights, *biases)]
     x = torch.from_numpy(rng.standard_normal((11, BANDS)))
     target = torch.from_numpy(rng.uniform(0.0, 1.0, (3, BANDS, 11)))
     loss = mlp_core.pixel_loss(mlp_core.forward(params[:4], params[4:], x), target, alpha=0.1)
     expected = torch.autograd.grad(loss.sum(), params)
     with torch.no_grad():
         detached = [p.detach() for p in params]
-        acts = mlp_train.forward_cached(detached[:4], detached[4:], x)
-        grad_out, manual_loss = mlp_train.loss_gradient(
+        acts = mlp_step.forward_cached(detached[:4], detached[4:], x)
+        grad_out, manual_loss = mlp_step.loss_gradient(
             acts[-1], target, target.square().sum(dim=1), alpha=0.1, want_loss=True
         )
-        got = mlp_train.backward(detached[:4], acts, x, grad_out)
+        got = mlp_step.backward(detached[:4], acts, x, grad_out)
     assert manual_loss is not None
     torch.testing.assert_close(manual_loss, loss.detach())
     for g, e in zip(got, expected, strict=True):
         torch.testing.assert_close(g, e, rtol=1e-9, atol=1e-12)
 
 
+@needs_mlp
 @pytest.mark.parametrize(("engine", "chunk_pixels"), [("torch", 2), ("torch", 5), ("lanes", None)])
-def test_fused_training_steps_equal_autograd_with_torch_adam(rng, engine: str, chunk_pixels: int | None) -> None:
+def test_fused_training_steps_equal_autograd_with_torch_adam(
+    rng, torch, mlp_core, mlp_torch, engine: str, chunk_pixels: int | None
+) -> None:
     """Three full-batch steps of train_tile equal autograd + torch.optim.Adam on the summed pixel losses."""
     n_pixels, n, lr = 5, 30, 1e-2
     sizes = (BANDS, 24, 10, 10, BANDS)
@@ -376,19 +426,19 @@ def test_fused_training_steps_equal_autograd_with_torch_adam(rng, engine: str, c
     y = torch.from_numpy(rng.uniform(0.2, 1.0, (n_pixels, BANDS, n)).astype(np.float32))
     fit = mlp_train.train_tile(
         x, y, None, None, hidden=(24, 10, 10), alpha=0.1, lr=lr, max_epochs=3, patience=10, min_delta=0.0,
-        batch_size=n, generator=torch.Generator().manual_seed(7), early_stopping=False, chunk_pixels=chunk_pixels,
+        batch_size=n, generator=TorchCompatibleGenerator(7), early_stopping=False, chunk_pixels=chunk_pixels,
         engine=engine,
     )  # fmt: skip
     # the same initial weights as train_tile draws them
-    weights, biases = mlp_core.init_params(
+    weights, biases = mlp_numpy.init_params(
         n_pixels,
         sizes,
-        generator=torch.Generator().manual_seed(7),
-        output_bias=y.mean(dim=2),
-        output_weight_scale=mlp_core.OUTPUT_WEIGHT_SCALE,
+        generator=TorchCompatibleGenerator(7),
+        output_bias=mlp_numpy.mean_target(y.numpy()),
+        output_weight_scale=mlp_numpy.OUTPUT_WEIGHT_SCALE,
     )
-    params = [torch.nn.Parameter(t.clone()) for t in (*weights, *biases)]
-    optimiser = torch.optim.Adam(params, lr=lr, betas=(mlp_train.ADAM_BETA1, mlp_train.ADAM_BETA2), eps=1e-8)
+    params = [torch.nn.Parameter(torch.from_numpy(t.copy())) for t in (*weights, *biases)]
+    optimiser = torch.optim.Adam(params, lr=lr, betas=(mlp_torch.ADAM_BETA1, mlp_torch.ADAM_BETA2), eps=1e-8)
     for _ in range(3):  # one full batch per epoch: the shuffle order does not change the gradient
         optimiser.zero_grad()
         mlp_core.pixel_loss(mlp_core.forward(params[:4], params[4:], x), y, alpha=0.1).sum().backward()
@@ -396,7 +446,7 @@ def test_fused_training_steps_equal_autograd_with_torch_adam(rng, engine: str, c
     for got, expected in zip((*fit.weights, *fit.biases), params, strict=True):
         # float32 Adam amplifies rounding where |g| is tiny; wrong arithmetic would be off by ~lr = 1e-2
         np.testing.assert_allclose(got, expected.detach().numpy(), rtol=ADAM_REFERENCE_RTOL, atol=ADAM_REFERENCE_ATOL)
-    assert not np.allclose(fit.weights[0], weights[0].numpy(), atol=1e-4)  # the steps moved the weights
+    assert not np.allclose(fit.weights[0], weights[0], atol=1e-4)  # the steps moved the weights
 
 
 # -- storage --------------------------------------------------------------------------------------
@@ -473,7 +523,7 @@ def test_predict_features_rejects_bad_inputs(fitted) -> None:
         model.predict_features(x)
 
 
-def test_cuda_without_cuda_raises(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_cuda_without_cuda_raises(monkeypatch: pytest.MonkeyPatch, torch) -> None:
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(ConfigurationError, match="device 'cuda' was requested but torch sees no CUDA device"):
         resolve_config({"device": "cuda"})
@@ -514,11 +564,35 @@ def test_resolve_config_fills_defaults_and_keeps_other_keys() -> None:
     }
 
 
-def test_fit_restores_the_torch_thread_count() -> None:
+@needs_mlp
+def test_cpu_training_and_inference_run_without_torch(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With torch unimportable, a seeded CPU fit and its predictions equal those made where torch exists."""
     data, _ = _power_law_data()
-    before = torch.get_num_threads()
-    MLPWhiteModel.fit(data, config={**FAST, "max_epochs": 1, "num_threads": 1}, show_progress=False)  # type: ignore[arg-type]
-    assert torch.get_num_threads() == before
+    config = {**FAST, "max_epochs": 4}
+    x = data.subsets["test"][0]
+    reference = MLPWhiteModel.fit(data, config=config, show_progress=False)  # type: ignore[arg-type]
+    monkeypatch.setitem(sys.modules, "torch", None)  # `import torch` now raises ImportError
+    # re-import the MLP modules (the compiled kernels stay): none may import torch, at import or at run time
+    for name in [m for m in sys.modules if m.startswith("hyperdrive.calibration.models.mlp") and "kernels" not in m]:
+        monkeypatch.delitem(sys.modules, name)
+    from hyperdrive.calibration.models.mlp import MLPWhiteModel as FreshModel
+
+    without = FreshModel.fit(data, config=config, show_progress=False)  # type: ignore[arg-type]
+    for name, arr in reference.to_arrays().items():
+        np.testing.assert_array_equal(without.to_arrays()[name], arr, err_msg=name)
+    np.testing.assert_array_equal(without.predict_features(x), reference.predict_features(x))
+    np.testing.assert_array_equal(without.predict_features(x[:1]), reference.predict_features(x[:1]))
+
+
+def test_training_without_the_mlp_extra_names_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    from hyperdrive.errors import MissingExtraError
+
+    monkeypatch.setitem(sys.modules, "numba", None)
+    monkeypatch.delitem(sys.modules, "hyperdrive.calibration.models.mlp_kernels", raising=False)
+    monkeypatch.delitem(sys.modules, "hyperdrive.calibration.models.mlp_cpu", raising=False)
+    data, _ = _power_law_data()
+    with pytest.raises(MissingExtraError, match=r'pip install "hyperdrive-hsi\[mlp\]"'):
+        MLPWhiteModel.fit(data, config={**FAST, "max_epochs": 1}, show_progress=False)  # type: ignore[arg-type]
 
 
 # -- through a real campaign store ----------------------------------------------------------------
@@ -558,6 +632,7 @@ def _write_campaign(path: Path, *, rows: int = 4, cols: int = 5, bands: int = 6,
     return open_campaign(path)
 
 
+@needs_mlp
 def test_fit_and_predict_through_training_data(tmp_path: Path) -> None:
     from hyperdrive.calibration.training import TrainingData
 

@@ -9,12 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hyperdrive.cli import run
-from hyperdrive.demo.run import DEMO_FRAMES, METHODS, STAGES, run_demo
-from hyperdrive.errors import ConfigurationError
-from hyperdrive.evaluation import BASELINES, target_masks
-from hyperdrive.io.npzio import load_cube_npz
-from test_report import CHROMIUM, render_in_chromium
+from conftest import skip_without
+
+skip_without("demo")
+
+from hyperdrive.cli import run  # noqa: E402
+from hyperdrive.demo.run import DEMO_FRAMES, METHODS, STAGES, run_demo  # noqa: E402
+from hyperdrive.errors import ConfigurationError  # noqa: E402
+from hyperdrive.evaluation import BASELINES, target_masks  # noqa: E402
+from hyperdrive.io.npzio import load_cube_npz  # noqa: E402
+from test_report import CHROMIUM, render_in_chromium  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -105,10 +109,8 @@ def test_demo_rejects_unknown_preset(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 
 def test_demo_cuda_without_cuda_is_one_line_error(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, torch
 ) -> None:
-    import torch
-
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     assert run(["demo", "--out", str(tmp_path / "x"), "--preset", "tiny", "--device", "cuda"]) == 2
     err = capsys.readouterr().err

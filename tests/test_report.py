@@ -10,9 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hyperdrive.errors import InputError
-from hyperdrive.report import Figure, Section, Table, render_report, write_report
-from hyperdrive.report import figures as F
+from conftest import skip_without
+
+skip_without("report")
+
+from hyperdrive.errors import InputError  # noqa: E402
+from hyperdrive.report import Figure, Section, Table, render_report, write_report  # noqa: E402
+from hyperdrive.report import figures as F  # noqa: E402
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 

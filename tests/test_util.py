@@ -107,3 +107,52 @@ def test_stale_temporaries_of_dead_processes_are_removed(tmp_path: Path) -> None
     assert remove_stale_temps(tmp_path, recursive=True) == [stale[1]]
     assert all(p.exists() for p in kept)
     assert remove_stale_temps(tmp_path / "absent") == []
+
+
+class _TerminalStderr:
+    """A stderr that says it is a terminal and keeps what is written to it."""
+
+    def __init__(self) -> None:
+        self.parts: list[str] = []
+
+    def write(self, text: str) -> int:
+        self.parts.append(text)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return True
+
+    def fileno(self) -> int:
+        raise OSError("not a real terminal")
+
+
+def test_progress_bar_draws_on_stderr_never_on_stdout(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.delenv("HYPERDRIVE_NO_PROGRESS", raising=False)
+    fake = _TerminalStderr()
+    monkeypatch.setattr(sys, "stderr", fake)
+    assert list(progress(range(4), description="tiles")) == [0, 1, 2, 3]
+    assert capsys.readouterr().out == ""
+    assert "tiles" in "".join(fake.parts)  # the bar was drawn, on stderr
+
+
+def test_progress_bar_leaves_piped_output_alone(capsys: pytest.CaptureFixture[str], monkeypatch) -> None:
+    """stdout and stderr piped (not terminals): no bar, no stray newlines in either."""
+    monkeypatch.delenv("HYPERDRIVE_NO_PROGRESS", raising=False)
+    assert list(progress(range(3), description="tiles")) == [0, 1, 2]
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err == ""
+
+
+def test_progress_to_a_pipe_in_a_real_process(tmp_path: Path) -> None:
+    code = "from hyperdrive._util import progress\nfor _ in progress(range(3), description='x'): pass\nprint('result')"
+    env = {k: v for k, v in os.environ.items() if k != "HYPERDRIVE_NO_PROGRESS"}
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).parents[1] / "src"), env.get("PYTHONPATH", "")])
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert done.stdout == "result\n"
+    assert done.stderr == ""

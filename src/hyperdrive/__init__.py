@@ -5,7 +5,8 @@ Data flow, one function per step::
     raw frame ──demosaic──▶ cube ──WhiteModel.predict(spectrum)──▶ white reference
         ──reflectance──▶ reflectance cube ──register──▶ VIS–SWIR cube ──terrain──▶ maps
 
-Heavy submodules (torch, OpenCV, xarray) load on first use of the names below.
+Heavy submodules (OpenCV, xarray) load on first use of the names below; optional dependency groups
+(``[mlp]``, ``[gpu]``, ``[dask]``, ``[sim]``, ``[report]``) only where a feature needs them.
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import TypeVar
 
+from rich.console import Console
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -44,9 +45,11 @@ def progress(
     """Iterate over ``items`` with a rich progress bar on stderr.
 
     The bar is drawn only when ``enabled`` and stderr is a terminal (and the environment variable
-    ``HYPERDRIVE_NO_PROGRESS`` is unset), so logs and CI stay clean.
+    ``HYPERDRIVE_NO_PROGRESS`` is unset), so logs, CI and piped output stay clean; it never writes
+    to stdout, which carries the commands' results.
     """
-    show = enabled and not os.environ.get("HYPERDRIVE_NO_PROGRESS")
+    console = Console(stderr=True)
+    show = enabled and not os.environ.get("HYPERDRIVE_NO_PROGRESS") and console.is_terminal
     if not show:
         yield from items
         return
@@ -57,7 +60,7 @@ def progress(
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
-    with Progress(*columns, transient=True) as bar:
+    with Progress(*columns, transient=True, console=console) as bar:
         if total is None and hasattr(items, "__len__"):
             total = len(items)  # type: ignore[arg-type]
         task = bar.add_task(description, total=total)

@@ -44,3 +44,11 @@ class ConfigurationError(HyperdriveError):
 
 class DiskFullError(HyperdriveError, OSError):
     """An output could not be written because its disk (or quota) is full; the message names the file."""
+
+
+class MissingExtraError(HyperdriveError, ImportError):
+    """A feature needs an optional dependency group (an "extra") that is not installed.
+
+    The message names the extra and the command that installs it, e.g.
+    ``pip install "hyperdrive-hsi[mlp]"``.
+    """

@@ -22,6 +22,9 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Simulate, train, evaluate, calibrate a drive, map terrain and write report.html under OUT."""
+        from hyperdrive._extras import require_extra
+
+        require_extra("demo")  # one line naming the [demo] extra, not the first module that is missing
         from hyperdrive.demo.report import plain_summary
         from hyperdrive.demo.run import run_demo
 

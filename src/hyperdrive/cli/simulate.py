@@ -35,6 +35,9 @@ def campaign(
     ] = None,
 ) -> None:
     """Simulate a calibration campaign (camera + spectrometer on white references) with ground truth."""
+    from hyperdrive._extras import require_extra
+
+    require_extra("sim")  # pvlib: one line naming the extra, before anything is written
     from hyperdrive.simulation.campaign import campaign_summary, simulate_campaign
     from hyperdrive.simulation.scenario import default_scenario, load_scenario
 
@@ -58,6 +61,9 @@ def campaign_recording(
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing folder.")] = False,
 ) -> None:
     """Simulate what the robot records during a campaign, with known faults (truth.json)."""
+    from hyperdrive._extras import require_extra
+
+    require_extra("sim")  # pvlib: one line naming the extra, before anything is written
     from hyperdrive.simulation.campaign_recording import simulate_campaign_recording
 
     start = time.perf_counter()

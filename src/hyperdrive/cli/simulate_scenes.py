@@ -39,6 +39,9 @@ def run_drive(
     ] = None,
 ) -> None:
     """Simulate a field drive: VNIR/SWIR cubes, RGB, labels, spectrometer readings and ground truth."""
+    from hyperdrive._extras import require_extra
+
+    require_extra("sim")  # pvlib: one line naming the extra, before anything is written
     from hyperdrive.simulation.drive import simulate_drive
     from hyperdrive.simulation.scenario import default_scenario, load_scenario
 
@@ -73,6 +76,9 @@ def run_testbed(
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Write into a non-empty folder.")] = False,
 ) -> None:
     """Simulate the soil-moisture testbed: 3×3 sand boxes from dry (box 9) to 48.1 % (box 1), probes, masks."""
+    from hyperdrive._extras import require_extra
+
+    require_extra("sim")  # pvlib: one line naming the extra, before anything is written
     from hyperdrive.simulation.testbed import simulate_testbed
 
     start = time.perf_counter()

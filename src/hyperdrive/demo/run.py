@@ -157,6 +157,9 @@ def run_demo(
         from hyperdrive.calibration.models.mlp import require_cuda
 
         require_cuda()  # before anything is simulated or written
+    from hyperdrive._extras import require_extra
+
+    require_extra("demo")  # the simulator, the MLP's CPU kernels and the report: before any work
     from rich.console import Console
 
     out_p = Path(out)

@@ -120,8 +120,10 @@ def format_info(info: dict[str, Any]) -> str:
 
 
 def plot_coverage(path: str | Path, out: str | Path) -> Path:
-    """PNG of the samples over the day (UTC hour), one row per day."""
-    import matplotlib
+    """PNG of the samples over the day (UTC hour), one row per day (needs the ``[report]`` extra)."""
+    from hyperdrive._extras import import_extra
+
+    matplotlib = import_extra("matplotlib", "report")
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -13,13 +13,18 @@ import io
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import matplotlib
+import numpy as np
+from numpy.typing import NDArray
+
+from hyperdrive._extras import require_extra
+
+require_extra("report")  # matplotlib: a missing one is a MissingExtraError naming the extra
+
+import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-import numpy as np
-from matplotlib.figure import Figure
-from numpy.typing import NDArray
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 __all__ = [
     "FIGURE_DPI",

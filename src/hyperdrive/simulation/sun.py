@@ -337,6 +337,10 @@ def solar_spectrum(
     (1401,)
     """
     import pandas as pd
+
+    from hyperdrive._extras import require_extra
+
+    require_extra("sim")
     from pvlib.atmosphere import get_relative_airmass
     from pvlib.solarposition import get_solarposition
     from pvlib.spectrum import spectrl2

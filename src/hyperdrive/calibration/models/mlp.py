@@ -4,8 +4,11 @@ Every camera pixel ``(r, c)`` owns a network ``n_bands → 24 → 10 → 10 → 
 every layer, trained with Adam on ``MSE + α·SAM`` (α = 0.1) for at most 1000 epochs and stopped early
 when the validation loss has not improved by 1e-4 for 10 epochs (the best weights are kept). The
 paper fits one scikit-learn ``MLPRegressor`` per pixel; here all pixels of a tile are trained together
-as stacked tensors (:mod:`~hyperdrive.calibration.models.mlp_core`), which gives the same independent
+as stacked arrays (:mod:`~hyperdrive.calibration.models.mlp_train`), which gives the same independent
 per-pixel models at a fraction of the cost.
+
+Dependencies: inference is plain NumPy (any install can apply a trained model); training on the CPU
+needs the ``[mlp]`` extra (numba kernels), training with ``device="cuda"`` the ``[gpu]`` extra (torch).
 
 Differences from scikit-learn, on purpose:
 
@@ -24,20 +27,18 @@ Examples
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import math
 import os
 import time
-from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
 
+from hyperdrive._extras import import_extra, require_extra
 from hyperdrive._util import progress
-from hyperdrive.calibration.models import mlp_core, mlp_train
+from hyperdrive.calibration.models import mlp_numpy, mlp_train
 from hyperdrive.calibration.models.base import Preprocessing, WhiteModel
 from hyperdrive.errors import ConfigurationError, InputError
 
@@ -60,7 +61,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "tile_pixels": 2048,
     "device": "cpu",
     "seed": 0,
-    # chunks trained concurrently on the CPU, one thread each (None: one per CPU core torch sees)
+    # chunks trained concurrently on the CPU, one thread each (None: one per CPU core this process may use)
     "num_threads": None,
 }
 
@@ -129,7 +130,8 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
 
 
 def require_cuda() -> None:
-    """Raise ConfigurationError unless torch sees a CUDA device."""
+    """Raise ConfigurationError unless torch sees a CUDA device (MissingExtraError without torch)."""
+    torch = import_extra("torch", "gpu")
     if not torch.cuda.is_available():
         raise ConfigurationError(
             "device 'cuda' was requested but torch sees no CUDA device (CPU-only build or no GPU); "
@@ -137,15 +139,12 @@ def require_cuda() -> None:
         )
 
 
-@contextlib.contextmanager
-def _torch_threads(n: int) -> Iterator[None]:
-    """Run with ``n`` torch intra-op CPU threads, restoring the old count afterwards."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
+def _cpu_workers() -> int:
+    """CPU cores this process may run on."""
     try:
-        yield
-    finally:
-        torch.set_num_threads(old)
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def _tile_shape(rows: int, cols: int, tile_pixels: int) -> tuple[int, int]:
@@ -163,7 +162,7 @@ class MLPWhiteModel(WhiteModel):
     preprocessing : Preprocessing
         Feature constants of the campaign the model was trained on.
     weights : list of (rows, cols, out_k, in_k) float32 arrays
-        Per-pixel layer weights (``torch.nn.Linear`` layout), layers ``n_bands → hidden… → n_bands``.
+        Per-pixel layer weights (``(out, in)`` as ``torch.nn.Linear``), layers ``n_bands → hidden… → n_bands``.
     biases : list of (rows, cols, out_k) float32 arrays
         Per-pixel layer biases.
     input_mean, input_scale : (n_bands,) float32 arrays
@@ -209,11 +208,12 @@ class MLPWhiteModel(WhiteModel):
         self.input_mean = _float32(input_mean)
         self.input_scale = _float32(input_scale)
         n_pix = rows * cols
-        # zero-copy torch views in the stacked (n_pixels, out, in) layout of mlp_core
-        self._tw = [torch.from_numpy(w).view(n_pix, w.shape[2], w.shape[3]) for w in self.weights]
-        self._tb = [torch.from_numpy(b).view(n_pix, b.shape[2]) for b in self.biases]
+        # zero-copy views in the stacked (n_pixels, out, in) layout of mlp_numpy
+        self._tw = [w.reshape(n_pix, w.shape[2], w.shape[3]) for w in self.weights]
+        self._tb = [b.reshape(n_pix, b.shape[2]) for b in self.biases]
         self._n_params = sum(w.size + b.size for w, b in zip(self.weights, self.biases, strict=True))
-        self._later: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None  # built on first one-sample predict
+        # layers 2… in the pixel-last layout, built on the first one-sample predict
+        self._later: tuple[list[NDArray[np.float32]], list[NDArray[np.float32]]] | None = None
 
     @property
     def layer_sizes(self) -> tuple[int, ...]:
@@ -246,31 +246,19 @@ class MLPWhiteModel(WhiteModel):
         if not np.all(np.isfinite(arr)):
             raise InputError("features contain NaN or inf; compute them with Preprocessing.features")
         xs = ((arr.astype(np.float32) - self.input_mean) / self.input_scale).astype(np.float32)
-        workers = 1 if self._n_params * arr.shape[0] < _SINGLE_THREAD_WORK else torch.get_num_threads()
-        # worker threads on single-threaded ops instead of torch's intra-op threads: they never wait
-        # for each other, which on a loaded machine is the difference between 0.1 s and 0.7 s
-        with _torch_threads(1):
-            if arr.shape[0] == 1:
-                # one white reference (the robot's case): layers 2… in the pixel-last layout
-                if self._later is None:
-                    self._later = mlp_core.pixel_last(self._tw, self._tb)
-                out = mlp_core.predict_one(
-                    self._tw,
-                    self._tb,
-                    self._later,
-                    torch.from_numpy(np.ascontiguousarray(xs[0])),
-                    chunk_pixels=_PREDICT_ONE_CHUNK_PIXELS,
-                    workers=workers,
-                )
-            else:
-                out = mlp_core.predict_chunked(
-                    self._tw,
-                    self._tb,
-                    torch.from_numpy(np.ascontiguousarray(xs)),
-                    chunk_pixels=_PREDICT_CHUNK_PIXELS,
-                    workers=workers,
-                )
-        return out.numpy().reshape(arr.shape[0], rows, cols, bands)
+        # worker threads over pixel chunks: they never wait for each other, which on a loaded machine
+        # is the difference between 0.1 s and 0.7 s
+        workers = 1 if self._n_params * arr.shape[0] < _SINGLE_THREAD_WORK else _cpu_workers()
+        if arr.shape[0] == 1:
+            # one white reference (the robot's case): layers 2… in the pixel-last layout
+            if self._later is None:
+                self._later = mlp_numpy.pixel_last(self._tw, self._tb)
+            out = mlp_numpy.predict_one(
+                self._tw, self._tb, self._later, xs[0], chunk_pixels=_PREDICT_ONE_CHUNK_PIXELS, workers=workers
+            )
+        else:
+            out = mlp_numpy.predict_chunked(self._tw, self._tb, xs, chunk_pixels=_PREDICT_CHUNK_PIXELS, workers=workers)
+        return out.reshape(arr.shape[0], rows, cols, bands)
 
     # -- storage ------------------------------------------------------------------------------------
     def to_arrays(self) -> dict[str, NDArray[Any]]:
@@ -319,9 +307,13 @@ class MLPWhiteModel(WhiteModel):
             Invalid options, or ``device="cuda"`` without CUDA.
         InputError
             No training samples, or non-finite training data.
+        MissingExtraError
+            ``[mlp]`` (numba) is not installed for the CPU, or ``[gpu]`` (torch) for ``device="cuda"``.
         """
         cfg = resolve_config(config)
-        device = torch.device(cfg["device"])
+        device = cfg["device"]
+        on_cpu = device == "cpu"
+        require_extra("mlp" if on_cpu else "gpu")  # before any work
         rows, cols, bands = data.cube_shape
         x_train = data.features("train")
         if x_train.shape[0] == 0:
@@ -333,8 +325,8 @@ class MLPWhiteModel(WhiteModel):
         scale = np.where(std > _MIN_SCALE, std, 1.0)
         has_val = data.n_samples("val") > 0
 
-        def standardise(x: NDArray[np.float32]) -> torch.Tensor:
-            return torch.from_numpy(((x - mean) / scale).astype(np.float32)).to(device)
+        def standardise(x: NDArray[np.float32]) -> Any:
+            return _on_device(((x - mean) / scale).astype(np.float32), device)
 
         sizes = (bands, *cfg["hidden"], bands)
         weights = [np.empty((rows, cols, o, i), np.float32) for i, o in itertools.pairwise(sizes)]
@@ -344,47 +336,46 @@ class MLPWhiteModel(WhiteModel):
         stopped = np.empty((rows, cols), np.bool_)
         tile_rows, tile_cols = _tile_shape(rows, cols, cfg["tile_pixels"])
         n_tiles = math.ceil(rows / tile_rows) * math.ceil(cols / tile_cols)
-        generator = torch.Generator().manual_seed(cfg["seed"])
+        # the numbers torch.Generator().manual_seed(seed) gave before torch became optional
+        generator = mlp_numpy.TorchCompatibleGenerator(cfg["seed"])
         tiles = data.pixel_tiles("train", tile_rows, tile_cols)
         val_tiles = data.pixel_tiles("val", tile_rows, tile_cols) if has_val else None
         started = time.perf_counter()
-        # chunks of 32 pixels make ops far too small to split across threads (on a loaded machine that
-        # costs up to 10×): ops run single-threaded and `num_threads` chunks train concurrently
-        workers = cfg["num_threads"] or max(1, min(torch.get_num_threads(), os.cpu_count() or 1))
-        on_cpu = device.type == "cpu"
-        with _torch_threads(1 if on_cpu else torch.get_num_threads()):
-            for rs, cs, x, y in progress(tiles, total=n_tiles, description="mlp tiles", enabled=show_progress):
-                xv = yv = None
-                if val_tiles is not None:
-                    vrs, vcs, xv_np, yv_np = next(val_tiles)
-                    assert (vrs, vcs) == (rs, cs), "train and validation tiles out of step"
-                    xv, yv = standardise(xv_np), _pixels_first(yv_np, device)
-                if not np.all(np.isfinite(y)):
-                    raise InputError(
-                        f"training targets of pixels rows {rs.start}:{rs.stop}, cols {cs.start}:{cs.stop} contain "
-                        "NaN or inf; check the campaign's camera counts"
-                    )
-                fit = mlp_train.train_tile(
-                    standardise(x),
-                    _pixels_first(y, device),
-                    xv,
-                    yv,
-                    hidden=tuple(cfg["hidden"]),
-                    alpha=cfg["alpha_sam"],
-                    lr=cfg["lr"],
-                    max_epochs=cfg["max_epochs"],
-                    patience=cfg["patience"],
-                    min_delta=cfg["min_delta"],
-                    batch_size=cfg["batch_size"],
-                    generator=generator,
-                    workers=workers if on_cpu else 1,
+        # pixel groups are far too small to split across threads (on a loaded machine that costs up
+        # to 10×): kernels run single-threaded and `num_threads` groups train concurrently
+        workers = cfg["num_threads"] or _cpu_workers()
+        for rs, cs, x, y in progress(tiles, total=n_tiles, description="mlp tiles", enabled=show_progress):
+            xv = yv = None
+            if val_tiles is not None:
+                vrs, vcs, xv_np, yv_np = next(val_tiles)
+                assert (vrs, vcs) == (rs, cs), "train and validation tiles out of step"
+                xv, yv = standardise(xv_np), _pixels_first(yv_np, device)
+            if not np.all(np.isfinite(y)):
+                raise InputError(
+                    f"training targets of pixels rows {rs.start}:{rs.stop}, cols {cs.start}:{cs.stop} contain "
+                    "NaN or inf; check the campaign's camera counts"
                 )
-                tr, tc = rs.stop - rs.start, cs.stop - cs.start
-                for full, part in zip((*weights, *biases), (*fit.weights, *fit.biases), strict=True):
-                    full[rs, cs] = part.reshape(tr, tc, *part.shape[1:])
-                epochs[rs, cs] = fit.epochs.reshape(tr, tc)
-                best_loss[rs, cs] = fit.best_loss.reshape(tr, tc)
-                stopped[rs, cs] = fit.stopped_early.reshape(tr, tc)
+            fit = mlp_train.train_tile(
+                standardise(x),
+                _pixels_first(y, device),
+                xv,
+                yv,
+                hidden=tuple(cfg["hidden"]),
+                alpha=cfg["alpha_sam"],
+                lr=cfg["lr"],
+                max_epochs=cfg["max_epochs"],
+                patience=cfg["patience"],
+                min_delta=cfg["min_delta"],
+                batch_size=cfg["batch_size"],
+                generator=generator,
+                workers=workers if on_cpu else 1,
+            )
+            tr, tc = rs.stop - rs.start, cs.stop - cs.start
+            for full, part in zip((*weights, *biases), (*fit.weights, *fit.biases), strict=True):
+                full[rs, cs] = part.reshape(tr, tc, *part.shape[1:])
+            epochs[rs, cs] = fit.epochs.reshape(tr, tc)
+            best_loss[rs, cs] = fit.best_loss.reshape(tr, tc)
+            stopped[rs, cs] = fit.stopped_early.reshape(tr, tc)
         metrics = {
             "fit_seconds": time.perf_counter() - started,
             "n_tiles": n_tiles,
@@ -408,16 +399,27 @@ class MLPWhiteModel(WhiteModel):
 
 
 def _float32(a: NDArray[Any]) -> NDArray[np.float32]:
-    """C-contiguous, writable float32 (torch.from_numpy warns on read-only arrays)."""
+    """C-contiguous, writable float32."""
     out = np.ascontiguousarray(a, dtype=np.float32)
     return out if out.flags.writeable else out.copy()
 
 
-def _pixels_first(y: NDArray[np.float32], device: torch.device) -> torch.Tensor:
-    """(n, tr, tc, bands) targets → (tr·tc, bands, n) tensor, the layout of :mod:`mlp_core`.
+def _on_device(a: NDArray[np.float32], device: str) -> Any:
+    """``a`` itself on the CPU; a torch tensor on ``device`` otherwise (the torch engine's input)."""
+    if device == "cpu":
+        return a
+    torch = import_extra("torch", "gpu")
+    return torch.from_numpy(a).to(device)
+
+
+def _pixels_first(y: NDArray[np.float32], device: str) -> Any:
+    """(n, tr, tc, bands) targets → (tr·tc, bands, n), the layout of :mod:`mlp_train`.
 
     A strided view on the CPU (no copy of a tile that may hold gigabytes); ``train_tile`` copies one
     cache-sized chunk of pixels at a time.
     """
     n, tr, tc, bands = y.shape
+    if device == "cpu":
+        return y.reshape(n, tr * tc, bands).transpose(1, 2, 0)
+    torch = import_extra("torch", "gpu")
     return torch.from_numpy(y.reshape(n, tr * tc, bands)).permute(1, 2, 0).to(device)

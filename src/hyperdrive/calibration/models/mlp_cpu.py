@@ -18,10 +18,10 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
 
 from hyperdrive.calibration.models.mlp_kernels import LANES, kernels
+from hyperdrive.calibration.models.mlp_numpy import TorchCompatibleGenerator
 
 __all__ = ["SWEEP_EPOCHS", "LaneFit", "train_tile_lanes"]
 
@@ -41,7 +41,9 @@ class LaneFit:
     stopped: NDArray[np.bool_]
 
 
-def pack_params(weights: list[torch.Tensor], biases: list[torch.Tensor], pixels: NDArray[np.int64]) -> NDArray:
+def pack_params(
+    weights: list[NDArray[np.float32]], biases: list[NDArray[np.float32]], pixels: NDArray[np.int64]
+) -> NDArray:
     """Per-pixel ``(P, out, in)`` / ``(P, out)`` parameters → group vectors ``(G, n_params·LANES)``.
 
     ``pixels`` (G·LANES,) names the pixel of every lane (padding lanes repeat a pixel).
@@ -49,7 +51,7 @@ def pack_params(weights: list[torch.Tensor], biases: list[torch.Tensor], pixels:
     parts = []
     for w, b in zip(weights, biases, strict=True):
         for t in (w, b):
-            a = t.detach().cpu().numpy()[pixels]
+            a = np.asarray(t)[pixels]
             a = a.reshape(-1, LANES, int(np.prod(a.shape[1:])))
             parts.append(a.transpose(0, 2, 1).reshape(a.shape[0], -1))
     return np.ascontiguousarray(np.concatenate(parts, axis=1), dtype=np.float32)
@@ -141,8 +143,8 @@ def train_tile_lanes(
     y_train: NDArray[np.float32],
     x_val: NDArray[np.float32] | None,
     y_val: NDArray[np.float32] | None,
-    weights: list[torch.Tensor],
-    biases: list[torch.Tensor],
+    weights: list[NDArray[np.float32]],
+    biases: list[NDArray[np.float32]],
     *,
     alpha: float,
     lr: float,
@@ -150,7 +152,7 @@ def train_tile_lanes(
     patience: int,
     min_delta: float,
     batch_size: int,
-    shuffle: torch.Generator,
+    shuffle: TorchCompatibleGenerator,
     early_stopping: bool,
     workers: int,
     compact_fraction: float,
@@ -159,7 +161,7 @@ def train_tile_lanes(
 
     Parameters are those of :func:`mlp_train.train_tile` (``y_train`` ``(P, n_out, n)``, ``y_val``
     ``(P, n_out, n_val)`` or None), plus the initial ``weights``/``biases`` and the generator of the
-    per-epoch shuffles (``torch.randperm``, the order the torch trainer uses).
+    per-epoch shuffles (:meth:`~mlp_numpy.TorchCompatibleGenerator.randperm`, the order the torch trainer draws).
     """
     found = kernels()
     train_epoch, eval_loss = found["train_epoch"], found["eval_loss"]
@@ -228,9 +230,7 @@ def train_tile_lanes(
 
         epoch = 0
         while epoch < max_epochs:
-            orders = [
-                torch.randperm(n, generator=shuffle).numpy() for _ in range(min(SWEEP_EPOCHS, max_epochs - epoch))
-            ]
+            orders = [shuffle.randperm(n) for _ in range(min(SWEEP_EPOCHS, max_epochs - epoch))]
             n_sched = state.theta.shape[0]
             shares = [range(w, n_sched, workers) for w in range(workers)]
             list(pool.map(sweep, shares, [epoch] * workers, [orders] * workers))

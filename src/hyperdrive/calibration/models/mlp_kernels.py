@@ -31,15 +31,20 @@ import threading
 from contextlib import contextmanager
 from typing import Any
 
-import numba
 import numpy as np
-from llvmlite import ir
-from numba.core import cgutils, types
-from numba.core import config as numba_config
-from numba.core.compiler import Compiler
-from numba.extending import intrinsic
 
-from hyperdrive.calibration.models.mlp_core import COS_CLAMP, NORM_EPS
+from hyperdrive._extras import require_extra
+
+require_extra("mlp")  # numba and llvmlite: a missing one is a MissingExtraError naming the extra
+
+import numba  # noqa: E402
+from llvmlite import ir  # noqa: E402
+from numba.core import cgutils, types  # noqa: E402
+from numba.core import config as numba_config  # noqa: E402
+from numba.core.compiler import Compiler  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
+
+from hyperdrive.calibration.models.mlp_numpy import COS_CLAMP, NORM_EPS  # noqa: E402
 
 __all__ = ["BLOCK", "LANES", "kernels"]
 

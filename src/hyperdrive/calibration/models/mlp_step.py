@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import functools
 
-import torch
+from hyperdrive._extras import require_extra
 
-from hyperdrive.calibration.models.mlp_core import COS_CLAMP, NORM_EPS
+require_extra("gpu")  # torch: a missing one is a MissingExtraError naming the extra
+
+import torch  # noqa: E402
+
+from hyperdrive.calibration.models.mlp_numpy import COS_CLAMP, NORM_EPS  # noqa: E402
 
 __all__ = ["StepBuffers", "backward", "const_tensor", "forward_cached", "loss_gradient"]
 

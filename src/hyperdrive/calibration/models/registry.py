@@ -1,7 +1,7 @@
 """Registry of white-reference models: name → :class:`~hyperdrive.calibration.models.base.WhiteModel` subclass.
 
-``mlp`` is resolved on first access (importing torch only then); ``mlr`` and ``lowrank`` are plain
-NumPy. Register another model with ``WHITE_MODELS["name"] = cls``.
+``mlp`` is resolved on first access; its inference is plain NumPy, its training needs the ``[mlp]``
+extra (numba) or, on a GPU, ``[gpu]`` (torch); ``mlr``, ``lowrank`` and ``physical`` are plain NumPy. Register another model with ``WHITE_MODELS["name"] = cls``.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from hyperdrive.calibration.models.base import WhiteModel
 from hyperdrive.calibration.models.lowrank import LowRankWhiteModel
 from hyperdrive.calibration.models.mlr import MLRWhiteModel
 from hyperdrive.calibration.models.physical import PhysicalWhiteModel
-from hyperdrive.errors import ConfigurationError
+from hyperdrive.errors import ConfigurationError, MissingExtraError
 
 __all__ = ["WHITE_MODELS", "UnknownModelError"]
 
@@ -36,6 +36,8 @@ class _WhiteModelRegistry(dict[str, type[WhiteModel]]):
         module_name, _, attr = self._lazy[key].partition(":")
         try:
             module = importlib.import_module(module_name)
+        except MissingExtraError:
+            raise
         except ImportError as exc:
             raise UnknownModelError(f"white model {key!r} is not available ({type(exc).__name__}: {exc})") from None
         cls = getattr(module, attr, None)

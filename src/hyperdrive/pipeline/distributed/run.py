@@ -73,6 +73,9 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> 
     if workers is None and scheduler is None:
         yield None
         return
+    from hyperdrive._extras import require_extra
+
+    require_extra("dask")
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -283,6 +286,9 @@ def _check_model_fits_store(model: Any, model_path: Path, ds: Any, store: Path) 
 
 def _output_dataset(model: Any, model_path: Path, ds: Any, store: Path, chunk: int, dark_scaling: str) -> Any:
     """Lazy (unwritten) labelled output: ``reflectance`` with coordinates and provenance attrs."""
+    from hyperdrive._extras import require_extra
+
+    require_extra("dask")
     import dask.array as da
     import xarray as xr
 
