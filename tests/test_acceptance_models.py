@@ -18,6 +18,9 @@ from hyperdrive.cli import run
 from hyperdrive.io.campaign import open_campaign
 from hyperdrive.simulation.campaign import simulate_campaign
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 METHODS = ("mlr", "mlp", "lowrank")
 #: epoch cap of the MLP here (as the demo's tiny preset) [epochs]
 MLP_EPOCHS = 15

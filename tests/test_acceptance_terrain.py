@@ -22,6 +22,9 @@ from hyperdrive.simulation.campaign import campaign_days, simulate_campaign
 from hyperdrive.simulation.drive import simulate_drive
 from hyperdrive.simulation.testbed import simulate_testbed
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 #: issue 5: vegetation IoU against truth on calibrated cubes, every scored frame
 MIN_VEGETATION_IOU = 0.9
 #: testbed regression on calibrated cubes

@@ -206,6 +206,7 @@ def test_store_without_dark_metadata_falls_back_to_the_mean(tmp_path: Path, rng:
     np.testing.assert_allclose(model.predict(1.0), darks.mean(axis=0), rtol=1e-6)
 
 
+@pytest.mark.extra("sim")
 def test_simulated_campaign_darks_give_the_unit_dark(tmp_path: Path) -> None:
     """The fitted model predicts the simulator's dark at any temperature; the minimum dark does not."""
     store = simulate_campaign(tmp_path / "c.zarr", camera="swir", preset="tiny", seed=1, show_progress=False)

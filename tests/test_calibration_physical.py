@@ -128,6 +128,7 @@ def sim_swir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     )
 
 
+@pytest.mark.extra("sim")
 def test_dark_models_follow_exposure_and_temperature(sim_swir: Path) -> None:
     from hyperdrive.io.campaign import open_campaign
     from hyperdrive.sensors.camera import load_camera
@@ -161,6 +162,7 @@ def test_dark_models_follow_exposure_and_temperature(sim_swir: Path) -> None:
         train_white_model(c, "physical", dark="guess", show_progress=False)
 
 
+@pytest.mark.extra("sim")
 def test_cli_train_options(sim_swir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from hyperdrive.cli import run
 
@@ -181,6 +183,7 @@ def test_cli_train_options(sim_swir: Path, tmp_path: Path, capsys: pytest.Captur
     assert err.count("hyperdrive: error:") == 3
 
 
+@pytest.mark.extra("sim", "dask")
 def test_streaming_and_dask_use_the_frame_dark(sim_swir: Path, tmp_path: Path) -> None:
     from hyperdrive.io.campaign import open_campaign
     from hyperdrive.pipeline.streaming.calibrator import Calibrator, _WhiteState

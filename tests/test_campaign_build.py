@@ -35,6 +35,9 @@ from hyperdrive.sensors.camera import load_camera
 from hyperdrive.simulation.campaign import simulate_campaign
 from hyperdrive.simulation.campaign_recording import simulate_campaign_recording
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 #: required precision and recall of the fault detection
 MIN_PRECISION = MIN_RECALL = 0.95
 #: share of a dark recording's captures the capped-frame rule must recognise when given as a main source

@@ -19,6 +19,9 @@ import pytest
 
 from hyperdrive.cli import EXIT_USER_ERROR, run
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 Env = dict[str, Path]
 
 
@@ -396,6 +399,7 @@ def test_bad_input_in_a_real_process(env: Env, case: str, extra: list[str]) -> N
     _one_line(result.returncode, result.stderr, needle)
 
 
+@pytest.mark.extra("dask")
 def test_damaged_store_on_dask_workers_is_one_line_and_leaves_nothing(env: Env) -> None:
     """A chunk that fails to decode on a worker: one line (no worker report), no partial output; a retry works."""
     import shutil

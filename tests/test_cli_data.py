@@ -83,6 +83,7 @@ def swir_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return train_white_model(root / "swir.zarr", "mlr", show_progress=False, seed=0).save(root / "swir.npz")
 
 
+@pytest.mark.extra("sim")
 def test_calibrate_corrupt_inputs(tmp_path: Path, swir_model: Path, capsys: pytest.CaptureFixture[str]) -> None:
     model = ["--swir-model", str(swir_model), "--out", str(tmp_path / "out")]
     # a bag that is not a bag
@@ -116,6 +117,7 @@ def test_calibrate_corrupt_inputs(tmp_path: Path, swir_model: Path, capsys: pyte
     )
 
 
+@pytest.mark.extra("sim")
 def test_calibrate_bad_frames_are_reported_not_fatal(
     tmp_path: Path, swir_model: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -24,6 +24,12 @@ from test_calibration_support import make_campaign
 PYPROJECT = Path(__file__).parents[1] / "pyproject.toml"
 
 
+#: modules of the extras that the core's own libraries never import. xarray probes for dask once and
+#: caches the answer, so hiding an installed dask afterwards would break xarray, not what a core
+#: install sees (there xarray finds no dask and never imports it); distributed stands for [dask]
+CORE_INVISIBLE = sorted({m for _, modules in EXTRAS.values() for m in modules} - {"dask"})
+
+
 def _hide(monkeypatch: pytest.MonkeyPatch, *modules: str) -> None:
     """Make ``modules`` (and their submodules) unimportable, and forget hyperdrive modules importing them."""
     for name in list(sys.modules):
@@ -112,7 +118,7 @@ def test_mlp_training_without_mlp_extra(
 def test_core_models_train_without_any_extra(
     monkeypatch: pytest.MonkeyPatch, campaign, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    _hide(monkeypatch, *{m for _, modules in EXTRAS.values() for m in modules})
+    _hide(monkeypatch, *CORE_INVISIBLE)
     # (the physical model's default response features need a built-in camera; the test camera has none)
     for method, extra_args in (("mlr", []), ("lowrank", []), ("physical", ["--features", "nearest"])):
         out = tmp_path / f"{method}.npz"
@@ -139,12 +145,12 @@ def test_dask_commands_without_dask_extra(
 ) -> None:
     from hyperdrive.pipeline.distributed.run import dask_client
 
-    _hide(monkeypatch, "distributed", "dask")
-    with pytest.raises(MissingExtraError, match=r"\[dask\]"), dask_client(workers=1):
-        pass
     model = tmp_path / "m.npz"
     assert run(["train", str(campaign.path), "--method", "mlr", "--out", str(model)]) == 0
     capsys.readouterr()
+    _hide(monkeypatch, "distributed")  # (see CORE_INVISIBLE)
+    with pytest.raises(MissingExtraError, match=r"\[dask\]"), dask_client(workers=1):
+        pass
     code = run(["calibrate-distributed", str(model), str(campaign.path), "--out", str(tmp_path / "out")])
     assert code == EXIT_USER_ERROR
     _one_line_naming(capsys.readouterr().err, "dask")
@@ -172,7 +178,9 @@ def test_figures_without_report_extra(
     png = tmp_path / "coverage.png"
     code = run(["campaign", "info", str(campaign.path), "--plot", str(png)])
     assert code == EXIT_USER_ERROR
-    _one_line_naming(capsys.readouterr().err, "report")
+    captured = capsys.readouterr()
+    _one_line_naming(captured.err, "report")
+    assert captured.out == ""  # refused before the summary
     assert not png.exists()
 
 
@@ -202,7 +210,7 @@ def test_mlp_inference_needs_no_extra(monkeypatch: pytest.MonkeyPatch, tmp_path:
         _preprocessing(rows, cols, bands), weights, biases, np.zeros(bands, np.float32), np.ones(bands, np.float32)
     )
     path = model.save(tmp_path / "mlp.npz")
-    _hide(monkeypatch, *{m for _, modules in EXTRAS.values() for m in modules})
+    _hide(monkeypatch, *CORE_INVISIBLE)
     loaded = load_white_model(path)
     x = rng.uniform(0.2, 1.0, (3, bands)).astype(np.float32)
     expected = np.maximum(

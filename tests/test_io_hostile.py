@@ -104,6 +104,7 @@ def test_real_swir_sidecar_saturation_value_is_exposed(tmp_path: Path) -> None:
     assert load_camera("vnir").saturation_value == load_camera("vnir").saturation_count == 1023
 
 
+@pytest.mark.extra("sim")
 def test_campaigns_and_models_use_the_sidecar_saturation(tmp_path: Path) -> None:
     from hyperdrive.calibration.models import train_white_model
     from hyperdrive.io.campaign import open_campaign

@@ -355,12 +355,14 @@ def _check_e2e(errors: dict[tuple[str, str, str], np.ndarray], camera: str) -> N
     assert checked >= 6
 
 
+@pytest.mark.extra("sim")
 @pytest.mark.slow
 @pytest.mark.skipif(not _HAVE_E2E, reason="needs hyperdrive.simulation.drive/campaign and hyperdrive.calibration")
 def test_end_to_end_simulated_drive_recovers_targets(e2e_errors: dict[tuple[str, str, str], np.ndarray]) -> None:
     _check_e2e(e2e_errors, "vnir")
 
 
+@pytest.mark.extra("sim")
 @pytest.mark.slow
 @pytest.mark.skipif(not _HAVE_E2E, reason="needs hyperdrive.simulation.drive/campaign and hyperdrive.calibration")
 def test_end_to_end_simulated_drive_recovers_swir_targets(e2e_errors: dict[tuple[str, str, str], np.ndarray]) -> None:

@@ -71,6 +71,7 @@ def test_pixel_tiles_cover_once() -> None:
         pixel_tiles((7, 10), 0, 4)
 
 
+@pytest.mark.extra("dask")
 def test_mlr_fit_on_two_workers_identical_to_single_process(client, tmp_path: Path, rng) -> None:
     from hyperdrive.calibration.models import train_white_model
 
@@ -83,6 +84,7 @@ def test_mlr_fit_on_two_workers_identical_to_single_process(client, tmp_path: Pa
     assert (tmp_path / "m.npz").exists()
 
 
+@pytest.mark.extra("dask")
 def test_calibrate_store_by_frame_identical(client, tmp_path: Path, rng) -> None:
     from hyperdrive.calibration.models import train_white_model
 
@@ -111,6 +113,7 @@ def _reflectance(path: Path) -> np.ndarray:
         return ds["reflectance"].values
 
 
+@pytest.mark.extra("dask")
 def test_calibrate_store_writes_a_labelled_consolidated_dataset(tmp_path: Path, rng) -> None:
     import xarray as xr
 
@@ -141,6 +144,7 @@ def test_calibrate_store_writes_a_labelled_consolidated_dataset(tmp_path: Path, 
     assert zarr.open_group(str(out), mode="r").metadata.consolidated_metadata is not None
 
 
+@pytest.mark.extra("dask")
 def test_failed_calibrate_store_leaves_nothing_and_a_retry_works(tmp_path: Path, rng, monkeypatch) -> None:
     from hyperdrive.calibration.models import train_white_model
     from hyperdrive.pipeline.distributed import run as distributed
@@ -185,6 +189,7 @@ def test_calibrate_store_refuses_another_cameras_model(tmp_path: Path, rng) -> N
     assert not (tmp_path / "r.zarr").exists()
 
 
+@pytest.mark.extra("dask")
 def test_map_tasks_in_process_and_errors(tmp_path: Path) -> None:
     assert map_tasks(pow, [(2, 3), (3, 2)]) == [8, 9]
     with pytest.raises(ConfigurationError, match="not both"), dask_client(workers=1, scheduler="tcp://x:1"):
@@ -201,6 +206,7 @@ def test_map_tasks_in_process_and_errors(tmp_path: Path) -> None:
         calibrate_store_distributed("m.npz", tmp_path / "missing.zarr", tmp_path / "o.zarr", chunk=0)
 
 
+@pytest.mark.extra("dask")
 def test_cli_fit_and_calibrate_distributed_on_a_local_cluster(tmp_path: Path, rng) -> None:
     from hyperdrive.calibration.models import load_white_model, train_white_model
     from hyperdrive.cli import run

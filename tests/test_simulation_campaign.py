@@ -21,6 +21,9 @@ from hyperdrive.simulation.campaign import (
 from hyperdrive.simulation.presets import PRESETS, get_preset
 from hyperdrive.simulation.sensors import CameraSimulator
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 #: mean of many exposures vs expected_white_counts [relative]
 MEAN_RTOL = 0.01
 #: acceptance: share of saturated campaign pixels

@@ -25,6 +25,9 @@ from hyperdrive.simulation.scenes import (
     load_homography,
 )
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 #: tiny preset (binning 8) shapes
 VNIR_SHAPE, SWIR_SHAPE, RGB_SHAPE = (26, 50, 24), (21, 26, 9), (256, 308)
 #: share of the overlap where warped cube labels must agree with the RGB labels

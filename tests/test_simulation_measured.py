@@ -21,6 +21,9 @@ from hyperdrive.sensors.camera import load_camera
 from hyperdrive.simulation.rawsensor import RawSensor
 from hyperdrive.simulation.sensors import CameraSimulator, noon_reference_irradiance
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 MEASURED = Path(__file__).resolve().parents[1].parent / "shared" / "sensors" / "hyper_drive" / "measured"
 DARK_FILE = MEASURED / "swir_dark_5ms_25C.raw"
 WHITE_FILE = MEASURED / "swir_white_reference.npy"

@@ -20,6 +20,9 @@ from hyperdrive.simulation.rawsensor import RawSensor, position_weights
 from hyperdrive.simulation.scenes import make_drive_scene
 from hyperdrive.simulation.sensors import CameraSimulator
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 NAME = "sim_drive_0000"
 #: full sensor sizes (rows, cols) of the vendor XMLs
 SENSOR = {"vnir": (1088, 2048), "swir": (512, 640)}

@@ -19,6 +19,9 @@ from hyperdrive.simulation.sensors import (
 )
 from hyperdrive.simulation.sun import WAVELENGTH_NM
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 #: relative agreement of a mean of many noisy frames with the expectation
 MEAN_RTOL = 0.01
 

@@ -44,6 +44,7 @@ def test_day_time_ns_local_clock() -> None:
     assert int(t) == int(np.datetime64("2023-06-14T16:00:00", "ns").astype(np.int64))
 
 
+@pytest.mark.extra("sim")
 def test_noon_exceeds_dawn_at_every_wavelength() -> None:
     day = DAYS["clear"]
     s = solar_spectrum(day.time_ns(np.array([6.0, 13.0])), weather=day.weather)
@@ -53,6 +54,7 @@ def test_noon_exceeds_dawn_at_every_wavelength() -> None:
     assert s.zenith_deg[1] < 25.0 < s.zenith_deg[0]
 
 
+@pytest.mark.extra("sim")
 def test_scalar_time_gives_1d_fields() -> None:
     s = solar_spectrum(DAYS["clear"].time_ns(13.0))
     assert s.direct_normal.shape == (WAVELENGTH_NM.size,)
@@ -60,6 +62,7 @@ def test_scalar_time_gives_1d_fields() -> None:
     assert np.ndim(s.zenith_deg) == 0
 
 
+@pytest.mark.extra("sim")
 @pytest.mark.parametrize("centre", [940.0, 1130.0])
 def test_water_vapour_dips(centre: float) -> None:
     s = solar_spectrum(DAYS["wet"].time_ns(13.0), weather=DAYS["wet"].weather)
@@ -70,6 +73,7 @@ def test_water_vapour_dips(centre: float) -> None:
     assert gh[k] < (1 - DIP_DEPTH) * min(gh[_idx(centre - 30)], gh[_idx(centre + 30)])
 
 
+@pytest.mark.extra("sim")
 def test_wetter_air_absorbs_more_at_940() -> None:
     t = DAYS["clear"].time_ns(13.0)
     dry = solar_spectrum(t, weather=DAYS["clear"].weather).direct_normal[_idx(940)]
@@ -77,12 +81,14 @@ def test_wetter_air_absorbs_more_at_940() -> None:
     assert wet < 0.9 * dry
 
 
+@pytest.mark.extra("sim")
 def test_night_is_dark() -> None:
     s = solar_spectrum(DAYS["clear"].time_ns(1.0))
     assert np.all(s.direct_normal == 0)
     assert np.all(s.diffuse_horizontal == 0)
 
 
+@pytest.mark.extra("sim")
 def test_clouds_dim_beam_and_raise_diffuse_share() -> None:
     t = DAYS["clear"].time_ns(13.0)
     clear = solar_spectrum(t, cloud=0.0)
@@ -112,6 +118,7 @@ def test_cloud_process_mean() -> None:
     assert tau.mean() == pytest.approx(3.0, rel=0.25)
 
 
+@pytest.mark.extra("sim")
 def test_irradiance_on_plane_hand_values() -> None:
     s = solar_spectrum(DAYS["clear"].time_ns(13.0))
     facing = irradiance_on_plane(s, tilt_deg=float(s.zenith_deg), azimuth_deg=float(s.azimuth_deg), sky_view=0.0)
@@ -122,6 +129,7 @@ def test_irradiance_on_plane_hand_values() -> None:
     np.testing.assert_allclose(shade, 0.5 * s.diffuse_horizontal, rtol=1e-9)
 
 
+@pytest.mark.extra("sim")
 def test_irradiance_on_plane_broadcasts_over_times() -> None:
     s = solar_spectrum(DAYS["clear"].time_ns(np.array([9.0, 12.0, 15.0])))
     e = irradiance_on_plane(s, tilt_deg=10.0, azimuth_deg=180.0, sky_view=0.8, shadowed=np.array([0, 1, 0]))
@@ -129,6 +137,7 @@ def test_irradiance_on_plane_broadcasts_over_times() -> None:
     assert e[1].sum() < e[0].sum()
 
 
+@pytest.mark.extra("sim")
 def test_errors() -> None:
     t = DAYS["clear"].time_ns(13.0)
     with pytest.raises(InputError, match="integer nanoseconds"):

@@ -30,6 +30,7 @@ def test_box_truth_follows_the_paper() -> None:
     assert all(a > b for a, b in itertools.pairwise(BOX_MOISTURE_PCT))
 
 
+@pytest.mark.extra("sim")
 def test_layout_masks_and_truth(bed: Path) -> None:
     manifest = json.loads((bed / "drive.json").read_text())
     assert manifest["kind"] == "testbed"
@@ -56,6 +57,7 @@ def test_layout_masks_and_truth(bed: Path) -> None:
     assert not np.array_equal(masks[0], masks[1])  # the robot stopped at slightly different poses
 
 
+@pytest.mark.extra("sim")
 def test_wet_sand_darker_in_swir(bed: Path) -> None:
     mask = np.load(bed / "TESTBED" / "sim_testbed_0000_box_mask_swir.npy")
     refl = np.load(bed / "TRUTH" / "sim_testbed_0000_swir_reflectance.npy")
@@ -63,6 +65,7 @@ def test_wet_sand_darker_in_swir(bed: Path) -> None:
     assert np.all(wet < dry)
 
 
+@pytest.mark.extra("sim")
 def test_probe_readings(bed: Path) -> None:
     boxes = json.loads((bed / "TESTBED" / "boxes.json").read_text())["boxes"]
     assert [b["id"] for b in boxes] == list(range(1, 10))
@@ -82,6 +85,7 @@ def test_probe_readings_are_seeded() -> None:
     assert a.shape == (9, N_PROBE_READINGS)
 
 
+@pytest.mark.extra("sim")
 def test_deterministic(bed: Path, tmp_path: Path) -> None:
     again = simulate_testbed(tmp_path / "b", preset="tiny", seed=0, captures=1, show_progress=False)
     for rel in ("TESTBED/boxes.json", "SWIR_RAW/sim_testbed_0000.npy", "TESTBED/sim_testbed_0000_box_mask_rgb.npy"):
@@ -97,6 +101,7 @@ def test_errors(tmp_path: Path) -> None:
         simulate_testbed(tmp_path / "a", preset="big")
 
 
+@pytest.mark.extra("sim")
 def test_cli_testbed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code = run(["simulate", "testbed", str(tmp_path / "t"), "--preset", "tiny", "--captures", "1"])
     assert code == 0

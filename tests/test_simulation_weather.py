@@ -72,6 +72,7 @@ def test_tilted_plane_composes_attitude_and_heading() -> None:
     assert facing == pytest.approx(90.0)
 
 
+@pytest.mark.extra("sim")
 def test_scenario_file_sets_the_physical_settings(tmp_path) -> None:
     import json
 

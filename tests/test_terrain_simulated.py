@@ -15,6 +15,9 @@ import pytest
 from hyperdrive.registration import Registrar
 from hyperdrive.terrain import fit_moisture_model, vegetation_iou
 
+# simulated data (solar spectra from pvlib): skipped with the reason without the [sim] extra
+pytestmark = pytest.mark.extra("sim")
+
 #: acceptance: vegetation IoU against truth on calibrated cubes
 MIN_VEGETATION_IOU = 0.9
 #: frames with less vegetation than this are skipped (binary Otsu assumes two classes are present)

@@ -58,6 +58,10 @@ def info(
     """Samples per day and hour, integration times, temperatures, irradiance, darks, rejections."""
     from hyperdrive.io.campaign_tools import campaign_info, format_info, plot_coverage
 
+    if plot is not None:
+        from hyperdrive._extras import require_extra
+
+        require_extra("report")  # matplotlib: refused before the summary is printed
     summary = campaign_info(campaign)
     typer.echo(json.dumps(summary, indent=1) if as_json else format_info(summary))
     if plot is not None:
