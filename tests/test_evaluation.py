@@ -56,6 +56,7 @@ def test_baselines_recover_a_scaled_white(tmp_path: Path) -> None:
         oracle(frame)
 
 
+@pytest.mark.extra("sim")  # simulates its campaigns
 def test_leave_one_day_out_end_to_end(tmp_path: Path) -> None:
     report = leave_one_day_out(
         tmp_path / "lodo", preset="tiny", methods=("mlr", "physical"), frames=2, held_out=("wet",),
@@ -82,6 +83,7 @@ def test_leave_one_day_out_end_to_end(tmp_path: Path) -> None:
         leave_one_day_out(tmp_path / "y", methods=("nope",), show_progress=False)
 
 
+@pytest.mark.extra("sim")  # simulates its campaigns
 def test_heldout_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from hyperdrive.cli import run
 

@@ -164,9 +164,14 @@ def test_simulator_without_sim_extra(
     _hide(monkeypatch, "pvlib")
     with pytest.raises(MissingExtraError, match=r"\[sim\]"):
         solar_spectrum(DAYS["clear"].time_ns(13.0))
-    code = run(["simulate", "campaign", str(tmp_path / "c.zarr"), "--preset", "tiny"])
-    assert code == EXIT_USER_ERROR
-    _one_line_naming(capsys.readouterr().err, "sim")
+    for args in (
+        ["simulate", "campaign", str(tmp_path / "c.zarr"), "--preset", "tiny"],
+        ["heldout", str(tmp_path / "h")],
+    ):
+        assert run(args) == EXIT_USER_ERROR
+        _one_line_naming(capsys.readouterr().err, "sim")
+    assert not (tmp_path / "c.zarr").exists()
+    assert not (tmp_path / "h").exists()
 
 
 def test_figures_without_report_extra(

@@ -26,6 +26,9 @@ def heldout(
     device: Annotated[str, typer.Option("--device", callback=_opt.DEVICES, help="cpu or cuda (mlp only).")] = "cpu",
 ) -> None:
     """Leave one day out: train without each day, drive on it, score Spectralon and grey tiles per band."""
+    from hyperdrive._extras import require_extra
+
+    require_extra("sim")  # it simulates the campaigns and drives: one line naming the extra, before any work
     from rich.console import Console
     from rich.table import Table
 
