@@ -33,6 +33,9 @@ def heldout(
     ] = True,
 ) -> None:
     """Leave one day out: train without each day, drive on it, score Spectralon and grey tiles per band."""
+    from hyperdrive._extras import require_extra
+
+    require_extra("sim")  # it simulates the campaigns and drives: one line naming the extra, before any work
     from rich.console import Console
     from rich.table import Table
 

@@ -338,6 +338,10 @@ def solar_spectrum(
     (1401,)
     """
     import pandas as pd
+
+    from hyperdrive._extras import require_extra
+
+    require_extra("sim")
     from pvlib.atmosphere import get_relative_airmass
     from pvlib.spectrum import spectrl2
 

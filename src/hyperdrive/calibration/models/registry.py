@@ -1,10 +1,11 @@
 """Registry of white-reference models: name → :class:`~hyperdrive.calibration.models.base.WhiteModel` subclass.
 
-``mlp`` is resolved on first access (importing torch only then); ``mlr`` and ``lowrank`` are plain
-NumPy. Register another model with one line here (``"name": Class`` or, for a module with heavy
-imports, ``"name": "module:Class"``; see ``docs/howto/add-white-model.md``). :func:`load_white_model`
-builds the class registered under a file's ``kind``; the CLI's ``--method`` choices are this
-registry's names and its ``--device`` choices :data:`DEVICES`.
+``mlp`` is resolved on first access; its inference is plain NumPy, its training needs the ``[mlp]``
+extra (numba) or, on a GPU, ``[gpu]`` (torch); ``mlr``, ``lowrank`` and ``physical`` are plain NumPy.
+Register another model with one line here (``"name": Class`` or, for a module with heavy imports,
+``"name": "module:Class"``; see ``docs/how-to/add-white-model.md``). :func:`load_white_model` builds the
+class registered under a file's ``kind``; the CLI's ``--method`` choices are this registry's names and its
+``--device`` choices :data:`DEVICES`.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from hyperdrive.calibration.models.fileformat import build_model, read_model_fil
 from hyperdrive.calibration.models.lowrank import LowRankWhiteModel
 from hyperdrive.calibration.models.mlr import MLRWhiteModel
 from hyperdrive.calibration.models.physical import PhysicalWhiteModel
-from hyperdrive.errors import ConfigurationError, ModelFileError
+from hyperdrive.errors import ConfigurationError, MissingExtraError, ModelFileError
 
 __all__ = ["DEVICES", "WHITE_MODELS", "UnknownModelError", "load_white_model", "upgrade_white_model"]
 
@@ -44,6 +45,8 @@ class _WhiteModelRegistry(dict[str, type[WhiteModel]]):
         module_name, _, attr = self._lazy[key].partition(":")
         try:
             module = importlib.import_module(module_name)
+        except MissingExtraError:
+            raise
         except ImportError as exc:
             raise UnknownModelError(f"white model {key!r} is not available ({type(exc).__name__}: {exc})") from None
         cls = getattr(module, attr, None)
