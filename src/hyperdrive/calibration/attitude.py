@@ -11,13 +11,14 @@ the global horizontal irradiance, the reading of a level tile is the tilted read
 
 ``f`` is estimated per reading from how bright it is against a clear sky: the dark-corrected signal,
 scaled to W m⁻² by :attr:`TileCorrection.clear_sky_scale` (fitted on the campaign's brightest readings,
-:func:`fit_tile_correction`), is split into direct and diffuse by the Erbs model (pvlib), using the
-Haurwitz clear-sky irradiance at the apparent solar zenith (NREL SPA) of the reading's time at the site.
+:func:`fit_tile_correction`), is split into direct and diffuse by the Erbs model, using the Haurwitz
+clear-sky irradiance at the apparent solar zenith of the reading's time at the site
+(:mod:`hyperdrive.sensors.solar`: plain NumPy, no extra needed).
 Under a cloud-covered sun ``f`` → 0 and nothing changes. One broadband factor multiplies the whole
 spectrum: the direct share is lower in the blue than in the NIR, which leaves a second-order error
 (≈ 0.1 × the correction).
 
-Angles [deg], times [ns since the epoch, UTC], signals [counts/ms]. Needs pvlib (the ``sim`` extra).
+Angles [deg], times [ns since the epoch, UTC], signals [counts/ms].
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.sensors.geometry import TILE_SKY_VIEW, incidence_cosine, sun_position, tilted_plane
+from hyperdrive.sensors import solar
+from hyperdrive.sensors.geometry import TILE_SKY_VIEW, incidence_cosine, tilted_plane
 
 __all__ = ["Attitude", "TileCorrection", "fit_tile_correction", "level_for_model", "level_spectrum"]
 
@@ -119,20 +121,12 @@ class TileCorrection:
 
     def direct_share(self, signal_per_ms: float, time_ns: int) -> tuple[float, float, float]:
         """``(f, zenith, azimuth)``: direct share of the global irradiance [0–1] and the sun [deg]."""
-        import pandas as pd
-        from pvlib.irradiance import erbs
-
-        zenith, azimuth = (float(v) for v in sun_position(np.int64(time_ns), *self._site()))
+        zenith, azimuth = (float(v) for v in solar.sun_position(np.int64(time_ns), *self._site()))
         if zenith >= MAX_ZENITH_DEG or not (signal_per_ms > 0):
             return 0.0, zenith, azimuth
         ghi = signal_per_ms / self.clear_sky_scale  # [W m⁻²] on the Haurwitz clear-sky scale
-        doy = pd.Timestamp(int(time_ns), unit="ns", tz="UTC").day_of_year
-        split = erbs(np.asarray([ghi]), np.asarray([zenith]), doy)
-        dhi = float(np.asarray(split["dhi"])[0])
-        clear = float(_clear_sky_ghi(np.asarray([zenith]))[0])
-        if not (ghi > 0 and clear > 0):
-            return 0.0, zenith, azimuth
-        return float(np.clip(1.0 - dhi / ghi, 0.0, 1.0)), zenith, azimuth
+        f = solar.erbs_direct_share(ghi, zenith, solar.day_of_year(np.int64(time_ns)))
+        return float(f), zenith, azimuth
 
     def factor(self, signal_per_ms: float, attitude: Attitude) -> float:
         """Level-over-tilted factor ``k`` for a reading [unitless] (1 where the sun is low or hidden)."""
@@ -147,8 +141,8 @@ class TileCorrection:
         v = self.sky_view
         return float((f + v * (1.0 - f)) / (f * cos_t / cos_z + v * (1.0 - f)))
 
-    def _site(self) -> tuple[float, float, float]:
-        return self.latitude_deg, self.longitude_deg, self.altitude_m
+    def _site(self) -> tuple[float, float]:
+        return self.latitude_deg, self.longitude_deg
 
     def to_metadata(self) -> dict[str, float]:
         """JSON-ready fields (model file metadata)."""
@@ -161,14 +155,6 @@ class TileCorrection:
             return cls(**{k: float(meta[k]) for k in cls.__dataclass_fields__ if k in meta})
         except (TypeError, ValueError, KeyError) as exc:
             raise ConfigurationError(f"malformed tile correction record {meta!r}: {exc}") from None
-
-
-def _clear_sky_ghi(zenith_deg: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Haurwitz clear-sky global horizontal irradiance [W m⁻²] at apparent zeniths [deg] (pvlib)."""
-    import pandas as pd
-    from pvlib.clearsky import haurwitz
-
-    return np.asarray(haurwitz(pd.Series(np.asarray(zenith_deg, np.float64)))["ghi"], dtype=np.float64)
 
 
 def _signal_per_ms(pre: Any, spectrum: ArrayLike, integration_time_ms: ArrayLike, temperature_c: Any) -> Any:
@@ -256,9 +242,9 @@ def fit_tile_correction(
     spectra = np.asarray(campaign.load_small("spectrometer_counts"), dtype=np.float64)[idx]
     times = np.asarray(campaign.load_small("spectrometer_integration_time_ms"), dtype=np.float64)[idx]
     signal, _ = _signal_per_ms(pre, spectra, times, None if temps is None else temps[idx])
-    zenith, _ = sun_position(campaign.time_ns[idx], float(lat), float(lon), float(alt))
+    zenith, _ = solar.sun_position(campaign.time_ns[idx], float(lat), float(lon))
     day = zenith < 80.0
-    clear = _clear_sky_ghi(zenith[day])
+    clear = solar.clear_sky_ghi(zenith[day])
     ratio = signal[day] / np.where(clear > 0, clear, np.nan)
     ratio = ratio[np.isfinite(ratio) & (ratio > 0)]
     if ratio.size < 3:
