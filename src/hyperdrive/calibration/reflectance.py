@@ -192,10 +192,13 @@ class ReflectanceOperator:
             raise InputError(f"white must have the cube's shape {raw.shape}, got {self.shape}")
         if out is not None and (out.shape != self.shape or out.dtype != np.float32 or not out.flags.c_contiguous):
             raise InputError(f"out must be a C-contiguous float32 array of shape {self.shape}")
+        if dark_counts is not None and dark_counts.shape != self.shape:
+            raise InputError(f"dark_counts must have the cube's shape {self.shape}, got {dark_counts.shape}")
         g, static = self.gain(integration_time_ms, with_mask=return_mask)
         if not return_mask:
             res = np.empty(self.shape, dtype=np.float32) if out is None else out
-            if _fused_apply(raw, self._dark32, g, self.saturation_count, res):
+            fused_dark = self._dark32 if dark_counts is None else np.asarray(dark_counts)
+            if _fused_apply(raw, fused_dark, g, self.saturation_count, res):
                 return res
         dark: NDArray[np.floating[Any]] = self._dark32
         if raw.dtype == np.float64:
@@ -209,8 +212,6 @@ class ReflectanceOperator:
                 self._dark_bound = _abs_max(self._dark32)
         dark_bound = self._dark_bound
         if dark_counts is not None:
-            if dark_counts.shape != self.shape:
-                raise InputError(f"dark_counts must have the cube's shape {self.shape}, got {dark_counts.shape}")
             dark = dark_counts
             if raw.dtype.kind != "f":
                 if self._frame_dark_bound is None or self._frame_dark_bound[0] is not dark_counts:
