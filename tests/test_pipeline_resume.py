@@ -176,7 +176,9 @@ _CHILD = textwrap.dedent(
 
 @pytest.mark.parametrize(
     ("fmt", "kind", "n"),
-    [("npz", "replace", 1), ("npz", "replace", 2), ("npz", "replace", 6), ("npz", "replace", 10),
+    # renames: 1 first cube, 2 manifest checkpoint, 3 journal header, 4-6 cubes, 7 bag, 8 final manifest
+    [("npz", "replace", 1), ("npz", "replace", 2), ("npz", "replace", 3), ("npz", "replace", 6),
+     ("npz", "replace", 8),
      ("npz", "bag", 3), ("envi", "replace", 1)],
 )  # fmt: skip
 def test_sigkill_then_rerun_leaves_exactly_the_uninterrupted_outputs(tmp_path, models, clean, fmt, kind, n) -> None:
@@ -200,6 +202,94 @@ def test_sigkill_then_rerun_leaves_exactly_the_uninterrupted_outputs(tmp_path, m
     assert any("temporary files an interrupted run left" in w for w in again.warnings)
     assert _tree(run / "out", run / "bag") == want_files
     assert _frames(run / "out") == want_frames
+
+
+class _Stop(BaseException):
+    """Stands for a kill: not caught by the engine, so the run stops where it is."""
+
+
+def _interrupted(root: Path, out: Path, models, monkeypatch, after: int) -> None:
+    """A run stopped while writing the ``after``-th cube (earlier records are in the manifest and journal)."""
+    from hyperdrive.pipeline.batch.outputs import FORMATS
+
+    original, calls = FORMATS["npz"], []
+
+    def stopping(path: Path, record):
+        calls.append(path)
+        if len(calls) == after:
+            raise _Stop
+        return original(path, record)
+
+    with monkeypatch.context() as m:
+        m.setitem(FORMATS, "npz", stopping)
+        with pytest.raises(_Stop):
+            _run(root, out, models)
+
+
+def _journal(out: Path) -> list[dict]:
+    from hyperdrive.pipeline.batch.manifest import JOURNAL_NAME
+
+    return [json.loads(line) for line in (out / JOURNAL_NAME).read_text().splitlines()]
+
+
+def test_an_interrupted_run_resumes_from_the_journal(tmp_path, models, clean, monkeypatch) -> None:
+    from hyperdrive.pipeline.batch.manifest import JOURNAL_NAME
+
+    root, _, want_files, want_frames = clean
+    out = tmp_path / "out"
+    _interrupted(root, out, models, monkeypatch, after=4)
+    lines = _journal(out)
+    assert [(r["frame"], r["camera"]) for r in lines[1:]] == [("bagA_0", "swir"), ("bagA_1", "vnir")]
+    assert set(_frames(out)) == {"bagA_0"}  # the checkpoint holds the first frame only
+    again = _run(root, out, models)
+    assert (again.done, again.skipped) == (1, 3)
+    assert _tree(out) == {k: v for k, v in want_files.items() if k.startswith("out/")}
+    assert _frames(out) == want_frames
+    assert not (out / JOURNAL_NAME).exists()  # a finished run leaves the manifest alone
+
+
+JOURNAL_TAMPERS = {
+    "outside": (lambda r: r["entry"]["outputs"][0].update(path="../../evil.npz"), "leads outside the output folder"),
+    "other frame": (lambda r: r.update(frame="bagA_0", camera="vnir"), "describes frame 'bagA_1'"),
+    "status": (lambda r: r["entry"].update(status="finished"), "unknown status 'finished'"),
+    "not a record": (lambda r: r.clear(), "line 3 is not a frame record"),
+}
+
+
+@pytest.mark.parametrize("tamper", sorted(JOURNAL_TAMPERS))
+def test_a_bad_journal_record_is_reported_and_its_frame_redone(tmp_path, models, clean, monkeypatch, tamper) -> None:
+    from hyperdrive.pipeline.batch.manifest import JOURNAL_NAME
+
+    root, _, want_files, want_frames = clean
+    out = tmp_path / "out"
+    _interrupted(root, out, models, monkeypatch, after=4)
+    lines = _journal(out)
+    change, why = JOURNAL_TAMPERS[tamper]
+    change(lines[2])  # the record of bagA_1 vnir
+    (out / JOURNAL_NAME).write_text("".join(json.dumps(r) + "\n" for r in lines))
+    again = _run(root, out, models)
+    assert any(why in w for w in again.warnings), again.warnings
+    assert again.done >= 2
+    assert _tree(out) == {k: v for k, v in want_files.items() if k.startswith("out/")}
+    assert _frames(out) == want_frames
+
+
+def test_a_cut_journal_line_or_a_stale_journal_is_not_trusted(tmp_path, models, clean, monkeypatch) -> None:
+    from hyperdrive.pipeline.batch.manifest import JOURNAL_NAME
+
+    root, _, _, want_frames = clean
+    out = tmp_path / "out"
+    _interrupted(root, out, models, monkeypatch, after=4)
+    journal = out / JOURNAL_NAME
+    journal.write_bytes(journal.read_bytes()[:-20])  # the kill cut the last record short
+    again = _run(root, out, models)
+    assert any("last line is incomplete" in w for w in again.warnings), again.warnings
+    assert (again.done, again.skipped) == (2, 2)
+    assert _frames(out) == want_frames
+    _interrupted(root, out / "b", models, monkeypatch, after=4)
+    _edit(out / "b", lambda d: d.update(assumptions=["edited"]))  # the journal continues another manifest
+    again = _run(root, out / "b", models)
+    assert (again.done, again.skipped) == (3, 1)
 
 
 def test_a_full_disk_stops_the_run_naming_the_file(tmp_path, models, clean, monkeypatch) -> None:

@@ -3,13 +3,17 @@
 ``<out>/manifest.json`` records the run's configuration (and its hash), run-level assumptions,
 per frame and camera the status (``done`` / ``failed`` / ``dropped``), timestamps, spectrum used,
 skew, integration times, mask counts and every output file with its size and SHA-256, and the
-summary counts. It is rewritten atomically after every frame; a rerun with the same configuration
-hash reuses the frame records and skips frames whose outputs still verify (:func:`verified`).
+summary counts. It is written atomically at checkpoints (the start and end of a run, and whenever the
+journal has grown as long as the manifest, so the total cost is linear in the frames); each frame
+record in between is appended to ``manifest.journal`` (:mod:`.journal`) before the next frame
+starts. A rerun with the same configuration hash reuses the frame records of both and skips frames
+whose outputs still verify (:func:`verified`).
 
 A rerun trusts nothing in the file it reads back: every record is checked on load (types, a known
 status, output paths inside the output folder and naming this frame's own files, no file claimed
-twice, each file present with the recorded size); a record that fails is dropped, its frame redone
-and the reason listed in :attr:`Manifest.problems`. An unreadable manifest redoes every frame.
+twice, each file present with the recorded size), journal records as much as the manifest's; a
+record that fails is dropped, its frame redone and the reason listed in :attr:`Manifest.problems`.
+An unreadable manifest redoes every frame.
 """
 
 from __future__ import annotations
@@ -25,9 +29,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive._util import atomic_path
+from hyperdrive.pipeline.batch.journal import JOURNAL_NAME, Journal, merge_journal
 
 __all__ = [
+    "JOURNAL_NAME",
     "MANIFEST_NAME",
     "MANIFEST_VERSION",
     "MASK_BITS",
@@ -45,6 +50,9 @@ MANIFEST_VERSION = 1
 MASK_BITS: dict[int, str] = {1: "saturated", 2: "denominator", 4: "bad_input"}
 _STATUSES = frozenset({"done", "failed", "dropped"})
 _HEX64 = re.compile(r"[0-9a-f]{64}")
+#: a checkpoint (full manifest rewrite) is due once the journal holds this many records and at
+#: least as many as the last checkpoint: the rewrites then cost O(1) per frame, amortized
+CHECKPOINT_MIN_RECORDS = 256
 
 
 @dataclass(frozen=True)
@@ -221,14 +229,20 @@ class Manifest:
         }
         self.previous: dict[str, Any] = {}
         self.problems: list[str] = []
+        self.journal = Journal(path, config_hash)
+        self._pending: list[tuple[str, str, int | None, dict[str, Any]]] = []
+        self._checkpoint_records = 0
+        self._started = False
         if path.is_file():
             try:
-                old = json.loads(path.read_text(encoding="utf-8"))
+                raw = path.read_bytes()
+                old = json.loads(raw.decode("utf-8"))
             except (OSError, ValueError, RecursionError) as exc:
                 self.problems.append(f"{path}: unreadable ({type(exc).__name__}); every frame is redone")
-                old = {}
+                raw, old = b"", {}
             if isinstance(old, dict) and old.get("config_hash") == config_hash:
-                self.previous = self._trusted(old.get("frames"), outputs_for)
+                frames, _ = merge_journal(self.journal.path, raw, config_hash, old.get("frames"), self.problems)
+                self.previous = self._trusted(frames, outputs_for)
                 self.data["frames"] = {
                     frame: {**slot, "cameras": dict(slot["cameras"])} for frame, slot in self.previous.items()
                 }
@@ -275,15 +289,26 @@ class Manifest:
         return value if isinstance(value, dict) else None
 
     def record(self, frame: str, camera: str, timestamp_ns: int | None, entry: dict[str, Any]) -> None:
+        """Set a frame record; :meth:`save` makes it durable."""
         slot = self.data["frames"].setdefault(frame, {"cameras": {}})
         slot["timestamp_ns"] = timestamp_ns
         slot.setdefault("cameras", {})[camera] = entry
+        self._pending.append((frame, camera, timestamp_ns, entry))
 
     def assume(self, text: str) -> None:
         if text not in self.data["assumptions"]:
             self.data["assumptions"].append(text)
 
-    def save(self, summary: RunSummary) -> None:
+    def save(self, summary: RunSummary, *, final: bool = False) -> None:
+        """Make the records so far durable: appended to the journal, or a checkpoint when one is due.
+
+        Parameters
+        ----------
+        summary : RunSummary
+            The counts so far (written at checkpoints).
+        final : bool
+            The run is over: write the whole manifest and remove the journal.
+        """
         self.data["summary"] = {
             "done": summary.done,
             "skipped": summary.skipped,
@@ -291,8 +316,19 @@ class Manifest:
             "failed": summary.failed,
             "whites_predicted": summary.whites_predicted,
         }
-        with atomic_path(self.path, suffix=".json") as tmp:
-            tmp.write_text(json.dumps(self.data, indent=1, sort_keys=True), encoding="utf-8")
+        due = self.journal.lines + len(self._pending) >= max(CHECKPOINT_MIN_RECORDS, self._checkpoint_records)
+        if final or not self._started or due:
+            self.checkpoint(final=final)
+        elif self._pending:
+            self.journal.append(self._pending)
+        self._pending = []
+
+    def checkpoint(self, *, final: bool = False) -> None:
+        """Write the whole manifest; start an empty journal after it (``final``: remove the journal)."""
+        self.journal.checkpoint(json.dumps(self.data, indent=1, sort_keys=True), keep_journal=not final)
+        self._pending = []
+        self._started = True
+        self._checkpoint_records = sum(len(slot["cameras"]) for slot in self.data["frames"].values())
 
 
 def verified(entry: dict[str, Any] | None, out_dir: Path) -> bool:

@@ -7,8 +7,9 @@ white reference ``f(S)`` with the camera's white model (reused while the spectru
 ``camera_dark_norm · D_I``) and writes one reflectance cube per camera per frame to
 ``<out>/<CAMERA>_REFLECTANCE/<frame>.npz`` (or ``.hdr`` + ``.img``), with ``manifest.json``.
 
-Robustness: every output is written to a temporary file and renamed; the manifest is rewritten
-atomically after each frame, so an interrupted run loses nothing. A rerun with the same inputs and
+Robustness: every output is written to a temporary file and renamed; each frame's record is
+appended to the manifest's journal before the next frame starts (the manifest itself is rewritten
+atomically at checkpoints, :mod:`.manifest`), so an interrupted run loses nothing. A rerun with the same inputs and
 options skips frames whose outputs still match the size and SHA-256 recorded in the manifest. A bad
 frame (corrupt file, band count disagreeing with the model, NaN spectrum) is recorded as
 ``failed`` with its error and the run carries on. Counts are per camera frame (a dataset frame with
@@ -391,5 +392,5 @@ def calibrate_run(
         manifest.data["bag_out"] = {"path": str(bag_out), "format": bag_format, "cubes": bag_cubes}
     manifest.data["warnings"] = list(warnings)
     final = summary()
-    manifest.save(final)
+    manifest.save(final, final=True)
     return final
