@@ -6,7 +6,8 @@ skew, integration times, mask counts and every output file with its size and SHA
 summary counts. It is written atomically at checkpoints (the start and end of a run, and whenever the
 journal has grown as long as the manifest, so the total cost is linear in the frames); each frame
 record in between is appended to ``manifest.journal`` (:mod:`.journal`) before the next frame
-starts. A rerun with the same configuration hash reuses the frame records of both and skips frames
+starts. The file is compact JSON (``python -m json.tool manifest.json`` shows it indented). A
+rerun with the same configuration hash reuses the frame records of both and skips frames
 whose outputs still verify (:func:`verified`).
 
 A rerun trusts nothing in the file it reads back: every record is checked on load (types, a known
@@ -325,7 +326,8 @@ class Manifest:
 
     def checkpoint(self, *, final: bool = False) -> None:
         """Write the whole manifest; start an empty journal after it (``final``: remove the journal)."""
-        self.journal.checkpoint(json.dumps(self.data, indent=1, sort_keys=True), keep_journal=not final)
+        # compact: the C encoder (``indent`` falls back to the pure-Python one, ~10× slower per record)
+        self.journal.checkpoint(json.dumps(self.data, sort_keys=True, separators=(",", ":")), keep_journal=not final)
         self._pending = []
         self._started = True
         self._checkpoint_records = sum(len(slot["cameras"]) for slot in self.data["frames"].values())
