@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from conftest import ADAM_REFERENCE_ATOL, ADAM_REFERENCE_RTOL, FLOAT32_ATOL
 from hyperdrive.calibration.models import mlp_core, mlp_train
 from hyperdrive.calibration.models.base import Preprocessing
-from hyperdrive.calibration.models.mlp import DEFAULT_CONFIG, MLPWhiteModel, resolve_config
+from hyperdrive.calibration.models.mlp import DEFAULT_CONFIG, MLPWhiteModel, bounded_tile_pixels, resolve_config
 from hyperdrive.errors import ConfigurationError, InputError, ModelFileError
 
 ROWS, COLS, BANDS = 6, 8, 24
@@ -575,3 +575,28 @@ def test_fit_and_predict_through_training_data(tmp_path: Path) -> None:
     white = model.predict(campaign.load_small("spectrometer_counts")[0], 0.5)
     assert white.shape == (4, 5, 6)
     assert white.dtype == np.float32
+
+
+def test_tile_pixels_shrink_to_the_target_memory_on_large_campaigns() -> None:
+    budget = 512 * 2**20
+    assert bounded_tile_pixels(2048, 300, 24, budget) == 2048  # small campaign: the configured tile
+    # paper scale: 2000 training samples × 3 replicas + 250 validation → 447 pixels fit, 16-pixel groups
+    assert bounded_tile_pixels(2048, 6250, 24, budget) == 432
+    assert budget >= 432 * 6250 * 24 * 8
+    assert bounded_tile_pixels(2048, 10**8, 24, budget) == 16  # never below one lane group
+    assert bounded_tile_pixels(7, 10**8, 24, budget) == 7  # nor above what was asked for
+
+
+def test_memory_bounded_tiles_train_the_same_models_as_asking_for_that_tile(monkeypatch) -> None:
+    data, _ = _power_law_data()
+    config = {**FAST, "tile_pixels": 48, "max_epochs": 5}
+    n_rows = data.n_samples("train") + data.n_samples("val")
+    # a budget that fits 16 pixels: the fit runs in 16-pixel tiles, as if tile_pixels were 16
+    monkeypatch.setattr("hyperdrive.calibration.models.mlp.TILE_TARGET_BYTES", 16 * n_rows * BANDS * 8 + 1)
+    bounded = MLPWhiteModel.fit(data, config=config, show_progress=False)  # type: ignore[arg-type]
+    monkeypatch.undo()
+    asked = MLPWhiteModel.fit(data, config={**config, "tile_pixels": 16}, show_progress=False)  # type: ignore[arg-type]
+    assert bounded.metrics["tile_pixels"] == asked.metrics["tile_pixels"] == 6 * 2
+    assert bounded.metrics["n_tiles"] == asked.metrics["n_tiles"] == 4
+    for a, b in zip(bounded.weights, asked.weights, strict=True):
+        np.testing.assert_array_equal(a, b)

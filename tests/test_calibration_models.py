@@ -46,7 +46,9 @@ def test_training_targets_are_normalized_and_time_scaled(campaign, pre) -> None:
     np.testing.assert_array_equal(x, data.features("train"))
 
 
-def test_training_augmentation_and_tiles_agree(campaign, pre) -> None:
+@pytest.mark.parametrize("block_rows", [64, 5])  # one block per tile, and tiles built 5 rows at a time
+def test_training_augmentation_and_tiles_agree(campaign, pre, block_rows: int, monkeypatch) -> None:
+    monkeypatch.setattr("hyperdrive.calibration.training.TILE_BLOCK_ROWS", block_rows)
     data = TrainingData(campaign, pre, split="random", augment=True, seed=5)
     assert data.n_samples("train") == 3 * data.indices("train").size
     x, y = _stack(data, "train", block=9)

@@ -64,6 +64,7 @@ def progress(
         for item in items:
             yield item
             bar.advance(task)
+            del item  # not held while the next item is made (a training tile can be large)
 
 
 def temp_prefix(name: str) -> str:

@@ -29,7 +29,10 @@ from hyperdrive.calibration.split import SUBSETS, SplitIndices, split_samples
 from hyperdrive.errors import InputError
 from hyperdrive.io.campaign import Campaign
 
-__all__ = ["TrainingData"]
+__all__ = ["TILE_BLOCK_ROWS", "TrainingData"]
+
+#: rows of a pixel tile's targets computed at a time (the temporaries of one block only)
+TILE_BLOCK_ROWS = 64
 
 
 class TrainingData:
@@ -308,7 +311,10 @@ class TrainingData:
     ) -> Iterator[tuple[slice, slice, NDArray[np.float32], NDArray[np.float32]]]:
         """Stream ``(row_slice, col_slice, x (n, n_bands), y (n, tile_rows, tile_cols, bands))`` tiles.
 
-        Every tile holds all samples of ``subset`` for its pixels (memory ∝ n × tile × bands).
+        Every tile holds all samples of ``subset`` for its pixels: its targets are one float32 array
+        (4 bytes × n × tile × bands) filled :data:`TILE_BLOCK_ROWS` rows at a time from the tile's
+        stored counts (2 bytes per distinct sample), with no full-size temporary; callers size the
+        tile to bound memory. The generator drops its reference to a tile when asked for the next.
         """
         self._check(subset)
         if tile_rows < 1 or tile_cols < 1:
@@ -327,7 +333,11 @@ class TrainingData:
                 rs, cs = slice(r0, min(r0 + tile_rows, n_rows)), slice(c0, min(c0 + tile_cols, n_cols))
                 counts = np.asarray(var.isel(sample=idx, row=rs, col=cs).values)
                 pos = np.searchsorted(idx, src)
-                y = self._targets(counts[pos], src, rs, cs)
-                if aug:
-                    y = self._plan.apply_output(y, all_rows)
+                y = np.empty((src.size, *counts.shape[1:]), np.float32)
+                for a in range(0, src.size, TILE_BLOCK_ROWS):
+                    b = min(a + TILE_BLOCK_ROWS, src.size)
+                    part = self._targets(counts[pos[a:b]], src[a:b], rs, cs)
+                    y[a:b] = self._plan.apply_output(part, all_rows[a:b]) if aug else part
+                del counts
                 yield rs, cs, x, y
+                del y

@@ -56,7 +56,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "min_delta": 1e-4,
     # scikit-learn's default mini-batch, min(200, n_samples) — what the paper's models used
     "batch_size": 200,
-    # pixels trained together; memory ≈ tile_pixels × n_train × n_bands × 4 bytes for the targets
+    # pixels trained together (at most: fewer when the targets would exceed TILE_TARGET_BYTES)
     "tile_pixels": 2048,
     "device": "cpu",
     "seed": 0,
@@ -75,6 +75,13 @@ _PREDICT_CHUNK_PIXELS = 2048
 _PREDICT_ONE_CHUNK_PIXELS = 8192
 #: a feature whose training standard deviation is below this is only centred, not scaled
 _MIN_SCALE = 1e-8
+#: memory for one tile's training and validation targets [bytes]: a tile holds every sample of its
+#: pixels, so on a large campaign the tile gets fewer pixels and training memory stays flat
+TILE_TARGET_BYTES = 512 * 2**20
+#: bytes a tile holds per target value while it trains: the float32 tile and the engine's float32 copy
+_BYTES_PER_TARGET = 8
+#: fewest pixels of a memory-bounded tile (one SIMD group of the lanes engine)
+_MIN_TILE_PIXELS = 16
 
 
 def _positive_int(name: str, value: Any) -> int:
@@ -146,6 +153,18 @@ def _torch_threads(n: int) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(old)
+
+
+def bounded_tile_pixels(tile_pixels: int, n_rows: int, bands: int, budget: int | None = None) -> int:
+    """``tile_pixels``, or fewer so that a tile's targets of ``n_rows`` samples fit ``budget`` bytes
+    (default :data:`TILE_TARGET_BYTES`).
+
+    Never below :data:`_MIN_TILE_PIXELS` (unless asked for fewer); a multiple of it when bounded.
+    """
+    fit = (TILE_TARGET_BYTES if budget is None else budget) // max(1, n_rows * bands * _BYTES_PER_TARGET)
+    if fit >= tile_pixels:
+        return tile_pixels
+    return min(tile_pixels, max(_MIN_TILE_PIXELS, fit // _MIN_TILE_PIXELS * _MIN_TILE_PIXELS))
 
 
 def _tile_shape(rows: int, cols: int, tile_pixels: int) -> tuple[int, int]:
@@ -342,7 +361,9 @@ class MLPWhiteModel(WhiteModel):
         epochs = np.empty((rows, cols), np.int64)
         best_loss = np.empty((rows, cols), np.float64)
         stopped = np.empty((rows, cols), np.bool_)
-        tile_rows, tile_cols = _tile_shape(rows, cols, cfg["tile_pixels"])
+        n_rows = int(x_train.shape[0]) + data.n_samples("val")
+        tile_pixels = bounded_tile_pixels(cfg["tile_pixels"], n_rows, bands)
+        tile_rows, tile_cols = _tile_shape(rows, cols, tile_pixels)
         n_tiles = math.ceil(rows / tile_rows) * math.ceil(cols / tile_cols)
         generator = torch.Generator().manual_seed(cfg["seed"])
         tiles = data.pixel_tiles("train", tile_rows, tile_cols)
@@ -359,14 +380,17 @@ class MLPWhiteModel(WhiteModel):
                     vrs, vcs, xv_np, yv_np = next(val_tiles)
                     assert (vrs, vcs) == (rs, cs), "train and validation tiles out of step"
                     xv, yv = standardise(xv_np), _pixels_first(yv_np, device)
+                    del yv_np
                 if not np.all(np.isfinite(y)):
                     raise InputError(
                         f"training targets of pixels rows {rs.start}:{rs.stop}, cols {cs.start}:{cs.stop} contain "
                         "NaN or inf; check the campaign's camera counts"
                     )
+                y_t = _pixels_first(y, device)
+                del y  # the view keeps the tile; dropped with it after training
                 fit = mlp_train.train_tile(
                     standardise(x),
-                    _pixels_first(y, device),
+                    y_t,
                     xv,
                     yv,
                     hidden=tuple(cfg["hidden"]),
@@ -379,6 +403,7 @@ class MLPWhiteModel(WhiteModel):
                     generator=generator,
                     workers=workers if on_cpu else 1,
                 )
+                del y_t, xv, yv  # before the next tile is read
                 tr, tc = rs.stop - rs.start, cs.stop - cs.start
                 for full, part in zip((*weights, *biases), (*fit.weights, *fit.biases), strict=True):
                     full[rs, cs] = part.reshape(tr, tc, *part.shape[1:])
@@ -388,6 +413,7 @@ class MLPWhiteModel(WhiteModel):
         metrics = {
             "fit_seconds": time.perf_counter() - started,
             "n_tiles": n_tiles,
+            "tile_pixels": tile_rows * tile_cols,
             "n_train_rows": int(x_train.shape[0]),
             "epochs_mean": float(epochs.mean()),
             "epochs_min": int(epochs.min()),
