@@ -5,7 +5,15 @@ the paper's, written once by ``bench_white_models.paper_scale_campaign``), one a
 this process, and the printout gives both wall times, their ratio and whether the weights are
 identical (they must be: the distributed fit is a tile-wise split of the same exact statistics).
 
+With ``--calibrate-frames N1 N2 …`` it measures instead where ``calibrate-distributed`` starts to
+pay: for each N, a synthetic full-size VNIR store of N frames is calibrated with an MLR model by
+:func:`~hyperdrive.pipeline.distributed.run.calibrate_store` (one process, the baseline) and by
+:func:`~hyperdrive.pipeline.distributed.run.calibrate_store_distributed` on a fresh local cluster of
+``--workers`` processes (cluster start-up included, as a user pays it), and the ratio printed; the
+crossover is the first N with a ratio above 1.
+
 Usage: ``python benchmarks/bench_distributed.py [--samples N] [--workers 2] [--campaign PATH]``
+``[--calibrate-frames 16 64 256 [--chunk 16]]``
 """
 
 from __future__ import annotations
@@ -20,9 +28,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+from _floors import floors_line
 from bench_white_models import paper_scale_campaign
 from hyperdrive.calibration.models import train_white_model
-from hyperdrive.pipeline.distributed.run import fit_mlr_distributed
+from hyperdrive.pipeline.distributed.run import calibrate_store, calibrate_store_distributed, fit_mlr_distributed
 
 
 def run(path: Path, workers: int, tile_rows: int, tile_cols: int) -> None:
@@ -39,13 +48,45 @@ def run(path: Path, workers: int, tile_rows: int, tile_cols: int) -> None:
     print(f"tiles {tile_rows}×{tile_cols} px; weights identical to the single-process fit: {same}")
 
 
+def crossover(root: Path, frames: list[int], workers: int, chunk: int) -> None:
+    """calibrate_store (one process) vs calibrate_store_distributed (fresh local cluster) per store size."""
+    import os
+    import shutil
+
+    model_path = root / "mlr.npz"
+    print(
+        f"{'frames':>7} {'one process [s]':>16} {'Dask [s]':>9} {'Dask speed-up':>14}   (chunk {chunk} frames, {workers} workers)"
+    )
+    for n in frames:
+        store = paper_scale_campaign(root / f"store{n}.zarr", n)
+        if not model_path.exists():
+            train_white_model(store, "mlr", split="none", augment=False, show_progress=False).save(model_path)
+        t = time.perf_counter()
+        calibrate_store(model_path, store, root / f"one{n}.zarr", chunk=chunk)
+        t_one = time.perf_counter() - t
+        t = time.perf_counter()
+        calibrate_store_distributed(model_path, store, root / f"dask{n}.zarr", chunk=chunk, workers=workers)
+        t_dask = time.perf_counter() - t
+        print(f"{n:7d} {t_one:16.1f} {t_dask:9.1f} {t_one / t_dask:13.2f}×  (load average {os.getloadavg()[0]:.1f})")
+        for name in (f"store{n}.zarr", f"one{n}.zarr", f"dask{n}.zarr"):
+            shutil.rmtree(root / name, ignore_errors=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=2500, help="campaign samples (paper: 2500)")
     parser.add_argument("--workers", type=int, default=2, help="local Dask worker processes")
     parser.add_argument("--tile", type=int, nargs=2, default=(64, 128), metavar=("ROWS", "COLS"), help="pixel tile")
     parser.add_argument("--campaign", type=Path, help="keep/reuse the synthetic campaign here")
+    parser.add_argument("--calibrate-frames", type=int, nargs="+", help="time calibrate-distributed at these sizes")
+    parser.add_argument("--chunk", type=int, default=16, help="frames per calibration task")
+    parser.add_argument("--dir", type=Path, default=None, help="work folder (default: a temporary one)")
     args = parser.parse_args()
+    print(floors_line())
+    if args.calibrate_frames:
+        with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
+            crossover(Path(tmp), args.calibrate_frames, args.workers, args.chunk)
+        return
     if args.campaign is not None:
         run(paper_scale_campaign(args.campaign, args.samples), args.workers, *args.tile)
         return

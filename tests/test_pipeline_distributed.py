@@ -220,3 +220,38 @@ def test_cli_fit_and_calibrate_distributed_on_a_local_cluster(tmp_path: Path, rn
     refl = _reflectance(out / "c.reflectance.zarr")
     assert refl.shape == (20, *SHAPE)
     assert abs(float(np.nanmedian(refl)) - 1.0) < 0.05
+
+
+def test_a_process_loads_the_model_file_once_for_all_its_chunks_and_again_when_it_changes(
+    tmp_path: Path, rng, monkeypatch
+) -> None:
+    import os
+
+    from hyperdrive.calibration import models
+    from hyperdrive.calibration.models import train_white_model
+    from hyperdrive.pipeline.distributed import run
+
+    path = _campaign(tmp_path / "c.zarr", rng, n=9)
+    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
+        tmp_path / "m.npz"
+    )
+    ref = calibrate_store(model_path, path, tmp_path / "ref.zarr", chunk=9)
+    loads: list[str] = []
+    real = models.load_white_model
+
+    def counting(p):  # type: ignore[no-untyped-def]
+        loads.append(str(p))
+        return real(p)
+
+    monkeypatch.setattr(models, "load_white_model", counting)
+    monkeypatch.setattr(run, "_LOADED_MODEL", {})
+    out = calibrate_store(model_path, path, tmp_path / "r.zarr", chunk=2)  # 5 chunks in this process
+    np.testing.assert_array_equal(_reflectance(out), _reflectance(ref))
+    assert loads == [str(model_path)]  # once, for the driver's check and every chunk
+    # another model written to the same file is loaded again, not served from the cache
+    train_white_model(path, "mlr", split="random", augment=True, show_progress=False).save(model_path)
+    st = os.stat(model_path)
+    os.utime(model_path, ns=(st.st_atime_ns, st.st_mtime_ns + 1))
+    changed = calibrate_store(model_path, path, tmp_path / "r2.zarr", chunk=2)
+    assert loads == [str(model_path)] * 2
+    assert not np.array_equal(_reflectance(changed), _reflectance(ref), equal_nan=True)

@@ -217,13 +217,34 @@ def fit_mlr_distributed(
     return model
 
 
+#: the white model last loaded by this process, by (path, mtime_ns, size): a worker process loads a
+#: model file once for all its tasks instead of once per task (a full-size VNIR MLR model is ~200 MB)
+_LOADED_MODEL: dict[tuple[str, int, int], Any] = {}
+
+
+def _cached_white_model(model_path: str) -> Any:
+    """``load_white_model(model_path)``, loaded again only when the file changed (one model kept)."""
+    from hyperdrive.calibration.models import load_white_model
+
+    try:
+        st = Path(model_path).stat()
+        key = (str(Path(model_path).resolve()), st.st_mtime_ns, st.st_size)
+    except OSError:
+        return load_white_model(model_path)  # raises the loader's own error for a missing file
+    model = _LOADED_MODEL.get(key)
+    if model is None:
+        model = load_white_model(model_path)
+        _LOADED_MODEL.clear()
+        _LOADED_MODEL[key] = model
+    return model
+
+
 def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: int, dark_scaling: str = "paper") -> int:
     import xarray as xr
 
-    from hyperdrive.calibration.models import load_white_model
     from hyperdrive.pipeline.streaming.calibrator import _WhiteState
 
-    model = load_white_model(model_path)
+    model = _cached_white_model(model_path)
     sl = slice(start, stop)
     try:
         ds = xr.open_zarr(store, chunks=None, consolidated=False)
@@ -369,7 +390,6 @@ def calibrate_store_distributed(
     import xarray as xr
 
     from hyperdrive.calibration.gain import check_dark_scaling
-    from hyperdrive.calibration.models import load_white_model
     from hyperdrive.io.campaign import consolidate_store
 
     if chunk < 1:
@@ -385,7 +405,7 @@ def calibrate_store_distributed(
         raise InputError(f"{store_p}: lacks {missing}; expected the campaign layout (see hyperdrive.io.campaign)")
     if out_p.exists():
         raise InputError(f"{out_p}: already exists; remove it or choose another output")
-    white_model = load_white_model(model_p)
+    white_model = _cached_white_model(str(model_p))
     _check_model_fits_store(white_model, model_p, ds, store_p)
     n = int(ds["camera_counts"].shape[0])
     out_p.parent.mkdir(parents=True, exist_ok=True)
