@@ -235,6 +235,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller sizes (well under a minute)")
     parser.add_argument("--cuda", action="store_true", help="also time training on the GPU (torch engine)")
+    parser.add_argument(
+        "--tile-pixels",
+        type=int,
+        default=None,
+        help="pixels of the CPU training tile (default 2048, --quick 512; a paper-scale campaign trains "
+        "432-pixel tiles, mlp.bounded_tile_pixels)",
+    )
+    parser.add_argument("--training-only", action="store_true", help="skip the inference benchmark")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs")
     if args.cuda:
@@ -248,12 +256,12 @@ def main() -> None:
             rounds=1 if args.quick else 3,
         )
     if args.quick:
-        bench_training(n_samples=400, epochs=5, tile_pixels=512, sklearn_pixels=4, rounds=1)
-        for name in SENSORS:
+        bench_training(n_samples=400, epochs=5, tile_pixels=args.tile_pixels or 512, sklearn_pixels=4, rounds=1)
+        for name in [] if args.training_only else SENSORS:
             bench_inference(name, repeats=5, sklearn_pixels=200)
     else:
-        bench_training(n_samples=2000, epochs=20, tile_pixels=2048, sklearn_pixels=10, rounds=3)
-        for name in SENSORS:
+        bench_training(n_samples=2000, epochs=20, tile_pixels=args.tile_pixels or 2048, sklearn_pixels=10, rounds=3)
+        for name in [] if args.training_only else SENSORS:
             bench_inference(name, repeats=20, sklearn_pixels=1000)
 
 
