@@ -246,3 +246,14 @@ def test_importing_mlr_does_not_import_torch() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_mlr_statistics_are_the_same_whatever_rows_of_coefficients_are_formed_at_a_time(
+    campaign, pre, monkeypatch
+) -> None:
+    data = TrainingData(campaign, pre, split="random", augment=True, seed=3)
+    whole = mlr_sufficient_statistics(data, "train")  # every coefficient row in one block
+    monkeypatch.setattr("hyperdrive.calibration.models.mlr._COEF_BLOCK_ROWS", 5)
+    blocked = mlr_sufficient_statistics(data, "train", block=4)
+    np.testing.assert_array_equal(blocked.xtx, whole.xtx)
+    np.testing.assert_array_equal(blocked.xty, whole.xty)

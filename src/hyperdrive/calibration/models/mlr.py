@@ -84,16 +84,29 @@ def _augment(x: NDArray[np.floating]) -> NDArray[np.float64]:
 
 
 def _exact_split(
-    a: NDArray[np.float64], bits: int
+    a: NDArray[np.float64], bits: int, e: NDArray[np.float64] | None = None
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Split ``a`` (n, p, bands) into integer-valued hi/lo parts: ``a ≈ (hi + lo·2^-bits) · 2^-e`` per (p, band)."""
-    amax = np.max(np.abs(a), axis=0)
-    _, k = np.frexp(amax)  # amax < 2^k
-    e = (bits - k).astype(np.float64)
+    """Split ``a`` (n, p, bands) into integer-valued hi/lo parts: ``a ≈ (hi + lo·2^-bits) · 2^-e`` per (p, band).
+
+    ``e`` defaults to the exponent of ``a``'s own largest magnitudes (:func:`_split_exponent`); pass the
+    whole subset's to split it block by block (elementwise, so the parts are the same).
+    """
+    if e is None:
+        e = _split_exponent(np.max(np.abs(a), axis=0), bits)
     scaled = a * np.exp2(e)
     hi = np.rint(scaled)
     lo = np.rint((scaled - hi) * np.exp2(bits))
     return hi, lo, e
+
+
+def _split_exponent(amax: NDArray[np.float64], bits: int) -> NDArray[np.float64]:
+    """Per (p, band) exponent of :func:`_exact_split` for coefficients of largest magnitude ``amax``."""
+    _, k = np.frexp(amax)  # amax < 2^k
+    return (bits - k).astype(np.float64)
+
+
+#: augmented rows whose exact coefficients are formed at a time (memory ∝ this, not the campaign)
+_COEF_BLOCK_ROWS = 4096
 
 
 def mlr_sufficient_statistics(
@@ -149,16 +162,27 @@ def mlr_sufficient_statistics(
     if bits < 16:
         raise InputError(f"{n_total} rows are too many for one exact accumulation; fit at most 2^20 rows")
     xa_all = _augment(data.features(subset, augmented=augmented))
-    coef = xa_all[:, :, None] * data.gains(subset, augmented=augmented)[:, None, :]  # (rows, p, bands)
-    hi_all, lo_all, exponent = _exact_split(coef, bits)
+    gains = data.gains(subset, augmented=augmented)
+    # coefficients a = x·g (rows, p, bands) are formed block by block, never for the whole subset:
+    # first the largest magnitude per (p, band), for the exponent of the exact split
+    amax = np.zeros((xa_all.shape[1], bands))
+    for a in range(0, n_total, _COEF_BLOCK_ROWS):
+        coef = xa_all[a : a + _COEF_BLOCK_ROWS, :, None] * gains[a : a + _COEF_BLOCK_ROWS, None, :]
+        np.maximum(amax, np.max(np.abs(coef), axis=0), out=amax)
+    exponent = _split_exponent(amax, bits)
     n_unique = data.n_samples(subset, augmented=False)
-    if hi_all.shape[0] != n_unique:
-        # replicas of a sample share its counts: fold their (integer-valued, so exact) coefficients
-        reps = hi_all.shape[0] // n_unique
-        hi_all = hi_all.reshape(n_unique, reps, *hi_all.shape[1:]).sum(axis=1)
-        lo_all = lo_all.reshape(n_unique, reps, *lo_all.shape[1:]).sum(axis=1)
-    hi_t = np.ascontiguousarray(hi_all.transpose(2, 1, 0))  # (bands, p, samples)
-    lo_t = np.ascontiguousarray(lo_all.transpose(2, 1, 0))
+    reps = n_total // n_unique  # replicas of a sample share its counts: their coefficients are summed
+
+    def split_block(first: int, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Exact hi/lo coefficient parts of unique samples [first, first + n): (bands, p, n) each."""
+        rows_ = slice(first * reps, (first + n) * reps)
+        coef = xa_all[rows_, :, None] * gains[rows_, None, :]
+        hi, lo, _ = _exact_split(coef, bits, exponent)
+        if reps > 1:  # integer-valued parts: the sum over replicas is exact
+            hi = hi.reshape(n, reps, *hi.shape[1:]).sum(axis=1)
+            lo = lo.reshape(n, reps, *lo.shape[1:]).sum(axis=1)
+        return np.ascontiguousarray(hi.transpose(2, 1, 0)), np.ascontiguousarray(lo.transpose(2, 1, 0))
+
     p = xa_all.shape[1]
     n_pix = len(r) * len(c)
     xtx = xa_all.T @ xa_all
@@ -171,10 +195,11 @@ def mlr_sufficient_statistics(
     for _, counts, _ in progress(blocks, total=n_blocks, description="MLR statistics", enabled=show_progress):
         n = counts.shape[0]
         flat = counts.reshape(n, n_pix, bands)
+        hi_t, lo_t = split_block(pos, n)
         for band in range(bands):
             cb = flat[:, :, band].astype(np.float64)
-            acc_hi[band] += hi_t[band, :, pos : pos + n] @ cb
-            acc_lo[band] += lo_t[band, :, pos : pos + n] @ cb
+            acc_hi[band] += hi_t[band] @ cb
+            acc_lo[band] += lo_t[band] @ cb
         pos += n
     scale = np.exp2(-exponent).T[:, :, None]  # (bands, p, 1)
     acc_hi *= scale
