@@ -16,10 +16,12 @@ its own, after the inputs were written by another child:
   sample). 2500 samples is the paper's campaign: training memory is per tile, so the cube size
   does not change it.
 
-For each step it prints the time of the step alone (imports and input writing excluded), the cost per
-sample, the marginal cost per sample between consecutive sizes and the ratio of the last marginal
-cost to the first (linear: ≈ 1; fixed costs make the smallest size's per-sample cost the largest),
-the RSS after imports and the peak RSS, and the peak's growth per sample (flat: ≈ 0). The baseline of
+For each step it prints the wall and CPU time of the step alone (imports and input writing excluded;
+CPU time of all the child's threads, which on a shared machine varies far less than wall time), the
+CPU cost per sample, the marginal CPU cost per sample between consecutive sizes and the ratio of the
+last marginal cost to the first (linear: ≈ 1; fixed costs make the smallest size's per-sample cost the largest),
+the RSS after imports, the peak RSS and the peak anonymous RSS (without the file pages a memory
+map makes resident, which the kernel reclaims), and their growth per sample (flat: ≈ 0). The baseline of
 each ratio is the same step at the smaller size, in the same run. The machine's floors head the output.
 """
 
@@ -28,6 +30,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -48,6 +51,32 @@ MLP_CUBE = (64, 64, 24, 256)
 def _rss_mib() -> float:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+class _AnonPeak:
+    """Largest anonymous RSS (``RssAnon``: memory the process itself holds, without the file pages
+    that ``mmap``/``np.memmap`` reads make resident and the kernel can drop), sampled every 20 ms."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.peak_kib = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+
+    def _poll(self) -> None:
+        while not self._stop.wait(0.02):
+            with open("/proc/self/status") as f:
+                for line in f:
+                    if line.startswith("RssAnon:"):
+                        self.peak_kib = max(self.peak_kib, int(line.split()[1]))
+                        break
+
+    def stop(self) -> float:
+        self._stop.set()
+        self._thread.join()
+        return self.peak_kib / 1024
 
 
 # -- children: one step at one size -------------------------------------------------------------
@@ -77,13 +106,15 @@ def child(step: str, n: int, work: Path) -> dict[str, Any]:
         from hyperdrive.simulation.campaign import simulate_campaign
 
         preset = _demo_preset(n)
-        rss0, t0 = _rss_mib(), time.perf_counter()
+        anon = _AnonPeak()
+        rss0, t0, c0 = _rss_mib(), time.perf_counter(), time.process_time()
         simulate_campaign(work / f"sim{n}.zarr", camera="vnir", preset=preset, show_progress=False)
     elif step == "build":
         from bench_campaign_build import T_CAM_MS
         from hyperdrive.io.campaign_build import build_campaign
 
-        rss0, t0 = _rss_mib(), time.perf_counter()
+        anon = _AnonPeak()
+        rss0, t0, c0 = _rss_mib(), time.perf_counter(), time.process_time()
         rep = build_campaign(
             [work / f"bags{n}" / "day.bag"],
             camera="vnir",
@@ -107,18 +138,22 @@ def child(step: str, n: int, work: Path) -> dict[str, Any]:
             kernels()
         from hyperdrive.calibration.models import mlp  # noqa: F401  (import cost out of the timing)
 
-        rss0, t0 = _rss_mib(), time.perf_counter()
+        anon = _AnonPeak()
+        rss0, t0, c0 = _rss_mib(), time.perf_counter(), time.process_time()
         model = train_white_model(path, step, show_progress=False, **config)
         if step == "mlp":
             return {
                 "seconds": time.perf_counter() - t0,
+                "cpu_seconds": time.process_time() - c0,
+                "anon_peak_mib": anon.stop(),
                 "rss_start_mib": rss0,
                 "tile_pixels": model.metrics.get("tile_pixels", 2048),  # older sources: always the option's
                 "rows": model.metrics["n_train_rows"],
             }
     else:
         raise SystemExit(f"unknown step {step!r}")
-    return {"seconds": time.perf_counter() - t0, "rss_start_mib": rss0}
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"seconds": seconds, "cpu_seconds": cpu, "anon_peak_mib": anon.stop(), "rss_start_mib": rss0}
 
 
 #: hyperdrive sources the children import (``--src``: e.g. an older commit's, for a before/after table)
@@ -146,27 +181,30 @@ def run_child(step: str, n: int, work: Path) -> dict[str, Any]:
 def report(step: str, what: str, sizes: list[int], results: list[dict[str, Any]]) -> None:
     print(f"\n{step}: {what}")
     print(
-        f"  {'samples':>7} {'time [s]':>9} {'per sample [ms]':>16} {'marginal [ms]':>14} {'RSS start':>10} {'peak [MiB]':>11}"
+        f"  {'samples':>7} {'wall [s]':>9} {'CPU [s]':>8} {'CPU per sample [ms]':>20} {'marginal [ms]':>14} "
+        f"{'RSS start':>10} {'peak [MiB]':>11} {'anon peak':>10}"
     )
     marginal: list[float] = []
     for i, (n, r) in enumerate(zip(sizes, results, strict=True)):
         m = ""
         if i:
-            dt = (r["seconds"] - results[i - 1]["seconds"]) / (n - sizes[i - 1])
+            dt = (r["cpu_seconds"] - results[i - 1]["cpu_seconds"]) / (n - sizes[i - 1])
             marginal.append(dt)
             m = f"{dt * 1e3:14.2f}"
         extra = f"  tile {r['tile_pixels']} px, {r['rows']} training rows" if "tile_pixels" in r else ""
         print(
-            f"  {n:7d} {r['seconds']:9.2f} {r['seconds'] / n * 1e3:16.2f} {m:>14} {r['rss_start_mib']:10.0f} "
-            f"{r['peak_mib']:11.0f}{extra}"
+            f"  {n:7d} {r['seconds']:9.2f} {r['cpu_seconds']:8.2f} {r['cpu_seconds'] / n * 1e3:20.2f} {m:>14} "
+            f"{r['rss_start_mib']:10.0f} {r['peak_mib']:11.0f} {r.get('anon_peak_mib', math.nan):10.0f}{extra}"
         )
     first, last = results[0], results[-1]
     grow = (last["peak_mib"] - first["peak_mib"]) / (sizes[-1] - sizes[0])
-    per = (last["seconds"] / sizes[-1]) / (first["seconds"] / sizes[0])
+    grow_anon = (last["anon_peak_mib"] - first["anon_peak_mib"]) / (sizes[-1] - sizes[0])
+    per = (last["cpu_seconds"] / sizes[-1]) / (first["cpu_seconds"] / sizes[0])
     print(
-        f"  time: per-sample cost {sizes[-1]} vs {sizes[0]} samples {per:.2f}×, marginal cost last vs first "
+        f"  time (CPU): per-sample cost {sizes[-1]} vs {sizes[0]} samples {per:.2f}×, marginal cost last vs first "
         f"{marginal[-1] / marginal[0]:.2f}× (linear ≈ 1); memory: peak {last['peak_mib'] / first['peak_mib']:.2f}× "
-        f"over {sizes[-1] / sizes[0]:.0f}× the samples, {grow * 1024:+.0f} KiB per sample (flat ≈ 0)"
+        f"over {sizes[-1] / sizes[0]:.0f}× the samples, {grow * 1024:+.0f} KiB per sample, anonymous "
+        f"{grow_anon * 1024:+.0f} KiB per sample (flat ≈ 0)"
     )
 
 
