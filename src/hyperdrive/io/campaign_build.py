@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +58,10 @@ from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS, load_spectrometer
 
 __all__ = ["BuildReport", "Rejection", "build_campaign"]
+
+
+#: the cube of a candidate's record once its counts are staged (pass 2 reads the staging file)
+_NO_CUBE = np.empty((0, 0, 0), np.float32)
 
 
 @dataclass
@@ -230,7 +234,9 @@ class _Builder:
             self.n_staged += 1
             self.candidates.append(
                 _Candidate(
-                    rec,
+                    # the cube is in the staging file now: a candidate keeps its record without it, so
+                    # memory does not grow with the samples (a full-size VNIR cube is 8.4 MB of float32)
+                    replace(rec, cube=_NO_CUBE),
                     self.n_staged - 1,
                     saturated_fraction(rec.cube, sat),
                     image_blocks(image),
