@@ -558,3 +558,24 @@ def test_bags_written_by_the_real_ros1_library_with_int16_cubes_build(
     # the same frames as the rosbags-written bags, rounded to whole counts by the int16 variant
     np.testing.assert_array_equal(got.load_small("camera_counts"), want.load_small("camera_counts"))
     np.testing.assert_array_equal(got.time_ns, want.time_ns)
+
+
+def test_staged_candidates_do_not_keep_their_cubes(
+    recordings: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Memory of a build must not grow with the samples: a staged cube is read back from the staging file."""
+    import hyperdrive.io.campaign_build as cb
+
+    made: list[Any] = []
+
+    class Recorded(cb._Candidate):  # type: ignore[name-defined]
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    monkeypatch.setattr(cb, "_Candidate", Recorded)
+    fmt = next(iter(FORMATS))
+    rep = _build(recordings[fmt], fmt, tmp_path / "c.zarr")
+    assert rep.n_samples > 0
+    assert len(made) >= rep.n_samples
+    assert all(c.rec.cube.size == 0 for c in made)
