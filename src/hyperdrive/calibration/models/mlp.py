@@ -57,7 +57,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "min_delta": 1e-4,
     # scikit-learn's default mini-batch, min(200, n_samples) — what the paper's models used
     "batch_size": 200,
-    # pixels trained together; memory ≈ tile_pixels × n_train × n_bands × 4 bytes for the targets
+    # pixels trained together (at most: fewer when the targets would exceed TILE_TARGET_BYTES)
     "tile_pixels": 2048,
     "device": "cpu",
     "seed": 0,
@@ -76,6 +76,13 @@ _PREDICT_CHUNK_PIXELS = 2048
 _PREDICT_ONE_CHUNK_PIXELS = 8192
 #: a feature whose training standard deviation is below this is only centred, not scaled
 _MIN_SCALE = 1e-8
+#: memory for one tile's training and validation targets [bytes]: a tile holds every sample of its
+#: pixels, so on a large campaign the tile gets fewer pixels and training memory stays flat
+TILE_TARGET_BYTES = 512 * 2**20
+#: bytes a tile holds per target value while it trains: the float32 tile and the engine's float32 copy
+_BYTES_PER_TARGET = 8
+#: fewest pixels of a memory-bounded tile (one SIMD group of the lanes engine)
+_MIN_TILE_PIXELS = 16
 
 
 def _positive_int(name: str, value: Any) -> int:
@@ -147,6 +154,18 @@ def _cpu_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def bounded_tile_pixels(tile_pixels: int, n_rows: int, bands: int, budget: int | None = None) -> int:
+    """``tile_pixels``, or fewer so that a tile's targets of ``n_rows`` samples fit ``budget`` bytes
+    (default :data:`TILE_TARGET_BYTES`).
+
+    Never below :data:`_MIN_TILE_PIXELS` (unless asked for fewer); a multiple of it when bounded.
+    """
+    fit = (TILE_TARGET_BYTES if budget is None else budget) // max(1, n_rows * bands * _BYTES_PER_TARGET)
+    if fit >= tile_pixels:
+        return tile_pixels
+    return min(tile_pixels, max(_MIN_TILE_PIXELS, fit // _MIN_TILE_PIXELS * _MIN_TILE_PIXELS))
 
 
 def _tile_shape(rows: int, cols: int, tile_pixels: int) -> tuple[int, int]:
@@ -336,7 +355,9 @@ class MLPWhiteModel(WhiteModel):
         epochs = np.empty((rows, cols), np.int64)
         best_loss = np.empty((rows, cols), np.float64)
         stopped = np.empty((rows, cols), np.bool_)
-        tile_rows, tile_cols = _tile_shape(rows, cols, cfg["tile_pixels"])
+        n_rows = int(x_train.shape[0]) + data.n_samples("val")
+        tile_pixels = bounded_tile_pixels(cfg["tile_pixels"], n_rows, bands)
+        tile_rows, tile_cols = _tile_shape(rows, cols, tile_pixels)
         n_tiles = math.ceil(rows / tile_rows) * math.ceil(cols / tile_cols)
         # the numbers torch.Generator().manual_seed(seed) gave before torch became optional
         generator = mlp_numpy.TorchCompatibleGenerator(cfg["seed"])
@@ -352,14 +373,17 @@ class MLPWhiteModel(WhiteModel):
                 vrs, vcs, xv_np, yv_np = next(val_tiles)
                 assert (vrs, vcs) == (rs, cs), "train and validation tiles out of step"
                 xv, yv = standardise(xv_np), _pixels_first(yv_np, device)
+                del yv_np
             if not np.all(np.isfinite(y)):
                 raise InputError(
                     f"training targets of pixels rows {rs.start}:{rs.stop}, cols {cs.start}:{cs.stop} contain "
                     "NaN or inf; check the campaign's camera counts"
                 )
+            y_t = _pixels_first(y, device)
+            del y  # the view keeps the tile; dropped with it after training
             fit = mlp_train.train_tile(
                 standardise(x),
-                _pixels_first(y, device),
+                y_t,
                 xv,
                 yv,
                 hidden=tuple(cfg["hidden"]),
@@ -372,6 +396,7 @@ class MLPWhiteModel(WhiteModel):
                 generator=generator,
                 workers=workers if on_cpu else 1,
             )
+            del y_t, xv, yv  # before the next tile is read
             tr, tc = rs.stop - rs.start, cs.stop - cs.start
             for full, part in zip((*weights, *biases), (*fit.weights, *fit.biases), strict=True):
                 full[rs, cs] = part.reshape(tr, tc, *part.shape[1:])
@@ -381,6 +406,7 @@ class MLPWhiteModel(WhiteModel):
         metrics = {
             "fit_seconds": time.perf_counter() - started,
             "n_tiles": n_tiles,
+            "tile_pixels": tile_rows * tile_cols,
             "n_train_rows": int(x_train.shape[0]),
             "epochs_mean": float(epochs.mean()),
             "epochs_min": int(epochs.min()),
