@@ -1,20 +1,25 @@
 """Fuzz every file reader of hyperdrive with mutated inputs built in code.
 
 For each reader a small valid seed (a raw frame + sidecar, a camera XML, a campaign store, an
-``.npz`` cube, a dataset folder, ROS 1 / MCAP / sqlite3 bags, an ENVI cube) is written to a
-temporary folder, then mutated: bit flips, truncation, byte insertion, runs of 0x00/0xFF, edits of
-numbers in text and in ``.npy``/zip headers (huge, negative, NaN, inf, not a number), JSON values
-of the wrong type, and the file replaced by a FIFO, a symlink to ``/dev/zero``, a dangling or
-looping symlink, or a folder. Each input runs in a forked child with a time limit, an address-space
-cap and tracemalloc; an input passes when the reader returns or raises one of its documented
-:class:`~hyperdrive.errors.HyperdriveError` subclasses, within the time limit and the memory
-bound (``MEMORY_FLOOR`` + the reader's stated bytes per input byte, e.g. 1100× for formats whose
-chunks may inflate; tracemalloc counts Python and NumPy allocations, the address-space cap the rest). ``tests/test_fuzz_readers.py`` runs a few hundred inputs in CI; the long run is
+``.npz`` cube, a dataset folder, ROS 1 / MCAP / sqlite3 bags, an ENVI cube, a white-model file, a
+finished ``calibrate`` run to resume from its manifest) is written to a temporary folder, then
+mutated: bit flips, truncation, byte insertion, runs of 0x00/0xFF, edits of numbers in text and in
+``.npy``/zip headers (huge, negative, NaN, inf, not a number), JSON values of the wrong type,
+manifest records pointing elsewhere, and the file replaced by a FIFO, a symlink to ``/dev/zero``, a
+dangling or looping symlink, or a folder. Inputs run in a reused worker process
+(``fuzz_worker.py``) with a per-input time limit, an address-space cap and a measured peak (resident
+high-water mark, or tracemalloc with ``--memory tracemalloc``); an input passes when the reader
+returns or raises one of its documented :class:`~hyperdrive.errors.HyperdriveError` subclasses,
+within the time limit and the memory bound (``MEMORY_FLOOR`` + the reader's stated bytes per input
+byte, e.g. 1100× for formats whose chunks may inflate), and — model file and manifest — when what
+it accepted gives the pristine result (else ``silent``). ``tests/test_fuzz_readers.py`` runs a few
+hundred inputs in CI; the long run (see docs/explanation/reliability.md) is
 
-    python benchmarks/fuzz_readers.py --inputs 10000 --reader all [--seed 0] [--timeout 10]
+    nice -n 10 python benchmarks/fuzz_readers.py --per-reader 10000 --reader all [--seed 0] [--timeout 10]
 
-and prints, per reader, the inputs run, accepted, refused (documented error), and failures by kind
-(undocumented exception, hang, memory), with the first failures in full.
+in chunks with ``--start``; it prints, per reader, the inputs run, accepted, refused (documented
+error), and failures by kind (undocumented exception, hang, memory, silent), with the first failures
+in full.
 """
 
 from __future__ import annotations
@@ -24,16 +29,11 @@ import contextlib
 import json
 import os
 import re
-import resource
-import select
 import shutil
-import signal
 import struct
 import sys
 import tempfile
 import time
-import tracemalloc
-import warnings
 import zipfile
 from collections import Counter
 from collections.abc import Callable
@@ -43,8 +43,12 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # fuzz_worker, fuzz_outputs beside this file
+
+import fuzz_outputs as fo
+from fuzz_worker import MEMORY_MODES, Outcome, Pool
 from hyperdrive.calibration.models.base import Preprocessing
-from hyperdrive.errors import CampaignError, HyperdriveError, InputError, SensorFileError
+from hyperdrive.errors import CampaignError, HyperdriveError, InputError, ModelFileError, SensorFileError
 from hyperdrive.io.campaign import CampaignWriter, open_campaign
 from hyperdrive.io.dataset import camera_items, open_dataset
 from hyperdrive.io.envi import load_cube_envi, save_cube_envi
@@ -60,8 +64,6 @@ from hyperdrive.sensors.mosaic import demosaic
 MEMORY_FLOOR = 32 << 20
 #: ceiling of the bound, whatever the input size (seeds are KiB, so a believed declared size goes far past) [bytes]
 MEMORY_BOUND = 256 << 20
-#: hard address-space headroom of a child over the parent's, so a blow-up fails fast [bytes]
-ADDRESS_HEADROOM = 3 << 30
 T0 = 1_675_897_710_763_760_123
 
 
@@ -230,6 +232,8 @@ class Reader:
     documented: tuple[type[HyperdriveError], ...]
     #: the docstring's bound as bytes allocated per input byte (×3 ENVI, 1024× chunk inflation of bags, ...)
     bytes_factor: int = 8
+    #: what a read returned, for inputs whose acceptance must leave the result unchanged (``silent`` otherwise)
+    fingerprint: Callable[[Path, Any], str] | None = None
 
     def memory_bound(self, input_bytes: int) -> int:
         """Stated memory bound for an input of ``input_bytes`` [bytes] (tracemalloc peak)."""
@@ -248,6 +252,15 @@ READERS: dict[str, Reader] = {
         Reader("mcap", _seed_bag("ros2-mcap"), _read_bag, (BagError,), 1100),
         Reader("sqlite", _seed_bag("ros2-sqlite3"), _read_bag, (BagError,), 1100),
         Reader("envi", _seed_envi, load_cube_envi, (CubeFileError,), 8),  # type: ignore[arg-type]
+        Reader("model", fo.seed_model, fo.read_model, (ModelFileError,), 1100, fo.model_fingerprint),  # npz inflation
+        Reader(
+            "manifest",
+            lambda d, rng: fo.seed_manifest(d, rng, _seed_dataset),
+            fo.read_manifest,
+            (HyperdriveError,),  # a resume may refuse with any documented error; it must never follow a bad record
+            64,
+            fo.manifest_fingerprint,
+        ),
     )
 }
 
@@ -309,21 +322,22 @@ def _bytes_mutation(data: bytes, rng: np.random.Generator) -> tuple[str, bytes]:
     return kind, bytes(b)
 
 
-def _json_mutation(obj: Any, rng: np.random.Generator) -> Any:
-    """Replace one value (at any depth) of a JSON document with a hostile one."""
-    slots: list[tuple[Any, Any]] = []
+def _json_mutation(obj: Any, rng: np.random.Generator) -> tuple[Any, str]:
+    """Replace one value (at any depth) of a JSON document with a hostile one; say which."""
+    slots: list[tuple[Any, Any, str]] = []
 
-    def walk(node: Any) -> None:
+    def walk(node: Any, where: str) -> None:
         items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else []
         for key, value in items:
-            slots.append((node, key))
-            walk(value)
+            slots.append((node, key, f"{where}/{key}"))
+            walk(value, f"{where}/{key}")
 
-    walk(obj)
-    if slots:
-        node, key = slots[int(rng.integers(len(slots)))]
-        node[key] = _HOSTILE_JSON[int(rng.integers(len(_HOSTILE_JSON)))]
-    return obj
+    walk(obj, "")
+    if not slots:
+        return obj, "nothing to edit"
+    node, key, where = slots[int(rng.integers(len(slots)))]
+    node[key] = _HOSTILE_JSON[int(rng.integers(len(_HOSTILE_JSON)))]
+    return obj, f"{where} = {json.dumps(node[key])}"
 
 
 def _npz_bomb(path: Path, rng: np.random.Generator) -> str:
@@ -357,8 +371,13 @@ def mutate(target: Path, reader: str, rng: np.random.Generator) -> str:
     """Mutate the seed at ``target`` in place; return a description of what was done."""
     files = _files(target)
     victim = files[int(rng.integers(len(files)))]
-    rel = victim.relative_to(target if target.is_dir() else target.parent)
     roll = float(rng.random())
+    if reader == "manifest":
+        if roll < 0.35:
+            return fo.mutate_manifest(target / "manifest.json", rng)
+        if roll < 0.75:
+            victim, roll = target / "manifest.json", float(rng.random())
+    rel = victim.relative_to(target if target.is_dir() else target.parent)
     if reader == "npz" and roll < 0.1:
         return _npz_bomb(victim if victim.suffix == ".npz" else target, rng)
     if roll < 0.12:
@@ -381,26 +400,15 @@ def mutate(target: Path, reader: str, rng: np.random.Generator) -> str:
         except (ValueError, UnicodeDecodeError):
             doc = None
         if doc is not None:
-            victim.write_text(json.dumps(_json_mutation(doc, rng)), encoding="utf-8")
-            return f"{rel}: JSON value edited"
+            doc, where = _json_mutation(doc, rng)
+            victim.write_text(json.dumps(doc), encoding="utf-8")
+            return f"{rel}: JSON value edited: {where}"
     kind, data = _bytes_mutation(victim.read_bytes(), rng)
     victim.write_bytes(data)
     return f"{rel}: {kind}"
 
 
 # -- running ---------------------------------------------------------------------------------------
-@dataclass
-class Outcome:
-    """What one input did: ``status`` is accepted, refused, undocumented, hang or memory."""
-
-    reader: str
-    mutation: str
-    status: str
-    detail: str = ""
-    peak_bytes: int = 0
-    seconds: float = 0.0
-
-
 def _input_bytes(path: Path) -> int:
     """Bytes of the regular files that make up an input (the files beside a file input, or a folder's tree)."""
     files = path.rglob("*") if path.is_dir() else path.parent.glob("*")
@@ -414,72 +422,13 @@ def _input_bytes(path: Path) -> int:
     return total
 
 
-def _child(reader: Reader, path: Path, fd: int, bound: int) -> None:
-    _, hard = resource.getrlimit(resource.RLIMIT_AS)
-    with open("/proc/self/statm") as fh:
-        vm = int(fh.read().split()[0]) * resource.getpagesize()
-    cap = vm + ADDRESS_HEADROOM
-    if hard == resource.RLIM_INFINITY or cap < hard:
-        resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
-    warnings.simplefilter("ignore")  # warnings are not findings; exceptions are
-    tracemalloc.start()
-    status, detail = "accepted", ""
+def run_one(reader: Reader, path: Path, mutation: str, timeout_s: float, *, memory: str = "rss") -> Outcome:
+    """Run ``reader`` on ``path`` in a fresh worker with the time limit and memory caps."""
+    pool = Pool(reader, memory=memory)
     try:
-        reader.read(path)
-    except reader.documented as exc:
-        status, detail = "refused", f"{type(exc).__name__}: {exc}"
-    except MemoryError as exc:
-        status, detail = "memory", f"MemoryError: {exc}"
-    except BaseException as exc:  # every other exception is the finding
-        status, detail = "undocumented", f"{type(exc).__module__}.{type(exc).__name__}: {exc}"[:2000]
-    peak = tracemalloc.get_traced_memory()[1]
-    if status != "memory" and peak > bound:
-        status, detail = "memory", f"tracemalloc peak {peak} bytes > bound {bound} ({detail})"
-    os.write(fd, json.dumps([status, detail[:2000], peak]).encode())
-    os.close(fd)
-
-
-def run_one(reader: Reader, path: Path, mutation: str, timeout_s: float) -> Outcome:
-    """Run ``reader`` on ``path`` in a forked child with a time limit and memory caps."""
-    bound = reader.memory_bound(_input_bytes(path))
-    r, w = os.pipe()
-    start = time.perf_counter()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    pid = os.fork()
-    if pid == 0:  # pragma: no cover - the child
-        os.close(r)
-        try:
-            _child(reader, path, w, bound)
-        finally:
-            os._exit(0)
-    os.close(w)
-    chunks: list[bytes] = []
-    deadline = start + timeout_s
-    timed_out = False
-    while True:
-        left = deadline - time.perf_counter()
-        if left <= 0:
-            timed_out = True
-            break
-        ready, _, _ = select.select([r], [], [], left)
-        if not ready:
-            continue
-        chunk = os.read(r, 1 << 16)
-        if not chunk:
-            break
-        chunks.append(chunk)
-    os.close(r)
-    if timed_out:
-        os.kill(pid, signal.SIGKILL)
-    _, wait_status = os.waitpid(pid, 0)
-    seconds = time.perf_counter() - start
-    if timed_out:
-        return Outcome(reader.name, mutation, "hang", f"no result after {timeout_s} s", seconds=seconds)
-    if not chunks:
-        return Outcome(reader.name, mutation, "memory", f"child died (wait status {wait_status})", seconds=seconds)
-    status, detail, peak = json.loads(b"".join(chunks))
-    return Outcome(reader.name, mutation, status, detail, peak, seconds)
+        return pool.run(path, mutation, timeout_s, _input_bytes(path))
+    finally:
+        pool.close()
 
 
 def _warm() -> None:
@@ -491,26 +440,45 @@ def _warm() -> None:
 
 
 def fuzz(
-    readers: list[str], inputs_per_reader: int, *, seed: int = 0, timeout_s: float = 10.0, workdir: Path | None = None
+    readers: list[str],
+    inputs_per_reader: int,
+    *,
+    seed: int = 0,
+    timeout_s: float = 10.0,
+    workdir: Path | None = None,
+    start: int = 0,
+    memory: str = "rss",
+    recycle: int = 500,
 ) -> list[Outcome]:
-    """Run ``inputs_per_reader`` mutated inputs for each reader; deterministic for a given ``seed``."""
+    """Run inputs ``start … start + inputs_per_reader - 1`` of each reader; deterministic for a given ``seed``.
+
+    Input ``i`` of a reader is mutated with its own generator (``seed``, reader, ``i``), so chunks of
+    a long run (``start``) give the same inputs as one run. Inputs are served by a reused worker
+    process (:class:`fuzz_worker.Pool`: ``memory`` mode, a fresh worker every ``recycle`` inputs).
+    """
     _warm()
     outcomes: list[Outcome] = []
     base = Path(tempfile.mkdtemp(prefix="hyperdrive-fuzz-", dir=workdir))
     try:
-        for index, name in enumerate(readers):
+        for name in readers:
             reader = READERS[name]
-            rng = np.random.default_rng([seed, index])
+            index = sorted(READERS).index(name)
             pristine = base / f"{name}-seed"
             pristine.mkdir()
             seed_path = reader.seed(pristine, np.random.default_rng([seed, index, 0]))
-            for i in range(inputs_per_reader):
-                case = base / f"{name}-{i}"
-                shutil.copytree(pristine, case, symlinks=True)
-                target = case / seed_path.relative_to(pristine)
-                mutation = mutate(target, name, rng)
-                outcomes.append(run_one(reader, target, mutation, timeout_s))
-                shutil.rmtree(case, ignore_errors=True)
+            warm = base / f"{name}-warm"
+            shutil.copytree(pristine, warm, symlinks=True)
+            pool = Pool(reader, memory=memory, warm=warm / seed_path.relative_to(pristine), recycle=recycle)
+            try:
+                for i in range(start, start + inputs_per_reader):
+                    case = base / f"{name}-{i}"
+                    shutil.copytree(pristine, case, symlinks=True)
+                    target = case / seed_path.relative_to(pristine)
+                    mutation = mutate(target, name, np.random.default_rng([seed, index, i + 1]))
+                    outcomes.append(pool.run(target, f"#{i} {mutation}", timeout_s, _input_bytes(target)))
+                    shutil.rmtree(case, ignore_errors=True)
+            finally:
+                pool.close()
     finally:
         shutil.rmtree(base, ignore_errors=True)
     return outcomes
@@ -530,12 +498,12 @@ class Summary:
         for o in outcomes:
             s.counts.setdefault(o.reader, Counter())[o.status] += 1
             s.peak_bytes[o.reader] = max(s.peak_bytes.get(o.reader, 0), o.peak_bytes)
-            if o.status not in {"accepted", "refused"}:
+            if o.status not in {"accepted", "refused"}:  # undocumented, hang, memory, silent
                 s.failures.append(o)
         return s
 
     def table(self) -> str:
-        cols = ("accepted", "refused", "undocumented", "hang", "memory")
+        cols = ("accepted", "refused", "undocumented", "hang", "memory", "silent")
         lines = [f"{'reader':10s} {'inputs':>7s} " + " ".join(f"{c:>12s}" for c in cols) + f" {'peak MiB':>9s}"]
         for name, c in self.counts.items():
             row = " ".join(f"{c.get(k, 0):12d}" for k in cols)
@@ -546,25 +514,37 @@ class Summary:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--inputs", type=int, default=1000, help="mutated inputs in total (split over the readers)")
+    parser.add_argument("--per-reader", type=int, default=None, help="mutated inputs per reader (overrides --inputs)")
+    parser.add_argument("--start", type=int, default=0, help="index of the first input (chunks of a long run)")
     parser.add_argument("--reader", default="all", help=f"one of {sorted(READERS)} or 'all' (comma-separated ok)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=10.0, help="per-input time limit [s]")
+    parser.add_argument("--memory", choices=MEMORY_MODES, default="rss", help="how the peak is measured")
+    parser.add_argument("--jsonl", type=Path, default=None, help="append every outcome to this file")
     parser.add_argument("--show", type=int, default=10, help="failures to print in full")
     args = parser.parse_args(argv)
     names = sorted(READERS) if args.reader == "all" else args.reader.split(",")
     unknown = set(names) - set(READERS)
     if unknown:
         parser.error(f"unknown reader(s) {sorted(unknown)}; choose from {sorted(READERS)}")
-    per = max(1, args.inputs // len(names))
+    per = args.per_reader if args.per_reader is not None else max(1, args.inputs // len(names))
     t0 = time.perf_counter()
-    outcomes = fuzz(names, per, seed=args.seed, timeout_s=args.timeout)
+    outcomes = fuzz(names, per, seed=args.seed, timeout_s=args.timeout, start=args.start, memory=args.memory)
+    wall = time.perf_counter() - t0
+    if args.jsonl is not None:
+        with args.jsonl.open("a", encoding="utf-8") as fh:
+            for o in outcomes:
+                fh.write(json.dumps({**o.__dict__, "seed": args.seed, "memory": args.memory}) + "\n")
     summary = Summary.of(outcomes)
     print(
-        f"{len(outcomes)} inputs, seed {args.seed}, {time.perf_counter() - t0:.1f} s, "
-        f"time limit {args.timeout} s, tracemalloc bound {MEMORY_FLOOR >> 20} MiB + k × input size "
+        f"{len(outcomes)} inputs (#{args.start}…#{args.start + per - 1} per reader), seed {args.seed}, {wall:.1f} s, "
+        f"time limit {args.timeout} s, {args.memory} peak bound {MEMORY_FLOOR >> 20} MiB + k × input size "
         f"(at most {MEMORY_BOUND >> 20} MiB)"
     )
     print(summary.table())
+    for name in names:
+        spent = sum(o.seconds for o in outcomes if o.reader == name)
+        print(f"{name}: {per / max(spent, 1e-9):.1f} inputs/s in the reader (worker)")
     for o in summary.failures[: args.show]:
         print(f"\n[{o.status}] {o.reader}: {o.mutation}\n  {o.detail}")
     print(f"\n{len(summary.failures)} failures")

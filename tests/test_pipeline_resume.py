@@ -218,3 +218,40 @@ def test_a_full_disk_stops_the_run_naming_the_file(tmp_path, models, clean, monk
     with pytest.raises(DiskFullError, match=r"VNIR_REFLECTANCE/bagA_0\.npz: No space left on device"):
         _run(root, tmp_path / "out", models)  # not recorded as a failed frame and carried on
     assert not list((tmp_path / "out").rglob("*.hdtmp*"))
+
+
+def test_an_edited_record_field_is_not_carried_over(tmp_path, models, clean) -> None:
+    """Fuzz findings: a done record's mask counts or integration time edited, a status of the wrong type, the
+    frame's timestamp edited: the resume redoes the record (or takes the timestamp from the input), never keeps it."""
+    root, _, _, want_frames = clean
+    run = tmp_path / "run"
+    _run(root, run, models)
+    edits = [
+        (lambda d: _vnir0(d)["masks"].update(nan=-1), "edited after it was written"),
+        (lambda d: _vnir0(d).update(camera_integration_time_ms={}), "edited after it was written"),
+        (lambda d: _vnir0(d).update(status=[5]), "unknown status [5]"),
+        (lambda d: _vnir0(d).pop("record_sha256"), "has no record_sha256"),
+        (lambda d: d["frames"]["bagA_0"].update(timestamp_ns={}), None),
+    ]
+    for change, why in edits:
+        _edit(run, change)
+        again = _run(root, run, models)
+        if why is not None:
+            assert any(why in w for w in again.warnings), again.warnings
+        assert _frames(run) == want_frames
+
+
+def test_a_manifest_that_is_not_a_file_is_refused(tmp_path, models, clean) -> None:
+    from hyperdrive.errors import InputError
+
+    root = clean[0]
+    run = tmp_path / "run"
+    _run(root, run, models)
+    (run / MANIFEST_NAME).unlink()
+    (run / MANIFEST_NAME).mkdir()
+    with pytest.raises(InputError, match="is not a regular file"):
+        _run(root, run, models)
+    (run / MANIFEST_NAME).rmdir()
+    os.mkfifo(run / MANIFEST_NAME)
+    with pytest.raises(InputError, match="is not a regular file"):
+        _run(root, run, models)

@@ -3,19 +3,23 @@
 ``<out>/manifest.json`` records the run's configuration (and its hash), run-level assumptions,
 per frame and camera the status (``done`` / ``failed`` / ``dropped``), timestamps, spectrum used,
 skew, integration times, mask counts and every output file with its size and SHA-256, and the
-summary counts. It is rewritten atomically after every frame; a rerun with the same configuration
+summary counts; each frame record carries ``record_sha256``, the SHA-256 of its own other fields. It is rewritten atomically after every frame; a rerun with the same configuration
 hash reuses the frame records and skips frames whose outputs still verify (:func:`verified`).
 
 A rerun trusts nothing in the file it reads back: every record is checked on load (types, a known
 status, output paths inside the output folder and naming this frame's own files, no file claimed
-twice, each file present with the recorded size); a record that fails is dropped, its frame redone
-and the reason listed in :attr:`Manifest.problems`. An unreadable manifest redoes every frame.
+twice, each file present with the recorded size, and its ``record_sha256`` matching, so that an edited
+mask count or integration time is not carried into the new manifest); a record that fails is
+dropped, its frame redone and the reason listed in :attr:`Manifest.problems`. An unreadable
+manifest redoes every frame; a ``manifest.json`` that is not a regular file (a folder, a FIFO) is
+refused with :class:`~hyperdrive.errors.InputError` before anything is written.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive._util import atomic_path
+from hyperdrive.errors import InputError
 
 __all__ = [
     "MANIFEST_NAME",
@@ -35,6 +40,7 @@ __all__ = [
     "RunSummary",
     "mask_summary",
     "record_problem",
+    "record_seal",
     "sha256",
     "verified",
 ]
@@ -112,6 +118,12 @@ def mask_summary(refl: NDArray[np.float32], mask: NDArray[Any] | None) -> dict[s
     return summary
 
 
+def record_seal(entry: dict[str, Any]) -> str:
+    """SHA-256 of a frame record's fields (``record_sha256`` excepted) as canonical JSON."""
+    fields = {k: v for k, v in entry.items() if k != "record_sha256"}
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode("utf-8")).hexdigest()
+
+
 def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
@@ -157,7 +169,7 @@ def record_problem(frame: str, camera: str, entry: Any, out_dir: Path, allowed: 
     if not isinstance(entry, dict):
         return "the record is not an object"
     status = entry.get("status")
-    if status not in _STATUSES:
+    if not isinstance(status, str) or status not in _STATUSES:
         return f"unknown status {status!r}"
     if entry.get("timestamp_ns") is not None and not _is_int(entry["timestamp_ns"]):
         return f"timestamp_ns {entry['timestamp_ns']!r} is not an integer [ns]"
@@ -178,6 +190,11 @@ def record_problem(frame: str, camera: str, entry: Any, out_dir: Path, allowed: 
     paths = [rec["path"] for rec in outputs]
     if len(set(paths)) != len(paths):
         return "an output file is listed twice"
+    seal = entry.get("record_sha256")
+    if seal is None:
+        return "the record has no record_sha256 (written by an older hyperdrive)"
+    if seal != record_seal(entry):
+        return "the record was edited after it was written (its record_sha256 does not match)"
     return None
 
 
@@ -221,6 +238,10 @@ class Manifest:
         }
         self.previous: dict[str, Any] = {}
         self.problems: list[str] = []
+        if os.path.lexists(path) and not path.is_file():
+            raise InputError(
+                f"{path}: is not a regular file (a folder, a FIFO or a link to one); move it away and rerun"
+            )
         if path.is_file():
             try:
                 old = json.loads(path.read_text(encoding="utf-8"))
@@ -277,7 +298,7 @@ class Manifest:
     def record(self, frame: str, camera: str, timestamp_ns: int | None, entry: dict[str, Any]) -> None:
         slot = self.data["frames"].setdefault(frame, {"cameras": {}})
         slot["timestamp_ns"] = timestamp_ns
-        slot.setdefault("cameras", {})[camera] = entry
+        slot.setdefault("cameras", {})[camera] = {**entry, "record_sha256": record_seal(entry)}
 
     def assume(self, text: str) -> None:
         if text not in self.data["assumptions"]:

@@ -354,6 +354,8 @@ def calibrate_run(
             previous = manifest.entry(item.frame, item.camera)
             if verified(previous, out):
                 counts["skipped"] += 1
+                # the frame's timestamp as the input gives it, not as the manifest said
+                manifest.record(item.frame, item.camera, item.timestamp_ns, previous)  # type: ignore[arg-type]
                 continue
             if previous is not None and previous.get("status") == "done":
                 warnings.append(f"frame {item.frame} {item.camera}: its output changed since it was written; redone")
