@@ -17,7 +17,9 @@ hundred inputs in CI; the long run (see docs/explanation/reliability.md) is
 
     nice -n 10 python benchmarks/fuzz_readers.py --per-reader 10000 --reader all [--seed 0] [--timeout 10]
 
-in chunks with ``--start``; it prints, per reader, the inputs run, accepted, refused (documented
+with ``--chunk 250 --jsonl run.jsonl`` (each reader in turn, 250 inputs at a time, outcomes appended as
+each chunk ends, so an interrupted run resumes with ``--start``) and ``--summarize run.jsonl`` to report
+what the chunks found. It prints, per reader, the inputs run, accepted, refused (documented
 error), and failures by kind (undocumented exception, hang, memory, silent), with the first failures
 in full.
 """
@@ -511,44 +513,81 @@ class Summary:
         return "\n".join(lines)
 
 
+def _read_jsonl(paths: list[Path]) -> list[Outcome]:
+    """Outcomes appended by earlier (chunked) runs; the last outcome of a (reader, input) pair wins."""
+    seen: dict[tuple[str, str], Outcome] = {}
+    for path in paths:
+        with path.open(encoding="utf-8") as fh:
+            for line in fh:
+                row = json.loads(line)
+                o = Outcome(*(row[k] for k in ("reader", "mutation", "status", "detail", "peak_bytes", "seconds")))
+                seen[(o.reader, o.mutation.split(" ", 1)[0] + f"@{row.get('seed')}")] = o
+    return list(seen.values())
+
+
+def _report(outcomes: list[Outcome], names: list[str], show: int) -> int:
+    summary = Summary.of(outcomes)
+    print(summary.table())
+    for name in names:
+        mine = [o for o in outcomes if o.reader == name]
+        spent = sum(o.seconds for o in mine)
+        if mine:
+            print(f"{name}: {len(mine) / max(spent, 1e-9):.1f} inputs/s in the reader (worker)")
+    for o in summary.failures[:show]:
+        print(f"\n[{o.status}] {o.reader}: {o.mutation}\n  {o.detail}")
+    print(f"\n{len(summary.failures)} failures")
+    return 1 if summary.failures else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--inputs", type=int, default=1000, help="mutated inputs in total (split over the readers)")
     parser.add_argument("--per-reader", type=int, default=None, help="mutated inputs per reader (overrides --inputs)")
     parser.add_argument("--start", type=int, default=0, help="index of the first input (chunks of a long run)")
+    parser.add_argument(
+        "--chunk", type=int, default=0, help="run the readers in turn, this many inputs each, appending to --jsonl"
+    )
     parser.add_argument("--reader", default="all", help=f"one of {sorted(READERS)} or 'all' (comma-separated ok)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=10.0, help="per-input time limit [s]")
     parser.add_argument("--memory", choices=MEMORY_MODES, default="rss", help="how the peak is measured")
     parser.add_argument("--jsonl", type=Path, default=None, help="append every outcome to this file")
+    parser.add_argument("--summarize", type=Path, nargs="+", default=None, help="only report these --jsonl files")
     parser.add_argument("--show", type=int, default=10, help="failures to print in full")
     args = parser.parse_args(argv)
     names = sorted(READERS) if args.reader == "all" else args.reader.split(",")
     unknown = set(names) - set(READERS)
     if unknown:
         parser.error(f"unknown reader(s) {sorted(unknown)}; choose from {sorted(READERS)}")
+    if args.summarize is not None:
+        outcomes = _read_jsonl(args.summarize)
+        print(f"{len(outcomes)} inputs from {', '.join(map(str, args.summarize))}")
+        return _report(outcomes, sorted({o.reader for o in outcomes}), args.show)
+    if args.chunk and args.jsonl is None:
+        parser.error("--chunk needs --jsonl (each chunk's outcomes are appended as it finishes)")
     per = args.per_reader if args.per_reader is not None else max(1, args.inputs // len(names))
+    step = args.chunk or per
     t0 = time.perf_counter()
-    outcomes = fuzz(names, per, seed=args.seed, timeout_s=args.timeout, start=args.start, memory=args.memory)
+    outcomes = []
+    for first in range(args.start, args.start + per, step):
+        n = min(step, args.start + per - first)
+        for group in [[name] for name in names] if args.chunk else [names]:
+            got = fuzz(group, n, seed=args.seed, timeout_s=args.timeout, start=first, memory=args.memory)
+            outcomes += got
+            if args.jsonl is not None:
+                with args.jsonl.open("a", encoding="utf-8") as fh:
+                    for o in got:
+                        fh.write(json.dumps({**o.__dict__, "seed": args.seed, "memory": args.memory}) + "\n")
+            if args.chunk:
+                bad = sum(o.status not in {"accepted", "refused"} for o in got)
+                print(f"{time.strftime('%H:%M:%S')} {group[0]} #{first}…#{first + n - 1}: {bad} failures", flush=True)
     wall = time.perf_counter() - t0
-    if args.jsonl is not None:
-        with args.jsonl.open("a", encoding="utf-8") as fh:
-            for o in outcomes:
-                fh.write(json.dumps({**o.__dict__, "seed": args.seed, "memory": args.memory}) + "\n")
-    summary = Summary.of(outcomes)
     print(
         f"{len(outcomes)} inputs (#{args.start}…#{args.start + per - 1} per reader), seed {args.seed}, {wall:.1f} s, "
         f"time limit {args.timeout} s, {args.memory} peak bound {MEMORY_FLOOR >> 20} MiB + k × input size "
         f"(at most {MEMORY_BOUND >> 20} MiB)"
     )
-    print(summary.table())
-    for name in names:
-        spent = sum(o.seconds for o in outcomes if o.reader == name)
-        print(f"{name}: {per / max(spent, 1e-9):.1f} inputs/s in the reader (worker)")
-    for o in summary.failures[: args.show]:
-        print(f"\n[{o.status}] {o.reader}: {o.mutation}\n  {o.detail}")
-    print(f"\n{len(summary.failures)} failures")
-    return 1 if summary.failures else 0
+    return _report(outcomes, names, args.show)
 
 
 if __name__ == "__main__":

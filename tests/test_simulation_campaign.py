@@ -199,7 +199,7 @@ def test_overwrite_rules(tmp_path: Path) -> None:
         simulate_campaign(out, camera="swir", preset="tiny", show_progress=False)
     simulate_campaign(out, camera="swir", preset="tiny", overwrite=True, show_progress=False)
     assert open_campaign(out).n_samples == 60
-    assert not list(tmp_path.glob(".x.zarr.partial-*"))
+    assert not list(tmp_path.glob("*.hdtmp*"))
 
 
 def test_bad_options(tmp_path: Path) -> None:

@@ -2,7 +2,10 @@
 
 Temporary files and folders beside an output are named ``.<name>.<pid>.<random>.hdtmp[<suffix>]``
 (:func:`temp_prefix`, :data:`TEMP_MARK`), so that a rerun recognises what an interrupted (even
-SIGKILLed) process left behind and removes it (:func:`remove_stale_temps`).
+SIGKILLed) process left behind and removes it (:func:`remove_stale_temps`). Every writer of
+temporaries (:func:`atomic_path`, the staging folders of ``--bag-out``, ENVI and
+``calibrate-distributed``) first sweeps its folder of dead processes' leftovers, once per process
+and folder (:func:`sweep_stale_temps`), so any command's rerun cleans up after a killed run.
 """
 
 from __future__ import annotations
@@ -30,7 +33,15 @@ from hyperdrive.errors import DiskFullError
 
 T = TypeVar("T")
 
-__all__ = ["TEMP_MARK", "atomic_path", "naming_disk_full", "progress", "remove_stale_temps", "temp_prefix"]
+__all__ = [
+    "TEMP_MARK",
+    "atomic_path",
+    "naming_disk_full",
+    "progress",
+    "remove_stale_temps",
+    "sweep_stale_temps",
+    "temp_prefix",
+]
 
 #: marks the temporary files and folders hyperdrive writes beside its outputs
 TEMP_MARK = ".hdtmp"
@@ -131,6 +142,30 @@ def remove_stale_temps(folder: str | Path, *, recursive: bool = False) -> list[P
     return removed
 
 
+_SWEPT: set[Path] = set()
+
+
+def sweep_stale_temps(folder: str | Path) -> list[Path]:
+    """:func:`remove_stale_temps` of ``folder`` the first time this process writes a temporary there.
+
+    Called by every writer of temporaries before it creates one, so that the rerun of any command
+    removes what a killed run of it left beside its outputs; later writes into the same folder cost
+    nothing. Returns what was removed (empty after the first call for a folder).
+    """
+    root = Path(folder)
+    try:
+        key = root.resolve()
+    except OSError:
+        return []
+    if key in _SWEPT:
+        return []
+    _SWEPT.add(key)
+    try:
+        return remove_stale_temps(root)
+    except OSError:  # an unreadable folder: the write that follows reports it
+        return []
+
+
 def _disk_full(target: Path, exc: OSError) -> DiskFullError:
     return DiskFullError(
         f"{target}: {exc.strerror or 'no space left on the device'} while writing it; free space on that "
@@ -161,6 +196,7 @@ def atomic_path(target: str | Path, *, suffix: str = "") -> Iterator[Path]:
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale_temps(target.parent)
     with naming_disk_full(target):
         fd, tmp = tempfile.mkstemp(
             prefix=temp_prefix(target.name), suffix=TEMP_MARK + (suffix or target.suffix), dir=target.parent

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from spectral.io.spyfile import SpyFile
 from spectral.utilities.errors import NaNValueWarning
 
-from hyperdrive._util import TEMP_MARK, naming_disk_full, temp_prefix
+from hyperdrive._util import TEMP_MARK, naming_disk_full, sweep_stale_temps, temp_prefix
 from hyperdrive.errors import InputError
 from hyperdrive.io._guard import regular_file
 from hyperdrive.io.errors import CubeFileError
@@ -48,6 +48,7 @@ def _stem(path: str | Path) -> Path:
 
 def _write_image(stem: Path, data: np.ndarray[Any, Any], metadata: dict[str, Any]) -> None:
     """Write ``stem.hdr``/``stem.img`` via a temporary folder beside them; the header lands last."""
+    sweep_stale_temps(stem.parent)
     tmp_dir = tempfile.TemporaryDirectory(prefix=temp_prefix(stem.name), suffix=TEMP_MARK, dir=stem.parent)
     with tmp_dir as tmp, naming_disk_full(stem.with_suffix(".img")):
         tmp_hdr = Path(tmp) / (stem.name + ".hdr")

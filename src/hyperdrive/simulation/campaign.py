@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hyperdrive._util import progress
+from hyperdrive._util import TEMP_MARK, progress, sweep_stale_temps, temp_prefix
 from hyperdrive.errors import CampaignError, ConfigurationError
 from hyperdrive.io.campaign import CampaignWriter
 from hyperdrive.sensors.camera import BUILTIN_CAMERAS, load_camera
@@ -359,7 +359,9 @@ def simulate_campaign(
         "trigger_jitter_ms": TRIGGER_JITTER_MS,
         "camera_dark_time_ns": [time for time, _, _ in cam_plan],
     }
-    tmp = target.with_name(f".{target.name}.partial-{os.getpid()}")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale_temps(target.parent)  # what a killed run left (its pid is in the name)
+    tmp = target.with_name(f"{temp_prefix(target.name)}0{TEMP_MARK}.partial")
     if tmp.exists():
         shutil.rmtree(tmp)
     noise_rng = _rng(seed, "campaign-camera-noise")

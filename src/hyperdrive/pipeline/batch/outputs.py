@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive._util import TEMP_MARK, naming_disk_full, temp_prefix
+from hyperdrive._util import TEMP_MARK, naming_disk_full, sweep_stale_temps, temp_prefix
 from hyperdrive.errors import ConfigurationError
 from hyperdrive.io.envi import load_cube_envi, save_cube_envi
 from hyperdrive.io.npzio import CubeRecord, load_cube_npz, save_cube_npz
@@ -146,6 +146,7 @@ def write_reflectance_bag(
             yield topic, t_ns, record.cube, record.wavelength_nm, record.fwhm_nm
 
     target.parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale_temps(target.parent)
     with naming_disk_full(target):
         staging = Path(tempfile.mkdtemp(prefix=temp_prefix(target.name), suffix=TEMP_MARK, dir=target.parent))
     try:

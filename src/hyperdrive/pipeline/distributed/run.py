@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive._util import TEMP_MARK, sweep_stale_temps, temp_prefix
 from hyperdrive.errors import ConfigurationError, HyperdriveError, InputError
 
 __all__ = [
@@ -389,7 +390,8 @@ def calibrate_store_distributed(
     _check_model_fits_store(white_model, model_p, ds, store_p)
     n = int(ds["camera_counts"].shape[0])
     out_p.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_p.name}.", suffix=".partial", dir=out_p.parent))
+    sweep_stale_temps(out_p.parent)  # a killed run's staging store
+    staging = Path(tempfile.mkdtemp(prefix=temp_prefix(out_p.name), suffix=TEMP_MARK + ".partial", dir=out_p.parent))
     try:
         skeleton = _output_dataset(white_model, model_p, ds, store_p, chunk, dark_scaling)
         skeleton.to_zarr(staging, mode="w", compute=False, consolidated=False)
