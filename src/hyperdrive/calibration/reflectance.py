@@ -13,6 +13,10 @@ Invalid pixels come back NaN (never ±inf) and, with ``return_mask=True``, a uin
 ≤ :data:`DENOMINATOR_EPS`, or a ratio beyond float32's range) and :data:`INVALID_INPUT` (NaN/inf
 in counts, dark or white): every NaN of the result has at least one bit set. Scalars
 (``saturation_count``, integration times) must be finite numbers > 0, else :class:`InputError`.
+
+``saturation_count`` is D of the white model (its counts are normalized by it, so it must be the
+model's); ``saturated_at`` is where the frame at hand saturates, when its own sidecar says so (the
+raw frame's ``saturation_value``): flagging follows the frame, the normalization the model.
 """
 
 from __future__ import annotations
@@ -69,9 +73,12 @@ class ReflectanceOperator:
     white : (rows, cols, bands) array_like
         White reference [normalized counts incl. dark, at t_base].
     saturation_count : float
-        D_I [counts].
+        D_I of the white model [counts].
     base_integration_time_ms : float
         Base integration time of the white model [ms].
+    saturated_at : float, optional
+        Raw count from which a value is flagged ``INVALID_SATURATED`` [counts]: the frame's own
+        saturation when it differs from the model's D_I; None: ``saturation_count``.
     dark_scaling : {"paper", "fixed"}
         How the dark term follows integration time (:data:`DARK_SCALINGS`).
     white_reflectance : float or (bands,) array_like, optional
@@ -94,6 +101,7 @@ class ReflectanceOperator:
         base_integration_time_ms: float,
         dark_scaling: str = "paper",
         white_reflectance: ArrayLike | None = None,
+        saturated_at: float | None = None,
     ) -> None:
         check_dark_scaling(dark_scaling)
         self.dark_scaling = dark_scaling
@@ -108,6 +116,7 @@ class ReflectanceOperator:
             self._dark32 = self._dark.astype(np.float32, copy=False)
         self._white = w
         self.saturation_count = _positive(saturation_count, "saturation_count")
+        self.saturated_at = self.saturation_count if saturated_at is None else _positive(saturated_at, "saturated_at")
         self.base_integration_time_ms = _positive(base_integration_time_ms, "base_integration_time_ms")
         self._t_ms: float | None = None
         self._gain: NDArray[np.float32] | None = None
@@ -178,7 +187,7 @@ class ReflectanceOperator:
             raw,
             dark,
             g,
-            saturation_count=self.saturation_count,
+            saturation_count=self.saturated_at,
             out=out,
             static_mask=static,
             return_mask=return_mask,
@@ -200,6 +209,7 @@ def reflectance(
     return_mask: Literal[False] = False,
     dark_scaling: str = ...,
     white_reflectance: ArrayLike | None = ...,
+    saturated_at: float | None = ...,
 ) -> NDArray[np.float32]: ...
 @overload
 def reflectance(
@@ -213,6 +223,7 @@ def reflectance(
     return_mask: Literal[True],
     dark_scaling: str = ...,
     white_reflectance: ArrayLike | None = ...,
+    saturated_at: float | None = ...,
 ) -> tuple[NDArray[np.float32], NDArray[np.uint8]]: ...
 def reflectance(
     camera_counts: ArrayLike,
@@ -225,6 +236,7 @@ def reflectance(
     return_mask: bool = False,
     dark_scaling: str = "paper",
     white_reflectance: ArrayLike | None = None,
+    saturated_at: float | None = None,
 ) -> NDArray[np.float32] | tuple[NDArray[np.float32], NDArray[np.uint8]]:
     """Reflectance cube from a raw cube and a predicted white reference (paper eq. 19).
 
@@ -237,7 +249,7 @@ def reflectance(
     white : (rows, cols, bands) array_like
         White reference from ``WhiteModel.predict`` [normalized counts incl. dark, at t_base].
     saturation_count : float
-        Camera saturation count D_I [counts].
+        Camera saturation count D_I of the white model [counts].
     integration_time_ms : float
         Integration time of ``camera_counts`` [ms].
     base_integration_time_ms : float
@@ -250,6 +262,9 @@ def reflectance(
     white_reflectance : float or (bands,) array_like, optional
         Certified reflectance ρ of the white target the model learned [unitless]; R is multiplied by
         it (``model.preprocessing.white_reflectance``). None: 1, eq. 19 as printed.
+    saturated_at : float, optional
+        Raw count from which values are flagged saturated [counts]: the frame's own
+        ``saturation_value`` (its sidecar) when it differs from the model's; None: ``saturation_count``.
 
     Returns
     -------
@@ -278,6 +293,7 @@ def reflectance(
         base_integration_time_ms=base_integration_time_ms,
         dark_scaling=dark_scaling,
         white_reflectance=white_reflectance,
+        saturated_at=saturated_at,
     )
     return op(raw, integration_time_ms=integration_time_ms, return_mask=return_mask)
 

@@ -47,7 +47,11 @@ def demosaic_command(
     else:
         frame = read_raw_frame(raw)
         pixels, saturation = frame.pixels, frame.header.saturation_value
-        meta.update(timestamp_ns=frame.header.timestamp_ns, integration_time_ms=frame.header.integration_time_ms)
+        meta.update(
+            timestamp_ns=frame.header.timestamp_ns,
+            integration_time_ms=frame.header.integration_time_ms,
+            saturation_value=float(saturation),  # calibrate --cube flags this frame at its own saturation
+        )
     cube, mask = demosaic(
         pixels, cam, border=border, median=median, correction=correction, saturation_value=saturation, return_mask=True
     )

@@ -9,6 +9,8 @@ Layout (``<name>`` = ``<bag name>_<index>``; any modality may be missing for a f
     SOLAR_SPECTRA/<name>.npy           (384,) 256 VIS-NIR counts then 128 NIR counts [counts]
     INSTANCE_LABELS/<name>.json
     METADATA/<name>.json               optional (our extension): timestamps [ns], integration times [ms], shapes
+    RAW/<name>_<camera>.raw(.xml)      optional: the raw sensor frame and its vendor sidecar, whose
+                                       saturation_value is where that frame saturates [counts]
 
 Cube shapes come from ``METADATA`` (``vnir_shape``, ``swir_shape``) when present, else the published
 shapes. Frames come lazily: a :class:`DatasetFrame` holds paths and small metadata, and reads a
@@ -413,6 +415,11 @@ def camera_items(dataset: Dataset, *, max_skew_s: float = 1.0) -> Iterator[Camer
             reason = f"spectrum {skew / 1e9:.3f} s from the camera frame (max skew {max_skew_s} s)"
         for camera in frame.cameras:
             spectrometer = PAIRINGS[camera]
+            try:
+                saturation = _sidecar_saturation(frame, camera)
+            except FrameError as exc:  # this camera's sidecar is bad: this camera's frame fails, not the other
+                yield CameraItem(frame.name, camera, t_cam, partial(_raise, exc), partial(_raise, exc))
+                continue
             yield CameraItem(
                 frame=frame.name,
                 camera=camera,
@@ -428,7 +435,22 @@ def camera_items(dataset: Dataset, *, max_skew_s: float = 1.0) -> Iterator[Camer
                 dropped_reason=reason,
                 camera_temperature_c=_temperature(frame.metadata),
                 spectrometer_temperature_c=_temperature(frame.metadata, "spectrometer_temperature_c"),
+                saturation_count=saturation,
             )
+
+
+def _sidecar_saturation(frame: DatasetFrame, camera: str) -> float | None:
+    """``saturation_value`` of the frame's own raw sidecar ``RAW/<name>_<camera>.raw.xml`` [counts]; None without one."""
+    from hyperdrive.io.errors import RawFrameError
+    from hyperdrive.io.rawframe import read_raw_header
+
+    xml = frame.root / "RAW" / f"{frame.name}_{camera}.raw.xml"
+    if not xml.exists() and not xml.is_symlink():
+        return None
+    try:
+        return float(read_raw_header(xml).saturation_value)
+    except RawFrameError as exc:
+        raise FrameError(f"frame {frame.name}: {exc}") from None
 
 
 def _temperature(metadata: dict[str, Any], key: str = "temperature_c") -> float | None:

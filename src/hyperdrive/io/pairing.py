@@ -218,6 +218,9 @@ class CameraItem:
         Bag topic the cube came from (None for files).
     camera_temperature_c, spectrometer_temperature_c : float or None
         Sensor temperatures where the recording has them [°C] (dark models use them).
+    saturation_count : float or None
+        Where this frame saturates, from its own raw-frame sidecar (``saturation_value``) or cube
+        record [counts]; None when the input does not say (the white model's count applies).
     """
 
     frame: str
@@ -235,3 +238,4 @@ class CameraItem:
     source_topic: str | None = None
     camera_temperature_c: float | None = None
     spectrometer_temperature_c: float | None = None
+    saturation_count: float | None = None

@@ -155,16 +155,22 @@ def _calibrate_item(
         dark_counts, white_ref, scaling = frame_dark_and_white(
             pre, white, float(t_cam), item.camera_temperature_c, dark_scaling
         )
+    # the frame's own sidecar says where it saturates; the model's count only normalizes (eq. 19)
+    model_sat = float(pre.camera_saturation_count)
+    frame_sat = item.saturation_count
+    extra: dict[str, Any] = {} if rho is None else {"white_reflectance": rho}
+    if frame_sat is not None and frame_sat != model_sat:
+        extra["saturated_at"] = frame_sat
     refl, mask = reflectance_fn(
         cube,
         dark_counts,
         white_ref,
-        saturation_count=pre.camera_saturation_count,
+        saturation_count=model_sat,
         integration_time_ms=float(t_cam),
         base_integration_time_ms=float(pre.camera_base_integration_time_ms),
         return_mask=True,
         dark_scaling=scaling,
-        **({} if rho is None else {"white_reflectance": rho}),
+        **extra,
     )
     refl = np.asarray(refl, dtype=np.float32)
     info = {
@@ -181,6 +187,8 @@ def _calibrate_item(
         "skew_s": None if item.skew_ns is None else item.skew_ns / 1e9,
         "camera_integration_time_ms": float(t_cam),
         "base_integration_time_ms": float(pre.camera_base_integration_time_ms),
+        "saturation_count": model_sat if frame_sat is None else frame_sat,
+        "saturation_source": "model" if frame_sat is None else "frame",
         "masks": mask_summary(refl, mask),
     }
     fwhm = item.fwhm_nm if item.fwhm_nm is not None and len(item.fwhm_nm) == refl.shape[-1] else None

@@ -16,15 +16,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive.errors import ConfigurationError, InputError
-from hyperdrive.io.cubefile import CUBE_SUFFIXES, load_cube_file, read_npy
+from hyperdrive.io.cubefile import CUBE_SUFFIXES, read_npy
 from hyperdrive.io.dataset import camera_items, is_dataset, open_dataset
+from hyperdrive.io.envi import load_cube_envi
 from hyperdrive.io.errors import FrameError
+from hyperdrive.io.npzio import load_cube_npz
 from hyperdrive.io.pairing import CameraItem, TopicHints, classify_spectrum, split_combined
 from hyperdrive.io.rosbag import BagReader, bag_camera_items
 from hyperdrive.sensors.camera import load_camera
 from hyperdrive.sensors.spectrometer import PAIRINGS
 
-__all__ = ["SOURCES", "Source", "detect_source"]
+__all__ = ["SOURCES", "Source", "detect_source", "frame_saturation"]
 
 
 class Source:
@@ -77,12 +79,13 @@ class _SingleSource(Source):
     """One cube (``.npy``, ``.npz`` cube record or ENVI ``.hdr``) + one spectrum (``.npy``).
 
     The camera follows from the cube's size; a ``.npz``/``.hdr`` cube must hold counts (what
-    ``hyperdrive demosaic`` writes), not reflectance.
+    ``hyperdrive demosaic`` writes), not reflectance. Its metadata's ``saturation_value`` (the raw
+    frame's sidecar, recorded by ``demosaic``) is where this frame saturates.
     """
 
     def __enter__(self) -> Iterator[CameraItem]:
         cube_path, spec_path = Path(self.options["cube"]), Path(self.options["spectrum"])
-        data = self._read_cube(cube_path)
+        data, saturation = self._read_cube(cube_path)
         candidates = [
             c for c, m in self.models.items() if m is not None and data.size == int(np.prod(m.cube_shape))
         ] or [c for c in ("vnir", "swir") if data.ndim == 3 and data.shape[-1] == load_camera(c).n_bands]
@@ -112,19 +115,36 @@ class _SingleSource(Source):
             load_spectrum=lambda: counts,
             spectrum_source=str(spec_path),
             fwhm_nm=load_camera(camera).fwhm_nm,
+            saturation_count=saturation,
         )
         return iter([item])
 
     @staticmethod
-    def _read_cube(path: Path) -> NDArray[Any]:
+    def _read_cube(path: Path) -> tuple[NDArray[Any], float | None]:
+        """The cube and the frame's own saturation count (None where the file does not record one)."""
         if path.suffix == ".npy":
-            return read_npy(path, "cube")
+            return read_npy(path, "cube"), None
         if path.suffix not in (".npz", ".hdr", ".img"):
             raise ConfigurationError(f"--cube {path}: unsupported cube file; use one of {list(CUBE_SUFFIXES)}")
-        cube, _, units = load_cube_file(path)
-        if units not in ("counts", "unknown"):
-            raise FrameError(f"{path}: cube holds {units!r}, not camera counts; calibrate the raw (demosaicked) cube")
-        return cube
+        record = load_cube_npz(path) if path.suffix == ".npz" else load_cube_envi(path)
+        if record.units not in ("counts", "unknown"):
+            raise FrameError(
+                f"{path}: cube holds {record.units!r}, not camera counts; calibrate the raw (demosaicked) cube"
+            )
+        return record.cube, frame_saturation(record.metadata.get("saturation_value"), str(path))
+
+
+def frame_saturation(value: Any, source: str) -> float | None:
+    """A frame's recorded saturation count [counts], checked: None when absent, else a finite count > 0."""
+    if value is None:
+        return None
+    try:
+        count = float(value)
+    except (TypeError, ValueError):
+        count = float("nan")
+    if isinstance(value, bool) or not (np.isfinite(count) and count > 0):
+        raise FrameError(f"{source}: saturation_value={value!r} is not a finite count > 0; fix or remove it")
+    return count
 
 
 #: input kind → source
