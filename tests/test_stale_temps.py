@@ -83,6 +83,8 @@ def _contents(root: Path) -> dict[str, object]:
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from hyperdrive.calibration.models import train_white_model
+    from hyperdrive.io.npzio import CubeRecord, save_cube_npz
+    from hyperdrive.simulation.drive import simulate_drive
     from test_pipeline_distributed import _campaign
 
     root = tmp_path_factory.mktemp("inputs")
@@ -93,7 +95,13 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     )
     store = _campaign(root / "c.zarr", np.random.default_rng(1), n=5)
     model = train_white_model(store, "mlr", split="none", augment=False, show_progress=False).save(root / "m.npz")
-    return {"raw": raw, "store": store, "model": model}
+    # a calibrated run to register: the tiny drive's counts cubes stand in for its reflectance cubes
+    drive = simulate_drive(root / "drive", frames=2, preset="tiny", show_progress=False)
+    for cam in ("vnir", "swir"):
+        for cube in sorted((drive / f"{cam.upper()}_RAW").glob("*.npy")):
+            record = CubeRecord(np.load(cube), load_camera(cam).wavelength_nm, units="reflectance")
+            save_cube_npz(root / "run" / f"{cam.upper()}_REFLECTANCE" / f"{cube.stem}.npz", record)
+    return {"raw": raw, "store": store, "model": model, "run": root / "run"}
 
 
 COMMANDS = {
@@ -102,13 +110,16 @@ COMMANDS = {
     "train": lambda i, out: ["train", str(i["store"]), "--method", "mlr", "--out", str(out / "m.npz")],
     "calibrate-distributed": lambda i, out: ["calibrate-distributed", str(i["model"]), str(i["store"]), "--out", str(out)],
     "simulate campaign": lambda i, out: ["simulate", "campaign", str(out / "s.zarr"), "--camera", "swir", "--preset", "tiny"],
+    "simulate drive": lambda i, out: ["simulate", "drive", str(out / "d"), "--frames", "2", "--preset", "tiny"],
+    "register": lambda i, out: ["register", str(i["run"]), "--binning", "8", "--out", str(out / "reg")],
 }  # fmt: skip
 
 
 @pytest.mark.parametrize(
     ("command", "n"),
     [("demosaic npz", 1), ("demosaic envi", 1), ("demosaic envi", 2), ("train", 1),
-     ("calibrate-distributed", 1), ("simulate campaign", 1)],
+     ("calibrate-distributed", 1), ("simulate campaign", 1), ("simulate drive", 1), ("simulate drive", 9),
+     ("register", 1), ("register", 3)],
 )  # fmt: skip
 def test_sigkill_then_rerun_leaves_exactly_the_uninterrupted_outputs(
     tmp_path: Path, inputs: dict[str, Path], command: str, n: int
@@ -144,3 +155,30 @@ def test_sweep_removes_only_dead_processes_temporaries_once_per_folder(tmp_path:
     stale.write_bytes(b"x")
     assert sweep_stale_temps(tmp_path) == []  # once per process and folder
     assert remove_stale_temps(tmp_path) == [stale]
+
+
+def test_only_an_unfinished_simulation_folder_is_emptied_for_the_rerun(tmp_path: Path) -> None:
+    """A recorded dataset (no ``TRUTH/materials.json``) or a folder with other files is never emptied."""
+    from hyperdrive.errors import InputError
+    from hyperdrive.simulation.dataset_writer import prepare_output
+
+    recorded = tmp_path / "recorded"
+    (recorded / "VNIR_RAW").mkdir(parents=True)
+    (recorded / "VNIR_RAW" / "a_0.npy").write_bytes(b"data")
+    with pytest.raises(InputError, match="not empty"):
+        prepare_output(recorded, overwrite=False)
+    assert (recorded / "VNIR_RAW" / "a_0.npy").read_bytes() == b"data"
+    mixed = tmp_path / "mixed"
+    (mixed / "TRUTH").mkdir(parents=True)
+    (mixed / "TRUTH" / "materials.json").write_text("{}")
+    (mixed / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match="not empty"):
+        prepare_output(mixed, overwrite=False)
+    assert (mixed / "notes.txt").read_text() == "mine"
+    unfinished = tmp_path / "unfinished"
+    (unfinished / "VNIR_RAW").mkdir(parents=True)
+    (unfinished / "VNIR_RAW" / "sim_0.npy").write_bytes(b"partial run")
+    (unfinished / "TRUTH").mkdir()
+    (unfinished / "TRUTH" / "materials.json").write_text("{}")
+    prepare_output(unfinished, overwrite=False)
+    assert sorted(p.name for p in unfinished.rglob("*")) == ["TRUTH", "materials.json"]

@@ -141,7 +141,7 @@ def _register_run(
     interpolation: str,
     fmt: str,
 ) -> None:
-    from hyperdrive._util import progress
+    from hyperdrive._util import atomic_path, progress
     from hyperdrive.registration import Registrar
 
     vdir, sdir = run / "VNIR_REFLECTANCE", run / "SWIR_REFLECTANCE"
@@ -194,7 +194,8 @@ def _register_run(
         "frames": done,
         "skipped": sorted(set(fv) ^ set(fs)),
     }
-    (out / "registration.json").write_text(json.dumps(manifest, indent=2))
+    with atomic_path(out / "registration.json") as tmp:  # written last, whole or not at all
+        tmp.write_text(json.dumps(manifest, indent=2))
     typer.echo(f"registered {len(done)} frames → {out / 'REGISTERED'}")
 
 

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hyperdrive._util import atomic_path
 from hyperdrive.errors import CampaignError, ConfigurationError, InputError
 from hyperdrive.io.campaign import open_campaign
 from hyperdrive.io.campaign_checks import pair_and_check
@@ -392,7 +393,8 @@ def build_campaign(
             raise SourceError(f"no sample passed the quality control ({rep.summary()})")
         _write(work, b, accepted, darks, store, existing_c)
     if report is not None:
-        Path(report).write_text(json.dumps(rep.to_dict(), indent=1, default=str), encoding="utf-8")
+        with atomic_path(report) as tmp:  # a kill never leaves half a report
+            tmp.write_text(json.dumps(rep.to_dict(), indent=1, default=str), encoding="utf-8")
     return rep
 
 

@@ -12,6 +12,7 @@ Raw sensor frames (``simulate_drive(..., raw=True)``, binning 1 only) go to
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -19,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive._util import atomic_path
+from hyperdrive._util import TEMP_MARK, atomic_path
 from hyperdrive.errors import InputError
 from hyperdrive.io.rawframe import RawFrameHeader, write_raw_frame
 from hyperdrive.simulation.scenes import MATERIAL_IDS, MATERIAL_NAMES, PALETTE
@@ -175,11 +176,44 @@ def write_frame(out: Path, frame: Frame) -> None:
         write_raw_frame(raw_frame_path(out, n, c), pixels, frame.raw_headers[c])
 
 
+#: what a simulated drive or testbed writes into its folder (``drive.json`` last)
+_LAYOUT = {
+    "VNIR_RAW", "SWIR_RAW", "RGB_RAW", "SEGMENTATIONS_RAW", "INSTANCE_LABELS", "SOLAR_SPECTRA", "METADATA",
+    "TRUTH", RAW_FOLDER, "TESTBED",
+}  # fmt: skip
+
+
+def _interrupted(path: Path) -> bool:
+    """True for a folder a killed simulation left: no ``drive.json`` (written last), nothing but the layout's
+    folders and hyperdrive temporaries, and ``TRUTH/materials.json`` (written first) or only temporaries."""
+    if (path / "drive.json").exists():
+        return False
+    entries = list(path.iterdir())
+    if not entries or not all(
+        (p.name in _LAYOUT and p.is_dir() and not p.is_symlink()) or TEMP_MARK in p.name for p in entries
+    ):
+        return False
+    if (path / "TRUTH" / "materials.json").is_file():
+        return True
+    return all(TEMP_MARK in p.name for p in path.rglob("*") if not p.is_dir())
+
+
 def prepare_output(out: str | Path, *, overwrite: bool) -> Path:
-    """Create the dataset folder; refuse a non-empty one unless ``overwrite``."""
+    """Create the dataset folder; refuse a non-empty one unless ``overwrite``.
+
+    A folder that a killed simulation left unfinished (:func:`_interrupted`: no ``drive.json``) is
+    emptied and written anew, so the rerun of a killed ``simulate drive``/``testbed`` leaves exactly
+    what an uninterrupted run does.
+    """
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise InputError(f"{path}: exists and is not a folder; choose a new output folder")
+    if path.is_dir() and _interrupted(path):
+        for child in path.iterdir():
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
     if path.is_dir() and any(path.iterdir()) and not overwrite:
         raise InputError(
             f"{path}: folder is not empty; choose a new output folder or pass overwrite=True (--overwrite)"
