@@ -5,7 +5,8 @@ Each reader gets :data:`INPUTS_PER_READER` mutated inputs built from a small see
 NaN/inf, FIFOs and symlinks). An input passes when the reader returns or raises one of its
 documented :class:`~hyperdrive.errors.HyperdriveError` subclasses, inside the per-input time
 limit and under the reader's stated memory bound (``Reader.memory_bound``, tracemalloc). The same seed gives the same
-inputs. The long run: ``python benchmarks/fuzz_readers.py --inputs 10000 --reader all``.
+inputs. The long run (docs/explanation/reliability.md):
+``python benchmarks/fuzz_readers.py --per-reader 10000 --reader all --chunk 250 --jsonl run.jsonl``.
 """
 
 from __future__ import annotations
