@@ -71,3 +71,16 @@ def test_harness_detects_undocumented_errors_hangs_and_memory(tmp_path: Path) ->
         for fn, timeout in ((raises, 30.0), (hangs, 1.0), (hogs, 30.0))
     ]
     assert statuses == ["undocumented", "hang", "memory"]
+
+
+def test_chunked_long_run_appends_each_chunk_and_summarizes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--chunk`` gives the same inputs as one run (per-input seeds) and ``--summarize`` reports the file."""
+    log = tmp_path / "run.jsonl"
+    assert fz.main(["--per-reader", "4", "--chunk", "2", "--reader", "raw", "--jsonl", str(log), "--seed", "3"]) == 0
+    rows = [line for line in log.read_text().splitlines() if line]
+    assert [row.split('"mutation": "', 1)[1].split(" ", 1)[0] for row in rows] == ["#0", "#1", "#2", "#3"]
+    whole = fz.fuzz(["raw"], 4, seed=3, workdir=tmp_path)
+    assert [o.mutation for o in whole] == [fz._read_jsonl([log])[i].mutation for i in range(4)]
+    capsys.readouterr()
+    assert fz.main(["--summarize", str(log), str(log)]) == 0  # a repeated input counts once
+    assert "4 inputs from" in capsys.readouterr().out
