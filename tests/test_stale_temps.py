@@ -182,3 +182,20 @@ def test_only_an_unfinished_simulation_folder_is_emptied_for_the_rerun(tmp_path:
     (unfinished / "TRUTH" / "materials.json").write_text("{}")
     prepare_output(unfinished, overwrite=False)
     assert sorted(p.name for p in unfinished.rglob("*")) == ["TRUTH", "materials.json"]
+
+
+def test_another_hosts_temporaries_are_left_alone(tmp_path: Path) -> None:
+    """A folder shared with another machine (or container): its pids mean nothing here, so its temporaries stay."""
+    from hyperdrive._util import _host
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    pid = int(dead.stdout)
+    time.sleep(0.05)
+    other = tmp_path / f".out.npz.other-node-7-{pid}.abc{TEMP_MARK}.npz"
+    here = tmp_path / f".out.npz.{_host()}-{pid}.abc{TEMP_MARK}.npz"
+    legacy = tmp_path / f".out.npz.{pid}.abc{TEMP_MARK}.npz"  # written before temporaries named their host
+    for p in (other, here, legacy):
+        p.write_bytes(b"x")
+    assert temp_prefix("out.npz") == f".out.npz.{_host()}-{os.getpid()}."
+    assert remove_stale_temps(tmp_path) == sorted([here, legacy])
+    assert other.exists()

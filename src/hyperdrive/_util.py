@@ -1,8 +1,10 @@
 """Small shared helpers: progress display, atomic file writes and their temporary files.
 
-Temporary files and folders beside an output are named ``.<name>.<pid>.<random>.hdtmp[<suffix>]``
+Temporary files and folders beside an output are named ``.<name>.<host>-<pid>.<random>.hdtmp[<suffix>]``
 (:func:`temp_prefix`, :data:`TEMP_MARK`), so that a rerun recognises what an interrupted (even
-SIGKILLed) process left behind and removes it (:func:`remove_stale_temps`). Every writer of
+SIGKILLed) process left behind and removes it (:func:`remove_stale_temps`). The host name keeps a
+rerun from removing what a live process on another machine (or container) sharing the folder is
+writing: only this host's temporaries whose process is gone are stale. Every writer of
 temporaries (:func:`atomic_path`, the staging folders of ``--bag-out``, ENVI and
 ``calibrate-distributed``) first sweeps its folder of dead processes' leftovers, once per process
 and folder (:func:`sweep_stale_temps`), so any command's rerun cleans up after a killed run.
@@ -15,6 +17,7 @@ import errno
 import os
 import re
 import shutil
+import socket
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -45,7 +48,9 @@ __all__ = [
 
 #: marks the temporary files and folders hyperdrive writes beside its outputs
 TEMP_MARK = ".hdtmp"
-_TEMP_RE = re.compile(r"^\..+\.(?P<pid>\d+)\.[A-Za-z0-9_]+" + re.escape(TEMP_MARK) + r"(\.[^/]*)?$")
+_TEMP_RE = re.compile(
+    r"^\..+\.(?:(?P<host>[A-Za-z0-9-]+)-)?(?P<pid>\d+)\.[A-Za-z0-9_]+" + re.escape(TEMP_MARK) + r"(\.[^/]*)?$"
+)
 _DISK_FULL = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
 
 
@@ -77,9 +82,15 @@ def progress(
             bar.advance(task)
 
 
+def _host() -> str:
+    """This machine's name as it goes into temporary names (letters, digits and ``-`` only)."""
+    name = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname().split(".")[0]).strip("-")
+    return name or "host"
+
+
 def temp_prefix(name: str) -> str:
     """Prefix of this process's temporary file or folder for output ``name`` (suffix :data:`TEMP_MARK`)."""
-    return f".{name}.{os.getpid()}."
+    return f".{name}.{_host()}-{os.getpid()}."
 
 
 def _umask() -> int:
@@ -111,8 +122,9 @@ def pid_alive(pid: int) -> bool:
 def remove_stale_temps(folder: str | Path, *, recursive: bool = False) -> list[Path]:
     """Remove the temporary files and folders that killed hyperdrive processes left in ``folder``.
 
-    Only names of the :func:`temp_prefix` + :data:`TEMP_MARK` pattern whose process is gone are
-    removed: another live process's temporaries (a parallel run) stay.
+    Only names of the :func:`temp_prefix` + :data:`TEMP_MARK` pattern made on this host (or with no
+    host, as older versions wrote them) whose process is gone are removed: another live process's
+    temporaries (a parallel run) and other machines' stay.
 
     Parameters
     ----------
@@ -132,8 +144,8 @@ def remove_stale_temps(folder: str | Path, *, recursive: bool = False) -> list[P
     removed = []
     for path in sorted(root.rglob(f"*{TEMP_MARK}*") if recursive else root.glob(f"*{TEMP_MARK}*")):
         match = _TEMP_RE.match(path.name)
-        if match is None or pid_alive(int(match["pid"])):
-            continue
+        if match is None or match["host"] not in (None, _host()) or pid_alive(int(match["pid"])):
+            continue  # not ours, another machine's (its process may live), or a live process's
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path, ignore_errors=True)
         else:
