@@ -186,16 +186,33 @@ def test_only_an_unfinished_simulation_folder_is_emptied_for_the_rerun(tmp_path:
 
 def test_another_hosts_temporaries_are_left_alone(tmp_path: Path) -> None:
     """A folder shared with another machine (or container): its pids mean nothing here, so its temporaries stay."""
-    from hyperdrive._util import _host
+    from hyperdrive._util import host_tag
 
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     pid = int(dead.stdout)
     time.sleep(0.05)
     other = tmp_path / f".out.npz.other-node-7-{pid}.abc{TEMP_MARK}.npz"
-    here = tmp_path / f".out.npz.{_host()}-{pid}.abc{TEMP_MARK}.npz"
+    here = tmp_path / f".out.npz.{host_tag()}-{pid}.abc{TEMP_MARK}.npz"
     legacy = tmp_path / f".out.npz.{pid}.abc{TEMP_MARK}.npz"  # written before temporaries named their host
     for p in (other, here, legacy):
         p.write_bytes(b"x")
-    assert temp_prefix("out.npz") == f".out.npz.{_host()}-{os.getpid()}."
+    assert temp_prefix("out.npz") == f".out.npz.{host_tag()}-{os.getpid()}."
     assert remove_stale_temps(tmp_path) == sorted([here, legacy])
     assert other.exists()
+
+
+def test_campaign_build_recovery_leaves_another_hosts_build_alone(tmp_path: Path) -> None:
+    from hyperdrive._util import host_tag
+    from hyperdrive.io.campaign_store import recover
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    pid = int(dead.stdout)
+    time.sleep(0.05)
+    other = tmp_path / f".c.zarr.build-other-node-{pid}"
+    mine = tmp_path / f".c.zarr.build-{host_tag()}-{pid}"
+    legacy = tmp_path / f".c.zarr.build-{pid}"
+    other_old = tmp_path / f".c.zarr.old-other-node-{pid}"  # the other host is between its two renames
+    for p in (other, mine, legacy, other_old):
+        p.mkdir()
+    recover(tmp_path / "c.zarr")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([other.name, other_old.name])

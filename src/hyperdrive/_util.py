@@ -39,6 +39,7 @@ T = TypeVar("T")
 __all__ = [
     "TEMP_MARK",
     "atomic_path",
+    "host_tag",
     "naming_disk_full",
     "progress",
     "remove_stale_temps",
@@ -82,7 +83,7 @@ def progress(
             bar.advance(task)
 
 
-def _host() -> str:
+def host_tag() -> str:
     """This machine's name as it goes into temporary names (letters, digits and ``-`` only)."""
     name = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname().split(".")[0]).strip("-")
     return name or "host"
@@ -90,7 +91,7 @@ def _host() -> str:
 
 def temp_prefix(name: str) -> str:
     """Prefix of this process's temporary file or folder for output ``name`` (suffix :data:`TEMP_MARK`)."""
-    return f".{name}.{_host()}-{os.getpid()}."
+    return f".{name}.{host_tag()}-{os.getpid()}."
 
 
 def _umask() -> int:
@@ -144,7 +145,7 @@ def remove_stale_temps(folder: str | Path, *, recursive: bool = False) -> list[P
     removed = []
     for path in sorted(root.rglob(f"*{TEMP_MARK}*") if recursive else root.glob(f"*{TEMP_MARK}*")):
         match = _TEMP_RE.match(path.name)
-        if match is None or match["host"] not in (None, _host()) or pid_alive(int(match["pid"])):
+        if match is None or match["host"] not in (None, host_tag()) or pid_alive(int(match["pid"])):
             continue  # not ours, another machine's (its process may live), or a live process's
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path, ignore_errors=True)

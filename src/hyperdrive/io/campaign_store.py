@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive._util import pid_alive
+from hyperdrive._util import host_tag, pid_alive
 from hyperdrive.io.campaign import Campaign
 
 __all__ = [
@@ -191,32 +191,38 @@ def store_samples(campaign: Campaign) -> StoreSamples:
     return True
 
 
-def _pid_of(path: Path) -> int | None:
-    tail = path.name.rsplit("-", 1)[-1]
-    return int(tail) if tail.isdigit() else None
+def _stale(path: Path, kind: str) -> bool:
+    """True when ``.<name>.<kind>-[<host>-]<pid>`` was left by this host's dead process (or this one).
+
+    Another host's folder is never stale here: its process id means nothing on this machine.
+    """
+    host, _, pid = path.name.rsplit(f".{kind}-", 1)[-1].rpartition("-")
+    if host not in ("", host_tag()):
+        return False
+    if not pid.isdigit():
+        return True
+    return int(pid) == os.getpid() or not pid_alive(int(pid))
 
 
 def recover(out: Path) -> None:
     """Undo what a killed build left beside ``out``.
 
-    A build writes into ``.<name>.build-<pid>`` and swaps with ``.<name>.old-<pid>``; if it died
-    between the two renames, the previous store is put back; stale build folders of dead
-    processes are removed.
+    A build writes into ``.<name>.build-<host>-<pid>`` and swaps with ``.<name>.old-<host>-<pid>``; if
+    it died between the two renames, the previous store is put back; stale build folders of this
+    host's dead processes are removed (another machine's are left to it).
     """
     parent = out.parent
     if not parent.is_dir():
         return
     for old in sorted(parent.glob(f".{out.name}.old-*")):
-        pid = _pid_of(old)
-        if pid is not None and pid_alive(pid) and pid != os.getpid():
+        if not _stale(old, "old"):
             continue
         if not out.exists():
             os.replace(old, out)
         else:
             shutil.rmtree(old, ignore_errors=True)
     for tmp in parent.glob(f".{out.name}.build-*"):
-        pid = _pid_of(tmp)
-        if pid is None or not pid_alive(pid) or pid == os.getpid():
+        if _stale(tmp, "build"):
             shutil.rmtree(tmp, ignore_errors=True)
 
 
@@ -227,7 +233,7 @@ def replace_store(out: Path) -> Iterator[Path]:
     A kill at any point leaves either the previous store or the new one at ``out``
     (:func:`recover` finishes the job on the next run); an exception leaves the previous one.
     """
-    work = out.parent / f".{out.name}.build-{os.getpid()}"
+    work = out.parent / f".{out.name}.build-{host_tag()}-{os.getpid()}"
     if work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True)
@@ -235,7 +241,7 @@ def replace_store(out: Path) -> Iterator[Path]:
         yield work
         new = work / "store"
         if out.exists():
-            old = out.parent / f".{out.name}.old-{os.getpid()}"
+            old = out.parent / f".{out.name}.old-{host_tag()}-{os.getpid()}"
             os.replace(out, old)
             os.replace(new, out)
             shutil.rmtree(old, ignore_errors=True)
