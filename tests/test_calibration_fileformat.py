@@ -100,7 +100,7 @@ def test_corrupt_member(saved, tmp_path: Path) -> None:
         info = z.getinfo("param__stacked.npy")
     data[info.header_offset + 200] ^= 0xFF  # inside the stored member: zip CRC fails
     (tmp_path / "bad.npz").write_bytes(bytes(data))
-    with pytest.raises(ModelFileError, match=r"corrupt or truncated|checksum"):
+    with pytest.raises(ModelFileError, match=r"corrupt|checksum"):
         load_white_model(tmp_path / "bad.npz")
 
 
@@ -215,3 +215,43 @@ def test_format_1_files_are_refused_and_upgraded(saved, tmp_path: Path) -> None:
         np.savez(fh, metadata=np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8), **arrays)
     with pytest.raises(ModelFileError, match="checksum mismatch"):
         upgrade_white_model(tmp_path / "old2.npz")
+
+
+def _patch_central(src: Path, dst: Path, offset: int, value: bytes) -> Path:
+    """Copy ``src`` with bytes at ``offset`` of every central-directory record replaced."""
+    raw = bytearray(src.read_bytes())
+    i = raw.find(b"PK\x01\x02")
+    while i >= 0:
+        raw[i + offset : i + offset + len(value)] = value
+        i = raw.find(b"PK\x01\x02", i + 4)
+    dst.write_bytes(bytes(raw))
+    return dst
+
+
+@pytest.mark.parametrize(
+    ("offset", "value"),
+    [(10, b"\x63\x00"), (6, b"\xad\x00")],  # fuzz findings: compression method 99, "zip file version 17.3"
+)
+def test_unsupported_zip_features_are_a_model_file_error(saved, tmp_path: Path, offset: int, value: bytes) -> None:
+    bad = _patch_central(saved[0], tmp_path / "bad.npz", offset, value)
+    with pytest.raises(
+        ModelFileError, match=r"bad\.npz: (cannot open entry .metadata.|corrupt or truncated model file)"
+    ):
+        load_white_model(bad)
+
+
+def test_declared_sizes_are_checked_before_inflating(saved, tmp_path: Path, monkeypatch) -> None:
+    from hyperdrive.calibration.models import fileformat
+
+    monkeypatch.setattr(fileformat, "MAX_MODEL_BYTES", 1000)  # below this small file's uncompressed size
+    with pytest.raises(ModelFileError, match=r"declare \d+ bytes uncompressed, more than a model file may hold"):
+        load_white_model(saved[0])
+
+
+def test_a_member_that_is_not_an_array_is_refused(saved, tmp_path: Path) -> None:
+    bad = tmp_path / "extra.npz"
+    bad.write_bytes(saved[0].read_bytes())
+    with zipfile.ZipFile(bad, "a") as z:
+        z.writestr("notes.txt", "hello")
+    with pytest.raises(ModelFileError, match=r"member 'notes\.txt' is not an array"):
+        load_white_model(bad)

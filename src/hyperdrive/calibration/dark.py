@@ -29,7 +29,6 @@ Examples
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -40,6 +39,7 @@ from scipy import optimize
 
 from hyperdrive._util import atomic_path
 from hyperdrive.errors import InputError, ModelFileError
+from hyperdrive.io._guard import READ_ERRORS
 
 if TYPE_CHECKING:
     from hyperdrive.io.campaign import Campaign
@@ -193,7 +193,7 @@ class DarkModel:
                     raise ModelFileError(f"{p}: not a hyperdrive dark model (missing entries {sorted(missing)})")
                 meta = json.loads(str(data["meta"][()]))
                 bias, current = data["bias_counts"], data["current_counts_per_ms"]
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        except READ_ERRORS as exc:  # a damaged zip or entry (incl. unsupported zip features: NotImplementedError)
             raise ModelFileError(f"{p}: cannot read dark-model file ({exc}); it is truncated or not an .npz") from None
         if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
             raise ModelFileError(f"{p}: 'meta' entry is not hyperdrive dark-model metadata")

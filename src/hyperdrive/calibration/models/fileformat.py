@@ -35,12 +35,17 @@ from numpy.typing import NDArray
 from hyperdrive._util import atomic_path
 from hyperdrive.calibration.models.base import Preprocessing, WhiteModel
 from hyperdrive.errors import ConfigurationError, ModelFileError
+from hyperdrive.io._guard import READ_ERRORS, load_npz_member
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "array_checksum", "load_white_model", "save_white_model", "upgrade_white_model"]
 
 FORMAT = "hyperdrive-white-model"
 FORMAT_VERSION = 2
 _V1 = 1
+#: most bytes a model file's members may declare uncompressed (a full-sensor per-pixel MLP is ≈ 100 MiB) [bytes]
+MAX_MODEL_BYTES = 1 << 30
+#: what reading a damaged zip, entry or metadata JSON raises (wrapped as ModelFileError)
+_LOAD_ERRORS: tuple[type[BaseException], ...] = (*READ_ERRORS, KeyError, UnicodeDecodeError)
 _META = "metadata"
 _SUM = "checksum"
 _PRE = "pre__"
@@ -169,11 +174,26 @@ def _load(p: Path, *, upgrade: bool) -> WhiteModel:
     if not zipfile.is_zipfile(p):
         raise _fail(p, "not a hyperdrive model file (not an npz archive)")
     try:
-        with np.load(p, allow_pickle=False) as npz:
-            names = list(npz.files)
+        with zipfile.ZipFile(p) as npz:
+            members = [info.filename for info in npz.infolist()]
+            foreign = [m for m in members if not m.endswith(".npy")]
+            if foreign:
+                raise _fail(p, f"not a hyperdrive model file (member {foreign[0]!r} is not an array)")
+            names = [m.removesuffix(".npy") for m in members]
             if _META not in names:
                 raise _fail(p, f"not a hyperdrive model file (npz without '{_META}'; holds {names[:5]})")
-            blob = npz[_META]
+            declared = sum(info.file_size for info in npz.infolist())
+            if declared > MAX_MODEL_BYTES:  # checked before anything is inflated (a zip bomb)
+                raise _fail(
+                    p,
+                    f"members declare {declared} bytes uncompressed, more than a model file may hold "
+                    f"({MAX_MODEL_BYTES}); the file is corrupt or not a model",
+                )
+
+            def member(name: str) -> NDArray[Any]:
+                return load_npz_member(npz, name, str(p), ModelFileError, budget=MAX_MODEL_BYTES)
+
+            blob = member(_META)
             meta = json.loads(bytes(blob).decode("utf-8"))
             if not isinstance(meta, dict) or meta.get("format") != FORMAT:
                 fmt = meta.get("format") if isinstance(meta, dict) else None
@@ -192,11 +212,11 @@ def _load(p: Path, *, upgrade: bool) -> WhiteModel:
                     f"model format version {version!r} is not supported (this hyperdrive reads {FORMAT_VERSION}); "
                     "retrain the model or use a matching hyperdrive version",
                 )
-            stored = bytes(npz[_SUM]).decode("ascii") if _SUM in names and version == FORMAT_VERSION else None
-            arrays = {name: npz[name] for name in names if name not in (_META, _SUM)}
+            stored = bytes(member(_SUM)).decode("ascii") if _SUM in names and version == FORMAT_VERSION else None
+            arrays = {name: member(name) for name in names if name not in (_META, _SUM)}
     except ModelFileError:
         raise
-    except (OSError, ValueError, EOFError, KeyError, UnicodeDecodeError, zipfile.BadZipFile) as exc:
+    except _LOAD_ERRORS as exc:  # a damaged zip, entry or JSON
         raise _fail(p, f"corrupt or truncated model file ({type(exc).__name__}: {exc})") from None
     if version == FORMAT_VERSION:
         if stored is None:
