@@ -67,3 +67,17 @@ def test_corrupt_files(tmp_path, rng):
     np.savez(tmp_path / "foreign.npz", data=np.zeros(3))
     with pytest.raises(CubeFileError, match=r"foreign\.npz: not a hyperdrive cube file"):
         load_cube_npz(tmp_path / "foreign.npz")
+
+
+def test_a_member_named_like_an_entry_but_not_an_array_is_missing(tmp_path, rng):
+    """Fuzz finding (long run, npz #1860): a member 'cube' (no .npy) raised KeyError instead of CubeFileError."""
+    import zipfile
+
+    path = save_cube_npz(tmp_path / "c.npz", _record(rng))
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    with zipfile.ZipFile(path, "w") as z:
+        for name, data in members.items():
+            z.writestr("cube" if name == "cube.npy" else name, data)
+    with pytest.raises(CubeFileError, match=r"missing entries \['cube'\]"):
+        load_cube_npz(path)

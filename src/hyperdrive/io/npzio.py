@@ -163,7 +163,7 @@ def load_cube_npz(path: str | Path, *, max_bytes: int = MAX_ARRAY_BYTES) -> Cube
             infos = archive.infolist()
         except READ_ERRORS as exc:  # pragma: no cover - infolist reads nothing new
             raise CubeFileError(f"{p}: cannot list the .npz entries ({exc})") from None
-        names = {i.filename.removesuffix(".npy") for i in infos}
+        names = {i.filename.removesuffix(".npy") for i in infos if i.filename.endswith(".npy")}  # arrays only
         missing = {"cube", "wavelength_nm", "meta"} - names
         if missing:
             raise CubeFileError(f"{p}: not a hyperdrive cube file (missing entries {sorted(missing)})")
