@@ -1,8 +1,13 @@
 """Small shared helpers: progress display, atomic file writes and their temporary files.
 
-Temporary files and folders beside an output are named ``.<name>.<pid>.<random>.hdtmp[<suffix>]``
+Temporary files and folders beside an output are named ``.<name>.<host>-<pid>.<random>.hdtmp[<suffix>]``
 (:func:`temp_prefix`, :data:`TEMP_MARK`), so that a rerun recognises what an interrupted (even
-SIGKILLed) process left behind and removes it (:func:`remove_stale_temps`).
+SIGKILLed) process left behind and removes it (:func:`remove_stale_temps`). The host name keeps a
+rerun from removing what a live process on another machine (or container) sharing the folder is
+writing: only this host's temporaries whose process is gone are stale. Every writer of
+temporaries (:func:`atomic_path`, the staging folders of ``--bag-out``, ENVI and
+``calibrate-distributed``) first sweeps its folder of dead processes' leftovers, once per process
+and folder (:func:`sweep_stale_temps`), so any command's rerun cleans up after a killed run.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ import errno
 import os
 import re
 import shutil
+import socket
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -31,11 +37,22 @@ from hyperdrive.errors import DiskFullError
 
 T = TypeVar("T")
 
-__all__ = ["TEMP_MARK", "atomic_path", "naming_disk_full", "progress", "remove_stale_temps", "temp_prefix"]
+__all__ = [
+    "TEMP_MARK",
+    "atomic_path",
+    "host_tag",
+    "naming_disk_full",
+    "progress",
+    "remove_stale_temps",
+    "sweep_stale_temps",
+    "temp_prefix",
+]
 
 #: marks the temporary files and folders hyperdrive writes beside its outputs
 TEMP_MARK = ".hdtmp"
-_TEMP_RE = re.compile(r"^\..+\.(?P<pid>\d+)\.[A-Za-z0-9_]+" + re.escape(TEMP_MARK) + r"(\.[^/]*)?$")
+_TEMP_RE = re.compile(
+    r"^\..+\.(?:(?P<host>[A-Za-z0-9-]+)-)?(?P<pid>\d+)\.[A-Za-z0-9_]+" + re.escape(TEMP_MARK) + r"(\.[^/]*)?$"
+)
 _DISK_FULL = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
 
 
@@ -70,9 +87,15 @@ def progress(
             del item  # not held while the next item is made (a training tile can be large)
 
 
+def host_tag() -> str:
+    """This machine's name as it goes into temporary names (letters, digits and ``-`` only)."""
+    name = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname().split(".")[0]).strip("-")
+    return name or "host"
+
+
 def temp_prefix(name: str) -> str:
     """Prefix of this process's temporary file or folder for output ``name`` (suffix :data:`TEMP_MARK`)."""
-    return f".{name}.{os.getpid()}."
+    return f".{name}.{host_tag()}-{os.getpid()}."
 
 
 def _umask() -> int:
@@ -104,8 +127,9 @@ def pid_alive(pid: int) -> bool:
 def remove_stale_temps(folder: str | Path, *, recursive: bool = False) -> list[Path]:
     """Remove the temporary files and folders that killed hyperdrive processes left in ``folder``.
 
-    Only names of the :func:`temp_prefix` + :data:`TEMP_MARK` pattern whose process is gone are
-    removed: another live process's temporaries (a parallel run) stay.
+    Only names of the :func:`temp_prefix` + :data:`TEMP_MARK` pattern made on this host (or with no
+    host, as older versions wrote them) whose process is gone are removed: another live process's
+    temporaries (a parallel run) and other machines' stay.
 
     Parameters
     ----------
@@ -125,14 +149,38 @@ def remove_stale_temps(folder: str | Path, *, recursive: bool = False) -> list[P
     removed = []
     for path in sorted(root.rglob(f"*{TEMP_MARK}*") if recursive else root.glob(f"*{TEMP_MARK}*")):
         match = _TEMP_RE.match(path.name)
-        if match is None or pid_alive(int(match["pid"])):
-            continue
+        if match is None or match["host"] not in (None, host_tag()) or pid_alive(int(match["pid"])):
+            continue  # not ours, another machine's (its process may live), or a live process's
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path, ignore_errors=True)
         else:
             path.unlink(missing_ok=True)
         removed.append(path)
     return removed
+
+
+_SWEPT: set[Path] = set()
+
+
+def sweep_stale_temps(folder: str | Path) -> list[Path]:
+    """:func:`remove_stale_temps` of ``folder`` the first time this process writes a temporary there.
+
+    Called by every writer of temporaries before it creates one, so that the rerun of any command
+    removes what a killed run of it left beside its outputs; later writes into the same folder cost
+    nothing. Returns what was removed (empty after the first call for a folder).
+    """
+    root = Path(folder)
+    try:
+        key = root.resolve()
+    except OSError:
+        return []
+    if key in _SWEPT:
+        return []
+    _SWEPT.add(key)
+    try:
+        return remove_stale_temps(root)
+    except OSError:  # an unreadable folder: the write that follows reports it
+        return []
 
 
 def _disk_full(target: Path, exc: OSError) -> DiskFullError:
@@ -165,6 +213,7 @@ def atomic_path(target: str | Path, *, suffix: str = "") -> Iterator[Path]:
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale_temps(target.parent)
     with naming_disk_full(target):
         fd, tmp = tempfile.mkstemp(
             prefix=temp_prefix(target.name), suffix=TEMP_MARK + (suffix or target.suffix), dir=target.parent

@@ -13,6 +13,10 @@ Invalid pixels come back NaN (never ±inf) and, with ``return_mask=True``, a uin
 ≤ :data:`DENOMINATOR_EPS`, or a ratio beyond float32's range) and :data:`INVALID_INPUT` (NaN/inf
 in counts, dark or white): every NaN of the result has at least one bit set. Scalars
 (``saturation_count``, integration times) must be finite numbers > 0, else :class:`InputError`.
+
+``saturation_count`` is D of the white model (its counts are normalized by it, so it must be the
+model's); ``saturated_at`` is where the frame at hand saturates, when its own sidecar says so (the
+raw frame's ``saturation_value``): flagging follows the frame, the normalization the model.
 """
 
 from __future__ import annotations
@@ -75,9 +79,12 @@ class ReflectanceOperator:
     white : (rows, cols, bands) array_like
         White reference [normalized counts incl. dark, at t_base].
     saturation_count : float
-        D_I [counts].
+        D_I of the white model [counts].
     base_integration_time_ms : float
         Base integration time of the white model [ms].
+    saturated_at : float, optional
+        Raw count from which a value is flagged ``INVALID_SATURATED`` [counts]: the frame's own
+        saturation when it differs from the model's D_I; None: ``saturation_count``.
     dark_scaling : {"paper", "fixed"}
         How the dark term follows integration time (:data:`DARK_SCALINGS`).
     white_reflectance : float or (bands,) array_like, optional
@@ -100,6 +107,7 @@ class ReflectanceOperator:
         base_integration_time_ms: float,
         dark_scaling: str = "paper",
         white_reflectance: ArrayLike | None = None,
+        saturated_at: float | None = None,
     ) -> None:
         check_dark_scaling(dark_scaling)
         self.dark_scaling = dark_scaling
@@ -114,6 +122,7 @@ class ReflectanceOperator:
             self._dark32 = self._dark.astype(np.float32, copy=False)
         self._white = w
         self.saturation_count = _positive(saturation_count, "saturation_count")
+        self.saturated_at = self.saturation_count if saturated_at is None else _positive(saturated_at, "saturated_at")
         self.base_integration_time_ms = _positive(base_integration_time_ms, "base_integration_time_ms")
         self._t_ms: float | None = None
         self._gain: NDArray[np.float32] | None = None
@@ -221,7 +230,7 @@ class ReflectanceOperator:
             raw,
             dark,
             g,
-            saturation_count=self.saturation_count,
+            saturation_count=self.saturated_at,
             out=out,
             static_mask=static,
             return_mask=return_mask,
@@ -271,6 +280,7 @@ def reflectance(
     return_mask: Literal[False] = False,
     dark_scaling: str = ...,
     white_reflectance: ArrayLike | None = ...,
+    saturated_at: float | None = ...,
 ) -> NDArray[np.float32]: ...
 @overload
 def reflectance(
@@ -284,6 +294,7 @@ def reflectance(
     return_mask: Literal[True],
     dark_scaling: str = ...,
     white_reflectance: ArrayLike | None = ...,
+    saturated_at: float | None = ...,
 ) -> tuple[NDArray[np.float32], NDArray[np.uint8]]: ...
 def reflectance(
     camera_counts: ArrayLike,
@@ -296,6 +307,7 @@ def reflectance(
     return_mask: bool = False,
     dark_scaling: str = "paper",
     white_reflectance: ArrayLike | None = None,
+    saturated_at: float | None = None,
 ) -> NDArray[np.float32] | tuple[NDArray[np.float32], NDArray[np.uint8]]:
     """Reflectance cube from a raw cube and a predicted white reference (paper eq. 11).
 
@@ -308,7 +320,7 @@ def reflectance(
     white : (rows, cols, bands) array_like
         White reference from ``WhiteModel.predict`` [normalized counts incl. dark, at t_base].
     saturation_count : float
-        Camera saturation count D_I [counts].
+        Camera saturation count D_I of the white model [counts].
     integration_time_ms : float
         Integration time of ``camera_counts`` [ms].
     base_integration_time_ms : float
@@ -321,6 +333,9 @@ def reflectance(
     white_reflectance : float or (bands,) array_like, optional
         Certified reflectance ρ of the white target the model learned [unitless]; R is multiplied by
         it (``model.preprocessing.white_reflectance``). None: 1, eq. 11 as printed.
+    saturated_at : float, optional
+        Raw count from which values are flagged saturated [counts]: the frame's own
+        ``saturation_value`` (its sidecar) when it differs from the model's; None: ``saturation_count``.
 
     Returns
     -------
@@ -349,6 +364,7 @@ def reflectance(
         base_integration_time_ms=base_integration_time_ms,
         dark_scaling=dark_scaling,
         white_reflectance=white_reflectance,
+        saturated_at=saturated_at,
     )
     if not return_mask:
         res = op._once(raw, integration_time_ms)

@@ -244,6 +244,9 @@ class CameraItem:
     attitude_deg : (pitch, roll, heading) tuple of float or None
         The robot's attitude at the spectrum [deg] where the recording has it (an IMU); the tile
         correction (:mod:`hyperdrive.calibration.attitude`) uses it.
+    saturation_count : float or None
+        Where this frame saturates, from its own raw-frame sidecar (``saturation_value``) or cube
+        record [counts]; None when the input does not say (the white model's count applies).
     """
 
     frame: str
@@ -262,3 +265,4 @@ class CameraItem:
     camera_temperature_c: float | None = None
     spectrometer_temperature_c: float | None = None
     attitude_deg: tuple[float, float, float] | None = None
+    saturation_count: float | None = None

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive._util import TEMP_MARK, naming_disk_full, temp_prefix
+from hyperdrive._util import TEMP_MARK, naming_disk_full, sweep_stale_temps, temp_prefix
 from hyperdrive.errors import ConfigurationError
 from hyperdrive.io.cubefile import CUBE_FORMATS, CUBE_SUFFIXES, cube_output_files, read_cube_record, write_cube
 from hyperdrive.io.npzio import CubeRecord
@@ -140,6 +140,7 @@ def write_reflectance_bag(
             yield topic, t_ns, record.cube, record.wavelength_nm, record.fwhm_nm
 
     target.parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale_temps(target.parent)
     with naming_disk_full(target):
         staging = Path(tempfile.mkdtemp(prefix=temp_prefix(target.name), suffix=TEMP_MARK, dir=target.parent))
     try:
