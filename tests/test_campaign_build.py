@@ -571,12 +571,12 @@ def test_staged_candidates_do_not_keep_their_cubes(
 
     made: list[Any] = []
 
-    class Recorded(cb._Candidate):  # type: ignore[name-defined]
+    class Recorded(cb.Candidate):
         def __init__(self, *args: Any, **kwargs: Any) -> None:
             super().__init__(*args, **kwargs)
             made.append(self)
 
-    monkeypatch.setattr(cb, "_Candidate", Recorded)
+    monkeypatch.setattr(cb, "Candidate", Recorded)
     fmt = next(iter(FORMATS))
     rep = _build(recordings[fmt], fmt, tmp_path / "c.zarr")
     assert rep.n_samples > 0
