@@ -667,7 +667,9 @@ def test_memory_bounded_tiles_train_the_same_models_as_asking_for_that_tile(monk
     config = {**FAST, "tile_pixels": 48, "max_epochs": 5}
     n_rows = data.n_samples("train") + data.n_samples("val")
     # a budget that fits 16 pixels: the fit runs in 16-pixel tiles, as if tile_pixels were 16
-    monkeypatch.setattr("hyperdrive.calibration.models.mlp.TILE_TARGET_BYTES", 16 * n_rows * BANDS * 8 + 1)
+    # the module that defines the class (a test above re-imports mlp under another module object)
+    module = sys.modules[MLPWhiteModel.__module__]
+    monkeypatch.setattr(module, "TILE_TARGET_BYTES", 16 * n_rows * BANDS * 8 + 1)
     bounded = MLPWhiteModel.fit(data, config=config, show_progress=False)  # type: ignore[arg-type]
     monkeypatch.undo()
     asked = MLPWhiteModel.fit(data, config={**config, "tile_pixels": 16}, show_progress=False)  # type: ignore[arg-type]

@@ -144,7 +144,7 @@ def _calibrate_item(
         dark_counts, white_ref, scaling = frame_dark_and_white(
             pre, white, float(t_cam), item.camera_temperature_c, dark_scaling
         )
-    # the frame's own sidecar says where it saturates; the model's count only normalizes (eq. 19)
+    # the frame's own sidecar says where it saturates; the model's count only normalizes (eq. 11)
     model_sat = float(pre.camera_saturation_count)
     frame_sat = item.saturation_count
     extra: dict[str, Any] = {} if rho is None else {"white_reflectance": rho}
