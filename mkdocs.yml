@@ -91,6 +91,7 @@ nav:
           - hyperdrive: reference/api/hyperdrive.md
           - hyperdrive.calibration: reference/api/calibration.md
           - hyperdrive.calibration.models: reference/api/calibration-models.md
+          - hyperdrive.sensors: reference/api/sensors.md
           - hyperdrive.evaluation: reference/api/evaluation.md
           - hyperdrive.io: reference/api/io.md
           - hyperdrive.registration: reference/api/registration.md
