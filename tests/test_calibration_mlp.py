@@ -662,6 +662,7 @@ def test_tile_pixels_shrink_to_the_target_memory_on_large_campaigns() -> None:
     assert bounded_tile_pixels(7, 10**8, 24, budget) == 7  # nor above what was asked for
 
 
+@needs_mlp
 def test_memory_bounded_tiles_train_the_same_models_as_asking_for_that_tile(monkeypatch) -> None:
     data, _ = _power_law_data()
     config = {**FAST, "tile_pixels": 48, "max_epochs": 5}

@@ -147,6 +147,11 @@ def _spread(model_path: Path, out: Path) -> Path:
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Raw frames, spectra and full-grid white models of both cameras; homographies, an RGB frame, a box mask."""
+    from conftest import missing_extra_reason
+
+    reason = missing_extra_reason("sim")  # the inputs are simulated
+    if reason is not None:
+        pytest.skip(reason)
     from hyperdrive.calibration.models import train_white_model
     from hyperdrive.io.campaign import open_campaign
     from hyperdrive.io.rawframe import header_for, write_raw_frame

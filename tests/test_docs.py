@@ -51,6 +51,12 @@ def test_doctests(name: str) -> None:
         if (exc.name or "").split(".")[0] in OPTIONAL_IMPORTS:
             pytest.skip(f"{name} needs {exc.name}, an optional extra")
         raise
+    if name.startswith("hyperdrive.simulation"):  # the examples simulate: sunlight from pvlib
+        from conftest import missing_extra_reason
+
+        reason = missing_extra_reason("sim")
+        if reason is not None:
+            pytest.skip(reason)
     finder = doctest.DocTestFinder(exclude_empty=True)
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
     failures: list[str] = []

@@ -228,6 +228,7 @@ def test_cli_fit_and_calibrate_distributed_on_a_local_cluster(tmp_path: Path, rn
     assert abs(float(np.nanmedian(refl)) - 1.0) < 0.05
 
 
+@pytest.mark.extra("dask")
 def test_a_process_loads_the_model_file_once_for_all_its_chunks_and_again_when_it_changes(
     tmp_path: Path, rng, monkeypatch
 ) -> None:

@@ -100,6 +100,7 @@ def test_scenario_file_sets_the_physical_settings(tmp_path) -> None:
     )
 
 
+@pytest.mark.extra("sim")
 def test_tile_shade_blocks_the_direct_sun_on_the_tile_only(tmp_path) -> None:
     """``tile_shade_fraction=1``: every tile reading loses the direct sun, the scene keeps it."""
     from hyperdrive.io.dataset import open_dataset

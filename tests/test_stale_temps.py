@@ -82,6 +82,11 @@ def _contents(root: Path) -> dict[str, object]:
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    from conftest import missing_extra_reason
+
+    reason = missing_extra_reason("sim")  # the inputs are simulated
+    if reason is not None:
+        pytest.skip(reason)
     from hyperdrive.calibration.models import train_white_model
     from hyperdrive.io.npzio import CubeRecord, save_cube_npz
     from hyperdrive.simulation.drive import simulate_drive
@@ -118,7 +123,7 @@ COMMANDS = {
 @pytest.mark.parametrize(
     ("command", "n"),
     [("demosaic npz", 1), ("demosaic envi", 1), ("demosaic envi", 2), ("train", 1),
-     ("calibrate-distributed", 1), ("simulate campaign", 1), ("simulate drive", 1), ("simulate drive", 9),
+     pytest.param("calibrate-distributed", 1, marks=pytest.mark.extra("dask")), ("simulate campaign", 1), ("simulate drive", 1), ("simulate drive", 9),
      ("register", 1), ("register", 3)],
 )  # fmt: skip
 def test_sigkill_then_rerun_leaves_exactly_the_uninterrupted_outputs(
