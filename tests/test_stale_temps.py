@@ -23,27 +23,29 @@ from hyperdrive.sensors.camera import load_camera
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
-# killed just before the n-th os.replace / os.rename of the command (the moment a finished temporary is published)
+# killed just before the n-th os.replace / os.rename into the output folder (the moment a finished temporary is
+# published there; renames elsewhere, e.g. numba writing its cache on a first run, do not count)
 _CHILD = textwrap.dedent(
     """
     import os, signal, sys
     sys.path.insert(0, {src!r})
-    n = int(sys.argv[1])
+    n, out = int(sys.argv[1]), os.path.realpath(sys.argv[2])
     calls = 0
 
     def killing(original):
         def wrapper(*args, **kwargs):
             global calls
-            calls += 1
-            if calls == n:
-                os.kill(os.getpid(), signal.SIGKILL)
+            if os.path.realpath(os.fspath(args[1])).startswith(out + os.sep):
+                calls += 1
+                if calls == n:
+                    os.kill(os.getpid(), signal.SIGKILL)
             return original(*args, **kwargs)
         return wrapper
 
     os.replace = killing(os.replace)
     os.rename = killing(os.rename)
     from hyperdrive.cli import run
-    sys.exit(run(sys.argv[2:]))
+    sys.exit(run(sys.argv[3:]))
     """
 )
 
@@ -136,7 +138,7 @@ def test_sigkill_then_rerun_leaves_exactly_the_uninterrupted_outputs(
     child = tmp_path / "child.py"
     child.write_text(_CHILD.format(src=str(SRC)))
     env = {**os.environ, "HYPERDRIVE_NO_PROGRESS": "1", "PYTHONPATH": str(SRC)}
-    argv = [sys.executable, str(child), str(n), *COMMANDS[command](inputs, killed)]
+    argv = [sys.executable, str(child), str(n), str(killed), *COMMANDS[command](inputs, killed)]
     done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == -signal.SIGKILL, done.stderr
     assert list(killed.rglob(f"*{TEMP_MARK}*"))  # the kill left a temporary file or staging folder
