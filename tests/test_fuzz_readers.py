@@ -62,7 +62,8 @@ def test_harness_detects_undocumented_errors_hangs_and_memory(tmp_path: Path) ->
         time.sleep(60)
 
     def hogs(path: Path) -> None:
-        np.ones(fz.MEMORY_FLOOR // 8 + (1 << 20))  # over the bound of an empty input
+        # 4× the bound of an empty input: far above what a forked worker's page accounting can hide
+        np.ones(4 * fz.MEMORY_FLOOR // 8)
 
     p = tmp_path / "x"
     p.write_bytes(b"")
