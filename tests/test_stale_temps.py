@@ -77,6 +77,8 @@ def _contents(root: Path) -> dict[str, object]:
             out[str(p.relative_to(root))] = "dir"
         elif p.suffix == ".npz":
             out[str(p.relative_to(root))] = _npz(p)
+        elif p.name in ("zarr.json", ".zmetadata"):  # the same metadata; older zarr lists it in listing order
+            out[str(p.relative_to(root))] = json.loads(p.read_text())
         else:
             out[str(p.relative_to(root))] = p.read_bytes()
     return out

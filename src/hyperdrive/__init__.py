@@ -18,6 +18,32 @@ from hyperdrive.errors import HyperdriveError
 
 __version__ = "0.1.0"
 
+
+def _import_numcodecs_quietly() -> None:
+    """Drop one warning about the environment, in every process that imports hyperdrive.
+
+    numcodecs ≥ 0.16.4 warns at import when the ``crc32c`` package (which zarr 3.0 installs) is there
+    and ``google-crc32c`` is not, and forces that warning past every filter: it would precede each
+    one-line CLI message and every Dask worker's output. Only then is numcodecs imported here, with that
+    one warning dropped and any other shown; elsewhere nothing is imported.
+    """
+    import sys
+    from importlib.util import find_spec
+
+    if "numcodecs" in sys.modules or find_spec("crc32c") is None or find_spec("google_crc32c") is not None:
+        return
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        importlib.import_module("numcodecs")
+    for w in caught:
+        if "crc32c usage is deprecated" not in str(w.message):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+
+_import_numcodecs_quietly()
+
 #: public name → module that defines it (imported lazily)
 _LAZY: dict[str, str] = {
     "load_camera": "hyperdrive.sensors.camera",
