@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -92,18 +93,34 @@ def test_fit_on_a_campaign_stored_in_the_model_and_applied(tmp_path) -> None:
     assert again.preprocessing.tile_correction == tile
     off = train_white_model(store, "physical", seed=0, show_progress=False, tilt_correction="off")
     assert off.preprocessing.tile_correction is None
-    # the brightest reading of the campaign: level → unchanged; tilted towards the sun (south) → lowered
+    # the brightest reading of the campaign: level → brought to the whole sky only (the ferrule's hidden
+    # diffuse share, a fraction of a percent in sun); tilted towards the sun (south) → lowered
+    assert tile.whole_sky
     k = int(np.argmax(np.asarray(store.load_small("spectrometer_counts"), np.float64).sum(axis=1)))
     spectrum = np.asarray(store.load_small("spectrometer_counts")[k], np.float64)
     t_ms = float(store.load_small("spectrometer_integration_time_ms")[k])
     t_ns = int(store.time_ns[k])
-    same = level_spectrum(tile, model.preprocessing, spectrum, t_ms, Attitude(t_ns, 0.0, 0.0, 0.0))
-    np.testing.assert_allclose(same, spectrum, rtol=1e-12)
-    toward = level_spectrum(tile, model.preprocessing, spectrum, t_ms, Attitude(t_ns, 4.0, 0.0, 0.0))
     dark = np.asarray(model.preprocessing.spectrometer_dark_counts(t_ms), np.float64)
+    same = level_spectrum(tile, model.preprocessing, spectrum, t_ms, Attitude(t_ns, 0.0, 0.0, 0.0))
+    sky = (same - dark).sum() / (spectrum - dark).sum()
+    assert 1.0 < sky < 1.0 + (1.0 - tile.sky_view)
+    signal = (spectrum - dark).clip(0).sum() / t_ms
+    assert sky == pytest.approx(float(tile.whole_sky_factors([signal], [t_ns])[0]), rel=1e-9)
+    ferrule = dataclasses.replace(tile, whole_sky=False)  # earlier model files: a level tile stays as it is
+    np.testing.assert_allclose(
+        level_spectrum(ferrule, model.preprocessing, spectrum, t_ms, Attitude(t_ns, 0.0, 0.0, 0.0)),
+        spectrum,
+        rtol=1e-12,
+    )
+    toward = level_spectrum(tile, model.preprocessing, spectrum, t_ms, Attitude(t_ns, 4.0, 0.0, 0.0))
     ratio = (toward - dark).sum() / (spectrum - dark).sum()
-    assert 0.9 < ratio < 0.995
-    json.dumps(tile.to_metadata())
+    assert 0.9 < ratio < 0.995 * sky
+    meta = json.loads(json.dumps(tile.to_metadata()))
+    assert TileCorrection.from_metadata(meta) == tile
+    old = {k: v for k, v in meta.items() if k != "whole_sky"}
+    assert TileCorrection.from_metadata(old) == ferrule
+    with pytest.raises(ConfigurationError, match="whole_sky"):
+        TileCorrection.from_metadata({**meta, "whole_sky": "yes"})
 
 
 def test_calibrate_corrects_frames_that_record_their_attitude(tmp_path) -> None:
@@ -122,7 +139,7 @@ def test_calibrate_corrects_frames_that_record_their_attitude(tmp_path) -> None:
         a: simulate_drive(
             tmp_path / f"d{a}", frames=1, preset="tiny", seed=3, day="clear", attitude_std_deg=a, show_progress=False
         )
-        for a in (0.0, 3.0)
+        for a in (0.0, 8.0)
     }
     refl = {}
     for a, drive in drives.items():
@@ -130,8 +147,14 @@ def test_calibrate_corrects_frames_that_record_their_attitude(tmp_path) -> None:
             out = tmp_path / f"out_{a}_{mode}"
             calibrate_run(drive, out_dir=out, vnir_model=p, show_progress=False)
             refl[a, mode] = load_cube_npz(out / "VNIR_REFLECTANCE" / "sim_drive_0000.npz").cube
-    np.testing.assert_array_equal(refl[0.0, "auto"], refl[0.0, "off"])  # level: nothing to correct
-    assert not np.allclose(refl[3.0, "auto"], refl[3.0, "off"], equal_nan=True)
+    # level: only the whole-sky normalisation of the tile's reading (≤ the ferrule's 1.5 % of the sky)
+    level = np.nanmedian(np.abs(refl[0.0, "auto"] / refl[0.0, "off"] - 1.0))
+    assert level < 1.0 - TILE_SKY_VIEW
+    # the same scene and light with the robot tilted: the correction brings the result back to the level one
+    uncorrected = np.nanmedian(np.abs(refl[8.0, "off"] / refl[0.0, "off"] - 1.0))
+    corrected = np.nanmedian(np.abs(refl[8.0, "auto"] / refl[0.0, "auto"] - 1.0))
+    assert uncorrected > 0.002
+    assert corrected < 0.3 * uncorrected
 
 
 @pytest.mark.parametrize(("pitch", "roll", "heading"), [(0.0, 0.0, 0.0), (3.0, -2.0, 40.0), (-12.0, 7.5, 271.0)])
@@ -178,13 +201,20 @@ def test_streaming_calibrator_levels_spectra_pushed_with_their_attitude(tmp_path
     levelled = level_for_model(model, spectrum, t_ms, Attitude(t_ns, 4.0, -1.0, 10.0))
     assert not np.allclose(levelled, spectrum)
     out = []
-    for s, att in ((spectrum, (4.0, -1.0, 10.0)), (levelled, None), (spectrum, None)):
+    for att in ((4.0, -1.0, 10.0), None):
         cal = Calibrator(vnir_model=model, register_cube=False, indices=())
-        cal.push_spectrum("vis-nir", s, t_ns, t_ms, attitude_deg=att)
+        cal.push_spectrum("vis-nir", spectrum, t_ns, t_ms, attitude_deg=att)
         cal.push_frame("vnir", frame, t_ns, 1.0)
         out.append(next(r.reflectance["vnir"] for r in cal.flush()))
-    np.testing.assert_array_equal(out[0], out[1])
-    assert not np.allclose(out[0], out[2], equal_nan=True)
+    # a spectrum without attitude is taken as level, and still brought to the whole sky
+    for got, attitude in zip(out, (Attitude(t_ns, 4.0, -1.0, 10.0), None), strict=True):
+        white = model.predict(level_for_model(model, spectrum, t_ms, attitude, time_ns=t_ns), t_ms)
+        expected = np.asarray(model.reflectance(frame, white, integration_time_ms=1.0))
+        np.testing.assert_allclose(got, expected, rtol=2e-6, equal_nan=True)
+    assert not np.allclose(out[0], out[1], equal_nan=True)
+    whole_sky = level_for_model(model, spectrum, t_ms, None, time_ns=t_ns)
+    assert not np.allclose(whole_sky, spectrum)
+    np.testing.assert_array_equal(level_for_model(model, spectrum, t_ms, None), spectrum)  # no time: as it is
     cal = Calibrator(vnir_model=model, register_cube=False, indices=())
     with pytest.raises(InputError, match="attitude"):
         cal.push_spectrum("vis-nir", spectrum, t_ns, t_ms, attitude_deg=(1.0, "x", 2.0))  # type: ignore[arg-type]

@@ -185,6 +185,7 @@ def test_cli_train_options(sim_swir: Path, tmp_path: Path, capsys: pytest.Captur
 
 @pytest.mark.extra("sim", "dask")
 def test_streaming_and_dask_use_the_frame_dark(sim_swir: Path, tmp_path: Path) -> None:
+    from hyperdrive.calibration.attitude import level_for_model
     from hyperdrive.calibration.white_cache import WhiteCache
     from hyperdrive.io.campaign import open_campaign
     from hyperdrive.pipeline.streaming.calibrator import Calibrator
@@ -194,14 +195,16 @@ def test_streaming_and_dask_use_the_frame_dark(sim_swir: Path, tmp_path: Path) -
     spec = np.asarray(c.load_small("spectrometer_counts")[12], dtype=np.float64)
     raw = np.asarray(c.load_small("camera_counts")[30], dtype=np.float32)
     for t_ms, temp in ((1.0, 24.0), (4.0, 33.0)):
-        want = model.reflectance(raw, model.predict(spec, 50.0, temp), integration_time_ms=t_ms, temperature_c=temp)
+        # streaming brings the reading (level, at 0 ns) to the whole sky with the model's tile correction
+        level = level_for_model(model, spec, 50.0, None, temp, time_ns=0)
+        want = model.reflectance(raw, model.predict(level, 50.0, temp), integration_time_ms=t_ms, temperature_c=temp)
         cal = Calibrator(swir_model=model, indices=())
         cal.push_spectrum("nir", spec, 0, 50.0, temperature_c=temp)
         cal.push_frame("swir", raw, 0, t_ms, temperature_c=temp)
         (res,) = cal.flush()
         np.testing.assert_allclose(res.reflectance["swir"], want, rtol=1e-5, atol=1e-6)
         whites = WhiteCache(model, camera="swir")  # the per-chunk path of calibrate-distributed
-        whites.update(spec, 50.0, temperature_c=temp)
+        whites.update(level, 50.0, temperature_c=temp)
         np.testing.assert_allclose(whites.reflectance(raw, t_ms, temperature_c=temp), want, rtol=1e-5, atol=1e-6)
     with pytest.raises(InputError, match="temperature_c"):
         Calibrator(swir_model=model, indices=()).push_frame("swir", raw, 0, 1.0, temperature_c=float("nan"))

@@ -75,7 +75,17 @@ def test_leave_one_day_out_end_to_end(tmp_path: Path) -> None:
         # the truth's own floor is below every method, and the spectrometer beats a fixed white on a new day
         assert s["oracle"]["mean"] < min(v["mean"] for m, v in s.items() if m != "oracle")
         assert s["physical"]["mean"] < s["static"]["mean"]
+        # against the oracle on the same pixels: the white reference's own error; the oracle's is 0
+        assert s["oracle"]["vs_oracle_mean"] == 0.0
+        assert 0.0 < s["physical"]["vs_oracle_mean"] < s["static"]["vs_oracle_mean"]
+        assert set(s["physical"]["per_day_vs_oracle"]) == {"wet"}
+        wins = s["physical"]["per_day_wins_vs"]["static"]
+        assert wins == {"truth": 1, "oracle": 1, "days": 1}
+        assert "physical" not in s["physical"]["per_day_wins_vs"]
     assert {r["target"] for r in report.rows} <= {"spectralon", "checker_grey_1", "checker_grey_3"}
+    row = next(r for r in report.rows if r["method"] == "physical")
+    assert len(row["abs_error_vs_oracle"]) == len(row["abs_rel_error"])
+    assert abs(row["mean_rel_error"]) <= row["mean_abs_rel_error"] + 1e-12  # signed mean of the same errors
     with pytest.raises(ConfigurationError, match="held-out day"):
         leave_one_day_out(tmp_path / "x", preset="tiny", methods=("mlr",), held_out=("monday",),
                           campaigns={"vnir": tmp_path / "lodo/campaigns/vnir.zarr",
@@ -95,6 +105,7 @@ def test_heldout_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     text = capsys.readouterr().out
     assert "held-out days" in text
     assert "ratio-weighted" in text
+    assert "vs oracle" in text
     assert json.loads((out / "heldout.json").read_text())["methods"][0] == "physical"
     assert run(["heldout", str(tmp_path / "bad"), "--frames", "0"]) == 2
     assert run(["heldout", str(tmp_path / "bad"), "--preset", "tiny", "--methods", "nope"]) == 2

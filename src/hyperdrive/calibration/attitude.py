@@ -18,6 +18,18 @@ Under a cloud-covered sun ``f`` → 0 and nothing changes. One broadband factor 
 spectrum: the direct share is lower in the blue than in the NIR, which leaves a second-order error
 (≈ 0.1 × the correction).
 
+**Whole sky.** The ferrule hides ``1 − V`` of the sky from the tile, and how much of the reading that
+removes depends on the split too (1.5 % under an overcast sky, 0.2 % in clear sun), which no model
+linear in the tile's reading can learn. A correction with ``whole_sky`` (every model trained by this
+version) brings the reading to that of a level tile under the *whole* sky instead,
+
+    k = 1 / (f cos θ / cos z + V (1 − f)),
+
+applied to every reading (a level attitude where none is recorded), the campaign's readings included
+(:meth:`TileCorrection.whole_sky_factors`); together with the panel's own factor
+(:mod:`~hyperdrive.calibration.panel`) the models then learn ``white = g · irradiance`` with both sides
+under the same sky.
+
 Angles [deg], times [ns since the epoch, UTC], signals [counts/ms].
 """
 
@@ -34,7 +46,7 @@ from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.sensors import solar
 from hyperdrive.sensors.geometry import TILE_SKY_VIEW, incidence_cosine, tilted_plane
 
-__all__ = ["Attitude", "TileCorrection", "fit_tile_correction", "level_for_model", "level_spectrum"]
+__all__ = ["Attitude", "TileCorrection", "fit_tile_correction", "level_for_model", "level_spectrum", "signal_per_ms"]
 
 #: zenith beyond which no correction is made (the sun grazes the tile; Erbs is undefined) [deg]
 MAX_ZENITH_DEG = 85.0
@@ -99,6 +111,9 @@ class TileCorrection:
         The tile's sky view [0–1] (default: the ferrule geometry, 0.985).
     tile_tilt_deg, tile_azimuth_deg : float
         The tile's mounting on the robot [deg] (azimuth in the robot frame, 0 = forward).
+    whole_sky : bool
+        Bring readings to a level tile under the whole sky (module docstring), not a level tile under
+        its ferrule; False in model files of earlier versions.
     """
 
     latitude_deg: float
@@ -108,6 +123,7 @@ class TileCorrection:
     sky_view: float = TILE_SKY_VIEW
     tile_tilt_deg: float = 0.0
     tile_azimuth_deg: float = 0.0
+    whole_sky: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.clear_sky_scale) and self.clear_sky_scale > 0):
@@ -122,43 +138,67 @@ class TileCorrection:
     def direct_share(self, signal_per_ms: float, time_ns: int) -> tuple[float, float, float]:
         """``(f, zenith, azimuth)``: direct share of the global irradiance [0–1] and the sun [deg]."""
         zenith, azimuth = (float(v) for v in solar.sun_position(np.int64(time_ns), *self._site()))
-        if zenith >= MAX_ZENITH_DEG or not (signal_per_ms > 0):
-            return 0.0, zenith, azimuth
-        ghi = signal_per_ms / self.clear_sky_scale  # [W m⁻²] on the Haurwitz clear-sky scale
-        f = solar.erbs_direct_share(ghi, zenith, solar.day_of_year(np.int64(time_ns)))
-        return float(f), zenith, azimuth
+        f = self.direct_shares(np.asarray([signal_per_ms], dtype=np.float64), np.asarray([time_ns], dtype=np.int64))
+        return float(f[0]), zenith, azimuth
+
+    def direct_shares(self, signal_per_ms: ArrayLike, time_ns: ArrayLike) -> NDArray[np.float64]:
+        """Direct share ``f`` [0–1] of readings: dark-corrected signals [counts/ms] at UTC times [ns].
+
+        The signal over :attr:`clear_sky_scale` is the global horizontal irradiance [W m⁻²], split by the
+        Erbs model at the reading's apparent solar zenith; 0 where the sun is beyond
+        :data:`MAX_ZENITH_DEG` or the signal is not positive.
+        """
+        sig = np.asarray(signal_per_ms, dtype=np.float64)
+        t = np.asarray(time_ns, dtype=np.int64)
+        zenith, _ = solar.sun_position(t, *self._site())
+        with np.errstate(invalid="ignore"):
+            ghi = np.where(sig > 0, sig, 0.0) / self.clear_sky_scale  # on the Haurwitz clear-sky scale
+        f = solar.erbs_direct_share(ghi, zenith, solar.day_of_year(t))
+        return np.asarray(np.where((zenith < MAX_ZENITH_DEG) & (sig > 0), f, 0.0))
 
     def factor(self, signal_per_ms: float, attitude: Attitude) -> float:
-        """Level-over-tilted factor ``k`` for a reading [unitless] (1 where the sun is low or hidden)."""
+        """Level-over-tilted factor ``k`` for a reading [unitless]: 1 where the sun is low or hidden, and
+        ``1 / V`` there with :attr:`whole_sky`."""
         f, zenith, azimuth = self.direct_share(signal_per_ms, attitude.time_ns)
+        v = self.sky_view
         if f <= 0.0:
-            return 1.0
+            return 1.0 / v if self.whole_sky else 1.0
         tilt, facing = tilted_plane(
             self.tile_tilt_deg, self.tile_azimuth_deg, attitude.heading_deg, attitude.pitch_deg, attitude.roll_deg
         )
         cos_t = max(float(incidence_cosine(zenith, azimuth, tilt, facing)), 0.0)
         cos_z = math.cos(math.radians(zenith))
-        v = self.sky_view
-        return float((f + v * (1.0 - f)) / (f * cos_t / cos_z + v * (1.0 - f)))
+        level = 1.0 if self.whole_sky else f + v * (1.0 - f)
+        return float(level / (f * cos_t / cos_z + v * (1.0 - f)))
+
+    def whole_sky_factors(self, signal_per_ms: ArrayLike, time_ns: ArrayLike) -> NDArray[np.float64]:
+        """``1 / (f + V (1 − f))`` of level readings [unitless]: a level tile's reading to the whole sky."""
+        f = self.direct_shares(signal_per_ms, time_ns)
+        return np.asarray(1.0 / (f + self.sky_view * (1.0 - f)))
 
     def _site(self) -> tuple[float, float]:
         return self.latitude_deg, self.longitude_deg
 
-    def to_metadata(self) -> dict[str, float]:
+    def to_metadata(self) -> dict[str, float | bool]:
         """JSON-ready fields (model file metadata)."""
-        return {k: float(v) for k, v in asdict(self).items()}
+        return {k: v if isinstance(v, bool) else float(v) for k, v in asdict(self).items()}
 
     @classmethod
     def from_metadata(cls, meta: dict[str, Any]) -> TileCorrection:
         """Inverse of :meth:`to_metadata`; a one-line error for a malformed record."""
         try:
-            return cls(**{k: float(meta[k]) for k in cls.__dataclass_fields__ if k in meta})
+            fields = {k: float(meta[k]) for k in cls.__dataclass_fields__ if k in meta and k != "whole_sky"}
+            whole = meta.get("whole_sky", False)
+            if not isinstance(whole, bool):
+                raise TypeError(f"whole_sky must be true or false, got {whole!r}")
+            return cls(**fields, whole_sky=whole)
         except (TypeError, ValueError, KeyError) as exc:
             raise ConfigurationError(f"malformed tile correction record {meta!r}: {exc}") from None
 
 
-def _signal_per_ms(pre: Any, spectrum: ArrayLike, integration_time_ms: ArrayLike, temperature_c: Any) -> Any:
-    """Dark-corrected spectrometer signal summed over pixels [counts/ms], per reading."""
+def signal_per_ms(pre: Any, spectrum: ArrayLike, integration_time_ms: ArrayLike, temperature_c: Any) -> Any:
+    """``(signal, dark)``: dark-corrected spectrometer signal summed over pixels [counts/ms] per reading, and
+    the spectrometer dark [counts] of the preprocessing at each reading's exposure and temperature."""
     counts = np.asarray(spectrum, dtype=np.float64)
     t = np.asarray(integration_time_ms, dtype=np.float64)
     dark = np.asarray(pre.spectrometer_dark_counts(t, temperature_c), dtype=np.float64)
@@ -189,7 +229,7 @@ def level_spectrum(
     temperature_c : float, optional
         Spectrometer temperature [°C].
     """
-    signal, dark = _signal_per_ms(pre, spectrum, integration_time_ms, temperature_c)
+    signal, dark = signal_per_ms(pre, spectrum, integration_time_ms, temperature_c)
     k = correction.factor(float(signal), attitude)
     counts = np.asarray(spectrum, dtype=np.float64)
     return np.asarray(dark + (counts - dark) * k)
@@ -201,12 +241,20 @@ def level_for_model(
     integration_time_ms: float,
     attitude: Attitude | None,
     temperature_c: float | None = None,
+    *,
+    time_ns: int | None = None,
 ) -> NDArray[np.float64]:
-    """:func:`level_spectrum` with a white model's own correction; the spectrum as it is [counts] when the
-    model has no :attr:`~hyperdrive.calibration.preprocessing.Preprocessing.tile_correction` or the
-    reading no attitude."""
+    """:func:`level_spectrum` with a white model's own correction [counts].
+
+    A reading without an attitude is taken as level at ``time_ns`` (the spectrum's time [ns]), which a
+    :attr:`~TileCorrection.whole_sky` correction needs; the spectrum is returned as it is when the model
+    has no :attr:`~hyperdrive.calibration.preprocessing.Preprocessing.tile_correction`, or without an
+    attitude when the correction is not whole-sky or no time is known.
+    """
     pre = getattr(model, "preprocessing", None)
     correction = getattr(pre, "tile_correction", None)
+    if correction is not None and attitude is None and correction.whole_sky and time_ns is not None:
+        attitude = Attitude(int(time_ns), 0.0, 0.0, 0.0)
     if correction is None or attitude is None:
         return np.asarray(spectrum, dtype=np.float64)
     return level_spectrum(correction, pre, spectrum, integration_time_ms, attitude, temperature_c)
@@ -220,8 +268,12 @@ def fit_tile_correction(
     longitude_deg: float | None = None,
     altitude_m: float | None = None,
     samples: NDArray[np.int64] | None = None,
+    whole_sky: bool = True,
 ) -> TileCorrection:
     """Fit :attr:`TileCorrection.clear_sky_scale` on a campaign (level tile, readings of several days).
+
+    ``whole_sky`` sets :attr:`TileCorrection.whole_sky` (then the campaign's features must be brought to
+    the whole sky as well: :func:`~hyperdrive.calibration.models.train_white_model` does).
 
     The scale is the 90th percentile (:data:`CLEAR_SKY_PERCENTILE`) over daytime readings (zenith < 80°)
     of the dark-corrected signal over the Haurwitz clear-sky irradiance: the campaign's clear moments.
@@ -241,7 +293,7 @@ def fit_tile_correction(
     temps = campaign_sample_temperatures(campaign, "spectrometer")
     spectra = np.asarray(campaign.load_small("spectrometer_counts"), dtype=np.float64)[idx]
     times = np.asarray(campaign.load_small("spectrometer_integration_time_ms"), dtype=np.float64)[idx]
-    signal, _ = _signal_per_ms(pre, spectra, times, None if temps is None else temps[idx])
+    signal, _ = signal_per_ms(pre, spectra, times, None if temps is None else temps[idx])
     zenith, _ = solar.sun_position(campaign.time_ns[idx], float(lat), float(lon))
     day = zenith < 80.0
     clear = solar.clear_sky_ghi(zenith[day])
@@ -249,4 +301,6 @@ def fit_tile_correction(
     ratio = ratio[np.isfinite(ratio) & (ratio > 0)]
     if ratio.size < 3:
         raise InputError("fewer than 3 daytime campaign readings: cannot fit the tile correction's clear-sky scale")
-    return TileCorrection(float(lat), float(lon), float(alt), float(np.percentile(ratio, CLEAR_SKY_PERCENTILE)))
+    return TileCorrection(
+        float(lat), float(lon), float(alt), float(np.percentile(ratio, CLEAR_SKY_PERCENTILE)), whole_sky=whole_sky
+    )

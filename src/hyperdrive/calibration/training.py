@@ -303,8 +303,31 @@ class TrainingData:
             yield chosen, self._x[chosen], self._targets(counts, chosen)
 
     def target_scale(self, sample_indices: NDArray[np.int64]) -> NDArray[np.float32]:
-        """``t_base,I / t_I`` of the given samples (eq. 10)."""
+        """``t_base,I / t_I`` of the given samples (eq. 10), times their :meth:`scale_targets` factor."""
         return self._y_scale[sample_indices]
+
+    def scale_features(self, factor: NDArray[np.floating[Any]]) -> None:
+        """Multiply every sample's features by ``factor`` (n_campaign_samples,) [unitless].
+
+        Features are linear in the dark-corrected spectrum, so this is the spectrum above dark scaled:
+        used to bring the tile's readings to the whole sky (:meth:`~hyperdrive.calibration.attitude.
+        TileCorrection.whole_sky_factors`).
+        """
+        f = np.asarray(factor, dtype=np.float64)
+        if f.shape != (self._x.shape[0],) or not np.all(np.isfinite(f) & (f > 0)):
+            raise InputError(f"feature factors must be ({self._x.shape[0]},) finite and > 0, got shape {f.shape}")
+        self._x = (self._x.astype(np.float64) * f[:, None]).astype(np.float32)
+
+    def scale_targets(self, factor: NDArray[np.floating[Any]]) -> None:
+        """Multiply every sample's target signal above dark by ``factor`` (n_campaign_samples,) [unitless].
+
+        Used for the white panel's whole-sky factor (:mod:`~hyperdrive.calibration.panel`); the dark
+        the targets carry is not scaled.
+        """
+        f = np.asarray(factor, dtype=np.float64)
+        if f.shape != self._y_scale.shape or not np.all(np.isfinite(f) & (f > 0)):
+            raise InputError(f"target factors must be {self._y_scale.shape} finite and > 0, got shape {f.shape}")
+        self._y_scale = (self._y_scale.astype(np.float64) * f).astype(np.float32)
 
     def pixel_tiles(
         self, subset: str, tile_rows: int = 64, tile_cols: int = 64, *, augmented: bool = True

@@ -50,16 +50,21 @@ def heldout(
     console = Console(file=sys.stdout, width=160)
     day_keys = list(report.days)
     for cam, per in report.summary.items():
-        table = Table(title=f"{cam.upper()}: mean |error| per band on held-out days [%] (Spectralon, grey 1, grey 3)")
-        for col in ("method", "mean", "median", "frames ±2 %", *day_keys):
+        table = Table(
+            title=f"{cam.upper()}: mean |error| per band on held-out days [%] (Spectralon, grey 1, grey 3) "
+            "against the truth, per day, and against the oracle (the white reference's own error)"
+        )
+        for col in ("method", "mean", "median", "frames ±2 %", *day_keys, "vs oracle"):
             table.add_column(col, justify="right")
         for m, v in per.items():
+            vs = v.get("vs_oracle_mean")
             table.add_row(
                 m,
                 f"{100 * v['mean']:.2f}",
                 f"{100 * v['median']:.2f}",
                 f"{v['frames_all_bands_within_2pct']:.2f}",
                 *[f"{100 * v['per_day_mean'].get(d, float('nan')):.2f}" for d in day_keys],
+                "–" if vs is None or m == "oracle" else f"{100 * vs:.2f}",
             )
         console.print(table)
     typer.echo(f"wrote {Path(out) / 'heldout.json'}")

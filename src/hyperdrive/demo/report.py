@@ -127,12 +127,14 @@ def _targets(st: Any) -> Section | None:
     figs = [Figure(F.accuracy_figure(summary, title="held-out days: Spectralon and grey tiles"),
                    "mean absolute per-band error of each method (blue: white models, grey: baselines, green: oracle)")]  # fmt: skip
     cols = ["camera", "method", "mean |error| [%]", "median [%]", "frames with every band within 2 %",
-            "flatness (median)", *[f"day {d}" for d in st.held_out]]  # fmt: skip
+            "flatness (median)", *[f"day {d}" for d in st.held_out], "vs oracle [%]"]  # fmt: skip
     rows = []
     for cam, per in summary.items():
         for m, v in per.items():
+            vs = float("nan") if m == "oracle" else 100 * v.get("vs_oracle_mean", float("nan"))
             rows.append([cam, m, 100 * v["mean"], 100 * v["median"], v["frames_all_bands_within_2pct"],
-                         v["flatness_median"], *[100 * v["per_day_mean"].get(d, float("nan")) for d in st.held_out]])  # fmt: skip
+                         v["flatness_median"], *[100 * v["per_day_mean"].get(d, float("nan")) for d in st.held_out],
+                         vs])  # fmt: skip
         wl = np.asarray(st.models[(cam, st.best[cam])].preprocessing.band_wavelength_nm)
         figs.append(Figure(F.band_error_figure(wl, {m: np.asarray(v["per_band_mean"]) for m, v in per.items()},
                                                title=f"{cam.upper()}: error per band"),
@@ -148,7 +150,9 @@ def _targets(st: Any) -> Section | None:
             "dark, the floor the truth definition leaves (tilted targets, noise).",
             "Error: |median reflectance of the target's pure sunlit pixels − true reflectance| / true reflectance, "
             "per band, averaged over bands, targets (Spectralon, grey 1, grey 3) and frames. Flatness (the paper's "
-            "'within 5 % of the mean' test, which ignores the absolute level) is secondary.",
+            "'within 5 % of the mean' test, which ignores the absolute level) is secondary. 'vs oracle': "
+            "|median reflectance / the oracle's on the same pixels − 1|, the error of the white reference alone "
+            "(the truth definition's floor cancels out).",
         ],
         tables=[Table(cols, rows, caption="held-out accuracy per method")],
         figures=figs,

@@ -132,11 +132,7 @@ def stage_targets(st: DemoState) -> None:
     for cam in CAMERAS:
         c = open_campaign(st.campaigns[cam])
         # each model's production path: the tile levelled by the frame's recorded attitude (IMU), as `calibrate`
-        cal: dict[str, Any] = {
-            m: model_calibrator(st.models[(cam, m)], st.models[(cam, m)].preprocessing.tile_correction)
-            for m in METHODS
-            if (cam, m) in st.models
-        }
+        cal: dict[str, Any] = {m: model_calibrator(st.models[(cam, m)]) for m in METHODS if (cam, m) in st.models}
         capture = noon_capture(c, st.splits[cam].train)
         cal.update(baseline_calibrators(Preprocessing.from_campaign(c), capture,
                                         Preprocessing.from_campaign(c, features="response")))  # fmt: skip
@@ -154,7 +150,8 @@ def stage_targets(st: DemoState) -> None:
     st.summary["held_out_accuracy"] = {
         cam: {m: {"mean_abs_band_error_pct": 100 * v["mean"], "median_abs_band_error_pct": 100 * v["median"],
                   "per_day_pct": {d: 100 * e for d, e in v["per_day_mean"].items()},
-                  "frames_all_bands_within_2pct": v["frames_all_bands_within_2pct"]}
+                  "frames_all_bands_within_2pct": v["frames_all_bands_within_2pct"],
+                  "mean_abs_error_vs_oracle_pct": 100 * v["vs_oracle_mean"] if "vs_oracle_mean" in v else None}
               for m, v in per.items()}
         for cam, per in summary.items()
     }  # fmt: skip

@@ -46,7 +46,8 @@ class HeldOutReport:
     ----------
     rows : list of dict
         One per (day, frame, camera, method, target): ``abs_rel_error`` per band [fraction], their mean
-        and max, ``flatness``, ``hour`` [h], ``cloud_optical_depth``.
+        and max, ``mean_rel_error`` (signed mean over bands: positive reads high), ``flatness``, ``hour`` [h],
+        ``cloud_optical_depth``.
     days : dict
         Held-out day key → its weather name and the number of training samples.
     band_wavelength_nm : dict camera → list of float [nm]
@@ -75,7 +76,10 @@ def summarize(rows: list[dict[str, Any]], methods: list[str]) -> dict[str, Any]:
     """Per camera and method: mean / median absolute per-band error [fraction], per band and per day.
 
     ``frames_all_bands_within_2pct`` is the share of frames whose every band of every scored target is
-    within :data:`FRAME_BAND_TOLERANCE`.
+    within :data:`FRAME_BAND_TOLERANCE`. ``vs_oracle_mean`` and ``per_day_vs_oracle`` are the mean of
+    ``abs_error_vs_oracle`` (the white reference's own error, :func:`~hyperdrive.evaluation.targets.score_frame`)
+    where the rows have it; ``per_day_wins_vs`` counts, per other method, the days on which this one's
+    mean error is lower (against the truth, and against the oracle).
     """
     out: dict[str, Any] = {}
     for cam in CAMERAS:
@@ -97,11 +101,40 @@ def summarize(rows: list[dict[str, Any]], methods: list[str]) -> dict[str, Any]:
                     d: float(np.nanmean([r["abs_rel_error"] for r in sel if r["day"] == d])) for d in days
                 },
                 "flatness_median": float(np.nanmedian([r["flatness"] for r in sel])),
+                **_vs_oracle(sel, days),
                 "frames_all_bands_within_2pct": float(np.mean(ok)) if ok else None,
                 "n_rows": len(sel),
             }
+        for m, v in per.items():
+            v["per_day_wins_vs"] = {
+                other: {
+                    "truth": sum(v["per_day_mean"][d] < w["per_day_mean"].get(d, np.inf) for d in v["per_day_mean"]),
+                    "oracle": sum(
+                        v.get("per_day_vs_oracle", {}).get(d, np.inf) < w.get("per_day_vs_oracle", {}).get(d, np.inf)
+                        for d in v["per_day_mean"]
+                    ),
+                    "days": len(v["per_day_mean"]),
+                }
+                for other, w in per.items()
+                if other not in (m, "oracle")
+            }
         out[cam] = per
     return out
+
+
+def _vs_oracle(sel: list[dict[str, Any]], days: list[str]) -> dict[str, Any]:
+    """Mean error against the oracle, overall and per day (rows scored beside an oracle only)."""
+    have = [r for r in sel if "abs_error_vs_oracle" in r]
+    if not have:
+        return {}
+    return {
+        "vs_oracle_mean": float(np.nanmean([r["abs_error_vs_oracle"] for r in have])),
+        "per_day_vs_oracle": {
+            d: float(np.nanmean([r["abs_error_vs_oracle"] for r in have if r["day"] == d]))
+            for d in days
+            if any(r["day"] == d for r in have)
+        },
+    }
 
 
 #: suffix of a model scored without the attitude correction
@@ -202,9 +235,9 @@ def leave_one_day_out(
                     c, m, split=split, seed=seed, device=device, show_progress=False, **options.get(m, {})
                 )
                 tile = model.preprocessing.tile_correction
-                cal[m] = model_calibrator(model, tile if imu else None)
+                cal[m] = model_calibrator(model, use_attitude=imu)
                 if imu and tile is not None:
-                    cal[f"{m}{NO_IMU}"] = model_calibrator(model)
+                    cal[f"{m}{NO_IMU}"] = model_calibrator(model, use_attitude=False)
             pre = Preprocessing.from_campaign(c)
             weighted = Preprocessing.from_campaign(c, features="response")
             capture = noon_capture(c, split.train)

@@ -17,7 +17,9 @@ Every calibrator maps one frame (:class:`FrameData`) to a reflectance cube (rows
     that noise, mixed pixels and the truth definition leave (simulated recordings only).
 
 The white target's certified reflectance (``preprocessing.white_reflectance``) multiplies every
-result except the oracle's, whose white is a perfect reflector. The baselines use the same darks as
+result except the oracle's, whose white is a perfect reflector; where the campaign's panel saw less
+than the whole sky, the static capture carries the same whole-sky factor the models' training targets
+get (:mod:`~hyperdrive.calibration.panel`). The baselines use the same darks as
 the models (the campaign's dark model at each cube's exposure and temperature, where it has one), so
 they differ from the models in the white reference alone.
 """
@@ -32,7 +34,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hyperdrive.calibration.attitude import Attitude, TileCorrection, level_spectrum
+from hyperdrive.calibration.attitude import Attitude, level_for_model
+from hyperdrive.calibration.panel import campaign_panel_factors, resolve_panel_sky_view
 from hyperdrive.calibration.preprocessing import Preprocessing
 from hyperdrive.calibration.reflectance import minmax_reflectance
 from hyperdrive.errors import InputError
@@ -65,6 +68,8 @@ class FrameData:
         Sensor temperature of the frame and its spectrum [°C], where recorded.
     attitude : Attitude or None
         The robot's pitch, roll and heading at the spectrum's time (IMU), where recorded.
+    time_ns : int or None
+        Time of the spectrum [ns since the epoch, UTC], where recorded.
     """
 
     name: str
@@ -77,6 +82,7 @@ class FrameData:
     oracle_dark: NDArray[np.float32] | None = None
     temperature_c: float | None = None
     attitude: Attitude | None = None
+    time_ns: int | None = None
 
 
 @dataclass(frozen=True)
@@ -93,6 +99,9 @@ class CampaignCapture:
     spectrometer_integration_time_ms : float [ms]
     temperature_c : float or None
         Recorded sensor temperature of the capture [°C].
+    whole_sky_factor : float
+        Factor bringing the capture's signal above dark to a white under the whole sky
+        (:mod:`~hyperdrive.calibration.panel`) [unitless]; 1 for no correction.
     """
 
     sample: int
@@ -101,12 +110,23 @@ class CampaignCapture:
     spectrum: NDArray[np.float64]
     spectrometer_integration_time_ms: float
     temperature_c: float | None = None
+    whole_sky_factor: float = 1.0
 
 
-def noon_capture(campaign: Any, candidates: NDArray[np.int64], *, utc_offset_h: float = -4.0) -> CampaignCapture:
+def noon_capture(
+    campaign: Any,
+    candidates: NDArray[np.int64],
+    *,
+    utc_offset_h: float = -4.0,
+    panel_sky_view: float | str | None = "auto",
+) -> CampaignCapture:
     """The capture among ``candidates`` (campaign sample indices) closest to local noon.
 
-    ``utc_offset_h`` is the site's clock offset [h] (Boston summer time −4).
+    ``utc_offset_h`` is the site's clock offset [h] (Boston summer time −4). ``panel_sky_view`` as in
+    :func:`~hyperdrive.calibration.models.train_white_model`: where the campaign's panel saw less than
+    the whole sky, the capture carries its whole-sky factor (:mod:`~hyperdrive.calibration.panel`, the
+    tile's clear-sky scale fitted on ``candidates``), so the baselines get the same correction as the
+    models.
     """
     idx = np.asarray(candidates, dtype=np.int64)
     if idx.size == 0:
@@ -117,6 +137,11 @@ def noon_capture(campaign: Any, candidates: NDArray[np.int64], *, utc_offset_h: 
     from hyperdrive.calibration.preprocessing import campaign_sample_temperatures
 
     temps = campaign_sample_temperatures(campaign)
+    factor = 1.0
+    sky_view = resolve_panel_sky_view(campaign, panel_sky_view)
+    if sky_view is not None:
+        pre = Preprocessing.from_campaign(campaign)
+        factor = float(campaign_panel_factors(campaign, pre, sky_view, fit_samples=idx)[k])
     return CampaignCapture(
         k,
         np.asarray(campaign.dataset["camera_counts"].isel(sample=k).values, dtype=np.float64),
@@ -124,27 +149,29 @@ def noon_capture(campaign: Any, candidates: NDArray[np.int64], *, utc_offset_h: 
         np.asarray(campaign.load_small("spectrometer_counts")[k], dtype=np.float64),
         float(campaign.load_small("spectrometer_integration_time_ms")[k]),
         None if temps is None else float(temps[k]),
+        factor,
     )
 
 
-def model_calibrator(model: Any, tile_correction: TileCorrection | None = None) -> Calibrator:
+def model_calibrator(model: Any, *, use_attitude: bool = True) -> Calibrator:
     """A white model's production path: ``predict`` the white, then ``model.reflectance`` (eq. (11)).
 
-    With ``tile_correction``, a frame's spectrum is first brought to a level tile's
-    (:func:`~hyperdrive.calibration.attitude.level_spectrum`) where the frame records its attitude.
+    The frame's spectrum is first brought to a level tile (under the whole sky, for models whose
+    correction says so) by the model's own tile correction
+    (:func:`~hyperdrive.calibration.attitude.level_for_model`), as ``calibrate`` does; with
+    ``use_attitude=False`` the frame's recorded attitude is ignored (the tile taken as level: what a
+    robot without an IMU gets).
     """
 
     def calibrate(frame: FrameData) -> NDArray[np.float32]:
-        spectrum = frame.spectrum
-        if tile_correction is not None and frame.attitude is not None:
-            spectrum = level_spectrum(
-                tile_correction,
-                model.preprocessing,
-                spectrum,
-                frame.spectrometer_integration_time_ms,
-                frame.attitude,
-                frame.temperature_c,
-            )
+        spectrum = level_for_model(
+            model,
+            frame.spectrum,
+            frame.spectrometer_integration_time_ms,
+            frame.attitude if use_attitude else None,
+            frame.temperature_c,
+            time_ns=frame.time_ns,
+        )
         white = model.predict(spectrum, frame.spectrometer_integration_time_ms, frame.temperature_c)
         return np.asarray(
             model.reflectance(
@@ -162,7 +189,12 @@ def _scaled(
     dark model at the cube's exposure and temperature, or the paper's minimum dark)."""
     dark = pre.camera_dark_at(frame.integration_time_ms, frame.temperature_c).astype(np.float64)
     dark_w = pre.camera_dark_at(capture.integration_time_ms, capture.temperature_c).astype(np.float64)
-    scale = frame.integration_time_ms / capture.integration_time_ms * np.asarray(band_factor, dtype=np.float64)
+    scale = (
+        frame.integration_time_ms
+        / capture.integration_time_ms
+        * capture.whole_sky_factor
+        * np.asarray(band_factor, dtype=np.float64)
+    )
     return np.asarray(
         minmax_reflectance(
             frame.counts,

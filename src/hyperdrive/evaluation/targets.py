@@ -60,8 +60,9 @@ def target_band_errors(
     Returns
     -------
     dict
-        target → ``{"measured": (bands,), "known": (bands,), "abs_rel_error": (bands,), "flatness": float}``;
-        a band with no finite pixel has NaN error.
+        target → ``{"measured": (bands,), "known": (bands,), "rel_error": (bands,), "abs_rel_error": (bands,),
+        "flatness": float}`` (``rel_error`` signed: positive reads high); a band with no finite pixel has NaN
+        error.
     """
     if reflectance.shape != truth.shape:
         raise InputError(f"reflectance {reflectance.shape} and truth {truth.shape} differ in shape")
@@ -72,10 +73,11 @@ def target_band_errors(
         measured = np.full(px.shape[1], np.nan)
         ok = np.isfinite(px).any(axis=0)
         measured[ok] = np.nanmedian(px[:, ok], axis=0)
-        err = np.abs(measured - known) / np.maximum(known, 1e-6)
+        signed = (measured - known) / np.maximum(known, 1e-6)
+        err = np.abs(signed)
         mean = np.nanmean(measured) if ok.any() else np.nan
         flat = float(np.nanmax(np.abs(measured / mean - known / known.mean()))) if ok.any() else np.nan
-        out[t] = {"measured": measured, "known": known, "abs_rel_error": err, "flatness": flat}
+        out[t] = {"measured": measured, "known": known, "rel_error": signed, "abs_rel_error": err, "flatness": flat}
     return out
 
 
@@ -104,6 +106,7 @@ def drive_frames(folder: str | Path, camera: str) -> Iterator[tuple[FrameData, d
         t_spec = frame.integration_time_ms(spectrometer)
         assert t_cam is not None
         assert t_spec is not None
+        t_ns = int(frame.metadata.get("spectrometer_timestamp_ns", frame.metadata["timestamp_ns"]))
         white_p, dark_p = truth_dir / f"{n}_{camera}_white.npy", truth_dir / f"{n}_{camera}_dark.npy"
         data = FrameData(
             n,
@@ -115,9 +118,8 @@ def drive_frames(folder: str | Path, camera: str) -> Iterator[tuple[FrameData, d
             np.load(white_p) if white_p.is_file() else None,
             np.load(dark_p) if dark_p.is_file() else None,
             None if frame.metadata.get("temperature_c") is None else float(frame.metadata["temperature_c"]),
-            Attitude.from_metadata(
-                frame.metadata, int(frame.metadata.get("spectrometer_timestamp_ns", frame.metadata["timestamp_ns"]))
-            ),
+            Attitude.from_metadata(frame.metadata, t_ns),
+            t_ns,
         )
         labels = np.load(truth_dir / f"{n}_{camera}_labels.npy")
         shadow = np.load(truth_dir / f"{n}_{camera}_shadow.npy")
@@ -133,13 +135,29 @@ def drive_frames(folder: str | Path, camera: str) -> Iterator[tuple[FrameData, d
 def score_frame(
     frame: FrameData, info: dict[str, Any], calibrators: dict[str, Callable[[FrameData], NDArray[np.float32]]]
 ) -> list[dict[str, Any]]:
-    """One row per (calibrator, target) of a frame: per-band errors and their mean, flatness."""
+    """One row per (calibrator, target) of a frame: per-band errors and their mean, flatness.
+
+    With an ``"oracle"`` among the calibrators, each row also holds ``abs_error_vs_oracle`` per band:
+    ``|median(R) / median(R_oracle) − 1|``, the error of the white reference alone (what a perfect white
+    and dark would have given on the same pixels; the truth definition's floor — tilted targets, mixed
+    light — cancels out).
+    """
     rows: list[dict[str, Any]] = []
     if not info["masks"]:
         return rows
-    for method, fn in calibrators.items():
-        scores = target_band_errors(fn(frame), info["truth"], info["masks"])
+    scored = {method: target_band_errors(fn(frame), info["truth"], info["masks"]) for method, fn in calibrators.items()}
+    oracle = scored.get("oracle")
+    for method, scores in scored.items():
         for target, sc in scores.items():
+            extra: dict[str, Any] = {}
+            if oracle is not None and target in oracle:
+                vs = np.abs(
+                    sc["measured"] / np.where(oracle[target]["measured"] > 0, oracle[target]["measured"], np.nan) - 1
+                )
+                extra = {
+                    "abs_error_vs_oracle": [float(v) for v in vs],
+                    "mean_abs_error_vs_oracle": float(np.nanmean(vs)) if np.isfinite(vs).any() else float("nan"),
+                }
             rows.append(
                 {
                     "frame": frame.name,
@@ -150,8 +168,10 @@ def score_frame(
                     "abs_rel_error": [float(v) for v in sc["abs_rel_error"]],
                     "mean_abs_rel_error": float(np.nanmean(sc["abs_rel_error"])),
                     "max_abs_rel_error": float(np.nanmax(sc["abs_rel_error"])),
+                    "mean_rel_error": float(np.nanmean(sc["rel_error"])),
                     "flatness": sc["flatness"],
                     "cloud_optical_depth": info.get("cloud_optical_depth"),
+                    **extra,
                 }
             )
     return rows

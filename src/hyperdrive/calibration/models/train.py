@@ -16,6 +16,7 @@ import numpy as np
 from hyperdrive.calibration.augment import AugmentConfig
 from hyperdrive.calibration.models.base import WhiteModel
 from hyperdrive.calibration.models.registry import DEVICES, WHITE_MODELS
+from hyperdrive.calibration.panel import campaign_panel_factors, resolve_panel_sky_view
 from hyperdrive.calibration.preprocessing import DEFAULT_WHITE_REFLECTANCE, Preprocessing
 from hyperdrive.calibration.split import SplitIndices
 from hyperdrive.calibration.training import TrainingData
@@ -38,6 +39,7 @@ def train_white_model(
     white_reflectance: Any = DEFAULT_WHITE_REFLECTANCE,
     dark: str = "auto",
     tilt_correction: str = "auto",
+    panel_sky_view: float | str | None = "auto",
     **config: Any,
 ) -> WhiteModel:
     """Train a white-reference model on a campaign.
@@ -73,7 +75,14 @@ def train_white_model(
         ``"auto"``: where the campaign records its site (``site_latitude_deg``, ``site_longitude_deg``),
         fit the spectrometer tile's attitude correction on the training samples
         (:func:`~hyperdrive.calibration.attitude.fit_tile_correction`) and store it in the model, so
-        frames that record the robot's pitch, roll and heading are corrected; ``"off"``: never.
+        frames that record the robot's pitch, roll and heading are corrected, and every reading, the
+        campaign's included, is brought to a tile under the whole sky (``whole_sky``); ``"off"``: never.
+    panel_sky_view : float, "auto" or None
+        Sky view of the campaign's white panel under the sensor head [0–1]: each training target is
+        brought to a white under the whole sky (:mod:`~hyperdrive.calibration.panel`), which needs the
+        tile correction's direct-share estimate (the campaign's site). ``"auto"``: the store's
+        ``camera_target_sky_view`` where it records one (simulated campaigns; ``campaign build
+        --panel-sky-view``) and the site is known; None: no correction (the paper).
     **config
         Method options (e.g. ``block``, ``max_rank``), stored in the model's config.
 
@@ -111,6 +120,14 @@ def train_white_model(
         tile = fit_tile_correction(campaign, preprocessing, samples=data.split.train)
         preprocessing = dataclasses.replace(preprocessing, tile_correction=tile)
         data.preprocessing = preprocessing
+        data.scale_features(_campaign_whole_sky_factors(campaign, preprocessing, tile))
+    sky_view = resolve_panel_sky_view(campaign, panel_sky_view)
+    if sky_view is not None:
+        data.scale_targets(
+            campaign_panel_factors(
+                campaign, preprocessing, sky_view, tile=preprocessing.tile_correction, fit_samples=data.split.train
+            )
+        )
     full_config = {
         **config,
         "method": method,
@@ -119,8 +136,23 @@ def train_white_model(
         "campaign": str(campaign.path),
         "n_campaign_samples": campaign.n_samples,
         **data.describe(),
+        "panel_sky_view": sky_view,
     }
     model = cls.fit(data, config=full_config, show_progress=show_progress)
     model.config = {**full_config, **model.config}
     model.metrics["train_seconds"] = time.perf_counter() - start
     return model
+
+
+def _campaign_whole_sky_factors(campaign: Campaign, pre: Preprocessing, tile: Any) -> np.ndarray:
+    """Each campaign reading (a level tile) brought to the whole sky (:meth:`TileCorrection.whole_sky_factors`)."""
+    from hyperdrive.calibration.attitude import signal_per_ms
+    from hyperdrive.calibration.preprocessing import campaign_sample_temperatures
+
+    signal, _ = signal_per_ms(
+        pre,
+        campaign.load_small("spectrometer_counts"),
+        campaign.load_small("spectrometer_integration_time_ms"),
+        campaign_sample_temperatures(campaign, "spectrometer"),
+    )
+    return np.asarray(tile.whole_sky_factors(signal, campaign.time_ns), dtype=np.float64)

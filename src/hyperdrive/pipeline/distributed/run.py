@@ -246,6 +246,7 @@ def _cached_white_model(model_path: str) -> Any:
 def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: int, dark_scaling: str = "paper") -> int:
     import xarray as xr
 
+    from hyperdrive.calibration.attitude import level_for_model
     from hyperdrive.calibration.white_cache import WhiteCache
 
     model = _cached_white_model(model_path)
@@ -256,6 +257,7 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
         spectra = np.asarray(ds["spectrometer_counts"].isel(sample=sl).values, dtype=np.float64)
         t_cam = np.asarray(ds["camera_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
         t_spec = np.asarray(ds["spectrometer_integration_time_ms"].isel(sample=sl).values, dtype=np.float64)
+        times = np.asarray(ds["time"].isel(sample=sl).values).astype("datetime64[ns]").astype(np.int64)
         nan = np.full(stop - start, np.nan)
         temp_cam, temp_spec = (
             np.asarray(ds[name].isel(sample=sl).values, dtype=np.float64) if name in ds else nan
@@ -273,7 +275,9 @@ def _calibrate_chunk(model_path: str, store: str, out: str, start: int, stop: in
         return float(values[k]) if np.isfinite(values[k]) else None
 
     for k in range(counts.shape[0]):
-        whites.update(spectra[k], float(t_spec[k]), temperature_c=temp(temp_spec, k))
+        # as batch and streaming: the model's tile correction brings a (level) reading to the whole sky
+        spectrum = level_for_model(model, spectra[k], float(t_spec[k]), None, temp(temp_spec, k), time_ns=int(times[k]))
+        whites.update(spectrum, float(t_spec[k]), temperature_c=temp(temp_spec, k))
         refl[k] = whites.reflectance(counts[k], float(t_cam[k]), temperature_c=temp(temp_cam, k))
     import zarr
 

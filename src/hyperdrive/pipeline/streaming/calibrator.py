@@ -296,6 +296,7 @@ class Calibrator:
         t = _check_time(integration_time_ms, f"{spectrometer} spectrum at {timestamp_ns} ns")
         ts = _check_timestamp(timestamp_ns)
         temp = _temperature(temperature_c, spectrometer, timestamp_ns)
+        attitude = None
         if attitude_deg is not None:
             try:
                 pitch, roll, heading = (float(a) for a in attitude_deg)
@@ -305,7 +306,8 @@ class Calibrator:
                     f"numbers [deg], got {attitude_deg!r}"
                 ) from None
             attitude = Attitude(ts, pitch, roll, heading)
-            c = level_for_model(self._tile_models[spectrometer], c, t, attitude, temp)
+        # a model's tile correction brings every reading to a level tile under the whole sky
+        c = level_for_model(self._tile_models[spectrometer], c, t, attitude, temp, time_ns=ts)
         with self._lock:
             self._n["spectra"] += 1
             buf = self._spectra[spectrometer]
