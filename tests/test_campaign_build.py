@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from hyperdrive.cli import run
-from hyperdrive.errors import CampaignError
+from hyperdrive.errors import CampaignError, ConfigurationError
 from hyperdrive.io.campaign import open_campaign
 from hyperdrive.io.campaign_build import BuildReport, build_campaign
 from hyperdrive.io.campaign_qc import (
@@ -582,3 +582,32 @@ def test_staged_candidates_do_not_keep_their_cubes(
     assert rep.n_samples > 0
     assert len(made) >= rep.n_samples
     assert all(c.rec.cube.size == 0 for c in made)
+
+
+def test_site_and_panel_geometry_recorded_for_training(recordings: dict[str, Path], tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    """A lab's build records where it was and how much sky the head hid from the panel; training then fits
+    the tile correction and the whole-sky factors from them."""
+    from hyperdrive.calibration.models import train_white_model
+
+    rec = recordings["dataset"]
+    out = tmp_path / "site.zarr"
+    _build(rec, "dataset", out, site=(42.36, -71.06, 12.0), panel_sky_view=0.975)
+    attrs = open_campaign(out).dataset.attrs
+    assert (attrs["site_latitude_deg"], attrs["site_longitude_deg"], attrs["site_altitude_m"]) == (42.36, -71.06, 12.0)
+    assert attrs["camera_target_sky_view"] == 0.975
+    model = train_white_model(out, "mlr", show_progress=False, augment=False)
+    assert model.preprocessing.tile_correction is not None
+    assert model.config["panel_sky_view"] == 0.975
+    plain = tmp_path / "plain.zarr"
+    _build(rec, "dataset", plain)
+    bare = train_white_model(plain, "mlr", show_progress=False, augment=False)
+    assert bare.preprocessing.tile_correction is None
+    assert bare.config["panel_sky_view"] is None
+    with pytest.raises(ConfigurationError, match="latitude"):
+        _build(rec, "dataset", tmp_path / "x.zarr", site=(95.0, 0.0))
+    with pytest.raises(ConfigurationError, match="panel sky view"):
+        _build(rec, "dataset", tmp_path / "y.zarr", panel_sky_view=0.2)
+    base = ["campaign", "build", str(rec), "--camera", "vnir", "--out", str(tmp_path / "z.zarr")]
+    _one_line_exit_2([*base, "--site-latitude", "42"], capsys, "--site-longitude")
+    _one_line_exit_2([*base, "--panel-sky-view", "3"], capsys, "panel sky view")

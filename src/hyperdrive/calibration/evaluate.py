@@ -140,6 +140,7 @@ def evaluate_white_model(
         raise InputError(f"unknown subset {subset!r}; choose one of {', '.join(SUBSETS)}")
     split = _split_of(model, campaign, subset)
     data = TrainingData(campaign, model.preprocessing, split=split, augment=False)
+    data.to_whole_sky(model.config.get("panel_sky_view"))  # what the model was trained to predict
     name = "test" if subset == "all" else subset
     if data.n_samples(name) == 0:
         raise InputError(f"subset {subset!r} of this campaign is empty; choose another subset")

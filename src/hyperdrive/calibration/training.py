@@ -306,6 +306,31 @@ class TrainingData:
         """``t_base,I / t_I`` of the given samples (eq. 10), times their :meth:`scale_targets` factor."""
         return self._y_scale[sample_indices]
 
+    def to_whole_sky(self, panel_sky_view: float | None) -> None:
+        """Bring features and targets to a white under the whole sky, as training does.
+
+        With a :attr:`~hyperdrive.calibration.attitude.TileCorrection.whole_sky` tile correction in the
+        preprocessing, every (level) campaign reading gets its whole-sky factor (:meth:`scale_features`);
+        with ``panel_sky_view`` [0–1], every target the panel's (:mod:`~hyperdrive.calibration.panel`,
+        :meth:`scale_targets`). Call once.
+        """
+        from hyperdrive.calibration.attitude import signal_per_ms
+        from hyperdrive.calibration.panel import campaign_panel_factors
+        from hyperdrive.calibration.preprocessing import campaign_sample_temperatures
+
+        c, pre = self.campaign, self.preprocessing
+        tile = pre.tile_correction
+        if tile is not None and tile.whole_sky:
+            signal, _ = signal_per_ms(
+                pre,
+                c.load_small("spectrometer_counts"),
+                c.load_small("spectrometer_integration_time_ms"),
+                campaign_sample_temperatures(c, "spectrometer"),
+            )
+            self.scale_features(tile.whole_sky_factors(signal, c.time_ns))
+        if panel_sky_view is not None:
+            self.scale_targets(campaign_panel_factors(c, pre, panel_sky_view, tile=tile, fit_samples=self.split.train))
+
     def scale_features(self, factor: NDArray[np.floating[Any]]) -> None:
         """Multiply every sample's features by ``factor`` (n_campaign_samples,) [unitless].
 

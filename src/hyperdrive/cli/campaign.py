@@ -30,9 +30,34 @@ def build(
         ),
     ] = None,
     binning: Annotated[int, typer.Option("--binning", help="Spatial block-mean binning of every cube.")] = 1,
+    site_latitude: Annotated[
+        float | None, typer.Option("--site-latitude", help="Site latitude in deg north (with --site-longitude).")
+    ] = None,
+    site_longitude: Annotated[
+        float | None, typer.Option("--site-longitude", help="Site longitude in deg east.")
+    ] = None,
+    site_altitude_m: Annotated[float | None, typer.Option("--site-altitude-m", help="Site height in m.")] = None,
+    panel_sky_view: Annotated[
+        float | None,
+        typer.Option(
+            "--panel-sky-view",
+            help="Sky view of the white panel under the sensor head, 1 − A/(π d²) (the paper's head: 0.98).",
+        ),
+    ] = None,
 ) -> None:
     """Build a campaign store: pair cubes with spectra, keep darks, reject faulty samples (reasons reported)."""
+    from hyperdrive.errors import ConfigurationError
     from hyperdrive.io.campaign_build import build_campaign
+
+    if (site_latitude is None) != (site_longitude is None) or (site_altitude_m is not None and site_latitude is None):
+        raise ConfigurationError("give --site-latitude and --site-longitude together (and --site-altitude-m with them)")
+    site = None
+    if site_latitude is not None and site_longitude is not None:
+        site = (
+            (site_latitude, site_longitude)
+            if site_altitude_m is None
+            else (site_latitude, site_longitude, site_altitude_m)
+        )
 
     rep = build_campaign(
         sources,
@@ -45,6 +70,8 @@ def build(
         report=report,
         camera_integration_time_ms=camera_integration_time_ms,
         binning=binning,
+        site=site,
+        panel_sky_view=panel_sky_view,
     )
     typer.echo(rep.summary())
 

@@ -100,6 +100,7 @@ class _Builder:
         self.darks: dict[str, list[DarkReading]] = {"camera": [], "spectrometer": []}
         self.hashes: dict[int, str] = {}  # content hash → provenance key of the first frame
         self.shape: tuple[int, int, int] | None = None
+        self.extra_attrs: dict[str, float] = {}  # site and panel geometry given to the build
 
     def _reject(self, rec: RecordedCube | Unreadable, reason: str, detail: str) -> None:
         ts = rec.timestamp_ns if isinstance(rec, RecordedCube) else None
@@ -284,6 +285,8 @@ def build_campaign(
     camera_integration_time_ms: float | None = None,
     binning: int = 1,
     thresholds: QCThresholds | None = None,
+    site: tuple[float, float] | tuple[float, float, float] | None = None,
+    panel_sky_view: float | None = None,
 ) -> BuildReport:
     """Build (or extend) a campaign store from recordings.
 
@@ -310,6 +313,13 @@ def build_campaign(
     binning : int
         Spatial block-mean binning of every cube (rows, cols // binning).
     thresholds : QCThresholds, optional
+    site : (latitude_deg, longitude_deg[, altitude_m]), optional
+        Where the campaign was recorded [deg north, deg east, m]: stored as ``site_latitude_deg`` …, so
+        training fits the tile's attitude and whole-sky correction (:mod:`~hyperdrive.calibration.attitude`).
+    panel_sky_view : float, optional
+        Sky view of the white panel under the sensor head during the campaign [0–1], ``1 − A / (π d²)``
+        for a head of area A [m²] at d [m] above the panel; stored as ``camera_target_sky_view`` so
+        training brings the panel to a white under the whole sky (:mod:`~hyperdrive.calibration.panel`).
 
     Returns
     -------
@@ -332,6 +342,7 @@ def build_campaign(
         raise InputError(f"min_interval_s={min_interval_s} must be > 0 [s]")
     if int(binning) != binning or binning < 1:
         raise InputError(f"binning must be an integer ≥ 1, got {binning}")
+    geometry = _site_attrs(site, panel_sky_view)
     q = thresholds or QCThresholds()
     target = Path(out)
     recover(target)
@@ -353,6 +364,7 @@ def build_campaign(
         n_existing=existing_c.n_samples if existing_c is not None else 0,
     )
     b = _Builder(camera, q, int(binning), camera_integration_time_ms, rep)
+    b.extra_attrs = geometry
     if existing_c is not None and store is not None:
         b.shape = existing_c.cube_shape
         for key, h in zip(store.keys, store.variables["content_hash"], strict=True):
@@ -382,6 +394,28 @@ def build_campaign(
         with atomic_path(report) as tmp:  # a kill never leaves half a report
             tmp.write_text(json.dumps(rep.to_dict(), indent=1, default=str), encoding="utf-8")
     return rep
+
+
+def _site_attrs(site: Any, panel_sky_view: float | None) -> dict[str, float]:
+    """Store attributes of the recording site and the panel's sky view; a one-line error for bad values."""
+    out: dict[str, float] = {}
+    if site is not None:
+        values = tuple(site)
+        if len(values) not in (2, 3) or not all(np.isfinite(float(v)) for v in values):
+            raise ConfigurationError(f"site must be (latitude_deg, longitude_deg[, altitude_m]) numbers, got {site!r}")
+        lat, lon = float(values[0]), float(values[1])
+        if abs(lat) > 90 or abs(lon) > 180:
+            raise ConfigurationError(
+                f"site latitude must be within ±90° and longitude ±180° (east positive), got {lat}, {lon}"
+            )
+        out.update({"site_latitude_deg": lat, "site_longitude_deg": lon})
+        if len(values) == 3:
+            out["site_altitude_m"] = float(values[2])
+    if panel_sky_view is not None:
+        from hyperdrive.calibration.panel import PANEL_SKY_VIEW_ATTR, validate_panel_sky_view
+
+        out[PANEL_SKY_VIEW_ATTR] = validate_panel_sky_view(panel_sky_view)
+    return out
 
 
 def _write(

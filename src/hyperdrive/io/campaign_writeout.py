@@ -122,6 +122,7 @@ def write_built_store(
             "spectrometer_dark_provenance": darks["spectrometer"][1],
             "build_rejection_counts": {r: counts.get(r, 0) for r in dict.fromkeys([*REASONS, *counts])},
             "build_history": history,
+            **getattr(b, "extra_attrs", {}),
         }
     )
     cam_d, _, cam_vars = darks["camera"]

@@ -16,14 +16,14 @@ import numpy as np
 from hyperdrive.calibration.augment import AugmentConfig
 from hyperdrive.calibration.models.base import WhiteModel
 from hyperdrive.calibration.models.registry import DEVICES, WHITE_MODELS
-from hyperdrive.calibration.panel import campaign_panel_factors, resolve_panel_sky_view
+from hyperdrive.calibration.panel import resolve_panel_sky_view
 from hyperdrive.calibration.preprocessing import DEFAULT_WHITE_REFLECTANCE, Preprocessing
 from hyperdrive.calibration.split import SplitIndices
 from hyperdrive.calibration.training import TrainingData
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.io.campaign import Campaign, open_campaign
 
-__all__ = ["train_white_model"]
+__all__ = ["prepare_training_data", "train_white_model"]
 
 
 def train_white_model(
@@ -111,23 +111,10 @@ def train_white_model(
     preprocessing = Preprocessing.from_campaign(
         campaign, features=features or cls.default_features, white_reflectance=white_reflectance, dark=dark
     )
-    if tilt_correction not in ("auto", "off"):
-        raise ConfigurationError(f"unknown tilt_correction {tilt_correction!r}; choose auto or off")
-    data = TrainingData(campaign, preprocessing, split=split, augment=augment, seed=seed)
-    if tilt_correction == "auto" and campaign.dataset.attrs.get("site_latitude_deg") is not None:
-        from hyperdrive.calibration.attitude import fit_tile_correction
-
-        tile = fit_tile_correction(campaign, preprocessing, samples=data.split.train)
-        preprocessing = dataclasses.replace(preprocessing, tile_correction=tile)
-        data.preprocessing = preprocessing
-        data.scale_features(_campaign_whole_sky_factors(campaign, preprocessing, tile))
-    sky_view = resolve_panel_sky_view(campaign, panel_sky_view)
-    if sky_view is not None:
-        data.scale_targets(
-            campaign_panel_factors(
-                campaign, preprocessing, sky_view, tile=preprocessing.tile_correction, fit_samples=data.split.train
-            )
-        )
+    data, sky_view = prepare_training_data(
+        campaign, preprocessing, split=split, augment=augment, seed=seed,
+        tilt_correction=tilt_correction, panel_sky_view=panel_sky_view,
+    )  # fmt: skip
     full_config = {
         **config,
         "method": method,
@@ -144,15 +131,31 @@ def train_white_model(
     return model
 
 
-def _campaign_whole_sky_factors(campaign: Campaign, pre: Preprocessing, tile: Any) -> np.ndarray:
-    """Each campaign reading (a level tile) brought to the whole sky (:meth:`TileCorrection.whole_sky_factors`)."""
-    from hyperdrive.calibration.attitude import signal_per_ms
-    from hyperdrive.calibration.preprocessing import campaign_sample_temperatures
+def prepare_training_data(
+    campaign: Campaign,
+    preprocessing: Preprocessing,
+    *,
+    split: str | SplitIndices = "random",
+    augment: bool | AugmentConfig = True,
+    seed: int = 0,
+    tilt_correction: str = "auto",
+    panel_sky_view: float | str | None = "auto",
+) -> tuple[TrainingData, float | None]:
+    """The training data every fit of a campaign sees (single process and Dask alike).
 
-    signal, _ = signal_per_ms(
-        pre,
-        campaign.load_small("spectrometer_counts"),
-        campaign.load_small("spectrometer_integration_time_ms"),
-        campaign_sample_temperatures(campaign, "spectrometer"),
-    )
-    return np.asarray(tile.whole_sky_factors(signal, campaign.time_ns), dtype=np.float64)
+    Fits the tile correction on the training samples (``tilt_correction="auto"`` and a recorded site;
+    it is then in ``data.preprocessing``) and brings features and targets to the whole sky
+    (:meth:`~hyperdrive.calibration.training.TrainingData.to_whole_sky`). Returns the data and the panel
+    sky view corrected for (None: none). Options as for :func:`train_white_model`.
+    """
+    if tilt_correction not in ("auto", "off"):
+        raise ConfigurationError(f"unknown tilt_correction {tilt_correction!r}; choose auto or off")
+    data = TrainingData(campaign, preprocessing, split=split, augment=augment, seed=seed)
+    if tilt_correction == "auto" and campaign.dataset.attrs.get("site_latitude_deg") is not None:
+        from hyperdrive.calibration.attitude import fit_tile_correction
+
+        tile = fit_tile_correction(campaign, preprocessing, samples=data.split.train)
+        data.preprocessing = dataclasses.replace(preprocessing, tile_correction=tile)
+    sky_view = resolve_panel_sky_view(campaign, panel_sky_view)
+    data.to_whole_sky(sky_view)
+    return data, sky_view

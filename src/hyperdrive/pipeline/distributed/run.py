@@ -135,11 +135,13 @@ def _mlr_tile(
 ) -> tuple[slice, slice, NDArray[np.float64], bool, int]:
     from hyperdrive.calibration.models.base import Preprocessing
     from hyperdrive.calibration.models.mlr import mlr_sufficient_statistics, solve_mlr
-    from hyperdrive.calibration.training import TrainingData
+    from hyperdrive.calibration.models.train import prepare_training_data
     from hyperdrive.io.campaign import open_campaign
 
     campaign = open_campaign(path)
-    data = TrainingData(campaign, Preprocessing.from_campaign(campaign), split=split, augment=augment, seed=seed)
+    data, _ = prepare_training_data(
+        campaign, Preprocessing.from_campaign(campaign), split=split, augment=augment, seed=seed
+    )
     try:
         stats = mlr_sufficient_statistics(data, "train", rows=rows, cols=cols, block=block)
     except HyperdriveError:
@@ -190,10 +192,15 @@ def fit_mlr_distributed(
     """
     from hyperdrive.calibration.models.base import Preprocessing
     from hyperdrive.calibration.models.mlr import DEFAULT_BLOCK, MLRWhiteModel
+    from hyperdrive.calibration.models.train import prepare_training_data
     from hyperdrive.io.campaign import open_campaign
 
     c = open_campaign(campaign)
-    pre = Preprocessing.from_campaign(c)
+    # the driver's preprocessing carries the tile correction each task fits the same way (no cube read)
+    prepared, sky_view = prepare_training_data(
+        c, Preprocessing.from_campaign(c), split=split, augment=augment, seed=seed
+    )
+    pre = prepared.preprocessing
     blk = int(DEFAULT_BLOCK if block is None else block)
     rows, cols, _ = c.cube_shape
     args = [
@@ -214,6 +221,7 @@ def fit_mlr_distributed(
         "augment": augment,
         "seed": seed,
         "distributed_tiles": [tile_rows, tile_cols],
+        "panel_sky_view": sky_view,
     }
     model = MLRWhiteModel.from_tiles(pre, [(r[0], r[1], r[2]) for r in results], config=config, metrics=metrics)
     if out is not None:
