@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from hyperdrive.cli import _options as _opt
+from hyperdrive.evaluation.heldout import DEFAULT_FRAMES
 
 
 def heldout(
@@ -17,7 +18,12 @@ def heldout(
         str, typer.Option("--preset", callback=_opt.PRESETS, help="Simulation preset: tiny, demo or paper.")
     ] = "demo",
     methods: Annotated[str, typer.Option("--methods", help="Comma-separated white models.")] = "mlr,lowrank,physical",
-    frames: Annotated[int, typer.Option("--frames", min=1, help="Drive frames per held-out day (07:30–17:00).")] = 12,
+    frames: Annotated[
+        int,
+        typer.Option(
+            "--frames", min=1, help="Drive frames per held-out day (07:30–17:00); 48 ranks methods per day reliably."
+        ),
+    ] = DEFAULT_FRAMES,
     days: Annotated[
         str | None, typer.Option("--days", help="Comma-separated day keys to hold out (default all).")
     ] = None,

@@ -29,8 +29,11 @@ from hyperdrive.errors import ConfigurationError
 from hyperdrive.evaluation.references import BASELINES, baseline_calibrators, model_calibrator, noon_capture
 from hyperdrive.evaluation.targets import drive_frames, score_frame
 
-__all__ = ["DRIVE_HOURS", "HeldOutReport", "leave_one_day_out", "summarize"]
+__all__ = ["DEFAULT_FRAMES", "DRIVE_HOURS", "HeldOutReport", "leave_one_day_out", "summarize"]
 
+#: drive frames per held-out day: with 12, one or two frames of tilted targets under a low sun decide a
+#: day's ranking (the oracle itself loses to the ratio baseline on a day); 48 rank the methods per day
+DEFAULT_FRAMES = 48
 #: local clock time of the first and the last drive frame of a held-out day [h]
 DRIVE_HOURS = (7.5, 17.0)
 CAMERAS = ("vnir", "swir")
@@ -147,7 +150,7 @@ def leave_one_day_out(
     preset: str = "demo",
     seed: int = 0,
     methods: tuple[str, ...] = ("mlr", "lowrank", "physical"),
-    frames: int = 12,
+    frames: int = DEFAULT_FRAMES,
     held_out: tuple[str, ...] | None = None,
     campaigns: dict[str, str | Path] | None = None,
     method_options: dict[str, dict[str, Any]] | None = None,
@@ -169,7 +172,7 @@ def leave_one_day_out(
     methods : tuple of str
         White models (:data:`~hyperdrive.calibration.models.WHITE_MODELS` names).
     frames : int
-        Drive frames per held-out day, from 07:30 to 17:00 local time.
+        Drive frames per held-out day, from 07:30 to 17:00 local time (:data:`DEFAULT_FRAMES`).
     held_out : tuple of str, optional
         Day keys to hold out (default: every campaign day).
     campaigns : dict camera → path, optional
