@@ -110,6 +110,7 @@ nav:
       - Simulation: explanation/simulation.md
       - Accuracy on held-out days: explanation/accuracy.md
       - "The tile on a moving robot: attitude (IMU) correction": explanation/tile-attitude.md
+      - "A white under the whole sky: panel and tile": explanation/whole-sky.md
       - Reliability: explanation/reliability.md
       - Dependencies: explanation/dependencies.md
   - Benchmarks:

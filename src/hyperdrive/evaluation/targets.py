@@ -156,7 +156,7 @@ def score_frame(
                 )
                 extra = {
                     "abs_error_vs_oracle": [float(v) for v in vs],
-                    "mean_abs_error_vs_oracle": float(np.nanmean(vs)) if np.isfinite(vs).any() else float("nan"),
+                    "mean_abs_error_vs_oracle": _finite_stat(np.mean, vs),
                 }
             rows.append(
                 {
@@ -166,12 +166,19 @@ def score_frame(
                     "method": method,
                     "target": target,
                     "abs_rel_error": [float(v) for v in sc["abs_rel_error"]],
-                    "mean_abs_rel_error": float(np.nanmean(sc["abs_rel_error"])),
-                    "max_abs_rel_error": float(np.nanmax(sc["abs_rel_error"])),
-                    "mean_rel_error": float(np.nanmean(sc["rel_error"])),
+                    "mean_abs_rel_error": _finite_stat(np.mean, sc["abs_rel_error"]),
+                    "max_abs_rel_error": _finite_stat(np.max, sc["abs_rel_error"]),
+                    "mean_rel_error": _finite_stat(np.mean, sc["rel_error"]),
                     "flatness": sc["flatness"],
                     "cloud_optical_depth": info.get("cloud_optical_depth"),
                     **extra,
                 }
             )
     return rows
+
+
+def _finite_stat(fn: Callable[[NDArray[np.float64]], Any], values: NDArray[np.floating[Any]]) -> float:
+    """``fn`` over the finite values (NaN when none: a target every pixel of which a method left NaN)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(fn(v)) if v.size else float("nan")

@@ -118,19 +118,20 @@ def _calibrate_item(
     if t_cam is None:
         t_cam = float(pre.camera_base_integration_time_ms)
         manifest.assume(f"{item.camera} camera integration time not recorded: model base {t_cam} ms")
-    if item.spectrum_timestamp_ns is not None:
+    # the spectrum's time, else the frame's (the tile correction needs the sun's position)
+    reading_ns = item.spectrum_timestamp_ns if item.spectrum_timestamp_ns is not None else item.timestamp_ns
+    if reading_ns is not None:
         from hyperdrive.calibration.attitude import Attitude, level_for_model
 
         attitude = None
-        if item.attitude_deg is not None:
+        if item.attitude_deg is not None and item.spectrum_timestamp_ns is not None:
             try:
                 attitude = Attitude(int(item.spectrum_timestamp_ns), *item.attitude_deg)
             except InputError as exc:
                 raise FrameError(f"frame {item.frame}: {exc}") from None
         spectrum = level_for_model(
-            model, spectrum, float(t_spec), attitude, item.spectrometer_temperature_c,
-            time_ns=int(item.spectrum_timestamp_ns),
-        )  # fmt: skip
+            model, spectrum, float(t_spec), attitude, item.spectrometer_temperature_c, time_ns=int(reading_ns)
+        )
     cache = whites.get(item.camera)
     if cache is None:
         cache = whites[item.camera] = WhiteCache(model, tolerance=spectrum_tolerance, camera=item.camera)
