@@ -50,7 +50,14 @@ def kernel(name: str) -> Callable[..., Any] | None:
         if name not in _COMPILED:
             fn = None
             if numba_enabled():
-                fn = _NUMBA.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)(_SOURCES[name])
+                src = _SOURCES[name]
+                if isinstance(src, str):
+                    import importlib
+
+                    module, attr = src.split(":")
+                    fn = getattr(importlib.import_module(module), attr)
+                else:
+                    fn = _NUMBA.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)(src)
             _COMPILED[name] = fn
     return _COMPILED[name]
 
@@ -160,11 +167,31 @@ def _split_bands(
             out[slot_off[k] + p * slot_ch[k]] = src[base + slot_band[k]]
 
 
-_SOURCES: dict[str, Callable[..., Any]] = {
+# ----------------------------------------------------------------------------------------------
+# finite checks (hyperdrive.registration.warp)
+
+
+def _nonfinite_kinds(bits: Any, magnitude_mask: Any, inf_bits: Any) -> int:  # pragma: no cover - compiled
+    """1 if an unsigned view of floats holds +-inf, plus 2 if it holds NaN (one pass, vectorised)."""
+    m = bits.dtype.type(0)
+    has_inf = False
+    for i in range(bits.size):
+        v = bits[i] & magnitude_mask
+        m = max(m, v)
+        has_inf |= v == inf_bits
+    return (1 if has_inf else 0) + (2 if m > inf_bits else 0)
+
+
+#: kernel name → Python source (compiled with numba on first use), or "module:attribute" of a
+#: function that module compiles itself (imported on first use, only when numba is enabled)
+_SOURCES: dict[str, Callable[..., Any] | str] = {
     "apply_gain": _apply_gain,
     "reflectance_once": _reflectance_once,
     "reflectance_once_flat": _reflectance_once_flat,
     "gather_cells": _gather_cells,
     "max_magnitude_bits": _max_magnitude_bits,
     "split_bands": _split_bands,
+    # explicit SIMD (numba intrinsics), so a module that imports numba: compiled on first use like the rest
+    "warp_bilinear_rows": "hyperdrive.registration._simd:warp_bilinear_rows",
+    "nonfinite_kinds": _nonfinite_kinds,
 }

@@ -22,12 +22,15 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive._kernels import kernel
 from hyperdrive.errors import ConfigurationError, InputError
+from hyperdrive.registration.bilinear import FusedEngine, bilinear_table, uses_fused
 from hyperdrive.registration.errors import RegistrationError
 from hyperdrive.registration.homography import load_homographies, scale_homography, validate_homography
 from hyperdrive.registration.rectangle import RECTANGLE_METHODS, Box, maximal_rectangle
@@ -120,6 +123,25 @@ def _shape2(shape: tuple[int, ...], name: str) -> tuple[int, int]:
     if len(shape) < 2 or int(shape[0]) < 2 or int(shape[1]) < 2:
         raise InputError(f"{name} must start with (rows, cols) of at least 2×2, got {shape}")
     return int(shape[0]), int(shape[1])
+
+
+_FLOAT_BITS = {
+    np.dtype(np.float32): (np.uint32, np.uint32(0x7FFFFFFF), np.uint32(0x7F800000)),
+    np.dtype(np.float64): (np.uint64, np.uint64(0x7FFFFFFFFFFFFFFF), np.uint64(0x7FF0000000000000)),
+}
+
+
+def _nonfinite(a: NDArray[Any]) -> tuple[bool, bool]:
+    """``(holds inf, holds NaN)`` of an array (False, False for integers); one pass with numba."""
+    if a.dtype.kind != "f" or a.size == 0:
+        return False, False
+    spec = _FLOAT_BITS.get(a.dtype)
+    fn = kernel("nonfinite_kinds") if spec is not None and a.flags.c_contiguous else None
+    if fn is None or spec is None:
+        return bool(np.isinf(a).any()), bool(np.isnan(a).any())
+    view, magnitude, inf = spec
+    code = int(fn(a.reshape(-1).view(view), magnitude, inf))
+    return bool(code & 1), bool(code & 2)
 
 
 def _default_threads() -> int:
@@ -244,14 +266,18 @@ class Registrar:
         self.box: Box = box
         r0, r1, c0, c1 = box
         shift = np.array([[1.0, 0.0, -c0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]])
-        cams = [CameraWarp(shift @ h, (r1 - r0, c1 - c0), self._flag, method) for h in hs]
-        self._engine = TileEngine(
-            cams,
-            (dest[: self._n_vnir], dest[self._n_vnir :]),
-            self.output_shape,
-            tile_rows=tile_rows,
-            threads=n_threads,
-        )
+        dests = (dest[: self._n_vnir], dest[self._n_vnir :])
+        crop = (r1 - r0, c1 - c0)
+        self._engine: TileEngine | FusedEngine
+        if uses_fused(self._flag, method):
+            tables = [
+                bilinear_table(shift @ h, shape, crop)
+                for h, shape in zip(hs, (self.vnir_shape, self.swir_shape), strict=True)
+            ]
+            self._engine = FusedEngine(tables, dests, self.output_shape, threads=n_threads)
+        else:
+            cams = [CameraWarp(shift @ h, crop, self._flag, method) for h in hs]
+            self._engine = TileEngine(cams, dests, self.output_shape, tile_rows=tile_rows, threads=n_threads)
 
     @property
     def output_shape(self) -> tuple[int, int, int]:
@@ -275,7 +301,10 @@ class Registrar:
             )
         return planes
 
-    def _check(self, cube: ArrayLike, shape: tuple[int, int], n_bands: int, name: str) -> NDArray[np.float32]:
+    def _check(
+        self, cube: ArrayLike, shape: tuple[int, int], n_bands: int, name: str
+    ) -> tuple[NDArray[np.float32], bool]:
+        """The cube as float32 and whether it may hold NaN (inf is refused)."""
         a = np.asarray(cube)
         if a.ndim == 2:
             a = a[..., None]
@@ -285,9 +314,10 @@ class Registrar:
             )
         if a.dtype.kind not in "uif":
             raise InputError(f"{name} cube must be numeric, got dtype {a.dtype}")
-        if np.isinf(a).any() if a.dtype.kind == "f" else False:
+        has_inf, has_nan = _nonfinite(a)
+        if has_inf:
             raise InputError(f"{name} cube contains inf; replace invalid pixels with NaN")
-        return a.astype(np.float32, copy=False)
+        return a.astype(np.float32, copy=False), has_nan
 
     def __call__(
         self,
@@ -315,10 +345,13 @@ class Registrar:
         -------
         RegistrationResult
         """
-        v = self._check(vnir_cube, self.vnir_shape, self._n_vnir, "VNIR")
-        s = self._check(swir_cube, self.swir_shape, self._n_swir, "SWIR")
+        v, v_nan = self._check(vnir_cube, self.vnir_shape, self._n_vnir, "VNIR")
+        s, s_nan = self._check(swir_cube, self.swir_shape, self._n_swir, "SWIR")
         buf = self._buffer(out)
-        self._engine.run((v, s), buf, planes=self.layout == "bsq")
+        if isinstance(self._engine, FusedEngine):
+            self._engine.run((v, s), buf, (v_nan, s_nan), planes=self.layout == "bsq")
+        else:
+            self._engine.run((v, s), buf, planes=self.layout == "bsq")
         cube = np.moveaxis(buf, 0, 2) if self.layout == "bsq" else buf
         r0, r1, c0, c1 = self.box
         crop = None

@@ -1,0 +1,177 @@
+"""numba kernel of the fused bilinear warp (:mod:`hyperdrive.registration.bilinear`), with explicit SIMD.
+
+Imported only when numba is enabled (``hyperdrive._kernels.kernel("warp_bilinear_rows")``).
+
+numba leaves LLVM's straight-line (SLP) vectoriser off, and its loop vectoriser handles the short
+per-pixel band loops (9 or 24 bands) poorly: it interleaves four 8-lane vectors, so a 24-band loop
+runs its scalar remainder only, and every pixel pays for the loop's runtime alias checks. The two
+intrinsics here emit the vector instructions directly: one 8- or 4-lane bilinear interpolation of
+contiguous bands from the four support pixels. Each lane computes exactly the scalar float32
+expression ``v0 = a00 + ax·(a01 − a00)``, ``v1 = a10 + ax·(a11 − a10)``, ``v = v0 + ay·(v1 − v0)``
+(IEEE operations one by one, no fused multiply-add), so the results are the bits of
+:func:`~hyperdrive.registration.bilinear.warp_reference`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+__all__ = ["warp_bilinear_rows"]
+
+
+def _lerp_codegen(lanes: int) -> Any:
+    def typer(
+        typingctx: Any, src: Any, i00: Any, step_x: Any, step_y: Any, wx: Any, wy: Any, dst: Any, lo: Any, hi: Any
+    ) -> Any:
+        sig = types.boolean(src, i00, step_x, step_y, wx, wy, dst, lo, hi)
+
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            src_v, i00_v, sx_v, sy_v, wx_v, wy_v, dst_v, lo_v, hi_v = args
+            src_a = context.make_array(signature.args[0])(context, builder, src_v)
+            dst_a = context.make_array(signature.args[6])(context, builder, dst_v)
+            vec = ir.VectorType(ir.FloatType(), lanes)
+            zero = ir.Constant(ir.VectorType(ir.IntType(32), lanes), [0] * lanes)
+            undef = ir.Constant(vec, ir.Undefined)
+
+            def load(off: Any) -> Any:
+                ptr = builder.gep(src_a.data, [off], inbounds=True)
+                return builder.load(builder.bitcast(ptr, vec.as_pointer()), align=4)
+
+            def splat(x: Any) -> Any:
+                return builder.shuffle_vector(
+                    builder.insert_element(undef, x, ir.Constant(ir.IntType(32), 0)), undef, zero
+                )
+
+            a00 = load(i00_v)
+            a01 = load(builder.add(i00_v, sx_v))
+            a10 = load(builder.add(i00_v, sy_v))
+            a11 = load(builder.add(builder.add(i00_v, sy_v), sx_v))
+            ax, ay = splat(wx_v), splat(wy_v)
+            v0 = builder.fadd(a00, builder.fmul(ax, builder.fsub(a01, a00)))
+            v1 = builder.fadd(a10, builder.fmul(ax, builder.fsub(a11, a10)))
+            v = builder.fadd(v0, builder.fmul(ay, builder.fsub(v1, v0)))
+            quad = ir.VectorType(ir.FloatType(), 4)
+            halves = [v] if lanes == 4 else [
+                builder.shuffle_vector(v, undef, ir.Constant(ir.VectorType(ir.IntType(32), 4), list(range(h, h + 4))))
+                for h in (0, 4)
+            ]  # fmt: skip
+            for half, off in zip(halves, (lo_v, hi_v)[: len(halves)], strict=True):
+                out = builder.gep(dst_a.data, [off], inbounds=True)
+                builder.store(half, builder.bitcast(out, quad.as_pointer()), align=4)
+            bad = builder.bitcast(builder.fcmp_unordered("uno", v, v), ir.IntType(lanes))
+            return builder.icmp_unsigned("!=", bad, ir.Constant(ir.IntType(lanes), 0))
+
+        return sig, codegen
+
+    return typer
+
+
+#: ``lerp8(src, i, sx, sy, ax, ay, dst, lo, hi)``: bands ``src[i : i+8]`` of the 2×2 support (the
+#: right neighbour ``sx`` and the lower one ``sy`` floats further on) interpolated, the first four
+#: results stored at ``dst[lo : lo+4]``, the last four at ``dst[hi : hi+4]``; True when one is NaN.
+#: ``lerp4``: four bands into ``dst[lo : lo+4]`` (``hi`` unused)
+_lerp8 = intrinsic(_lerp_codegen(8))
+_lerp4 = intrinsic(_lerp_codegen(4))
+
+
+@njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def warp_bilinear_rows(
+    src: Any,
+    nbp: int,
+    sw: int,
+    idx: Any,
+    ax: Any,
+    ay: Any,
+    r0: int,
+    r1: int,
+    cols: int,
+    dest: Any,
+    out: Any,
+    npix: int,
+    row0: int,
+    scr: Any,
+    check_nan: bool,
+) -> None:  # pragma: no cover - compiled
+    """Bilinear warp of output rows ``r0 … r1`` from a band-interleaved source into band planes.
+
+    ``src`` is the flat (rows, ``sw``, ``nbp``) float32 source, ``nbp`` a multiple of 4; output
+    pixel ``p = r·cols + c`` interpolates the 2×2 source pixels from flat pixel ``idx[p]`` with
+    weights ``ax[p]``, ``ay[p]``. Band ``b < dest.size`` goes to plane ``dest[b]`` of the flat
+    ``out`` (planes of ``npix`` pixels whose first row is output row ``row0``). ``scr`` (≥ cols·nbp floats) holds one output row in
+    groups of four bands (group-major). With ``check_nan``, a NaN result is recomputed as the
+    interpolated finite values over the interpolated finite weight, NaN where that weight is
+    below 0.5.
+    """
+    nb = dest.size
+    rs = sw * nbp
+    n8 = nbp // 8
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    half = np.float32(0.5)
+    nan = np.float32(np.nan)
+    blk = scr.size // nbp  # output columns per block: the scratch stays in L1
+    blk4 = blk * 4
+    for r in range(r0, r1):
+        base = r * cols
+        ob = (r - row0) * cols
+        for c0 in range(0, cols, blk):
+            c1 = min(c0 + blk, cols)
+            for c in range(c0, c1):
+                p = base + c
+                i = np.int64(idx[p]) * nbp
+                wx = ax[p]
+                wy = ay[p]
+                bad = False
+                o = (c - c0) * 4
+                for g in range(n8):  # 8 bands into two groups of four
+                    bad |= _lerp8(src, i + 8 * g, nbp, rs, wx, wy, scr, (2 * g) * blk4 + o, (2 * g + 1) * blk4 + o)
+                if nbp % 8:
+                    bad |= _lerp4(src, i + 8 * n8, nbp, rs, wx, wy, scr, (2 * n8) * blk4 + o, 0)
+                if check_nan and bad:
+                    for b in range(nb):
+                        j = (b // 4) * blk4 + o + b % 4
+                        if scr[j] == scr[j]:
+                            continue
+                        a00 = src[i + b]
+                        a01 = src[i + nbp + b]
+                        a10 = src[i + rs + b]
+                        a11 = src[i + rs + nbp + b]
+                        f00 = one if a00 == a00 else zero
+                        f01 = one if a01 == a01 else zero
+                        f10 = one if a10 == a10 else zero
+                        f11 = one if a11 == a11 else zero
+                        q00 = a00 if a00 == a00 else zero
+                        q01 = a01 if a01 == a01 else zero
+                        q10 = a10 if a10 == a10 else zero
+                        q11 = a11 if a11 == a11 else zero
+                        v0 = q00 + wx * (q01 - q00)
+                        v1 = q10 + wx * (q11 - q10)
+                        num = v0 + wy * (v1 - v0)
+                        w0 = f00 + wx * (f01 - f00)
+                        w1 = f10 + wx * (f11 - f10)
+                        w = w0 + wy * (w1 - w0)
+                        scr[j] = num / w if w >= half else nan
+            n = c1 - c0
+            for g in range(nbp // 4):
+                s = scr[g * blk4 : g * blk4 + 4 * n]
+                b0 = g * 4
+                if b0 + 4 <= nb:
+                    q0 = out[dest[b0] * npix + ob + c0 : dest[b0] * npix + ob + c1]
+                    q1 = out[dest[b0 + 1] * npix + ob + c0 : dest[b0 + 1] * npix + ob + c1]
+                    q2 = out[dest[b0 + 2] * npix + ob + c0 : dest[b0 + 2] * npix + ob + c1]
+                    q3 = out[dest[b0 + 3] * npix + ob + c0 : dest[b0 + 3] * npix + ob + c1]
+                    for c in range(n):
+                        q0[c] = s[4 * c]
+                        q1[c] = s[4 * c + 1]
+                        q2[c] = s[4 * c + 2]
+                        q3[c] = s[4 * c + 3]
+                else:
+                    for k in range(max(0, nb - b0)):
+                        q = out[dest[b0 + k] * npix + ob + c0 : dest[b0 + k] * npix + ob + c1]
+                        for c in range(n):
+                            q[c] = s[4 * c + k]
