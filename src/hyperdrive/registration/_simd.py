@@ -24,14 +24,12 @@ from numba.extending import intrinsic
 __all__ = ["warp_bilinear_rows"]
 
 
-def _lerp_codegen(lanes: int) -> Any:
-    def typer(
-        typingctx: Any, src: Any, i00: Any, step_x: Any, step_y: Any, wx: Any, wy: Any, dst: Any, lo: Any, hi: Any
-    ) -> Any:
-        sig = types.boolean(src, i00, step_x, step_y, wx, wy, dst, lo, hi)
+def _lerp_codegen(lanes: int, nan_flag: bool) -> Any:
+    def typer(typingctx: Any, src: Any, i00: Any, step_x: Any, step_y: Any, wx: Any, wy: Any, dst: Any, o: Any) -> Any:
+        sig = types.boolean(src, i00, step_x, step_y, wx, wy, dst, o)
 
         def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-            src_v, i00_v, sx_v, sy_v, wx_v, wy_v, dst_v, lo_v, hi_v = args
+            src_v, i00_v, sx_v, sy_v, wx_v, wy_v, dst_v, o_v = args
             src_a = context.make_array(signature.args[0])(context, builder, src_v)
             dst_a = context.make_array(signature.args[6])(context, builder, dst_v)
             vec = ir.VectorType(ir.FloatType(), lanes)
@@ -55,14 +53,10 @@ def _lerp_codegen(lanes: int) -> Any:
             v0 = builder.fadd(a00, builder.fmul(ax, builder.fsub(a01, a00)))
             v1 = builder.fadd(a10, builder.fmul(ax, builder.fsub(a11, a10)))
             v = builder.fadd(v0, builder.fmul(ay, builder.fsub(v1, v0)))
-            quad = ir.VectorType(ir.FloatType(), 4)
-            halves = [v] if lanes == 4 else [
-                builder.shuffle_vector(v, undef, ir.Constant(ir.VectorType(ir.IntType(32), 4), list(range(h, h + 4))))
-                for h in (0, 4)
-            ]  # fmt: skip
-            for half, off in zip(halves, (lo_v, hi_v)[: len(halves)], strict=True):
-                out = builder.gep(dst_a.data, [off], inbounds=True)
-                builder.store(half, builder.bitcast(out, quad.as_pointer()), align=4)
+            out = builder.gep(dst_a.data, [o_v], inbounds=True)
+            builder.store(v, builder.bitcast(out, vec.as_pointer()), align=4)
+            if not nan_flag:
+                return ir.Constant(ir.IntType(1), 0)
             bad = builder.bitcast(builder.fcmp_unordered("uno", v, v), ir.IntType(lanes))
             return builder.icmp_unsigned("!=", bad, ir.Constant(ir.IntType(lanes), 0))
 
@@ -71,12 +65,14 @@ def _lerp_codegen(lanes: int) -> Any:
     return typer
 
 
-#: ``lerp8(src, i, sx, sy, ax, ay, dst, lo, hi)``: bands ``src[i : i+8]`` of the 2×2 support (the
-#: right neighbour ``sx`` and the lower one ``sy`` floats further on) interpolated, the first four
-#: results stored at ``dst[lo : lo+4]``, the last four at ``dst[hi : hi+4]``; True when one is NaN.
-#: ``lerp4``: four bands into ``dst[lo : lo+4]`` (``hi`` unused)
-_lerp8 = intrinsic(_lerp_codegen(8))
-_lerp4 = intrinsic(_lerp_codegen(4))
+#: ``lerp8(src, i, sx, sy, ax, ay, dst, o)``: bands ``src[i : i+8]`` of the 2×2 support (the right
+#: neighbour ``sx`` and the lower one ``sy`` floats further on) interpolated into ``dst[o : o+8]``;
+#: ``lerp4``: four bands
+#: ``…_nan``: the same, with the NaN test (the plain ones return False)
+_lerp8 = intrinsic(_lerp_codegen(8, False))
+_lerp4 = intrinsic(_lerp_codegen(4, False))
+_lerp8_nan = intrinsic(_lerp_codegen(8, True))
+_lerp4_nan = intrinsic(_lerp_codegen(4, True))
 
 
 @njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
@@ -114,27 +110,34 @@ def warp_bilinear_rows(
     one = np.float32(1.0)
     half = np.float32(0.5)
     nan = np.float32(np.nan)
-    blk = scr.size // nbp  # output columns per block: the scratch stays in L1
-    blk4 = blk * 4
+    blk = scr.size // nbp  # output columns per block
+    blk8 = blk * 8
     for r in range(r0, r1):
         base = r * cols
         ob = (r - row0) * cols
         for c0 in range(0, cols, blk):
             c1 = min(c0 + blk, cols)
             for c in range(c0, c1):
-                p = base + c
+                p = np.uint64(base + c)  # unsigned: no negative-index wraparound code per pixel
                 i = np.int64(idx[p]) * nbp
                 wx = ax[p]
                 wy = ay[p]
                 bad = False
-                o = (c - c0) * 4
-                for g in range(n8):  # 8 bands into two groups of four
-                    bad |= _lerp8(src, i + 8 * g, nbp, rs, wx, wy, scr, (2 * g) * blk4 + o, (2 * g + 1) * blk4 + o)
-                if nbp % 8:
-                    bad |= _lerp4(src, i + 8 * n8, nbp, rs, wx, wy, scr, (2 * n8) * blk4 + o, 0)
-                if check_nan and bad:
+                o8 = (c - c0) * 8
+                o4 = n8 * blk8 + (c - c0) * 4  # the last four bands (nbp % 8 == 4)
+                if check_nan:
+                    for g in range(n8):
+                        bad |= _lerp8_nan(src, i + 8 * g, nbp, rs, wx, wy, scr, g * blk8 + o8)
+                    if nbp % 8:
+                        bad |= _lerp4_nan(src, i + 8 * n8, nbp, rs, wx, wy, scr, o4)
+                else:
+                    for g in range(n8):
+                        _lerp8(src, i + 8 * g, nbp, rs, wx, wy, scr, g * blk8 + o8)
+                    if nbp % 8:
+                        _lerp4(src, i + 8 * n8, nbp, rs, wx, wy, scr, o4)
+                if bad:
                     for b in range(nb):
-                        j = (b // 4) * blk4 + o + b % 4
+                        j = (b // 8) * blk8 + o8 + b % 8 if b < 8 * n8 else o4 + b % 4
                         if scr[j] == scr[j]:
                             continue
                         a00 = src[i + b]
@@ -157,14 +160,41 @@ def warp_bilinear_rows(
                         w = w0 + wy * (w1 - w0)
                         scr[j] = num / w if w >= half else nan
             n = c1 - c0
-            for g in range(nbp // 4):
-                s = scr[g * blk4 : g * blk4 + 4 * n]
-                b0 = g * 4
+            at = ob + c0
+            for g in range(n8):  # groups of eight bands: one interleaved read, eight plane rows
+                s = scr[g * blk8 : g * blk8 + 8 * n]
+                b0 = 8 * g
+                if b0 + 8 <= nb:
+                    q0 = out[dest[b0] * npix + at : dest[b0] * npix + at + n]
+                    q1 = out[dest[b0 + 1] * npix + at : dest[b0 + 1] * npix + at + n]
+                    q2 = out[dest[b0 + 2] * npix + at : dest[b0 + 2] * npix + at + n]
+                    q3 = out[dest[b0 + 3] * npix + at : dest[b0 + 3] * npix + at + n]
+                    q4 = out[dest[b0 + 4] * npix + at : dest[b0 + 4] * npix + at + n]
+                    q5 = out[dest[b0 + 5] * npix + at : dest[b0 + 5] * npix + at + n]
+                    q6 = out[dest[b0 + 6] * npix + at : dest[b0 + 6] * npix + at + n]
+                    q7 = out[dest[b0 + 7] * npix + at : dest[b0 + 7] * npix + at + n]
+                    for c in range(n):
+                        q0[c] = s[8 * c]
+                        q1[c] = s[8 * c + 1]
+                        q2[c] = s[8 * c + 2]
+                        q3[c] = s[8 * c + 3]
+                        q4[c] = s[8 * c + 4]
+                        q5[c] = s[8 * c + 5]
+                        q6[c] = s[8 * c + 6]
+                        q7[c] = s[8 * c + 7]
+                else:
+                    for k in range(max(0, nb - b0)):
+                        q = out[dest[b0 + k] * npix + at : dest[b0 + k] * npix + at + n]
+                        for c in range(n):
+                            q[c] = s[8 * c + k]
+            if nbp % 8:
+                s = scr[n8 * blk8 : n8 * blk8 + 4 * n]
+                b0 = 8 * n8
                 if b0 + 4 <= nb:
-                    q0 = out[dest[b0] * npix + ob + c0 : dest[b0] * npix + ob + c1]
-                    q1 = out[dest[b0 + 1] * npix + ob + c0 : dest[b0 + 1] * npix + ob + c1]
-                    q2 = out[dest[b0 + 2] * npix + ob + c0 : dest[b0 + 2] * npix + ob + c1]
-                    q3 = out[dest[b0 + 3] * npix + ob + c0 : dest[b0 + 3] * npix + ob + c1]
+                    q0 = out[dest[b0] * npix + at : dest[b0] * npix + at + n]
+                    q1 = out[dest[b0 + 1] * npix + at : dest[b0 + 1] * npix + at + n]
+                    q2 = out[dest[b0 + 2] * npix + at : dest[b0 + 2] * npix + at + n]
+                    q3 = out[dest[b0 + 3] * npix + at : dest[b0 + 3] * npix + at + n]
                     for c in range(n):
                         q0[c] = s[4 * c]
                         q1[c] = s[4 * c + 1]
@@ -172,6 +202,6 @@ def warp_bilinear_rows(
                         q3[c] = s[4 * c + 3]
                 else:
                     for k in range(max(0, nb - b0)):
-                        q = out[dest[b0 + k] * npix + ob + c0 : dest[b0 + k] * npix + ob + c1]
+                        q = out[dest[b0 + k] * npix + at : dest[b0 + k] * npix + at + n]
                         for c in range(n):
                             q[c] = s[4 * c + k]
