@@ -157,6 +157,30 @@ def test_demosaic_refuses_non_finite_frames(engine: str, dtype: type, bad: float
         demosaic(frame, cam)
 
 
+@pytest.mark.parametrize("name", ["vnir", "swir"])
+@pytest.mark.parametrize("where", ["gathered", "border cell", "unselected position", "outside the cells"])
+@pytest.mark.parametrize("options", [{}, {"median": True}, {"border": 0}, {"correction": "hsi_reflectance"}])
+def test_demosaic_finds_a_non_finite_count_anywhere(engine: str, name: str, where: str, options: dict) -> None:
+    cam = load_camera(name)
+    frame = np.ones((cam.sensor_rows, cam.sensor_cols), np.float32)
+    demosaic(frame, cam, **options)
+    r0, c0 = cam.filter_offset_row, cam.filter_offset_col
+    unselected = sorted(set(range(cam.n_mosaic)) - {int(k) for k in cam.band_indices})
+    if where == "unselected position" and not unselected:
+        pytest.skip("every mosaic position of this camera is a selected band")
+    u = unselected[0] if unselected else 0
+    row, col = {
+        "gathered": (r0 + 5 * cam.pattern_rows + 1, c0 + 7 * cam.pattern_cols + 2),
+        "border cell": (r0, c0 + 1),
+        "unselected position": (r0 + 3 * cam.pattern_rows + u // cam.pattern_cols,
+                                c0 + 4 * cam.pattern_cols + u % cam.pattern_cols),
+        "outside the cells": (cam.sensor_rows - 1, cam.sensor_cols - 1),
+    }[where]  # fmt: skip
+    frame[row, col] = np.nan
+    with pytest.raises(InputError, match="NaN or inf"):
+        demosaic(frame, cam, **options)
+
+
 def test_demosaic_of_a_non_contiguous_frame(engine: str, rng: np.random.Generator) -> None:
     cam = load_camera("swir")
     frame = rng.integers(0, 4000, (cam.sensor_rows, cam.sensor_cols)).astype(np.uint16)

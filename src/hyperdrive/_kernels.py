@@ -123,16 +123,54 @@ def _reflectance_once_flat(
 def _gather_cells(
     frame: Any, first: int, row_step: int, col_step: int, offsets: Any, rows: int, cols: int, out: Any
 ) -> None:  # pragma: no cover - compiled
-    """``out[(i·cols + j)·nb + b] = float32(frame[first + i·row_step + j·col_step + offsets[b]])`` (flat arrays)."""
+    """``out[(i·cols + j)·nb + b] = float32(frame[first + i·row_step + j·col_step + offsets[b]])`` (flat arrays).
+
+    The indices are unsigned, so numba emits no negative-index wraparound per value (half the time).
+    """
     nb = offsets.size
-    o = 0
+    o = np.uint64(0)
+    one = np.uint64(1)
     for i in range(rows):
-        row = first + i * row_step
+        row = np.uint64(first + i * row_step)
         for j in range(cols):
-            base = row + j * col_step
+            base = row + np.uint64(j * col_step)
             for b in range(nb):
-                out[o] = np.float32(frame[base + offsets[b]])
-                o += 1
+                out[o] = np.float32(frame[base + np.uint64(offsets[b])])
+                o += one
+
+
+def _gather_cells_bits(
+    bits: Any, first: int, row_step: int, col_step: int, offsets: Any, rows: int, cols: int, out: Any, exponent: Any
+) -> int:  # pragma: no cover - compiled
+    """:func:`_gather_cells` of a float frame's bits into the bits of a float cube of the same width.
+
+    Returns how many copied values are not finite (all ``exponent`` bits set: inf or NaN), so the
+    finite check of the gathered values costs no second pass over the frame: each cube row is
+    counted by a vectorised pass over its copy while that is still in L1.
+    """
+    nb = offsets.size
+    width = cols * nb
+    n = 0
+    for i in range(rows):
+        row = np.uint64(first + i * row_step)
+        o = np.uint64(i * width)
+        for j in range(cols):
+            base = row + np.uint64(j * col_step)
+            for b in range(nb):
+                out[o] = bits[base + np.uint64(offsets[b])]
+                o += np.uint64(1)
+        done = out[i * width : (i + 1) * width]
+        for k in range(width):
+            n += (done[k] & exponent) == exponent
+    return n
+
+
+def _count_nonfinite_at(bits: Any, index: Any, exponent: Any) -> int:  # pragma: no cover - compiled
+    """How many ``bits[index[k]]`` have all ``exponent`` bits set (float bits of inf or NaN)."""
+    n = 0
+    for k in range(index.size):
+        n += (bits[np.uint64(index[k])] & exponent) == exponent
+    return n
 
 
 def _max_magnitude_bits(bits: Any, magnitude_mask: Any) -> Any:  # pragma: no cover - compiled
@@ -189,6 +227,8 @@ _SOURCES: dict[str, Callable[..., Any] | str] = {
     "reflectance_once": _reflectance_once,
     "reflectance_once_flat": _reflectance_once_flat,
     "gather_cells": _gather_cells,
+    "gather_cells_bits": _gather_cells_bits,
+    "count_nonfinite_at": _count_nonfinite_at,
     "max_magnitude_bits": _max_magnitude_bits,
     "split_bands": _split_bands,
     # explicit SIMD (numba intrinsics), so a module that imports numba: compiled on first use like the rest

@@ -26,7 +26,7 @@ and ``np.take`` give the same values.
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Literal, overload
+from typing import Literal, cast, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -82,6 +82,46 @@ def _offsets(positions: tuple[int, ...], pattern_cols: int, sensor_cols: int) ->
     return (pos // pattern_cols) * sensor_cols + pos % pattern_cols
 
 
+@lru_cache(maxsize=32)
+def _complement(geometry: _Geometry, positions: tuple[int, ...], border: int) -> NDArray[np.intp]:
+    """Flat sensor index of every pixel the gather of ``positions`` does not read, increasing."""
+    sensor_rows, sensor_cols = geometry[:2]
+    unread = np.ones(sensor_rows * sensor_cols, dtype=bool)
+    unread[_index_map(geometry, positions, border).reshape(-1)] = False
+    index = np.flatnonzero(unread)
+    index.setflags(write=False)
+    return index
+
+
+def _gather_finite(
+    arr: NDArray[np.generic], camera: CameraModel, positions: tuple[int, ...], border: int
+) -> NDArray[np.float32] | None:
+    """:func:`_gather` of a float32 frame that also checks the whole frame is finite, in one pass.
+
+    The kernel copies the gathered values' bits and counts the non-finite ones; the pixels it does
+    not read (borders, unselected positions) are checked at their indices. None
+    when the kernels are absent or the frame is not a C-contiguous float32 frame (check, then
+    :func:`_gather`). Raises the NaN/inf InputError of :func:`_check_frame`.
+    """
+    if arr.dtype != np.float32 or not arr.flags.c_contiguous:
+        return None
+    fn, rest = kernel("gather_cells_bits"), kernel("count_nonfinite_at")
+    if fn is None or rest is None:
+        return None
+    geometry = _geometry(camera)
+    _, sensor_cols, r0, c0, grid_rows, grid_cols, pr, pc = geometry
+    rows, cols = grid_rows - 2 * border, grid_cols - 2 * border
+    out = np.empty((rows, cols, len(positions)), dtype=np.float32)
+    first = (r0 + border * pr) * sensor_cols + c0 + border * pc
+    bits = arr.reshape(-1).view(np.uint32)
+    _, _, inf = _FLOAT_BITS[arr.dtype]  # the exponent bits
+    n = fn(bits, first, pr * sensor_cols, pc, _offsets(positions, pc, sensor_cols), rows, cols,
+           out.reshape(-1).view(np.uint32), inf)  # fmt: skip
+    if n or rest(bits, _complement(geometry, positions, border), inf):
+        raise InputError("raw frame holds NaN or inf; raw counts must be finite")
+    return out
+
+
 def _gather(
     arr: NDArray[np.generic], camera: CameraModel, positions: tuple[int, ...], border: int
 ) -> NDArray[np.float32]:
@@ -116,7 +156,8 @@ def _all_finite(arr: NDArray[np.floating]) -> bool:
     return bool(fn(arr.reshape(-1).view(view), magnitude) < inf)
 
 
-def _check_frame(frame: ArrayLike, camera: CameraModel) -> NDArray[np.floating | np.integer]:
+def _check_frame(frame: ArrayLike, camera: CameraModel, *, finite: bool = True) -> NDArray[np.floating | np.integer]:
+    """The frame as an array, shape and dtype checked (and, with ``finite``, all values finite)."""
     arr = np.asarray(frame)
     if arr.ndim != 2 or arr.shape != (camera.sensor_rows, camera.sensor_cols):
         raise InputError(
@@ -125,7 +166,7 @@ def _check_frame(frame: ArrayLike, camera: CameraModel) -> NDArray[np.floating |
         )
     if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
         raise InputError(f"raw frame dtype {arr.dtype} is not numeric; pass uint16 or float32 counts")
-    if np.issubdtype(arr.dtype, np.floating) and not _all_finite(arr):
+    if finite and np.issubdtype(arr.dtype, np.floating) and not _all_finite(arr):
         raise InputError("raw frame holds NaN or inf; raw counts must be finite")
     return arr
 
@@ -225,7 +266,7 @@ def demosaic(
     >>> demosaic(np.zeros((512, 640), np.uint16), cam).shape
     (168, 211, 9)
     """
-    arr = _check_frame(frame, camera)
+    arr = _check_frame(frame, camera, finite=False)  # finite: below, fused with the gather where it can be
     grid_rows, grid_cols = camera.mosaic_grid_shape
     if not isinstance(border, int | np.integer) or border < 0 or 2 * border >= min(grid_rows, grid_cols):
         raise InputError(
@@ -244,7 +285,11 @@ def demosaic(
     positions, matrix = _positions(camera, correction)
     # the median needs the neighbours of the border cells: decimate the whole grid, crop afterwards
     gather_border = 0 if median else int(border)
-    cube = _gather(arr, camera, positions, gather_border)
+    cube = _gather_finite(arr, camera, positions, gather_border)
+    if cube is None:
+        if np.issubdtype(arr.dtype, np.floating) and not _all_finite(cast("NDArray[np.floating]", arr)):
+            raise InputError("raw frame holds NaN or inf; raw counts must be finite")
+        cube = _gather(arr, camera, positions, gather_border)
     mask: NDArray[np.bool_] | None = None
     if return_mask:
         sat = float(camera.saturation_count if saturation_value is None else saturation_value)
