@@ -158,7 +158,7 @@ def test_demosaic_refuses_non_finite_frames(engine: str, dtype: type, bad: float
 
 
 @pytest.mark.parametrize("name", ["vnir", "swir"])
-@pytest.mark.parametrize("where", ["gathered", "border cell", "unselected position", "outside the cells"])
+@pytest.mark.parametrize("where", ["gathered", "last cell", "border cell", "unselected position", "outside the cells"])
 @pytest.mark.parametrize("options", [{}, {"median": True}, {"border": 0}, {"correction": "hsi_reflectance"}])
 def test_demosaic_finds_a_non_finite_count_anywhere(engine: str, name: str, where: str, options: dict) -> None:
     cam = load_camera(name)
@@ -169,8 +169,10 @@ def test_demosaic_finds_a_non_finite_count_anywhere(engine: str, name: str, wher
     if where == "unselected position" and not unselected:
         pytest.skip("every mosaic position of this camera is a selected band")
     u = unselected[0] if unselected else 0
+    grid = cam.mosaic_grid_shape
     row, col = {
         "gathered": (r0 + 5 * cam.pattern_rows + 1, c0 + 7 * cam.pattern_cols + 2),
+        "last cell": (r0 + (grid[0] - 1) * cam.pattern_rows - 1, c0 + (grid[1] - 1) * cam.pattern_cols - 1),
         "border cell": (r0, c0 + 1),
         "unselected position": (r0 + 3 * cam.pattern_rows + u // cam.pattern_cols,
                                 c0 + 4 * cam.pattern_cols + u % cam.pattern_cols),

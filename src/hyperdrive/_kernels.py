@@ -233,5 +233,6 @@ _SOURCES: dict[str, Callable[..., Any] | str] = {
     "split_bands": _split_bands,
     # explicit SIMD (numba intrinsics), so a module that imports numba: compiled on first use like the rest
     "warp_bilinear_rows": "hyperdrive.registration._simd:warp_bilinear_rows",
+    "gather_runs": "hyperdrive.sensors._mosaic_simd:gather_runs",
     "nonfinite_kinds": _nonfinite_kinds,
 }

@@ -93,6 +93,56 @@ def _complement(geometry: _Geometry, positions: tuple[int, ...], border: int) ->
     return index
 
 
+@lru_cache(maxsize=32)
+def _runs(
+    positions: tuple[int, ...], pattern_cols: int, sensor_cols: int
+) -> tuple[tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]], int] | None:
+    """``(sensor offset, first slot, length)`` of each run of ≤ 4 output bands that are consecutive
+    mosaic columns of one mosaic row, in slot order, and the largest offset; None when runs would
+    not pay (more than nb/2 runs, or fewer than 4 bands)."""
+    runs: list[list[int]] = []
+    for b, p in enumerate(positions):
+        m, k = divmod(p, pattern_cols)
+        last = runs[-1] if runs else None
+        if last is not None and last[3] == m and last[4] + last[2] == k and last[2] < 4:
+            last[2] += 1
+        else:
+            runs.append([m * sensor_cols + k, b, 1, m, k])
+    if len(positions) < 4 or 2 * len(runs) > len(positions):
+        return None
+    src, dst, length = (np.asarray([r[i] for r in runs], dtype=np.intp) for i in range(3))
+    return (src, dst, length), int(src.max())
+
+
+def _gather_runs(
+    arr: NDArray[np.generic], camera: CameraModel, positions: tuple[int, ...], border: int
+) -> NDArray[np.float32] | None:
+    """:func:`_gather` by 4-lane runs (``gather_runs`` kernel) for uint16 / float32 frames with long
+    runs, float32 frames checked finite on the way (whole frame); None where it does not apply."""
+    if arr.dtype not in (np.dtype(np.uint16), np.dtype(np.float32)) or not arr.flags.c_contiguous:
+        return None
+    geometry = _geometry(camera)
+    _, sensor_cols, r0, c0, grid_rows, grid_cols, pr, pc = geometry
+    found = _runs(positions, pc, sensor_cols)
+    fn = kernel("gather_runs") if found is not None else None
+    if fn is None or found is None:
+        return None
+    runs, reach = found
+    rows, cols = grid_rows - 2 * border, grid_cols - 2 * border
+    first = (r0 + border * pr) * sensor_cols + c0 + border * pc
+    if first + (rows - 1) * pr * sensor_cols + (cols - 1) * pc + reach + 4 > arr.size:
+        return None  # the spare lanes of the last runs would read past the frame
+    out = np.empty((rows, cols, len(positions)), dtype=np.float32)
+    exponent = 0x7F800000 if arr.dtype.kind == "f" else 0  # float32 exponent bits
+    bad = fn(arr.reshape(-1), first, pr * sensor_cols, pc, *runs, rows, cols, len(positions), out.reshape(-1), exponent)
+    if exponent:
+        rest = kernel("count_nonfinite_at")
+        unread = _complement(geometry, positions, border)
+        if bad or (rest(arr.reshape(-1).view(np.uint32), unread, np.uint32(exponent)) if rest else 0):
+            raise InputError("raw frame holds NaN or inf; raw counts must be finite")
+    return out
+
+
 def _gather_finite(
     arr: NDArray[np.generic], camera: CameraModel, positions: tuple[int, ...], border: int
 ) -> NDArray[np.float32] | None:
@@ -171,9 +221,19 @@ def _check_frame(frame: ArrayLike, camera: CameraModel, *, finite: bool = True) 
     return arr
 
 
+#: id(camera) → (camera, its band positions): a camera model is frozen, and it is kept alive here
+#: so its id cannot be reused while cached (tuples of ints per band cost ~20 µs to rebuild per frame)
+_BAND_POSITIONS: dict[int, tuple[CameraModel, tuple[int, ...]]] = {}
+
+
 def _positions(camera: CameraModel, correction: str | None) -> tuple[tuple[int, ...], NDArray[np.float64] | None]:
     if correction is None:
-        return tuple(int(k) for k in camera.band_indices), None
+        hit = _BAND_POSITIONS.get(id(camera))
+        if hit is None or hit[0] is not camera:
+            if len(_BAND_POSITIONS) >= 32:
+                _BAND_POSITIONS.clear()
+            hit = _BAND_POSITIONS[id(camera)] = (camera, tuple(int(k) for k in camera.band_indices))
+        return hit[1], None
     if correction not in camera.correction_matrices:
         raise ConfigurationError(
             f"camera {camera.name!r} has no correction {correction!r}; "
@@ -285,7 +345,9 @@ def demosaic(
     positions, matrix = _positions(camera, correction)
     # the median needs the neighbours of the border cells: decimate the whole grid, crop afterwards
     gather_border = 0 if median else int(border)
-    cube = _gather_finite(arr, camera, positions, gather_border)
+    cube = _gather_runs(arr, camera, positions, gather_border)
+    if cube is None:
+        cube = _gather_finite(arr, camera, positions, gather_border)
     if cube is None:
         if np.issubdtype(arr.dtype, np.floating) and not _all_finite(cast("NDArray[np.floating]", arr)):
             raise InputError("raw frame holds NaN or inf; raw counts must be finite")
