@@ -225,3 +225,27 @@ def test_registration_is_the_same_bits_with_and_without_the_kernel(engine: str, 
         _kernels._COMPILED.update(saved)
     np.testing.assert_array_equal(got, want)
     assert np.isnan(got).any()
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.uint16, np.int32])
+@pytest.mark.parametrize("layout", ["bip", "bsq"])
+def test_normalized_difference_matches_plain_numpy(engine: str, dtype: type, layout: str, rng) -> None:  # type: ignore[no-untyped-def]
+    from hyperdrive.terrain.indices import normalized_difference
+
+    cube = (rng.random((23, 31, 4)) * 3).astype(dtype)
+    if np.dtype(dtype).kind == "f":
+        cube[1, 2, 0] = np.nan
+        cube[3, 4, 1] = np.inf
+        cube[5, 6, 0], cube[5, 6, 2] = 1.0, -1.0  # a + b = 0: x / 0
+        cube[7, 8, 0], cube[7, 8, 2] = 3e38, 3e38  # float32 overflow in the sum
+    cube[9, 10, 0] = cube[9, 10, 2] = 0  # 0 / 0
+    if layout == "bsq":
+        cube = np.moveaxis(np.ascontiguousarray(np.moveaxis(cube, 2, 0)), 0, 2)
+    wl = [660.0, 700.0, 900.0, 1000.0]
+    got = normalized_difference(cube, wl, 660.0, 900.0).map
+    a, b = cube[..., 0].astype(np.float32), cube[..., 2].astype(np.float32)
+    with np.errstate(all="ignore"):
+        want = (a - b) / (a + b)
+    want[np.isinf(want)] = np.nan
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, want)

@@ -222,6 +222,23 @@ def _nonfinite_kinds(bits: Any, magnitude_mask: Any, inf_bits: Any) -> int:  # p
 
 #: kernel name → Python source (compiled with numba on first use), or "module:attribute" of a
 #: function that module compiles itself (imported on first use, only when numba is enabled)
+# ----------------------------------------------------------------------------------------------
+# normalized-difference index (hyperdrive.terrain.indices)
+
+
+def _normalized_difference(a: Any, b: Any, out: Any) -> None:  # pragma: no cover - compiled
+    """``out = (a − b) / (a + b)`` in float32 over 2-D planes (any strides); NaN where that is ±inf."""
+    nan = np.float32(np.nan)
+    inf = np.float32(np.inf)
+    rows, cols = out.shape
+    for i in range(rows):
+        for j in range(cols):
+            x = np.float32(a[i, j])
+            y = np.float32(b[i, j])
+            v = (x - y) / (x + y)
+            out[i, j] = nan if np.abs(v) == inf else v
+
+
 _SOURCES: dict[str, Callable[..., Any] | str] = {
     "apply_gain": _apply_gain,
     "reflectance_once": _reflectance_once,
@@ -235,4 +252,5 @@ _SOURCES: dict[str, Callable[..., Any] | str] = {
     "warp_bilinear_rows": "hyperdrive.registration._simd:warp_bilinear_rows",
     "gather_runs": "hyperdrive.sensors._mosaic_simd:gather_runs",
     "nonfinite_kinds": _nonfinite_kinds,
+    "normalized_difference": _normalized_difference,
 }

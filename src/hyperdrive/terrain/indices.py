@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive._kernels import kernel
 from hyperdrive.errors import ConfigurationError, InputError
 
 __all__ = [
@@ -147,6 +148,10 @@ def nearest_band(wavelength_nm: ArrayLike, target_nm: float, *, max_distance_nm:
     return k
 
 
+#: cube dtypes the fused ``normalized_difference`` kernel takes (others: the NumPy passes, same values)
+_KERNEL_DTYPES = frozenset(np.dtype(t) for t in (np.float32, np.float64, np.uint16))
+
+
 def normalized_difference(
     cube: ArrayLike,
     wavelength_nm: ArrayLike,
@@ -191,11 +196,16 @@ def normalized_difference(
         raise InputError(
             f"{band_a_nm:g} nm and {band_b_nm:g} nm resolve to the same band ({wl[i]:.1f} nm); pick bands further apart"
         )
+    fn = kernel("normalized_difference") if c.ndim == 3 and c.dtype in _KERNEL_DTYPES else None
+    if fn is not None:  # one fused pass over the two band planes, the same float32 operations
+        out = np.empty(c.shape[:2], dtype=np.float32)
+        fn(c[..., i], c[..., j], out)
+        return IndexResult(out, float(wl[i]), float(wl[j]))
     a = np.asarray(c[..., i], dtype=np.float32)
     b = np.asarray(c[..., j], dtype=np.float32)
-    num = np.subtract(a, b, dtype=np.float32)
-    den = np.add(a, b, dtype=np.float32)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # float32 overflow: inf → NaN below
+        num = np.subtract(a, b, dtype=np.float32)
+        den = np.add(a, b, dtype=np.float32)
         np.divide(num, den, out=num)
     # 0/0 is already NaN; x/0 and float32 overflow give ±inf, which become NaN too
     np.copyto(num, np.float32(np.nan), where=np.isinf(num))
