@@ -98,8 +98,9 @@ def warp_bilinear_rows(
     ``src`` is the flat (rows, ``sw``, ``nbp``) float32 source, ``nbp`` a multiple of 4; output
     pixel ``p = r·cols + c`` interpolates the 2×2 source pixels from flat pixel ``idx[p]`` with
     weights ``ax[p]``, ``ay[p]``. Band ``b < dest.size`` goes to plane ``dest[b]`` of the flat
-    ``out`` (planes of ``npix`` pixels whose first row is output row ``row0``). ``scr`` (≥ cols·nbp floats) holds one output row in
-    groups of four bands (group-major). With ``check_nan``, a NaN result is recomputed as the
+    ``out`` (planes of ``npix`` pixels whose first row is output row ``row0``). ``scr``
+    (≥ cols·nbp floats) holds one output row in groups of eight bands (and a last group of four),
+    group-major, which eight-plane (four-plane) loops transpose into ``out``. With ``check_nan``, a NaN result is recomputed as the
     interpolated finite values over the interpolated finite weight, NaN where that weight is
     below 0.5.
     """

@@ -3,11 +3,13 @@
 The homographies are fixed per camera, so the source pixel and the two bilinear weights of every
 output pixel are computed once (:func:`bilinear_table`, cached on the homography and the shapes):
 the same float32 coordinates as the ``"float-maps"`` remap tables, computed in float64 and
-rounded. Each frame is then one pass of the ``warp_bilinear_rows`` kernel of
-:mod:`hyperdrive._kernels` per camera and run of output rows: it reads the band-interleaved source
-(the bands of one source pixel are contiguous, so the interpolation is vectorised over bands),
-writes one output row into a cache-resident scratch in groups of four bands and transposes it into
-the output band planes, so each output value is written once and no temporary cube is made.
+rounded. Each frame is then one pass of the ``warp_bilinear_rows`` kernel
+(:mod:`hyperdrive.registration._simd`) per camera and run of output rows: it reads the
+band-interleaved source (the bands of one source pixel are contiguous, so the interpolation is
+one 8- or 4-lane vector operation per eight or four bands), writes one output row into a
+cache-resident scratch in groups of eight bands and transposes it into the output band planes, so
+each output value is written once and no temporary cube is made. Band counts that are not a
+multiple of four are padded with zero bands in a per-thread copy of the source.
 
 NaN sources keep the semantics of the OpenCV path (:mod:`hyperdrive.registration.tiles`): an
 output value with a NaN in its 2×2 support is the interpolated finite values over the interpolated

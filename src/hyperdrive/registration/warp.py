@@ -9,9 +9,13 @@ cameras share. Here:
 2. the two areas are intersected and the largest axis-aligned rectangle inside the intersection is
    found (:func:`maximal_rectangle`);
 3. the warp restricted to that rectangle is prepared once (:class:`Registrar`); each frame is then
-   warped in cache-sized row tiles, four bands per OpenCV call, straight into the output band
-   planes (:mod:`hyperdrive.registration.tiles`), optionally on several threads and optionally into
-   a downscaled RGB grid (``output_scale``).
+   warped straight into the output band planes, optionally on several threads and optionally into
+   a downscaled RGB grid (``output_scale``). Bilinear warps with the default ``"float-maps"`` method
+   run the fused numba kernel of :mod:`hyperdrive.registration.bilinear` (the support and weights
+   of every output pixel computed once, the band-interleaved source read once, SIMD over bands);
+   without numba, and for the other methods and interpolations, OpenCV warps cache-sized row
+   tiles, four bands per call (:mod:`hyperdrive.registration.tiles`). Both use the same float32
+   coordinates and agree to float32 rounding (≤ 1e-6 on values in [0, 1)).
 
 NaN pixels stay NaN without smearing: a cube with NaN is resampled as value·weight / weight with
 weight = finite mask, and an output pixel is NaN when less than half of its interpolation weight
@@ -151,9 +155,9 @@ def _default_threads() -> int:
 class Registrar:
     """Precomputed registration of VNIR + SWIR cubes of fixed sizes into one RGB frame.
 
-    The valid areas, the crop rectangle and the per-tile warps are prepared once; each call then
-    warps both cubes in row tiles, up to four bands per OpenCV call, straight into the output
-    (see :mod:`hyperdrive.registration.tiles`).
+    The valid areas, the crop rectangle and the per-pixel warp tables are prepared once; each call
+    then warps both cubes straight into the output (the fused kernel of
+    :mod:`hyperdrive.registration.bilinear`, or OpenCV in row tiles: :mod:`hyperdrive.registration.tiles`).
 
     Parameters
     ----------
