@@ -187,7 +187,8 @@ def bench_registration(rng: np.random.Generator, repeat: int, rounds: int) -> np
     buf = reg(vnir, swir).cube
     ref = np.moveaxis(per_band(), 0, 2)
     diff = float(np.max(np.abs(buf - ref)))
-    assert diff < 1e-2, diff  # OpenCV's two warps round sub-pixel weights differently (≤ 1/32 px)
+    # the same float32-rounded coordinates against warpPerspective's float64 ones: ≤ 3e-5 px × gradient
+    assert diff < 3e-5, diff
     t = pair_ms(lambda: reg(vnir, swir, out=buf), per_band, max(1, repeat // 4), rounds)
     line(f"into {reg.output_shape} ({reg.method}, {reg._engine.threads} threads)", t, f"≥ 3×: {verdict(t, 3.0)}")
     print(f"    (≤ 20 ms wall on a quiet machine: {'met' if t[0] <= 20 else 'NOT met'} here at {t[0]:.1f} ms)")
