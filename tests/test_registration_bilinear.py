@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from hyperdrive import _kernels
-from hyperdrive.registration import Registrar
-from hyperdrive.registration.bilinear import FusedEngine, bilinear_table, warp_reference
+from hyperdrive.registration import Registrar, bilinear
+from hyperdrive.registration.bilinear import FusedEngine, bilinear_table, uses_fused, warp_reference
 from hyperdrive.registration.tiles import TileEngine
 
 H_V = np.array([[3.0, 0.05, 4.0], [-0.02, 3.1, 2.0], [1e-5, 0.0, 1.0]])
@@ -47,7 +47,10 @@ def _opencv(v: np.ndarray, s: np.ndarray, **kw: object) -> np.ndarray:
 @needs_numba
 @pytest.mark.parametrize(("n_v", "n_s"), [(1, 1), (2, 3), (4, 5), (7, 2), (24, 9), (9, 16)])
 @pytest.mark.parametrize("nan", [False, True])
-def test_kernel_is_the_numpy_twin_bit_for_bit(n_v: int, n_s: int, nan: bool, rng: np.random.Generator) -> None:
+def test_kernel_is_the_numpy_twin_bit_for_bit(
+    n_v: int, n_s: int, nan: bool, rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(bilinear, "FUSED_MIN_BANDS", 1)  # the kernel for every band count
     v, s = _cubes(rng, n_v, n_s, nan=nan)
     reg = Registrar(v.shape, s.shape, RGB, (H_V, H_S), threads=1, **_kw(n_v, n_s))
     assert isinstance(reg._engine, FusedEngine)
@@ -63,8 +66,8 @@ def test_kernel_is_the_numpy_twin_bit_for_bit(n_v: int, n_s: int, nan: bool, rng
 @pytest.mark.parametrize("layout", ["bsq", "bip"])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_fused_engine_matches_the_opencv_engine(layout: str, threads: int, rng: np.random.Generator) -> None:
-    v, s = _cubes(rng, 7, 3, nan=True)
-    kw = {"layout": layout, "threads": threads, **_kw(7, 3)}
+    v, s = _cubes(rng, 7, 5, nan=True)
+    kw = {"layout": layout, "threads": threads, **_kw(7, 5)}
     reg = Registrar(v.shape, s.shape, RGB, (H_V, H_S), **kw)
     assert isinstance(reg._engine, FusedEngine)
     got = reg(v, s).cube
@@ -87,6 +90,16 @@ def test_non_contiguous_and_integer_cubes(rng: np.random.Generator) -> None:
     np.testing.assert_array_equal(reg(np.asfortranarray(v), s[:, :, :]).cube, want)
     counts = (v * 1000).astype(np.uint16)
     np.testing.assert_array_equal(reg(counts, s).cube, reg(counts.astype(np.float32), s).cube)
+
+
+def test_few_bands_stay_with_opencv() -> None:
+    import cv2
+
+    assert not uses_fused(cv2.INTER_LINEAR, "float-maps", (1, 24))
+    assert not uses_fused(cv2.INTER_CUBIC, "float-maps", (24, 9))
+    assert not uses_fused(cv2.INTER_LINEAR, "perspective", (24, 9))
+    reg = Registrar((30, 40), (25, 30), RGB, (H_V, H_S), vnir_wavelength_nm=[700.0], swir_wavelength_nm=[1200.0])
+    assert isinstance(reg._engine, TileEngine)
 
 
 def test_tables_are_cached_and_clamped() -> None:

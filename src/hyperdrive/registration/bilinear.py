@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from hyperdrive._kernels import kernel
 
-__all__ = ["BilinearTable", "FusedEngine", "bilinear_table", "warp_reference"]
+__all__ = ["FUSED_MIN_BANDS", "BilinearTable", "FusedEngine", "bilinear_table", "uses_fused", "warp_reference"]
 
 #: runs of consecutive output rows handed to each worker thread per frame
 _CHUNKS_PER_THREAD = 4
@@ -246,10 +246,19 @@ class FusedEngine:
             pass
 
 
-def uses_fused(interpolation_flag: int, method: str) -> bool:
-    """Whether :class:`FusedEngine` runs this configuration (bilinear float maps, numba available)."""
+#: fewest bands per camera for the fused kernel: it pays a fixed cost per output pixel and camera,
+#: which OpenCV's one-channel remap undercuts for one or two bands (e.g. index maps)
+FUSED_MIN_BANDS = 4
+
+
+def uses_fused(interpolation_flag: int, method: str, n_bands: Sequence[int] = (FUSED_MIN_BANDS,)) -> bool:
+    """Whether :class:`FusedEngine` runs this configuration (bilinear float maps, numba available,
+    at least :data:`FUSED_MIN_BANDS` bands in every camera)."""
     import cv2
 
     return (
-        interpolation_flag == cv2.INTER_LINEAR and method == "float-maps" and kernel("warp_bilinear_rows") is not None
+        interpolation_flag == cv2.INTER_LINEAR
+        and method == "float-maps"
+        and min(n_bands) >= FUSED_MIN_BANDS
+        and kernel("warp_bilinear_rows") is not None
     )

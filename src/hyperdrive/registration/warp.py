@@ -273,7 +273,7 @@ class Registrar:
         dests = (dest[: self._n_vnir], dest[self._n_vnir :])
         crop = (r1 - r0, c1 - c0)
         self._engine: TileEngine | FusedEngine
-        if uses_fused(self._flag, method):
+        if uses_fused(self._flag, method, (self._n_vnir, self._n_swir)):
             tables = [
                 bilinear_table(shift @ h, shape, crop)
                 for h, shape in zip(hs, (self.vnir_shape, self.swir_shape), strict=True)
