@@ -249,3 +249,53 @@ def test_normalized_difference_matches_plain_numpy(engine: str, dtype: type, lay
     want[np.isinf(want)] = np.nan
     assert got.dtype == np.float32
     np.testing.assert_array_equal(got, want)
+
+
+def _index_maps(rng: np.random.Generator) -> list[np.ndarray]:
+    base = rng.uniform(-0.3, 0.9, (37, 41)).astype(np.float32)
+    with_bad = base.copy()
+    with_bad.flat[::13] = np.nan
+    with_bad.flat[5::29] = 1.5  # outside [-1, 1]: left out of the histogram, above the threshold
+    with_bad.flat[7::31] = -np.inf
+    with_bad.flat[9::37] = np.inf
+    bimodal = np.concatenate([rng.normal(-0.2, 0.05, 700), rng.normal(0.6, 0.1, 817)]).astype(np.float32)
+    edges = np.linspace(-1, 1, 257, dtype=np.float32)[rng.integers(0, 257, 500)]  # values on bin edges
+    tiny = (0.25 + rng.integers(0, 3, 200) * np.float32(1e-7)).astype(np.float32)  # a range of a few ulps
+    return [
+        base,
+        with_bad,
+        bimodal.reshape(37, 41),
+        edges,
+        tiny,
+        np.full((5, 6), 0.3, np.float32),  # one value
+        np.full((5, 6), np.nan, np.float32),  # none
+        np.array([2.0, np.nan, -3.0], np.float32),  # none in range
+        np.array([-1.0, 1.0, 1.0], np.float32),
+    ]
+
+
+@pytest.mark.parametrize("nbins", [256, 7, 300])
+def test_split_above_is_the_same_with_and_without_the_kernels(nbins: int, rng: np.random.Generator) -> None:
+    from skimage.filters import threshold_otsu
+
+    from hyperdrive.terrain.segmentation import split_above
+
+    for values in _index_maps(rng):
+        got_t, got_m = split_above(values, nbins=nbins)
+        saved = dict(_kernels._COMPILED)
+        try:
+            for name in _kernels._SOURCES:
+                _kernels._COMPILED[name] = None
+            want_t, want_m = split_above(values, nbins=nbins)
+        finally:
+            _kernels._COMPILED.clear()
+            _kernels._COMPILED.update(saved)
+        assert got_t == want_t
+        np.testing.assert_array_equal(got_m, want_m)
+        kept = values[(values >= -1) & (values <= 1)]
+        if np.unique(kept).size > 1:  # scikit-image itself, on the values within [-1, 1]
+            try:
+                reference = threshold_otsu(kept, nbins=nbins)
+            except ValueError:  # NumPy cannot make that many finite bins over a few ulps; hyperdrive can
+                continue
+            assert got_t == float(np.float32(reference))

@@ -239,6 +239,55 @@ def _normalized_difference(a: Any, b: Any, out: Any) -> None:  # pragma: no cove
             out[i, j] = nan if np.abs(v) == inf else v
 
 
+# ----------------------------------------------------------------------------------------------
+# Otsu split of an index map (hyperdrive.terrain.segmentation)
+
+
+def _index_range(v: Any, lo_bound: Any, hi_bound: Any) -> Any:  # pragma: no cover - compiled
+    """``(min, max, count)`` of the values with ``lo_bound ≤ v ≤ hi_bound`` (NaN never counts); one pass.
+
+    Branch-free (selects), so the loop vectorises.
+    """
+    inf = np.float32(np.inf)
+    lo = inf
+    hi = -inf
+    n = 0
+    for i in range(np.uint64(v.size)):
+        x = v[i]
+        inside = (x >= lo_bound) & (x <= hi_bound)
+        lo = min(lo, x if inside else inf)
+        hi = max(hi, x if inside else -inf)
+        n += inside
+    return lo, hi, n
+
+
+def _index_histogram(
+    v: Any, lo_bound: Any, hi_bound: Any, lo: Any, scale: Any, lower: Any, upper: Any, counts: Any
+) -> None:  # pragma: no cover - compiled
+    """NumPy's histogram of the values in ``[lo_bound, hi_bound]`` into ``counts`` (float32 edges).
+
+    Each bin is guessed from ``(v − lo)·scale`` (float32, within one bin) and corrected against
+    the edges (bin k is ``[lower[k], upper[k])``) in NumPy's order: down if below its lower edge,
+    then up if at or above the upper edge of that bin. Four partial histograms take every fourth
+    value, so runs of equal bins do not chain their increments through memory.
+    """
+    nbins = counts.size
+    top = np.float32(nbins - 1)
+    part = np.zeros((4, nbins), dtype=np.int64)
+    for i in range(np.uint64(v.size)):
+        x = v[i]
+        if (x >= lo_bound) & (x <= hi_bound):
+            t = min((x - lo) * scale, top)
+            k = np.uint64(np.int64(t))  # float → int64 is one instruction, float → uint64 is not
+            if x < lower[k]:
+                k -= np.uint64(1)
+            if x >= upper[k]:
+                k += np.uint64(1)
+            part[i & np.uint64(3), k] += 1
+    for k in range(nbins):
+        counts[k] += part[0, k] + part[1, k] + part[2, k] + part[3, k]
+
+
 _SOURCES: dict[str, Callable[..., Any] | str] = {
     "apply_gain": _apply_gain,
     "reflectance_once": _reflectance_once,
@@ -253,4 +302,6 @@ _SOURCES: dict[str, Callable[..., Any] | str] = {
     "gather_runs": "hyperdrive.sensors._mosaic_simd:gather_runs",
     "nonfinite_kinds": _nonfinite_kinds,
     "normalized_difference": _normalized_difference,
+    "index_range": _index_range,
+    "index_histogram": _index_histogram,
 }

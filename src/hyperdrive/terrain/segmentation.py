@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hyperdrive._kernels import kernel
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.terrain.indices import ndvi
 
@@ -53,12 +54,44 @@ def split_above(index: ArrayLike, *, nbins: int = 256) -> tuple[float | None, ND
     mask covers every pixel (above 1 counts as above the threshold; NaN is False; no threshold: all False).
     """
     values = np.asarray(index, dtype=np.float32)
+    fast = _split_above_fused(values, nbins)
+    if fast is not None:
+        return fast
     kept = _in_range(values)
     threshold, mask = otsu_split(kept, nbins=nbins)
     if threshold is None or kept is values:
         return threshold, mask
     with np.errstate(invalid="ignore"):
         return threshold, values > np.float32(threshold)
+
+
+def _split_above_fused(values: NDArray[np.float32], nbins: int) -> tuple[float | None, NDArray[np.bool_]] | None:
+    """:func:`split_above` in three passes with the numba kernels (range, histogram, mask), the same
+    threshold and mask; None without the kernels, for non-contiguous maps and for ``nbins < 2``."""
+    from skimage.filters import threshold_otsu
+
+    rng_fn, hist_fn = kernel("index_range"), kernel("index_histogram")
+    if rng_fn is None or hist_fn is None or not values.flags.c_contiguous or nbins < 2 or values.size == 0:
+        return None
+    flat = values.reshape(-1)
+    bounds = np.float32(INDEX_RANGE[0]), np.float32(INDEX_RANGE[1])
+    lo, hi, n = rng_fn(flat, *bounds)
+    if n == 0:
+        return None, np.zeros(values.shape, dtype=bool)
+    lo, hi = np.float32(lo), np.float32(hi)
+    if lo == hi:
+        threshold = float(lo)
+    else:
+        # _exact_histogram's edges and centres
+        edges = np.linspace(lo, hi, nbins + 1, endpoint=True, dtype=np.float32)
+        centres = (edges[:-1] + edges[1:]) / np.float32(2.0)
+        lower, upper = edges[:-1].copy(), edges[1:].copy()
+        upper[-1] = np.inf
+        counts = np.zeros(nbins, dtype=np.float64)
+        hist_fn(flat, *bounds, lo, np.float32(float(nbins) / float(hi - lo)), lower, upper, counts)
+        threshold = float(np.float32(threshold_otsu(hist=(counts, centres))))
+    with np.errstate(invalid="ignore"):
+        return threshold, np.asarray(values > np.float32(threshold))
 
 
 def _finite_range(v: NDArray[np.float32]) -> tuple[np.float32, np.float32, NDArray[np.bool_] | None, bool] | None:
