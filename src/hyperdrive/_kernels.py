@@ -284,8 +284,8 @@ def _index_histogram(
             if x >= upper[k]:
                 k += np.uint64(1)
             part[i & np.uint64(3), k] += 1
-    for k in range(nbins):
-        counts[k] += part[0, k] + part[1, k] + part[2, k] + part[3, k]
+    for b in range(nbins):
+        counts[b] += part[0, b] + part[1, b] + part[2, b] + part[3, b]
 
 
 _SOURCES: dict[str, Callable[..., Any] | str] = {
