@@ -80,13 +80,15 @@ def gather_runs(
     nb: int,
     out: Any,
     exponent: int,
+    unread: Any,
 ) -> int:  # pragma: no cover - compiled
     """Cube pixel ``(i, j)`` copies run ``q``: ``run_len[q]`` (≤ 4) sensor pixels from
     ``first + i·row_step + j·col_step + run_src[q]`` to slots ``run_dst[q] …`` of ``out[(i·cols + j)·nb :]``.
 
     ``frame`` and ``out`` are flat; the runs tile the ``nb`` slots in increasing order and the
-    frame holds three readable values past every run. Returns the number of runs holding a
-    non-finite value (float frames; 0 for integer frames).
+    frame holds three readable values past every run. With ``exponent`` (float frames) returns the
+    number of runs holding a non-finite value plus the number of non-finite frame values at the
+    indices ``unread`` (the pixels no run reads); 0 for integer frames.
     """
     n_runs = run_src.size
     bad = 0
@@ -109,4 +111,7 @@ def gather_runs(
                 out[o + run_dst[q] + k] = np.float32(v)
                 if exponent and not np.isfinite(v):
                     bad += 1
+    if exponent:
+        for k in range(unread.size):
+            bad += not np.isfinite(frame[np.uint64(unread[k])])
     return bad

@@ -26,7 +26,7 @@ and ``np.take`` give the same values.
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Literal, cast, overload
+from typing import Any, Literal, cast, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -114,33 +114,57 @@ def _runs(
     return (src, dst, length), int(src.max())
 
 
+#: (id(camera), positions, border) → (camera, the ``gather_runs`` arguments or None): one dict
+#: look-up per frame instead of the geometry, the run table and the unread pixels (~10 µs)
+_RUN_PLANS: dict[tuple[int, tuple[int, ...], int], tuple[CameraModel, tuple[Any, ...] | None]] = {}
+_NO_INDEX = np.zeros(0, dtype=np.intp)
+
+
+def _run_plan(camera: CameraModel, positions: tuple[int, ...], border: int) -> tuple[Any, ...] | None:
+    key = (id(camera), positions, border)
+    hit = _RUN_PLANS.get(key)
+    if hit is not None and hit[0] is camera:
+        return hit[1]
+    geometry = _geometry(camera)
+    sensor_rows, sensor_cols, r0, c0, grid_rows, grid_cols, pr, pc = geometry
+    found = _runs(positions, pc, sensor_cols)
+    plan = None
+    if found is not None:
+        runs, reach = found
+        rows, cols = grid_rows - 2 * border, grid_cols - 2 * border
+        first = (r0 + border * pr) * sensor_cols + c0 + border * pc
+        # the spare lanes of the last runs must not read past the frame
+        if first + (rows - 1) * pr * sensor_cols + (cols - 1) * pc + reach + 4 <= sensor_rows * sensor_cols:
+            unread = _complement(geometry, positions, border)
+            plan = (first, pr * sensor_cols, pc, *runs, rows, cols, len(positions), unread)
+    if len(_RUN_PLANS) >= 64:
+        _RUN_PLANS.clear()
+    _RUN_PLANS[key] = (camera, plan)
+    return plan
+
+
 def _gather_runs(
     arr: NDArray[np.generic], camera: CameraModel, positions: tuple[int, ...], border: int
 ) -> NDArray[np.float32] | None:
     """:func:`_gather` by 4-lane runs (``gather_runs`` kernel) for uint16 / float32 frames with long
     runs, float32 frames checked finite on the way (whole frame); None where it does not apply."""
-    if arr.dtype not in (np.dtype(np.uint16), np.dtype(np.float32)) or not arr.flags.c_contiguous:
+    if arr.dtype not in _RUN_DTYPES or not arr.flags.c_contiguous:
         return None
-    geometry = _geometry(camera)
-    _, sensor_cols, r0, c0, grid_rows, grid_cols, pr, pc = geometry
-    found = _runs(positions, pc, sensor_cols)
-    fn = kernel("gather_runs") if found is not None else None
-    if fn is None or found is None:
+    fn = kernel("gather_runs")
+    plan = _run_plan(camera, positions, border) if fn is not None else None
+    if fn is None or plan is None:
         return None
-    runs, reach = found
-    rows, cols = grid_rows - 2 * border, grid_cols - 2 * border
-    first = (r0 + border * pr) * sensor_cols + c0 + border * pc
-    if first + (rows - 1) * pr * sensor_cols + (cols - 1) * pc + reach + 4 > arr.size:
-        return None  # the spare lanes of the last runs would read past the frame
-    out = np.empty((rows, cols, len(positions)), dtype=np.float32)
-    exponent = 0x7F800000 if arr.dtype.kind == "f" else 0  # float32 exponent bits
-    bad = fn(arr.reshape(-1), first, pr * sensor_cols, pc, *runs, rows, cols, len(positions), out.reshape(-1), exponent)
-    if exponent:
-        rest = kernel("count_nonfinite_at")
-        unread = _complement(geometry, positions, border)
-        if bad or (rest(arr.reshape(-1).view(np.uint32), unread, np.uint32(exponent)) if rest else 0):
-            raise InputError("raw frame holds NaN or inf; raw counts must be finite")
+    first, row_step, col_step, run_src, run_dst, run_len, rows, cols, nb, unread = plan
+    out = np.empty((rows, cols, nb), dtype=np.float32)
+    is_float = arr.dtype.kind == "f"
+    bad = fn(arr.reshape(-1), first, row_step, col_step, run_src, run_dst, run_len, rows, cols, nb, out.reshape(-1),
+             0x7F800000 if is_float else 0, unread if is_float else _NO_INDEX)  # fmt: skip
+    if bad:
+        raise InputError("raw frame holds NaN or inf; raw counts must be finite")
     return out
+
+
+_RUN_DTYPES = (np.dtype(np.uint16), np.dtype(np.float32))
 
 
 def _gather_finite(
