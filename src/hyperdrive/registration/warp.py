@@ -273,7 +273,8 @@ class Registrar:
         dests = (dest[: self._n_vnir], dest[self._n_vnir :])
         crop = (r1 - r0, c1 - c0)
         self._engine: TileEngine | FusedEngine
-        if uses_fused(self._flag, method, (self._n_vnir, self._n_swir)):
+        small = max(self.vnir_shape[0] * self.vnir_shape[1], self.swir_shape[0] * self.swir_shape[1]) < 2**31
+        if small and uses_fused(self._flag, method, (self._n_vnir, self._n_swir)):  # int32 pixel tables
             tables = [
                 bilinear_table(shift @ h, shape, crop)
                 for h, shape in zip(hs, (self.vnir_shape, self.swir_shape), strict=True)
