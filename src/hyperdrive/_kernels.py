@@ -8,6 +8,13 @@ numba), never at import.
 
 The kernels take 1-D (flattened, C-contiguous) arrays and work element by element in float32
 exactly as the NumPy code does: no ``fastmath``, so no reassociation and no fused multiply-add.
+
+Two kernels emit SIMD instructions themselves (``numba.extending.intrinsic``), because numba's
+vectorisers leave short per-pixel band loops scalar: the bilinear registration warp
+(:mod:`hyperdrive.registration._simd`) and the demosaic of runs of mosaic columns
+(:mod:`hyperdrive.sensors._mosaic_simd`). They live in their own modules, named here as
+``"module:function"`` and imported on first use only when numba is enabled; their lanes perform
+the same IEEE operations as the scalar code, so the same-bits guarantee holds for them too.
 """
 
 from __future__ import annotations
