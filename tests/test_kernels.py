@@ -157,6 +157,32 @@ def test_demosaic_refuses_non_finite_frames(engine: str, dtype: type, bad: float
         demosaic(frame, cam)
 
 
+@pytest.mark.parametrize("name", ["vnir", "swir"])
+@pytest.mark.parametrize("where", ["gathered", "last cell", "border cell", "unselected position", "outside the cells"])
+@pytest.mark.parametrize("options", [{}, {"median": True}, {"border": 0}, {"correction": "hsi_reflectance"}])
+def test_demosaic_finds_a_non_finite_count_anywhere(engine: str, name: str, where: str, options: dict) -> None:
+    cam = load_camera(name)
+    frame = np.ones((cam.sensor_rows, cam.sensor_cols), np.float32)
+    demosaic(frame, cam, **options)
+    r0, c0 = cam.filter_offset_row, cam.filter_offset_col
+    unselected = sorted(set(range(cam.n_mosaic)) - {int(k) for k in cam.band_indices})
+    if where == "unselected position" and not unselected:
+        pytest.skip("every mosaic position of this camera is a selected band")
+    u = unselected[0] if unselected else 0
+    grid = cam.mosaic_grid_shape
+    row, col = {
+        "gathered": (r0 + 5 * cam.pattern_rows + 1, c0 + 7 * cam.pattern_cols + 2),
+        "last cell": (r0 + (grid[0] - 1) * cam.pattern_rows - 1, c0 + (grid[1] - 1) * cam.pattern_cols - 1),
+        "border cell": (r0, c0 + 1),
+        "unselected position": (r0 + 3 * cam.pattern_rows + u // cam.pattern_cols,
+                                c0 + 4 * cam.pattern_cols + u % cam.pattern_cols),
+        "outside the cells": (cam.sensor_rows - 1, cam.sensor_cols - 1),
+    }[where]  # fmt: skip
+    frame[row, col] = np.nan
+    with pytest.raises(InputError, match="NaN or inf"):
+        demosaic(frame, cam, **options)
+
+
 def test_demosaic_of_a_non_contiguous_frame(engine: str, rng: np.random.Generator) -> None:
     cam = load_camera("swir")
     frame = rng.integers(0, 4000, (cam.sensor_rows, cam.sensor_cols)).astype(np.uint16)
@@ -199,3 +225,77 @@ def test_registration_is_the_same_bits_with_and_without_the_kernel(engine: str, 
         _kernels._COMPILED.update(saved)
     np.testing.assert_array_equal(got, want)
     assert np.isnan(got).any()
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.uint16, np.int32])
+@pytest.mark.parametrize("layout", ["bip", "bsq"])
+def test_normalized_difference_matches_plain_numpy(engine: str, dtype: type, layout: str, rng) -> None:  # type: ignore[no-untyped-def]
+    from hyperdrive.terrain.indices import normalized_difference
+
+    cube = (rng.random((23, 31, 4)) * 3).astype(dtype)
+    if np.dtype(dtype).kind == "f":
+        cube[1, 2, 0] = np.nan
+        cube[3, 4, 1] = np.inf
+        cube[5, 6, 0], cube[5, 6, 2] = 1.0, -1.0  # a + b = 0: x / 0
+        cube[7, 8, 0], cube[7, 8, 2] = 3e38, 3e38  # float32 overflow in the sum
+    cube[9, 10, 0] = cube[9, 10, 2] = 0  # 0 / 0
+    if layout == "bsq":
+        cube = np.moveaxis(np.ascontiguousarray(np.moveaxis(cube, 2, 0)), 0, 2)
+    wl = [660.0, 700.0, 900.0, 1000.0]
+    got = normalized_difference(cube, wl, 660.0, 900.0).map
+    a, b = cube[..., 0].astype(np.float32), cube[..., 2].astype(np.float32)
+    with np.errstate(all="ignore"):
+        want = (a - b) / (a + b)
+    want[np.isinf(want)] = np.nan
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, want)
+
+
+def _index_maps(rng: np.random.Generator) -> list[np.ndarray]:
+    base = rng.uniform(-0.3, 0.9, (37, 41)).astype(np.float32)
+    with_bad = base.copy()
+    with_bad.flat[::13] = np.nan
+    with_bad.flat[5::29] = 1.5  # outside [-1, 1]: left out of the histogram, above the threshold
+    with_bad.flat[7::31] = -np.inf
+    with_bad.flat[9::37] = np.inf
+    bimodal = np.concatenate([rng.normal(-0.2, 0.05, 700), rng.normal(0.6, 0.1, 817)]).astype(np.float32)
+    edges = np.linspace(-1, 1, 257, dtype=np.float32)[rng.integers(0, 257, 500)]  # values on bin edges
+    tiny = (0.25 + rng.integers(0, 3, 200) * np.float32(1e-7)).astype(np.float32)  # a range of a few ulps
+    return [
+        base,
+        with_bad,
+        bimodal.reshape(37, 41),
+        edges,
+        tiny,
+        np.full((5, 6), 0.3, np.float32),  # one value
+        np.full((5, 6), np.nan, np.float32),  # none
+        np.array([2.0, np.nan, -3.0], np.float32),  # none in range
+        np.array([-1.0, 1.0, 1.0], np.float32),
+    ]
+
+
+@pytest.mark.parametrize("nbins", [256, 7, 300])
+def test_split_above_is_the_same_with_and_without_the_kernels(nbins: int, rng: np.random.Generator) -> None:
+    from skimage.filters import threshold_otsu
+
+    from hyperdrive.terrain.segmentation import split_above
+
+    for values in _index_maps(rng):
+        got_t, got_m = split_above(values, nbins=nbins)
+        saved = dict(_kernels._COMPILED)
+        try:
+            for name in _kernels._SOURCES:
+                _kernels._COMPILED[name] = None
+            want_t, want_m = split_above(values, nbins=nbins)
+        finally:
+            _kernels._COMPILED.clear()
+            _kernels._COMPILED.update(saved)
+        assert got_t == want_t
+        np.testing.assert_array_equal(got_m, want_m)
+        kept = values[(values >= -1) & (values <= 1)]
+        if np.unique(kept).size > 1:  # scikit-image itself, on the values within [-1, 1]
+            try:
+                reference = threshold_otsu(kept, nbins=nbins)
+            except ValueError:  # NumPy cannot make that many finite bins over a few ulps; hyperdrive can
+                continue
+            assert got_t == float(np.float32(reference))

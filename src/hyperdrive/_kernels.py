@@ -8,6 +8,13 @@ numba), never at import.
 
 The kernels take 1-D (flattened, C-contiguous) arrays and work element by element in float32
 exactly as the NumPy code does: no ``fastmath``, so no reassociation and no fused multiply-add.
+
+Two kernels emit SIMD instructions themselves (``numba.extending.intrinsic``), because numba's
+vectorisers leave short per-pixel band loops scalar: the bilinear registration warp
+(:mod:`hyperdrive.registration._simd`) and the demosaic of runs of mosaic columns
+(:mod:`hyperdrive.sensors._mosaic_simd`). They live in their own modules, named here as
+``"module:function"`` and imported on first use only when numba is enabled; their lanes perform
+the same IEEE operations as the scalar code, so the same-bits guarantee holds for them too.
 """
 
 from __future__ import annotations
@@ -50,7 +57,14 @@ def kernel(name: str) -> Callable[..., Any] | None:
         if name not in _COMPILED:
             fn = None
             if numba_enabled():
-                fn = _NUMBA.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)(_SOURCES[name])
+                src = _SOURCES[name]
+                if isinstance(src, str):
+                    import importlib
+
+                    module, attr = src.split(":")
+                    fn = getattr(importlib.import_module(module), attr)
+                else:
+                    fn = _NUMBA.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)(src)
             _COMPILED[name] = fn
     return _COMPILED[name]
 
@@ -116,16 +130,54 @@ def _reflectance_once_flat(
 def _gather_cells(
     frame: Any, first: int, row_step: int, col_step: int, offsets: Any, rows: int, cols: int, out: Any
 ) -> None:  # pragma: no cover - compiled
-    """``out[(i·cols + j)·nb + b] = float32(frame[first + i·row_step + j·col_step + offsets[b]])`` (flat arrays)."""
+    """``out[(i·cols + j)·nb + b] = float32(frame[first + i·row_step + j·col_step + offsets[b]])`` (flat arrays).
+
+    The indices are unsigned, so numba emits no negative-index wraparound per value (half the time).
+    """
     nb = offsets.size
-    o = 0
+    o = np.uint64(0)
+    one = np.uint64(1)
     for i in range(rows):
-        row = first + i * row_step
+        row = np.uint64(first + i * row_step)
         for j in range(cols):
-            base = row + j * col_step
+            base = row + np.uint64(j * col_step)
             for b in range(nb):
-                out[o] = np.float32(frame[base + offsets[b]])
-                o += 1
+                out[o] = np.float32(frame[base + np.uint64(offsets[b])])
+                o += one
+
+
+def _gather_cells_bits(
+    bits: Any, first: int, row_step: int, col_step: int, offsets: Any, rows: int, cols: int, out: Any, exponent: Any
+) -> int:  # pragma: no cover - compiled
+    """:func:`_gather_cells` of a float frame's bits into the bits of a float cube of the same width.
+
+    Returns how many copied values are not finite (all ``exponent`` bits set: inf or NaN), so the
+    finite check of the gathered values costs no second pass over the frame: each cube row is
+    counted by a vectorised pass over its copy while that is still in L1.
+    """
+    nb = offsets.size
+    width = cols * nb
+    n = 0
+    for i in range(rows):
+        row = np.uint64(first + i * row_step)
+        o = np.uint64(i * width)
+        for j in range(cols):
+            base = row + np.uint64(j * col_step)
+            for b in range(nb):
+                out[o] = bits[base + np.uint64(offsets[b])]
+                o += np.uint64(1)
+        done = out[i * width : (i + 1) * width]
+        for k in range(width):
+            n += (done[k] & exponent) == exponent
+    return n
+
+
+def _count_nonfinite_at(bits: Any, index: Any, exponent: Any) -> int:  # pragma: no cover - compiled
+    """How many ``bits[index[k]]`` have all ``exponent`` bits set (float bits of inf or NaN)."""
+    n = 0
+    for k in range(index.size):
+        n += (bits[np.uint64(index[k])] & exponent) == exponent
+    return n
 
 
 def _max_magnitude_bits(bits: Any, magnitude_mask: Any) -> Any:  # pragma: no cover - compiled
@@ -160,11 +212,103 @@ def _split_bands(
             out[slot_off[k] + p * slot_ch[k]] = src[base + slot_band[k]]
 
 
-_SOURCES: dict[str, Callable[..., Any]] = {
+# ----------------------------------------------------------------------------------------------
+# finite checks (hyperdrive.registration.warp)
+
+
+def _nonfinite_kinds(bits: Any, magnitude_mask: Any, inf_bits: Any) -> int:  # pragma: no cover - compiled
+    """1 if an unsigned view of floats holds +-inf, plus 2 if it holds NaN (one pass, vectorised)."""
+    m = bits.dtype.type(0)
+    has_inf = False
+    for i in range(bits.size):
+        v = bits[i] & magnitude_mask
+        m = max(m, v)
+        has_inf |= v == inf_bits
+    return (1 if has_inf else 0) + (2 if m > inf_bits else 0)
+
+
+#: kernel name → Python source (compiled with numba on first use), or "module:attribute" of a
+#: function that module compiles itself (imported on first use, only when numba is enabled)
+# ----------------------------------------------------------------------------------------------
+# normalized-difference index (hyperdrive.terrain.indices)
+
+
+def _normalized_difference(a: Any, b: Any, out: Any) -> None:  # pragma: no cover - compiled
+    """``out = (a − b) / (a + b)`` in float32 over 2-D planes (any strides); NaN where that is ±inf."""
+    nan = np.float32(np.nan)
+    inf = np.float32(np.inf)
+    rows, cols = out.shape
+    for i in range(rows):
+        for j in range(cols):
+            x = np.float32(a[i, j])
+            y = np.float32(b[i, j])
+            v = (x - y) / (x + y)
+            out[i, j] = nan if np.abs(v) == inf else v
+
+
+# ----------------------------------------------------------------------------------------------
+# Otsu split of an index map (hyperdrive.terrain.segmentation)
+
+
+def _index_range(v: Any, lo_bound: Any, hi_bound: Any) -> Any:  # pragma: no cover - compiled
+    """``(min, max, count)`` of the values with ``lo_bound ≤ v ≤ hi_bound`` (NaN never counts); one pass.
+
+    Branch-free (selects), so the loop vectorises.
+    """
+    inf = np.float32(np.inf)
+    lo = inf
+    hi = -inf
+    n = 0
+    for i in range(np.uint64(v.size)):
+        x = v[i]
+        inside = (x >= lo_bound) & (x <= hi_bound)
+        lo = min(lo, x if inside else inf)
+        hi = max(hi, x if inside else -inf)
+        n += inside
+    return lo, hi, n
+
+
+def _index_histogram(
+    v: Any, lo_bound: Any, hi_bound: Any, lo: Any, scale: Any, lower: Any, upper: Any, counts: Any
+) -> None:  # pragma: no cover - compiled
+    """NumPy's histogram of the values in ``[lo_bound, hi_bound]`` into ``counts`` (float32 edges).
+
+    Each bin is guessed from ``(v − lo)·scale`` (float32, within one bin) and corrected against
+    the edges (bin k is ``[lower[k], upper[k])``) in NumPy's order: down if below its lower edge,
+    then up if at or above the upper edge of that bin. Four partial histograms take every fourth
+    value, so runs of equal bins do not chain their increments through memory.
+    """
+    nbins = counts.size
+    top = np.float32(nbins - 1)
+    part = np.zeros((4, nbins), dtype=np.int64)
+    for i in range(np.uint64(v.size)):
+        x = v[i]
+        if (x >= lo_bound) & (x <= hi_bound):
+            t = min((x - lo) * scale, top)
+            k = np.uint64(np.int64(t))  # float → int64 is one instruction, float → uint64 is not
+            if x < lower[k]:
+                k -= np.uint64(1)
+            if x >= upper[k]:
+                k += np.uint64(1)
+            part[i & np.uint64(3), k] += 1
+    for b in range(nbins):
+        counts[b] += part[0, b] + part[1, b] + part[2, b] + part[3, b]
+
+
+_SOURCES: dict[str, Callable[..., Any] | str] = {
     "apply_gain": _apply_gain,
     "reflectance_once": _reflectance_once,
     "reflectance_once_flat": _reflectance_once_flat,
     "gather_cells": _gather_cells,
+    "gather_cells_bits": _gather_cells_bits,
+    "count_nonfinite_at": _count_nonfinite_at,
     "max_magnitude_bits": _max_magnitude_bits,
     "split_bands": _split_bands,
+    # explicit SIMD (numba intrinsics), so a module that imports numba: compiled on first use like the rest
+    "warp_bilinear_rows": "hyperdrive.registration._simd:warp_bilinear_rows",
+    "gather_runs": "hyperdrive.sensors._mosaic_simd:gather_runs",
+    "nonfinite_kinds": _nonfinite_kinds,
+    "normalized_difference": _normalized_difference,
+    "index_range": _index_range,
+    "index_histogram": _index_histogram,
 }

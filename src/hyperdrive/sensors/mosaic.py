@@ -26,7 +26,7 @@ and ``np.take`` give the same values.
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Literal, overload
+from typing import Any, Literal, cast, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -82,6 +82,120 @@ def _offsets(positions: tuple[int, ...], pattern_cols: int, sensor_cols: int) ->
     return (pos // pattern_cols) * sensor_cols + pos % pattern_cols
 
 
+@lru_cache(maxsize=32)
+def _complement(geometry: _Geometry, positions: tuple[int, ...], border: int) -> NDArray[np.intp]:
+    """Flat sensor index of every pixel the gather of ``positions`` does not read, increasing."""
+    sensor_rows, sensor_cols = geometry[:2]
+    unread = np.ones(sensor_rows * sensor_cols, dtype=bool)
+    unread[_index_map(geometry, positions, border).reshape(-1)] = False
+    index = np.flatnonzero(unread)
+    index.setflags(write=False)
+    return index
+
+
+@lru_cache(maxsize=32)
+def _runs(
+    positions: tuple[int, ...], pattern_cols: int, sensor_cols: int
+) -> tuple[tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]], int] | None:
+    """``(sensor offset, first slot, length)`` of each run of ≤ 4 output bands that are consecutive
+    mosaic columns of one mosaic row, in slot order, and the largest offset; None when runs would
+    not pay (more than nb/2 runs, or fewer than 4 bands)."""
+    runs: list[list[int]] = []
+    for b, p in enumerate(positions):
+        m, k = divmod(p, pattern_cols)
+        last = runs[-1] if runs else None
+        if last is not None and last[3] == m and last[4] + last[2] == k and last[2] < 4:
+            last[2] += 1
+        else:
+            runs.append([m * sensor_cols + k, b, 1, m, k])
+    if len(positions) < 4 or 2 * len(runs) > len(positions):
+        return None
+    src, dst, length = (np.asarray([r[i] for r in runs], dtype=np.intp) for i in range(3))
+    return (src, dst, length), int(src.max())
+
+
+#: (id(camera), positions, border) → (camera, the ``gather_runs`` arguments or None): one dict
+#: look-up per frame instead of the geometry, the run table and the unread pixels (~10 µs)
+_RUN_PLANS: dict[tuple[int, tuple[int, ...], int], tuple[CameraModel, tuple[Any, ...] | None]] = {}
+_NO_INDEX = np.zeros(0, dtype=np.intp)
+
+
+def _run_plan(camera: CameraModel, positions: tuple[int, ...], border: int) -> tuple[Any, ...] | None:
+    key = (id(camera), positions, border)
+    hit = _RUN_PLANS.get(key)
+    if hit is not None and hit[0] is camera:
+        return hit[1]
+    geometry = _geometry(camera)
+    sensor_rows, sensor_cols, r0, c0, grid_rows, grid_cols, pr, pc = geometry
+    found = _runs(positions, pc, sensor_cols)
+    plan = None
+    if found is not None:
+        runs, reach = found
+        rows, cols = grid_rows - 2 * border, grid_cols - 2 * border
+        first = (r0 + border * pr) * sensor_cols + c0 + border * pc
+        # the spare lanes of the last runs must not read past the frame
+        if first + (rows - 1) * pr * sensor_cols + (cols - 1) * pc + reach + 4 <= sensor_rows * sensor_cols:
+            unread = _complement(geometry, positions, border)
+            plan = (first, pr * sensor_cols, pc, *runs, rows, cols, len(positions), unread)
+    if len(_RUN_PLANS) >= 64:
+        _RUN_PLANS.clear()
+    _RUN_PLANS[key] = (camera, plan)
+    return plan
+
+
+def _gather_runs(
+    arr: NDArray[np.generic], camera: CameraModel, positions: tuple[int, ...], border: int
+) -> NDArray[np.float32] | None:
+    """:func:`_gather` by 4-lane runs (``gather_runs`` kernel) for uint16 / float32 frames with long
+    runs, float32 frames checked finite on the way (whole frame); None where it does not apply."""
+    if arr.dtype not in _RUN_DTYPES or not arr.flags.c_contiguous:
+        return None
+    fn = kernel("gather_runs")
+    plan = _run_plan(camera, positions, border) if fn is not None else None
+    if fn is None or plan is None:
+        return None
+    first, row_step, col_step, run_src, run_dst, run_len, rows, cols, nb, unread = plan
+    out = np.empty((rows, cols, nb), dtype=np.float32)
+    is_float = arr.dtype.kind == "f"
+    bad = fn(arr.reshape(-1), first, row_step, col_step, run_src, run_dst, run_len, rows, cols, nb, out.reshape(-1),
+             0x7F800000 if is_float else 0, unread if is_float else _NO_INDEX)  # fmt: skip
+    if bad:
+        raise InputError("raw frame holds NaN or inf; raw counts must be finite")
+    return out
+
+
+_RUN_DTYPES = (np.dtype(np.uint16), np.dtype(np.float32))
+
+
+def _gather_finite(
+    arr: NDArray[np.generic], camera: CameraModel, positions: tuple[int, ...], border: int
+) -> NDArray[np.float32] | None:
+    """:func:`_gather` of a float32 frame that also checks the whole frame is finite, in one pass.
+
+    The kernel copies the gathered values' bits and counts the non-finite ones; the pixels it does
+    not read (borders, unselected positions) are checked at their indices. None
+    when the kernels are absent or the frame is not a C-contiguous float32 frame (check, then
+    :func:`_gather`). Raises the NaN/inf InputError of :func:`_check_frame`.
+    """
+    if arr.dtype != np.float32 or not arr.flags.c_contiguous:
+        return None
+    fn, rest = kernel("gather_cells_bits"), kernel("count_nonfinite_at")
+    if fn is None or rest is None:
+        return None
+    geometry = _geometry(camera)
+    _, sensor_cols, r0, c0, grid_rows, grid_cols, pr, pc = geometry
+    rows, cols = grid_rows - 2 * border, grid_cols - 2 * border
+    out = np.empty((rows, cols, len(positions)), dtype=np.float32)
+    first = (r0 + border * pr) * sensor_cols + c0 + border * pc
+    bits = arr.reshape(-1).view(np.uint32)
+    _, _, inf = _FLOAT_BITS[arr.dtype]  # the exponent bits
+    n = fn(bits, first, pr * sensor_cols, pc, _offsets(positions, pc, sensor_cols), rows, cols,
+           out.reshape(-1).view(np.uint32), inf)  # fmt: skip
+    if n or rest(bits, _complement(geometry, positions, border), inf):
+        raise InputError("raw frame holds NaN or inf; raw counts must be finite")
+    return out
+
+
 def _gather(
     arr: NDArray[np.generic], camera: CameraModel, positions: tuple[int, ...], border: int
 ) -> NDArray[np.float32]:
@@ -116,7 +230,8 @@ def _all_finite(arr: NDArray[np.floating]) -> bool:
     return bool(fn(arr.reshape(-1).view(view), magnitude) < inf)
 
 
-def _check_frame(frame: ArrayLike, camera: CameraModel) -> NDArray[np.floating | np.integer]:
+def _check_frame(frame: ArrayLike, camera: CameraModel, *, finite: bool = True) -> NDArray[np.floating | np.integer]:
+    """The frame as an array, shape and dtype checked (and, with ``finite``, all values finite)."""
     arr = np.asarray(frame)
     if arr.ndim != 2 or arr.shape != (camera.sensor_rows, camera.sensor_cols):
         raise InputError(
@@ -125,14 +240,24 @@ def _check_frame(frame: ArrayLike, camera: CameraModel) -> NDArray[np.floating |
         )
     if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
         raise InputError(f"raw frame dtype {arr.dtype} is not numeric; pass uint16 or float32 counts")
-    if np.issubdtype(arr.dtype, np.floating) and not _all_finite(arr):
+    if finite and np.issubdtype(arr.dtype, np.floating) and not _all_finite(arr):
         raise InputError("raw frame holds NaN or inf; raw counts must be finite")
     return arr
 
 
+#: id(camera) → (camera, its band positions): a camera model is frozen, and it is kept alive here
+#: so its id cannot be reused while cached (tuples of ints per band cost ~20 µs to rebuild per frame)
+_BAND_POSITIONS: dict[int, tuple[CameraModel, tuple[int, ...]]] = {}
+
+
 def _positions(camera: CameraModel, correction: str | None) -> tuple[tuple[int, ...], NDArray[np.float64] | None]:
     if correction is None:
-        return tuple(int(k) for k in camera.band_indices), None
+        hit = _BAND_POSITIONS.get(id(camera))
+        if hit is None or hit[0] is not camera:
+            if len(_BAND_POSITIONS) >= 32:
+                _BAND_POSITIONS.clear()
+            hit = _BAND_POSITIONS[id(camera)] = (camera, tuple(int(k) for k in camera.band_indices))
+        return hit[1], None
     if correction not in camera.correction_matrices:
         raise ConfigurationError(
             f"camera {camera.name!r} has no correction {correction!r}; "
@@ -225,7 +350,7 @@ def demosaic(
     >>> demosaic(np.zeros((512, 640), np.uint16), cam).shape
     (168, 211, 9)
     """
-    arr = _check_frame(frame, camera)
+    arr = _check_frame(frame, camera, finite=False)  # finite: below, fused with the gather where it can be
     grid_rows, grid_cols = camera.mosaic_grid_shape
     if not isinstance(border, int | np.integer) or border < 0 or 2 * border >= min(grid_rows, grid_cols):
         raise InputError(
@@ -244,7 +369,13 @@ def demosaic(
     positions, matrix = _positions(camera, correction)
     # the median needs the neighbours of the border cells: decimate the whole grid, crop afterwards
     gather_border = 0 if median else int(border)
-    cube = _gather(arr, camera, positions, gather_border)
+    cube = _gather_runs(arr, camera, positions, gather_border)
+    if cube is None:
+        cube = _gather_finite(arr, camera, positions, gather_border)
+    if cube is None:
+        if np.issubdtype(arr.dtype, np.floating) and not _all_finite(cast("NDArray[np.floating]", arr)):
+            raise InputError("raw frame holds NaN or inf; raw counts must be finite")
+        cube = _gather(arr, camera, positions, gather_border)
     mask: NDArray[np.bool_] | None = None
     if return_mask:
         sat = float(camera.saturation_count if saturation_value is None else saturation_value)
