@@ -26,13 +26,13 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive._kernels import kernel
+from hyperdrive.registration._pool import ChunkPool
 
 __all__ = ["FUSED_MIN_BANDS", "BilinearTable", "FusedEngine", "bilinear_table", "uses_fused", "warp_reference"]
 
@@ -186,8 +186,7 @@ class FusedEngine:
         step = -(-self.rows // n)
         self._chunks = [(r, min(r + step, self.rows)) for r in range(0, self.rows, step)]
         self._local = threading.local()
-        self._pool: ThreadPoolExecutor | None = None
-        self._pool_lock = threading.Lock()
+        self._pool = ChunkPool(self.threads)
 
     def _buffer(self, key: str, size: int) -> NDArray[np.float32]:
         bufs: dict[tuple[str, int], NDArray[np.float32]] | None = getattr(self._local, "buf", None)
@@ -236,14 +235,7 @@ class FusedEngine:
                 warp(r, r + h, tile, r, h * self.cols)
                 np.copyto(out[r : r + h], tile.reshape(self.bands, h, self.cols).transpose(1, 2, 0))
 
-        if self.threads == 1 or len(self._chunks) == 1:
-            job((0, self.rows))
-            return
-        with self._pool_lock:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="hyperdrive-warp")
-        for _ in self._pool.map(job, self._chunks):
-            pass
+        self._pool.run(job, self._chunks, whole=(0, self.rows))
 
 
 #: fewest bands per camera for the fused kernel: it pays a fixed cost per output pixel and camera,

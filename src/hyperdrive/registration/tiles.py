@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 from typing import Any
 
@@ -40,6 +39,7 @@ from numpy.typing import NDArray
 
 from hyperdrive._kernels import kernel
 from hyperdrive.errors import ConfigurationError
+from hyperdrive.registration._pool import ChunkPool
 
 __all__ = ["DEFAULT_TILE_ROWS", "WARP_METHODS", "CameraWarp", "TileEngine"]
 
@@ -189,8 +189,7 @@ class TileEngine:
         step = -(-len(self._starts) // n)
         self._chunks = [self._starts[i : i + step] for i in range(0, len(self._starts), step)]
         self._local = threading.local()
-        self._pool: ThreadPoolExecutor | None = None
-        self._pool_lock = threading.Lock()
+        self._pool = ChunkPool(self.threads)
 
     def _scratch(self, key: str, shape: tuple[int, ...]) -> NDArray[np.float32]:
         buf: dict[tuple[str, tuple[int, ...]], NDArray[np.float32]] | None = getattr(self._local, "buf", None)
@@ -227,14 +226,7 @@ class TileEngine:
             for r in starts:
                 self._tile(sources, out, r, planes)
 
-        if self.threads == 1 or len(self._starts) == 1:
-            job(self._starts)
-            return
-        with self._pool_lock:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="hyperdrive-warp")
-        for _ in self._pool.map(job, self._chunks):
-            pass
+        self._pool.run(job, self._chunks, whole=self._starts)
 
     def _tile(
         self, sources: list[list[tuple[int, int, Any, Any]]], out: NDArray[np.float32], r: int, planes: bool
