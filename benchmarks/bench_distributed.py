@@ -9,11 +9,12 @@ With ``--calibrate-frames N1 N2 …`` it measures instead where ``calibrate-dist
 pay: for each N, a synthetic full-size VNIR store of N frames is calibrated with an MLR model by
 :func:`~hyperdrive.pipeline.distributed.run.calibrate_store` (one process, the baseline) and by
 :func:`~hyperdrive.pipeline.distributed.run.calibrate_store_distributed` on a fresh local cluster of
-``--workers`` processes (cluster start-up included, as a user pays it), and the ratio printed; the
-crossover is the first N with a ratio above 1.
+``--workers`` processes and on a fresh in-process cluster of as many threads (``--modes``; cluster
+start-up included, as a user pays it), and the ratios printed; the crossover is the first N with a
+ratio above 1.
 
 Usage: ``python benchmarks/bench_distributed.py [--samples N] [--workers 2] [--campaign PATH]``
-``[--calibrate-frames 16 64 256 [--chunk 16]]``
+``[--calibrate-frames 16 64 256 [--chunk 16] [--modes processes threads]]``
 """
 
 from __future__ import annotations
@@ -48,15 +49,21 @@ def run(path: Path, workers: int, tile_rows: int, tile_cols: int) -> None:
     print(f"tiles {tile_rows}×{tile_cols} px; weights identical to the single-process fit: {same}")
 
 
-def crossover(root: Path, frames: list[int], workers: int, chunk: int) -> None:
-    """calibrate_store (one process) vs calibrate_store_distributed (fresh local cluster) per store size."""
+def crossover(root: Path, frames: list[int], workers: int, chunk: int, modes: list[str]) -> None:
+    """calibrate_store (one process) vs calibrate_store_distributed (fresh local cluster) per store size.
+
+    ``modes``: ``processes`` (``workers=N``, a fresh ``LocalCluster`` of N processes) and/or
+    ``threads`` (``threads=N``, a fresh in-process ``LocalCluster`` of N threads); each includes its
+    cluster's start-up, as a user pays it. The outputs are compared with the baseline's.
+    """
     import os
     import shutil
 
+    import xarray as xr
+
     model_path = root / "mlr.npz"
-    print(
-        f"{'frames':>7} {'one process [s]':>16} {'Dask [s]':>9} {'Dask speed-up':>14}   (chunk {chunk} frames, {workers} workers)"
-    )
+    head = "".join(f" {m + ' [s]':>14} {'speed-up':>9}" for m in modes)
+    print(f"{'frames':>7} {'one process [s]':>16}{head}   (chunk {chunk} frames, {workers} workers/threads)")
     for n in frames:
         store = paper_scale_campaign(root / f"store{n}.zarr", n)
         if not model_path.exists():
@@ -64,28 +71,47 @@ def crossover(root: Path, frames: list[int], workers: int, chunk: int) -> None:
         t = time.perf_counter()
         calibrate_store(model_path, store, root / f"one{n}.zarr", chunk=chunk)
         t_one = time.perf_counter() - t
-        t = time.perf_counter()
-        calibrate_store_distributed(model_path, store, root / f"dask{n}.zarr", chunk=chunk, workers=workers)
-        t_dask = time.perf_counter() - t
-        print(f"{n:7d} {t_one:16.1f} {t_dask:9.1f} {t_one / t_dask:13.2f}×  (load average {os.getloadavg()[0]:.1f})")
-        for name in (f"store{n}.zarr", f"one{n}.zarr", f"dask{n}.zarr"):
+        ref = xr.open_zarr(root / f"one{n}.zarr")["reflectance"].values
+        cells, same = [], True
+        for mode in modes:
+            kw = {"workers": workers} if mode == "processes" else {"threads": workers}
+            t = time.perf_counter()
+            calibrate_store_distributed(model_path, store, root / f"{mode}{n}.zarr", chunk=chunk, **kw)
+            t_mode = time.perf_counter() - t
+            out = xr.open_zarr(root / f"{mode}{n}.zarr")["reflectance"].values
+            same = same and bool(np.array_equal(ref, out, equal_nan=True))
+            cells.append(f" {t_mode:14.1f} {t_one / t_mode:8.2f}×")
+            shutil.rmtree(root / f"{mode}{n}.zarr", ignore_errors=True)
+        print(
+            f"{n:7d} {t_one:16.1f}{''.join(cells)}  (load average {os.getloadavg()[0]:.1f}; outputs identical: {same})"
+        )
+        for name in (f"store{n}.zarr", f"one{n}.zarr"):
             shutil.rmtree(root / name, ignore_errors=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=2500, help="campaign samples (paper: 2500)")
-    parser.add_argument("--workers", type=int, default=2, help="local Dask worker processes")
+    parser.add_argument(
+        "--workers", type=int, default=2, help="local Dask worker processes (threads with --modes threads)"
+    )
     parser.add_argument("--tile", type=int, nargs=2, default=(64, 128), metavar=("ROWS", "COLS"), help="pixel tile")
     parser.add_argument("--campaign", type=Path, help="keep/reuse the synthetic campaign here")
     parser.add_argument("--calibrate-frames", type=int, nargs="+", help="time calibrate-distributed at these sizes")
     parser.add_argument("--chunk", type=int, default=16, help="frames per calibration task")
+    parser.add_argument(
+        "--modes",
+        nargs="+",
+        choices=("processes", "threads"),
+        default=["processes", "threads"],
+        help="local clusters to time against one process (calibrate-frames only)",
+    )
     parser.add_argument("--dir", type=Path, default=None, help="work folder (default: a temporary one)")
     args = parser.parse_args()
     print(floors_line())
     if args.calibrate_frames:
         with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
-            crossover(Path(tmp), args.calibrate_frames, args.workers, args.chunk)
+            crossover(Path(tmp), args.calibrate_frames, args.workers, args.chunk, args.modes)
         return
     if args.campaign is not None:
         run(paper_scale_campaign(args.campaign, args.samples), args.workers, *args.tile)

@@ -324,7 +324,11 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
      "--tile-rows"),
     ("fit-d-split", lambda e: ["fit-distributed", S(e["swir_store"]), "--out", "m.npz", "--split", "x"], "--split"),
     ("fit-d-both", lambda e: ["fit-distributed", S(e["swir_store"]), "--out", "m.npz", "--workers", "1",
-                              "--scheduler", "tcp://127.0.0.1:1"], "not both"),
+                              "--scheduler", "tcp://127.0.0.1:1"], "not workers and scheduler"),
+    ("fit-d-threads", lambda e: ["fit-distributed", S(e["swir_store"]), "--out", "m.npz", "--threads", "0"],
+     "--threads"),
+    ("fit-d-threads-workers", lambda e: ["fit-distributed", S(e["swir_store"]), "--out", "m.npz", "--threads", "1",
+                                         "--workers", "1"], "not workers and threads"),
     # calibrate-distributed
     ("cal-d-missing-model", lambda e: ["calibrate-distributed", S(e["root"] / "none.npz"), S(e["swir_store"]),
                                        "--out", S(e["root"] / "d1")], "none.npz"),
@@ -336,6 +340,11 @@ CASES: list[tuple[str, Callable[[Env], list[str]], str]] = [
                                "--out", S(e["root"] / "d4"), "--chunk", "0"], "--chunk"),
     ("cal-d-dark-scaling", lambda e: ["calibrate-distributed", S(e["swir_model"]), S(e["swir_store"]),
                                       "--out", S(e["root"] / "d5"), "--dark-scaling", "x"], "--dark-scaling"),
+    ("cal-d-threads", lambda e: ["calibrate-distributed", S(e["swir_model"]), S(e["swir_store"]),
+                                 "--out", S(e["root"] / "d6"), "--threads", "0"], "--threads"),
+    ("cal-d-threads-scheduler", lambda e: ["calibrate-distributed", S(e["swir_model"]), S(e["swir_store"]),
+                                           "--out", S(e["root"] / "d7"), "--threads", "2",
+                                           "--scheduler", "tcp://127.0.0.1:1"], "not threads and scheduler"),
 ]
 # fmt: on
 

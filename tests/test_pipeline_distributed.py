@@ -192,9 +192,18 @@ def test_calibrate_store_refuses_another_cameras_model(tmp_path: Path, rng) -> N
 @pytest.mark.extra("dask")
 def test_map_tasks_in_process_and_errors(tmp_path: Path) -> None:
     assert map_tasks(pow, [(2, 3), (3, 2)]) == [8, 9]
-    with pytest.raises(ConfigurationError, match="not both"), dask_client(workers=1, scheduler="tcp://x:1"):
+    with (
+        pytest.raises(ConfigurationError, match="not workers and scheduler"),
+        dask_client(workers=1, scheduler="tcp://x:1"),
+    ):
+        pass
+    with pytest.raises(ConfigurationError, match="not workers and threads"), dask_client(workers=1, threads=2):
         pass
     with pytest.raises(InputError, match="workers must be"), dask_client(workers=0):
+        pass
+    with pytest.raises(InputError, match="threads must be an integer"), dask_client(threads=0):
+        pass
+    with pytest.raises(InputError, match="threads must be an integer"), dask_client(threads=1.5):  # type: ignore[arg-type]
         pass
     with dask_client() as c:
         assert c is None
@@ -246,7 +255,7 @@ def test_a_process_loads_the_model_file_once_for_all_its_chunks_and_again_when_i
     loads: list[str] = []
     real = models.load_white_model
 
-    def counting(p):  # type: ignore[no-untyped-def]
+    def counting(p):
         loads.append(str(p))
         return real(p)
 
@@ -262,3 +271,61 @@ def test_a_process_loads_the_model_file_once_for_all_its_chunks_and_again_when_i
     changed = calibrate_store(model_path, path, tmp_path / "r2.zarr", chunk=2)
     assert loads == [str(model_path)] * 2
     assert not np.array_equal(_reflectance(changed), _reflectance(ref), equal_nan=True)
+
+
+@pytest.mark.extra("dask")
+def test_threaded_local_cluster_gives_the_single_process_results(tmp_path: Path, rng, monkeypatch) -> None:
+    """threads=N: an in-process cluster whose threads share one loaded model; same bytes as one process."""
+    import threading
+
+    from hyperdrive.calibration import models
+    from hyperdrive.calibration.models import train_white_model
+    from hyperdrive.pipeline.distributed import run
+
+    path = _campaign(tmp_path / "c.zarr", rng, n=20)
+    single = train_white_model(path, "mlr", seed=3, show_progress=False)
+    fit = fit_mlr_distributed(path, seed=3, tile_rows=4, tile_cols=4, threads=3)
+    np.testing.assert_array_equal(fit.to_arrays()["weights"], single.to_arrays()["weights"])
+    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
+        tmp_path / "m.npz"
+    )
+    ref = calibrate_store(model_path, path, tmp_path / "ref.zarr", chunk=20)
+    loads: list[str] = []
+    task_threads: set[int] = set()
+    real_load, real_chunk = models.load_white_model, run._calibrate_chunk
+
+    def counting(p):
+        loads.append(str(p))
+        return real_load(p)
+
+    def chunk(*a):
+        task_threads.add(threading.get_ident())
+        return real_chunk(*a)
+
+    monkeypatch.setattr(models, "load_white_model", counting)
+    monkeypatch.setattr(run, "_LOADED_MODEL", {})
+    monkeypatch.setattr(run, "_calibrate_chunk", chunk)
+    out = calibrate_store_distributed(model_path, path, tmp_path / "t.zarr", chunk=3, threads=2)
+    np.testing.assert_array_equal(_reflectance(out), _reflectance(ref))
+    assert loads == [str(model_path)]  # the driver's load serves every worker thread
+    assert threading.get_ident() not in task_threads  # the chunks ran on the cluster's threads, not here
+    fixed = calibrate_store_distributed(model_path, path, tmp_path / "f.zarr", chunk=7, threads=2, dark_scaling="fixed")
+    ref_fixed = calibrate_store(model_path, path, tmp_path / "rf.zarr", chunk=20, dark_scaling="fixed")
+    np.testing.assert_array_equal(_reflectance(fixed), _reflectance(ref_fixed))
+
+
+@pytest.mark.extra("dask")
+def test_cli_calibrate_distributed_on_local_threads(tmp_path: Path, rng) -> None:
+    from hyperdrive.calibration.models import train_white_model
+    from hyperdrive.cli import run
+
+    path = _campaign(tmp_path / "c.zarr", rng, n=12)
+    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
+        tmp_path / "m.npz"
+    )
+    ref = calibrate_store(model_path, path, tmp_path / "ref.zarr", chunk=12)
+    out = tmp_path / "refl"
+    argv = ["calibrate-distributed", str(model_path), str(path), "--out", str(out), "--threads", "2", "--chunk", "5"]
+    assert run(argv) == 0
+    np.testing.assert_array_equal(_reflectance(out / "c.reflectance.zarr"), _reflectance(ref))
+    assert run(["fit-distributed", str(path), "--out", str(tmp_path / "f.npz"), "--threads", "2"]) == 0

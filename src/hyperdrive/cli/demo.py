@@ -40,6 +40,9 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Model file to write."),
         workers: int | None = typer.Option(None, "--workers", min=1, help="Start a local cluster of N processes."),
         scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
+        threads: int | None = typer.Option(
+            None, "--threads", min=1, help="Start a local cluster of N threads in this process (starts in <1 s)."
+        ),
         tile_rows: int = typer.Option(64, "--tile-rows", min=1, help="Pixel tile height per task [px]."),
         tile_cols: int = typer.Option(128, "--tile-cols", min=1, help="Pixel tile width per task [px]."),
         split: str = typer.Option("random", "--split", callback=_opt.SPLITS, help="{SPLITS}"),
@@ -51,7 +54,7 @@ def register(app: typer.Typer) -> None:
 
         fit_mlr_distributed(
             campaign, split=split, augment=not no_augment, seed=seed, tile_rows=tile_rows, tile_cols=tile_cols,
-            workers=workers, scheduler=scheduler, out=out,
+            workers=workers, scheduler=scheduler, threads=threads, out=out,
         )  # fmt: skip
         typer.echo(f"model: {out}")
 
@@ -62,6 +65,9 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Folder for <store>.reflectance.zarr outputs."),
         workers: int | None = typer.Option(None, "--workers", min=1, help="Start a local cluster of N processes."),
         scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler."),
+        threads: int | None = typer.Option(
+            None, "--threads", min=1, help="Start a local cluster of N threads in this process (starts in <1 s)."
+        ),
         chunk: int = typer.Option(16, "--chunk", min=1, help="Frames per task."),
         dark_scaling: str = typer.Option(
             "paper",
@@ -74,7 +80,7 @@ def register(app: typer.Typer) -> None:
         from hyperdrive.pipeline.distributed.run import calibrate_store_distributed, dask_client
 
         out.mkdir(parents=True, exist_ok=True)
-        with dask_client(workers=workers, scheduler=scheduler) as client:
+        with dask_client(workers=workers, scheduler=scheduler, threads=threads) as client:
             for store in stores:
                 target = out / f"{store.name.removesuffix('.zarr')}.reflectance.zarr"
                 calibrate_store_distributed(model, store, target, chunk=chunk, client=client, dark_scaling=dark_scaling)

@@ -15,7 +15,11 @@ Two partitionings:
 
 Where the work runs: ``scheduler="tcp://host:8786"`` connects to an existing cluster (the lab's),
 ``workers=N`` starts a ``LocalCluster(processes=True, n_workers=N, threads_per_worker=1)`` for the
-call and closes it afterwards; neither runs everything in this process (the reference path).
+call and closes it afterwards, ``threads=N`` a ``LocalCluster(processes=False, n_workers=1,
+threads_per_worker=N)`` in this process (no process spawn, no imports, no model load in the
+workers: it starts in well under a second and pays from a few frames, because the per-frame work —
+zarr decompression and zstd compression, the MLR matrix product, the nogil numba kernels — runs
+without the GIL); none of them runs everything in this process (the reference path).
 Workers need hyperdrive installed and read access to the same paths (a shared filesystem).
 """
 
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -54,24 +59,37 @@ _FRAME_VARS = ("camera_counts", "spectrometer_counts", "camera_integration_time_
 
 
 @contextlib.contextmanager
-def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
-    """A ``distributed.Client`` for ``scheduler`` or a fresh local cluster of ``workers`` processes.
+def dask_client(
+    *, workers: int | None = None, scheduler: str | None = None, threads: int | None = None
+) -> Iterator[Any]:
+    """A ``distributed.Client`` for ``scheduler`` or a fresh local cluster of processes or threads.
 
     Parameters
     ----------
     workers : int, optional
-        Start ``LocalCluster(processes=True, n_workers=workers, threads_per_worker=1)``; it is
-        closed when the block ends.
+        Start ``LocalCluster(processes=True, n_workers=workers, threads_per_worker=1)`` [worker
+        processes]; it is closed when the block ends. Each worker imports hyperdrive and loads the
+        model itself: seconds to tens of seconds of start-up on a loaded machine.
     scheduler : str, optional
         Address of a running scheduler, e.g. ``"tcp://10.0.0.5:8786"`` (not closed on exit).
+    threads : int, optional
+        Start ``LocalCluster(processes=False, n_workers=1, threads_per_worker=threads)`` [worker
+        threads] in this process; it is closed when the block ends. Starts in well under a second
+        and shares this process's modules and loaded model; one machine only.
 
     Yields
     ------
-    distributed.Client, or None when neither is given (run in this process).
+    distributed.Client, or None when none is given (run in this process).
     """
-    if workers is not None and scheduler is not None:
-        raise ConfigurationError("give either workers=N (local cluster) or scheduler=ADDRESS, not both")
-    if workers is None and scheduler is None:
+    given = [
+        name for name, v in (("workers", workers), ("threads", threads), ("scheduler", scheduler)) if v is not None
+    ]
+    if len(given) > 1:
+        raise ConfigurationError(
+            "give only one of workers=N (local processes), threads=N (local threads) or scheduler=ADDRESS, "
+            f"not {' and '.join(given)}"
+        )
+    if not given:
         yield None
         return
     from hyperdrive._extras import require_extra
@@ -92,22 +110,47 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> 
         finally:
             client.close()
         return
-    assert workers is not None
-    if workers < 1:
-        raise InputError(f"workers must be ≥ 1, got {workers}")
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",  # a free port: never collides with another cluster on 8787
-        silence_logs=logging.CRITICAL,  # a failed task re-raises here; the workers' own report is noise
-    )
+    n = workers if workers is not None else threads
+    assert n is not None
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise InputError(f"{given[0]} must be an integer ≥ 1, got {n!r}")
+    import dask
+
+    # set before the workers spawn: OpenBLAS reads its thread count when the worker imports NumPy
+    blas = {f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in _driver_blas_env().items()}
+    with dask.config.set(blas if workers is not None else {}):
+        cluster = LocalCluster(
+            n_workers=n if workers is not None else 1,
+            threads_per_worker=1 if workers is not None else n,
+            processes=workers is not None,
+            dashboard_address=":0",  # a free port: never collides with another cluster on 8787
+            silence_logs=logging.CRITICAL,  # a failed task re-raises here; the workers' own report is noise
+        )
     client = Client(cluster)
     try:
         yield client
     finally:
         client.close()
         cluster.close()
+
+
+def _driver_blas_env() -> dict[str, str]:
+    """BLAS thread counts of this process, for local worker processes (Dask's ``pre-spawn-environ``).
+
+    Dask starts its workers with ``OPENBLAS_NUM_THREADS=1``; OpenBLAS partitions a matrix product
+    by its thread count, and a few elements of the MLR white (≈ 1 in 10⁵ at full VNIR size) then
+    differ by one ulp from this process's. Giving the workers this process's count keeps a local
+    cluster's output identical to the single-process run. Empty when threadpoolctl is absent.
+    """
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return {}
+    counts = [int(i["num_threads"]) for i in threadpool_info() if i.get("user_api") == "blas"]
+    if not counts:
+        return {}
+    n = str(max(counts))
+    return {"OMP_NUM_THREADS": n, "OPENBLAS_NUM_THREADS": n, "MKL_NUM_THREADS": n}
 
 
 def map_tasks(fn: Callable[..., Any], args: Sequence[tuple[Any, ...]], *, client: Any = None) -> list[Any]:
@@ -166,6 +209,7 @@ def fit_mlr_distributed(
     tile_cols: int = DEFAULT_TILE[1],
     workers: int | None = None,
     scheduler: str | None = None,
+    threads: int | None = None,
     client: Any = None,
     out: str | Path | None = None,
 ) -> Any:
@@ -181,7 +225,7 @@ def fit_mlr_distributed(
         Samples per streamed block (default: the MLR module's; must match a fit it is compared to).
     tile_rows, tile_cols : int
         Pixel tile of one task [pixels].
-    workers, scheduler :
+    workers, scheduler, threads :
         See :func:`dask_client`; ``client`` passes an existing client instead.
     out : str or Path, optional
         Save the model there (the models' own file format).
@@ -208,7 +252,7 @@ def fit_mlr_distributed(
     ]
     with contextlib.ExitStack() as stack:
         if client is None:
-            client = stack.enter_context(dask_client(workers=workers, scheduler=scheduler))
+            client = stack.enter_context(dask_client(workers=workers, scheduler=scheduler, threads=threads))
         results = map_tasks(_mlr_tile, args, client=client)
     metrics = {
         "n_train_rows": results[0][4],
@@ -232,6 +276,8 @@ def fit_mlr_distributed(
 #: the white model last loaded by this process, by (path, mtime_ns, size): a worker process loads a
 #: model file once for all its tasks instead of once per task (a full-size VNIR MLR model is ~200 MB)
 _LOADED_MODEL: dict[tuple[str, int, int], Any] = {}
+#: serialises loading: the threads of a threaded cluster share the model the first of them loads
+_LOAD_LOCK = threading.Lock()
 
 
 def _cached_white_model(model_path: str) -> Any:
@@ -243,11 +289,12 @@ def _cached_white_model(model_path: str) -> Any:
         key = (str(Path(model_path).resolve()), st.st_mtime_ns, st.st_size)
     except OSError:
         return load_white_model(model_path)  # raises the loader's own error for a missing file
-    model = _LOADED_MODEL.get(key)
-    if model is None:
-        model = load_white_model(model_path)
-        _LOADED_MODEL.clear()
-        _LOADED_MODEL[key] = model
+    with _LOAD_LOCK:
+        model = _LOADED_MODEL.get(key)
+        if model is None:
+            model = load_white_model(model_path)
+            _LOADED_MODEL.clear()
+            _LOADED_MODEL[key] = model
     return model
 
 
@@ -364,6 +411,7 @@ def calibrate_store_distributed(
     chunk: int = DEFAULT_FRAME_CHUNK,
     workers: int | None = None,
     scheduler: str | None = None,
+    threads: int | None = None,
     client: Any = None,
     dark_scaling: str = "paper",
 ) -> Path:
@@ -387,7 +435,7 @@ def calibrate_store_distributed(
         frame is done, so a failed run leaves nothing behind.
     chunk : int
         Frames per task [frames].
-    workers, scheduler, client :
+    workers, scheduler, threads, client :
         See :func:`dask_client`.
     dark_scaling : {"paper", "fixed"}
         How the dark term follows integration time
@@ -439,7 +487,7 @@ def calibrate_store_distributed(
         ]
         with contextlib.ExitStack() as stack:
             if client is None:
-                client = stack.enter_context(dask_client(workers=workers, scheduler=scheduler))
+                client = stack.enter_context(dask_client(workers=workers, scheduler=scheduler, threads=threads))
             done = sum(map_tasks(_calibrate_chunk, args, client=client))
         if done != n:
             raise InputError(f"{out_p}: {done} of {n} frames were written")
