@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _floors import floors_line
 from bench_white_models import paper_scale_campaign
 from hyperdrive.calibration.models import train_white_model
+from hyperdrive.pipeline.distributed import run as dist_run
 from hyperdrive.pipeline.distributed.run import calibrate_store, calibrate_store_distributed, fit_mlr_distributed
 
 
@@ -68,6 +69,11 @@ def crossover(root: Path, frames: list[int], workers: int, chunk: int, modes: li
         store = paper_scale_campaign(root / f"store{n}.zarr", n)
         if not model_path.exists():
             train_white_model(store, "mlr", split="none", augment=False, show_progress=False).save(model_path)
+            # warm-up, untimed: this process's first calibration imports xarray's zarr writer,
+            # dask.array and the numba kernels' cache, which would otherwise land on the first leg
+            calibrate_store(model_path, store, root / "warm.zarr", chunk=chunk)
+            shutil.rmtree(root / "warm.zarr", ignore_errors=True)
+        dist_run._LOADED_MODEL.clear()  # every leg loads the model, as a fresh command does
         t = time.perf_counter()
         calibrate_store(model_path, store, root / f"one{n}.zarr", chunk=chunk)
         t_one = time.perf_counter() - t
@@ -75,6 +81,7 @@ def crossover(root: Path, frames: list[int], workers: int, chunk: int, modes: li
         cells, same = [], True
         for mode in modes:
             kw = {"workers": workers} if mode == "processes" else {"threads": workers}
+            dist_run._LOADED_MODEL.clear()
             t = time.perf_counter()
             calibrate_store_distributed(model_path, store, root / f"{mode}{n}.zarr", chunk=chunk, **kw)
             t_mode = time.perf_counter() - t

@@ -329,3 +329,19 @@ def test_cli_calibrate_distributed_on_local_threads(tmp_path: Path, rng) -> None
     assert run(argv) == 0
     np.testing.assert_array_equal(_reflectance(out / "c.reflectance.zarr"), _reflectance(ref))
     assert run(["fit-distributed", str(path), "--out", str(tmp_path / "f.npz"), "--threads", "2"]) == 0
+
+
+@pytest.mark.extra("dask")
+def test_local_worker_processes_use_this_processes_blas_thread_count(client) -> None:
+    """Dask's default OPENBLAS_NUM_THREADS=1 changes a few ulps of the MLR white at full size."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+
+    def blas_threads() -> list[int]:
+        import numpy  # noqa: F401  (BLAS loaded)
+        from threadpoolctl import threadpool_info
+
+        return sorted(int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas")
+
+    here = blas_threads()
+    assert here, threadpoolctl.threadpool_info()
+    assert list(client.run(blas_threads).values()) == [here, here]  # both workers of the fixture
