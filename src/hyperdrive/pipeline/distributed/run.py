@@ -17,9 +17,10 @@ Where the work runs: ``scheduler="tcp://host:8786"`` connects to an existing clu
 ``workers=N`` starts a ``LocalCluster(processes=True, n_workers=N, threads_per_worker=1)`` for the
 call and closes it afterwards, ``threads=N`` a ``LocalCluster(processes=False, n_workers=1,
 threads_per_worker=N)`` in this process (no process spawn, no imports, no model load in the
-workers: it starts in well under a second and pays from a few frames, because the per-frame work —
-zarr decompression and zstd compression, the MLR matrix product, the nogil numba kernels — runs
-without the GIL); none of them runs everything in this process (the reference path).
+workers: it starts in well under a second and can pay from two tasks when a core is free, because
+the per-frame work — zarr decompression and zstd compression, the MLR matrix product, the nogil
+numba kernels — runs without the GIL); with none of them everything runs in this process (the
+reference path).
 Workers need hyperdrive installed and read access to the same paths (a shared filesystem).
 """
 
