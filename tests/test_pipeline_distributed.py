@@ -344,4 +344,8 @@ def test_local_worker_processes_use_this_processes_blas_thread_count(client) -> 
 
     here = blas_threads()
     assert here, threadpoolctl.threadpool_info()
-    assert list(client.run(blas_threads).values()) == [here, here]  # both workers of the fixture
+    # the workers may have loaded fewer BLAS libraries than this process (torch's, scipy's …): the
+    # thread counts they run with are this process's
+    workers = list(client.run(blas_threads).values())
+    assert len(workers) == 2  # both workers of the fixture
+    assert all(w and max(w) == max(here) for w in workers), (workers, here)
