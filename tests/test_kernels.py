@@ -7,6 +7,8 @@ inf, saturated counts, invalid denominators and ragged shapes.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -295,7 +297,11 @@ def test_split_above_is_the_same_with_and_without_the_kernels(nbins: int, rng: n
         kept = values[(values >= -1) & (values <= 1)]
         if np.unique(kept).size > 1:  # scikit-image itself, on the values within [-1, 1]
             try:
-                reference = threshold_otsu(kept, nbins=nbins)
+                with warnings.catch_warnings():
+                    # scikit-image 0.24 (the lowest allowed) divides 0 by 0 for empty end bins of its own
+                    # histogram and leaves the warning to the caller; newer releases silence it
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    reference = threshold_otsu(kept, nbins=nbins)
             except ValueError:  # NumPy cannot make that many finite bins over a few ulps; hyperdrive can
                 continue
             assert got_t == float(np.float32(reference))
