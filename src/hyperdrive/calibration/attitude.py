@@ -137,9 +137,8 @@ class TileCorrection:
 
     def direct_share(self, signal_per_ms: float, time_ns: int) -> tuple[float, float, float]:
         """``(f, zenith, azimuth)``: direct share of the global irradiance [0–1] and the sun [deg]."""
-        zenith, azimuth = (float(v) for v in solar.sun_position(np.int64(time_ns), *self._site()))
-        f = self.direct_shares(np.asarray([signal_per_ms], dtype=np.float64), np.asarray([time_ns], dtype=np.int64))
-        return float(f[0]), zenith, azimuth
+        f, zenith, azimuth = self._shares(np.asarray([signal_per_ms]), np.asarray([time_ns]))
+        return float(f[0]), float(zenith[0]), float(azimuth[0])
 
     def direct_shares(self, signal_per_ms: ArrayLike, time_ns: ArrayLike) -> NDArray[np.float64]:
         """Direct share ``f`` [0–1] of readings: dark-corrected signals [counts/ms] at UTC times [ns].
@@ -148,13 +147,19 @@ class TileCorrection:
         Erbs model at the reading's apparent solar zenith; 0 where the sun is beyond
         :data:`MAX_ZENITH_DEG` or the signal is not positive.
         """
+        return self._shares(signal_per_ms, time_ns)[0]
+
+    def _shares(
+        self, signal_per_ms: ArrayLike, time_ns: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(f, zenith, azimuth)`` arrays (:meth:`direct_shares`), the sun's position computed once."""
         sig = np.asarray(signal_per_ms, dtype=np.float64)
         t = np.asarray(time_ns, dtype=np.int64)
-        zenith, _ = solar.sun_position(t, *self._site())
+        zenith, azimuth = solar.sun_position(t, *self._site())
         with np.errstate(invalid="ignore"):
             ghi = np.where(sig > 0, sig, 0.0) / self.clear_sky_scale  # on the Haurwitz clear-sky scale
         f = solar.erbs_direct_share(ghi, zenith, solar.day_of_year(t))
-        return np.asarray(np.where((zenith < MAX_ZENITH_DEG) & (sig > 0), f, 0.0))
+        return np.asarray(np.where((zenith < MAX_ZENITH_DEG) & (sig > 0), f, 0.0)), zenith, azimuth
 
     def factor(self, signal_per_ms: float, attitude: Attitude) -> float:
         """Level-over-tilted factor ``k`` for a reading [unitless]: 1 where the sun is low or hidden, and
@@ -171,10 +176,15 @@ class TileCorrection:
         level = 1.0 if self.whole_sky else f + v * (1.0 - f)
         return float(level / (f * cos_t / cos_z + v * (1.0 - f)))
 
-    def whole_sky_factors(self, signal_per_ms: ArrayLike, time_ns: ArrayLike) -> NDArray[np.float64]:
-        """``1 / (f + V (1 − f))`` of level readings [unitless]: a level tile's reading to the whole sky."""
+    def whole_sky_factors(
+        self, signal_per_ms: ArrayLike, time_ns: ArrayLike, *, sky_view: float | None = None
+    ) -> NDArray[np.float64]:
+        """``1 / (f + V (1 − f))`` of level readings [unitless]: what a level white of sky view ``V`` (default
+        the tile's :attr:`sky_view`; the campaign panel's in :mod:`~hyperdrive.calibration.panel`) reads,
+        brought to the whole sky, with ``f`` the readings' direct share (:meth:`direct_shares`)."""
+        v = self.sky_view if sky_view is None else float(sky_view)
         f = self.direct_shares(signal_per_ms, time_ns)
-        return np.asarray(1.0 / (f + self.sky_view * (1.0 - f)))
+        return np.asarray(1.0 / (f + v * (1.0 - f)))
 
     def _site(self) -> tuple[float, float]:
         return self.latitude_deg, self.longitude_deg

@@ -99,8 +99,7 @@ def panel_factors(
     v = validate_panel_sky_view(sky_view)
     signal, _ = signal_per_ms(pre, np.atleast_2d(np.asarray(spectra, dtype=np.float64)), integration_time_ms,
                               temperature_c)  # fmt: skip
-    f = tile.direct_shares(np.asarray(signal, dtype=np.float64), np.atleast_1d(np.asarray(time_ns, dtype=np.int64)))
-    return np.asarray(1.0 / (f + v * (1.0 - f)))
+    return tile.whole_sky_factors(signal, np.atleast_1d(np.asarray(time_ns, dtype=np.int64)), sky_view=v)
 
 
 def resolve_panel_sky_view(campaign: Any, value: float | str | None = "auto") -> float | None:
@@ -129,7 +128,8 @@ def campaign_panel_factors(
     tile: TileCorrection | None = None,
     fit_samples: NDArray[np.int64] | None = None,
 ) -> NDArray[np.float64]:
-    """:func:`panel_factors` of every campaign sample (n_samples,) [unitless].
+    """:func:`panel_factors` of every campaign sample (n_samples,) [unitless]: a level white of sky view
+    ``sky_view`` (the panel's, or the tile's own for its readings) brought to the whole sky.
 
     ``tile`` defaults to :func:`~hyperdrive.calibration.attitude.fit_tile_correction` on ``fit_samples``
     (the training samples; default all), which needs the campaign's site.

@@ -314,20 +314,12 @@ class TrainingData:
         with ``panel_sky_view`` [0–1], every target the panel's (:mod:`~hyperdrive.calibration.panel`,
         :meth:`scale_targets`). Call once.
         """
-        from hyperdrive.calibration.attitude import signal_per_ms
         from hyperdrive.calibration.panel import campaign_panel_factors
-        from hyperdrive.calibration.preprocessing import campaign_sample_temperatures
 
         c, pre = self.campaign, self.preprocessing
         tile = pre.tile_correction
-        if tile is not None and tile.whole_sky:
-            signal, _ = signal_per_ms(
-                pre,
-                c.load_small("spectrometer_counts"),
-                c.load_small("spectrometer_integration_time_ms"),
-                campaign_sample_temperatures(c, "spectrometer"),
-            )
-            self.scale_features(tile.whole_sky_factors(signal, c.time_ns))
+        if tile is not None and tile.whole_sky:  # the tile is a level white of its own sky view
+            self.scale_features(campaign_panel_factors(c, pre, tile.sky_view, tile=tile))
         if panel_sky_view is not None:
             self.scale_targets(campaign_panel_factors(c, pre, panel_sky_view, tile=tile, fit_samples=self.split.train))
 
