@@ -65,6 +65,59 @@ def _lerp_codegen(lanes: int, nan_flag: bool) -> Any:
     return typer
 
 
+def _transpose_codegen(typingctx: Any, scr: Any, so: Any, out: Any, offs: Any) -> Any:
+    sig = types.void(scr, so, out, offs)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        scr_v, so_v, out_v, offs_v = args
+        scr_a = context.make_array(signature.args[0])(context, builder, scr_v)
+        out_a = context.make_array(signature.args[2])(context, builder, out_v)
+        vec = ir.VectorType(ir.FloatType(), 8)
+        i64 = ir.IntType(64)
+
+        def shuffle(a: Any, b: Any, mask: list[int]) -> Any:
+            return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(ir.IntType(32), 8), mask))
+
+        rows = []  # rows[j]: the eight bands of column j
+        for j in range(8):
+            ptr = builder.gep(scr_a.data, [builder.add(so_v, ir.Constant(i64, 8 * j))], inbounds=True)
+            rows.append(builder.load(builder.bitcast(ptr, vec.as_pointer()), align=4))
+        # the usual three stages: pairs of columns interleaved, then pairs of pairs, then the 128-bit halves
+        lo, hi = [0, 8, 1, 9, 4, 12, 5, 13], [2, 10, 3, 11, 6, 14, 7, 15]
+        t = [shuffle(rows[j], rows[j + 1], m) for j in range(0, 8, 2) for m in (lo, hi)]
+        lo2, hi2 = [0, 1, 8, 9, 4, 5, 12, 13], [2, 3, 10, 11, 6, 7, 14, 15]
+        q = [shuffle(t[a], t[a + 2], m) for a in (0, 1, 4, 5) for m in (lo2, hi2)]  # bands k and k+4
+        low, high = [0, 1, 2, 3, 8, 9, 10, 11], [4, 5, 6, 7, 12, 13, 14, 15]
+        for k in range(4):
+            for band, mask in ((k, low), (k + 4, high)):
+                ptr = builder.gep(out_a.data, [builder.extract_value(offs_v, band)], inbounds=True)
+                builder.store(shuffle(q[k], q[k + 4], mask), builder.bitcast(ptr, vec.as_pointer()), align=4)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def _prefetch_codegen(typingctx: Any, arr: Any, o: Any) -> Any:
+    sig = types.void(arr, o)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = builder.bitcast(builder.gep(a.data, [args[1]]), ir.IntType(8).as_pointer())
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32])
+        fn = builder.module.declare_intrinsic("llvm.prefetch", [ptr.type], fnty)
+        builder.call(fn, [ptr, ir.Constant(i32, 1), ir.Constant(i32, 3), ir.Constant(i32, 1)])  # write, keep
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+#: ``prefetchw(arr, o)``: fetch the cache line of ``arr[o]`` for writing (a hint: never faults)
+_prefetchw = intrinsic(_prefetch_codegen)
+#: ``transpose8(scr, so, out, offs)``: the 8 columns × 8 bands at ``scr[so : so+64]`` (column-major,
+#: ``[8c + k]``) written as 8 columns of band ``k`` at ``out[offs[k] : offs[k]+8]``
+_transpose8 = intrinsic(_transpose_codegen)
+
 #: ``lerp8(src, i, sx, sy, ax, ay, dst, o)``: bands ``src[i : i+8]`` of the 2×2 support (the right
 #: neighbour ``sx`` and the lower one ``sy`` floats further on) interpolated into ``dst[o : o+8]``;
 #: ``lerp4``: four bands
@@ -75,7 +128,143 @@ _lerp8_nan = intrinsic(_lerp_codegen(8, True))
 _lerp4_nan = intrinsic(_lerp_codegen(4, True))
 
 
-@njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+_JIT = {"nogil": True, "cache": True, "error_model": "numpy", "boundscheck": False}
+
+
+@njit(**_JIT)
+def _fix_nan(src: Any, i: int, nbp: int, rs: int, wx: Any, wy: Any, scr: Any, o8: int, o4: int, blk8: int,
+             nb: int) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """Recompute the NaN results of one pixel as the interpolated finite values over the finite weight."""
+    n8 = nbp // 8
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    for b in range(nb):
+        j = (b // 8) * blk8 + o8 + b % 8 if b < 8 * n8 else o4 + b % 4
+        if scr[j] == scr[j]:
+            continue
+        a00 = src[i + b]
+        a01 = src[i + nbp + b]
+        a10 = src[i + rs + b]
+        a11 = src[i + rs + nbp + b]
+        f00 = one if a00 == a00 else zero
+        f01 = one if a01 == a01 else zero
+        f10 = one if a10 == a10 else zero
+        f11 = one if a11 == a11 else zero
+        q00 = a00 if a00 == a00 else zero
+        q01 = a01 if a01 == a01 else zero
+        q10 = a10 if a10 == a10 else zero
+        q11 = a11 if a11 == a11 else zero
+        v0 = q00 + wx * (q01 - q00)
+        v1 = q10 + wx * (q11 - q10)
+        num = v0 + wy * (v1 - v0)
+        w0 = f00 + wx * (f01 - f00)
+        w1 = f10 + wx * (f11 - f10)
+        w = w0 + wy * (w1 - w0)
+        scr[j] = num / w if w >= np.float32(0.5) else np.float32(np.nan)
+
+
+@njit(inline="always", **_JIT)
+def _lerp_block(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int, n: int, scr: Any, blk8: int,
+                nb: int, n8: int, has4: bool, check_nan: bool, out: Any, pf: Any,
+                pf_lines: int) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """Output pixels ``p0 … p0+n`` into ``scr``: eight-band groups at ``g·blk8 + 8c``, the last four bands
+    at ``n8·blk8 + 4c``. Inlined where ``n8``, ``has4`` and ``check_nan`` are constants, so the group
+    loop unrolls and the pixel loop keeps its values in registers."""
+    k = 0
+    line = 0
+    for c in range(n):
+        for _ in range(2):  # the block's output lines, fetched for writing while the block computes
+            if line < pf_lines:
+                _prefetchw(out, pf[k] + 16 * line)
+                k += 1
+                if k == nb:
+                    k = 0
+                    line += 1
+        p = np.uint64(p0 + c)  # unsigned: no negative-index wraparound code per pixel
+        i = np.int64(idx[p]) * nbp
+        wx = ax[p]
+        wy = ay[p]
+        o8 = c * 8
+        o4 = n8 * blk8 + c * 4
+        if check_nan:
+            bad = False
+            for g in range(n8):
+                bad |= _lerp8_nan(src, i + 8 * g, nbp, rs, wx, wy, scr, g * blk8 + o8)
+            if has4:
+                bad |= _lerp4_nan(src, i + 8 * n8, nbp, rs, wx, wy, scr, o4)
+            if bad:
+                _fix_nan(src, i, nbp, rs, wx, wy, scr, o8, o4, blk8, nb)
+        else:
+            for g in range(n8):
+                _lerp8(src, i + 8 * g, nbp, rs, wx, wy, scr, g * blk8 + o8)
+            if has4:
+                _lerp4(src, i + 8 * n8, nbp, rs, wx, wy, scr, o4)
+
+
+@njit(inline="always", **_JIT)
+def _lerp_any(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int, n: int, scr: Any, blk8: int,
+              nb: int, check_nan: bool, out: Any, pf: Any, pf_lines: int) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """:func:`_lerp_block` with constant group counts for the common band counts (VNIR 24, SWIR 9 → 12)."""
+    if check_nan:
+        if nbp == 24:
+            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 3, False, True, out, pf, pf_lines)
+        elif nbp == 12:
+            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 1, True, True, out, pf, pf_lines)
+        elif nbp == 16:
+            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 2, False, True, out, pf, pf_lines)
+        elif nbp == 8:
+            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 1, False, True, out, pf, pf_lines)
+        else:
+            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, nbp // 8, nbp % 8 != 0, True, out, pf, pf_lines)
+    elif nbp == 24:
+        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 3, False, False, out, pf, pf_lines)
+    elif nbp == 12:
+        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 1, True, False, out, pf, pf_lines)
+    elif nbp == 16:
+        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 2, False, False, out, pf, pf_lines)
+    elif nbp == 8:
+        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 1, False, False, out, pf, pf_lines)
+    else:
+        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, nbp // 8, nbp % 8 != 0, False, out, pf, pf_lines)
+
+
+@njit(**_JIT)
+def _store_block(scr: Any, blk8: int, nbp: int, n: int, dest: Any, out: Any, npix: int,
+                 at: int) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """Transpose the ``n`` columns of ``scr`` (layout of :func:`_lerp_block`) into the band planes of ``out``
+    at ``at``: eight bands at a time through 8×8 register transposes, the last ``n % 8`` columns and
+    the last four bands one value at a time."""
+    nb = dest.size
+    n8 = nbp // 8
+    body = n // 8 * 8
+    for g in range(n8):
+        s = scr[g * blk8 : g * blk8 + 8 * n]
+        b0 = 8 * g
+        if b0 + 8 <= nb:
+            o = (dest[b0] * npix + at, dest[b0 + 1] * npix + at, dest[b0 + 2] * npix + at,
+                 dest[b0 + 3] * npix + at, dest[b0 + 4] * npix + at, dest[b0 + 5] * npix + at,
+                 dest[b0 + 6] * npix + at, dest[b0 + 7] * npix + at)  # fmt: skip
+            for c in range(0, body, 8):
+                offs = (o[0] + c, o[1] + c, o[2] + c, o[3] + c, o[4] + c, o[5] + c, o[6] + c, o[7] + c)
+                _transpose8(scr, g * blk8 + 8 * c, out, offs)
+            for k in range(8):
+                for c in range(body, n):
+                    out[o[k] + c] = s[8 * c + k]
+        else:
+            for k in range(max(0, nb - b0)):
+                q = out[dest[b0 + k] * npix + at : dest[b0 + k] * npix + at + n]
+                for c in range(n):
+                    q[c] = s[8 * c + k]
+    if nbp % 8:
+        s = scr[n8 * blk8 : n8 * blk8 + 4 * n]
+        b0 = 8 * n8
+        for k in range(max(0, min(4, nb - b0))):
+            q = out[dest[b0 + k] * npix + at : dest[b0 + k] * npix + at + n]
+            for c in range(n):
+                q[c] = s[4 * c + k]
+
+
+@njit(**_JIT)
 def warp_bilinear_rows(
     src: Any,
     nbp: int,
@@ -99,110 +288,23 @@ def warp_bilinear_rows(
     pixel ``p = r·cols + c`` interpolates the 2×2 source pixels from flat pixel ``idx[p]`` with
     weights ``ax[p]``, ``ay[p]``. Band ``b < dest.size`` goes to plane ``dest[b]`` of the flat
     ``out`` (planes of ``npix`` pixels whose first row is output row ``row0``). ``scr``
-    (≥ cols·nbp floats) holds one output row in groups of eight bands (and a last group of four),
-    group-major, which eight-plane (four-plane) loops transpose into ``out``. With ``check_nan``, a NaN result is recomputed as the
-    interpolated finite values over the interpolated finite weight, NaN where that weight is
-    below 0.5.
+    (a multiple of ``nbp`` floats; one output row is best: long runs per plane keep the stores at
+    the memory's speed) holds one block of output columns in groups of eight bands (and a last
+    group of four), group-major, which :func:`_store_block` transposes into ``out``. With
+    ``check_nan``, a NaN result is recomputed as the interpolated finite values over the
+    interpolated finite weight, NaN where that weight is below 0.5.
     """
     nb = dest.size
     rs = sw * nbp
-    n8 = nbp // 8
-    zero = np.float32(0.0)
-    one = np.float32(1.0)
-    half = np.float32(0.5)
-    nan = np.float32(np.nan)
     blk = scr.size // nbp  # output columns per block
     blk8 = blk * 8
+    pf = np.empty(nb, np.int64)
     for r in range(r0, r1):
         base = r * cols
         ob = (r - row0) * cols
         for c0 in range(0, cols, blk):
-            c1 = min(c0 + blk, cols)
-            for c in range(c0, c1):
-                p = np.uint64(base + c)  # unsigned: no negative-index wraparound code per pixel
-                i = np.int64(idx[p]) * nbp
-                wx = ax[p]
-                wy = ay[p]
-                bad = False
-                o8 = (c - c0) * 8
-                o4 = n8 * blk8 + (c - c0) * 4  # the last four bands (nbp % 8 == 4)
-                if check_nan:
-                    for g in range(n8):
-                        bad |= _lerp8_nan(src, i + 8 * g, nbp, rs, wx, wy, scr, g * blk8 + o8)
-                    if nbp % 8:
-                        bad |= _lerp4_nan(src, i + 8 * n8, nbp, rs, wx, wy, scr, o4)
-                else:
-                    for g in range(n8):
-                        _lerp8(src, i + 8 * g, nbp, rs, wx, wy, scr, g * blk8 + o8)
-                    if nbp % 8:
-                        _lerp4(src, i + 8 * n8, nbp, rs, wx, wy, scr, o4)
-                if bad:
-                    for b in range(nb):
-                        j = (b // 8) * blk8 + o8 + b % 8 if b < 8 * n8 else o4 + b % 4
-                        if scr[j] == scr[j]:
-                            continue
-                        a00 = src[i + b]
-                        a01 = src[i + nbp + b]
-                        a10 = src[i + rs + b]
-                        a11 = src[i + rs + nbp + b]
-                        f00 = one if a00 == a00 else zero
-                        f01 = one if a01 == a01 else zero
-                        f10 = one if a10 == a10 else zero
-                        f11 = one if a11 == a11 else zero
-                        q00 = a00 if a00 == a00 else zero
-                        q01 = a01 if a01 == a01 else zero
-                        q10 = a10 if a10 == a10 else zero
-                        q11 = a11 if a11 == a11 else zero
-                        v0 = q00 + wx * (q01 - q00)
-                        v1 = q10 + wx * (q11 - q10)
-                        num = v0 + wy * (v1 - v0)
-                        w0 = f00 + wx * (f01 - f00)
-                        w1 = f10 + wx * (f11 - f10)
-                        w = w0 + wy * (w1 - w0)
-                        scr[j] = num / w if w >= half else nan
-            n = c1 - c0
-            at = ob + c0
-            for g in range(n8):  # groups of eight bands: one interleaved read, eight plane rows
-                s = scr[g * blk8 : g * blk8 + 8 * n]
-                b0 = 8 * g
-                if b0 + 8 <= nb:
-                    q0 = out[dest[b0] * npix + at : dest[b0] * npix + at + n]
-                    q1 = out[dest[b0 + 1] * npix + at : dest[b0 + 1] * npix + at + n]
-                    q2 = out[dest[b0 + 2] * npix + at : dest[b0 + 2] * npix + at + n]
-                    q3 = out[dest[b0 + 3] * npix + at : dest[b0 + 3] * npix + at + n]
-                    q4 = out[dest[b0 + 4] * npix + at : dest[b0 + 4] * npix + at + n]
-                    q5 = out[dest[b0 + 5] * npix + at : dest[b0 + 5] * npix + at + n]
-                    q6 = out[dest[b0 + 6] * npix + at : dest[b0 + 6] * npix + at + n]
-                    q7 = out[dest[b0 + 7] * npix + at : dest[b0 + 7] * npix + at + n]
-                    for c in range(n):
-                        q0[c] = s[8 * c]
-                        q1[c] = s[8 * c + 1]
-                        q2[c] = s[8 * c + 2]
-                        q3[c] = s[8 * c + 3]
-                        q4[c] = s[8 * c + 4]
-                        q5[c] = s[8 * c + 5]
-                        q6[c] = s[8 * c + 6]
-                        q7[c] = s[8 * c + 7]
-                else:
-                    for k in range(max(0, nb - b0)):
-                        q = out[dest[b0 + k] * npix + at : dest[b0 + k] * npix + at + n]
-                        for c in range(n):
-                            q[c] = s[8 * c + k]
-            if nbp % 8:
-                s = scr[n8 * blk8 : n8 * blk8 + 4 * n]
-                b0 = 8 * n8
-                if b0 + 4 <= nb:
-                    q0 = out[dest[b0] * npix + at : dest[b0] * npix + at + n]
-                    q1 = out[dest[b0 + 1] * npix + at : dest[b0 + 1] * npix + at + n]
-                    q2 = out[dest[b0 + 2] * npix + at : dest[b0 + 2] * npix + at + n]
-                    q3 = out[dest[b0 + 3] * npix + at : dest[b0 + 3] * npix + at + n]
-                    for c in range(n):
-                        q0[c] = s[4 * c]
-                        q1[c] = s[4 * c + 1]
-                        q2[c] = s[4 * c + 2]
-                        q3[c] = s[4 * c + 3]
-                else:
-                    for k in range(max(0, nb - b0)):
-                        q = out[dest[b0 + k] * npix + at : dest[b0 + k] * npix + at + n]
-                        for c in range(n):
-                            q[c] = s[4 * c + k]
+            n = min(blk, cols - c0)
+            for k in range(nb):
+                pf[k] = dest[k] * npix + ob + c0
+            _lerp_any(src, nbp, rs, idx, ax, ay, base + c0, n, scr, blk8, nb, check_nan, out, pf, n // 16 + 2)
+            _store_block(scr, blk8, nbp, n, dest, out, npix, ob + c0)

@@ -38,6 +38,9 @@ __all__ = ["FUSED_MIN_BANDS", "BilinearTable", "FusedEngine", "bilinear_table", 
 
 #: runs of consecutive output rows handed to each worker thread per frame
 _CHUNKS_PER_THREAD = 4
+#: output columns per block of the kernel's scratch: a whole row of the paper's crop (1666 columns,
+#: 160 KiB for 24 bands, in the L2 cache); shorter runs per band plane made the stores slower
+_BLOCK_COLS = 2048
 #: output rows per tile of a band-interleaved output (a 33-band tile of a 1666-px crop is ~1.7 MB)
 _BIP_TILE_ROWS = 8
 _TABLES: OrderedDict[tuple[bytes, tuple[int, ...]], BilinearTable] = OrderedDict()
@@ -221,7 +224,7 @@ class FusedEngine:
 
         def warp(r0: int, r1: int, dst: NDArray[np.float32], row0: int, n: int) -> None:
             for (src, nbp), table, dest, check in zip(srcs, self.tables, self.dest, nan, strict=True):
-                scr = self._buffer("row", self.cols * nbp)
+                scr = self._buffer("row", min(self.cols, _BLOCK_COLS) * nbp)
                 self._fn(src, nbp, table.src_shape[1], table.idx, table.ax, table.ay, r0, r1, self.cols, dest, dst,
                          n, row0, scr, bool(check))  # fmt: skip
 
