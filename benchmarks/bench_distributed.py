@@ -1,6 +1,7 @@
 """Dask scale-out benchmark: the per-pixel MLR fit in one process vs on a local Dask cluster.
 
-Both fits run on the same synthetic full-size VNIR campaign (215×407×24, default 2500 samples as
+The fits (one process, then a local cluster of ``--workers`` processes and one of as many threads,
+``--modes``) run on the same synthetic full-size VNIR campaign (215×407×24, default 2500 samples as
 the paper's, written once by ``bench_white_models.paper_scale_campaign``), one after the other in
 this process, and the printout gives both wall times, their ratio and whether the weights are
 identical (they must be: the distributed fit is a tile-wise split of the same exact statistics).
@@ -36,18 +37,24 @@ from hyperdrive.pipeline.distributed import run as dist_run
 from hyperdrive.pipeline.distributed.run import calibrate_store, calibrate_store_distributed, fit_mlr_distributed
 
 
-def run(path: Path, workers: int, tile_rows: int, tile_cols: int) -> None:
+def run(path: Path, workers: int, tile_rows: int, tile_cols: int, modes: list[str]) -> None:
+    """The MLR fit in one process, then on a fresh local cluster per mode (start-up included)."""
+    import os
+
     t = time.perf_counter()
     single = train_white_model(path, "mlr", show_progress=False)
     t_single = time.perf_counter() - t
-    t = time.perf_counter()
-    dist = fit_mlr_distributed(path, workers=workers, tile_rows=tile_rows, tile_cols=tile_cols)
-    t_dist = time.perf_counter() - t
-    same = bool(np.array_equal(single.weights, dist.weights))
-    print(f"{'MLR fit':32} {'wall [s]':>9} {'speed-up':>9}")
-    print(f"{'one process (baseline)':32} {t_single:9.1f} {'1.00×':>9}")
-    print(f"{f'Dask LocalCluster, {workers} workers':32} {t_dist:9.1f} {t_single / t_dist:8.2f}×")
-    print(f"tiles {tile_rows}×{tile_cols} px; weights identical to the single-process fit: {same}")
+    print(f"{'MLR fit':36} {'wall [s]':>9} {'speed-up':>9}")
+    print(f"{'one process (baseline)':36} {t_single:9.1f} {'1.00×':>9}")
+    for mode in modes:
+        kw = {"workers": workers} if mode == "processes" else {"threads": workers}
+        t = time.perf_counter()
+        dist = fit_mlr_distributed(path, tile_rows=tile_rows, tile_cols=tile_cols, **kw)
+        t_dist = time.perf_counter() - t
+        same = bool(np.array_equal(single.weights, dist.weights))
+        label = f"Dask LocalCluster, {workers} {mode}"
+        print(f"{label:36} {t_dist:9.1f} {t_single / t_dist:8.2f}×  (weights identical: {same})")
+    print(f"tiles {tile_rows}×{tile_cols} px; load average {os.getloadavg()[0]:.1f}")
 
 
 def crossover(root: Path, frames: list[int], workers: int, chunk: int, modes: list[str]) -> None:
@@ -111,7 +118,7 @@ def main() -> None:
         nargs="+",
         choices=("processes", "threads"),
         default=["processes", "threads"],
-        help="local clusters to time against one process (calibrate-frames only)",
+        help="local clusters to time against one process",
     )
     parser.add_argument("--dir", type=Path, default=None, help="work folder (default: a temporary one)")
     args = parser.parse_args()
@@ -121,10 +128,10 @@ def main() -> None:
             crossover(Path(tmp), args.calibrate_frames, args.workers, args.chunk, args.modes)
         return
     if args.campaign is not None:
-        run(paper_scale_campaign(args.campaign, args.samples), args.workers, *args.tile)
+        run(paper_scale_campaign(args.campaign, args.samples), args.workers, *args.tile, args.modes)
         return
     with tempfile.TemporaryDirectory() as tmp:
-        run(paper_scale_campaign(Path(tmp) / "bench.zarr", args.samples), args.workers, *args.tile)
+        run(paper_scale_campaign(Path(tmp) / "bench.zarr", args.samples), args.workers, *args.tile, args.modes)
 
 
 if __name__ == "__main__":

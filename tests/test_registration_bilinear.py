@@ -45,12 +45,16 @@ def _opencv(v: np.ndarray, s: np.ndarray, **kw: object) -> np.ndarray:
 
 
 @needs_numba
-@pytest.mark.parametrize(("n_v", "n_s"), [(1, 1), (2, 3), (4, 5), (7, 2), (24, 9), (9, 16)])
+# padded band counts 4, 8, 12, 16, 20 and 24: the kernel's specialised group loops and its generic one
+@pytest.mark.parametrize(("n_v", "n_s"), [(1, 1), (2, 3), (4, 5), (7, 2), (24, 9), (9, 16), (17, 20)])
 @pytest.mark.parametrize("nan", [False, True])
+# whole rows per block, and blocks of 13 columns: several per row, with a tail of 5 after the 8×8 transposes
+@pytest.mark.parametrize("block", [2048, 13])
 def test_kernel_is_the_numpy_twin_bit_for_bit(
-    n_v: int, n_s: int, nan: bool, rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
+    n_v: int, n_s: int, nan: bool, block: int, rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(bilinear, "FUSED_MIN_BANDS", 1)  # the kernel for every band count
+    monkeypatch.setattr(bilinear, "_BLOCK_COLS", block)
     v, s = _cubes(rng, n_v, n_s, nan=nan)
     reg = Registrar(v.shape, s.shape, RGB, (H_V, H_S), threads=1, **_kw(n_v, n_s))
     assert isinstance(reg._engine, FusedEngine)

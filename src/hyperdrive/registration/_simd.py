@@ -10,6 +10,13 @@ contiguous bands from the four support pixels. Each lane computes exactly the sc
 expression ``v0 = a00 + ax·(a01 − a00)``, ``v1 = a10 + ax·(a11 − a10)``, ``v = v0 + ay·(v1 − v0)``
 (IEEE operations one by one, no fused multiply-add), so the results are the bits of
 :func:`~hyperdrive.registration.bilinear.warp_reference`.
+
+A third intrinsic transposes eight columns of eight bands in registers (the usual three shuffle
+stages), so a row reaches the band planes in vector stores, and a fourth issues ``prefetchw`` for
+the row's output cache lines while the row computes: a 220 MB cube does not stay in the cache, and
+without it every store of the transposition waited on a read for ownership. The per-pixel loop is
+compiled once per common band count with its group loop unrolled (about a third faster than a loop
+over a runtime group count, which kept its state on the stack).
 """
 
 from __future__ import annotations
@@ -202,30 +209,31 @@ def _lerp_block(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int
 
 
 @njit(inline="always", **_JIT)
-def _lerp_any(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int, n: int, scr: Any, blk8: int,
-              nb: int, check_nan: bool, out: Any, pf: Any, pf_lines: int) -> None:  # fmt: skip  # pragma: no cover - compiled
-    """:func:`_lerp_block` with constant group counts for the common band counts (VNIR 24, SWIR 9 → 12)."""
+def _lerp_groups(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int, n: int, scr: Any, blk8: int,
+                 nb: int, n8: int, has4: bool, check_nan: bool, out: Any, pf: Any,
+                 pf_lines: int) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """:func:`_lerp_block` with ``check_nan`` a constant in each branch."""
     if check_nan:
-        if nbp == 24:
-            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 3, False, True, out, pf, pf_lines)
-        elif nbp == 12:
-            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 1, True, True, out, pf, pf_lines)
-        elif nbp == 16:
-            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 2, False, True, out, pf, pf_lines)
-        elif nbp == 8:
-            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 1, False, True, out, pf, pf_lines)
-        else:
-            _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, nbp // 8, nbp % 8 != 0, True, out, pf, pf_lines)
-    elif nbp == 24:
-        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 3, False, False, out, pf, pf_lines)
-    elif nbp == 12:
-        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 1, True, False, out, pf, pf_lines)
-    elif nbp == 16:
-        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 2, False, False, out, pf, pf_lines)
-    elif nbp == 8:
-        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 1, False, False, out, pf, pf_lines)
+        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, n8, has4, True, out, pf, pf_lines)
     else:
-        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, nbp // 8, nbp % 8 != 0, False, out, pf, pf_lines)
+        _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, n8, has4, False, out, pf, pf_lines)
+
+
+@njit(inline="always", **_JIT)
+def _lerp_any(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int, n: int, scr: Any, blk8: int,
+              nb: int, check_nan: bool, out: Any, pf: Any,
+              pf_lines: int) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """:func:`_lerp_block` with constant group counts for the paper's cameras' padded band counts
+    (VNIR 24, SWIR 9 → 12); the group loop of any other count runs as a loop (each specialisation
+    costs about a second of first-use compilation)."""
+    if nbp == 24:
+        _lerp_groups(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 3, False, check_nan, out, pf, pf_lines)
+    elif nbp == 12:
+        _lerp_groups(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, 1, True, check_nan, out, pf, pf_lines)
+    else:
+        _lerp_groups(
+            src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, nbp // 8, nbp % 8 != 0, check_nan, out, pf, pf_lines
+        )
 
 
 @njit(**_JIT)

@@ -7,8 +7,10 @@ rounded. Each frame is then one pass of the ``warp_bilinear_rows`` kernel
 (:mod:`hyperdrive.registration._simd`) per camera and run of output rows: it reads the
 band-interleaved source (the bands of one source pixel are contiguous, so the interpolation is
 one 8- or 4-lane vector operation per eight or four bands), writes one output row into a
-cache-resident scratch in groups of eight bands and transposes it into the output band planes, so
-each output value is written once and no temporary cube is made. Band counts that are not a
+cache-resident scratch in groups of eight bands and transposes it into the output band planes
+(8×8 register transposes: eight columns of eight bands per step), so each output value is written
+once and no temporary cube is made. While a row computes, its output cache lines are fetched for
+writing, so the stores that follow find them in the cache instead of waiting on memory. Band counts that are not a
 multiple of four are padded with zero bands in a per-thread copy of the source.
 
 NaN sources keep the semantics of the OpenCV path (:mod:`hyperdrive.registration.tiles`): an
