@@ -37,7 +37,7 @@ from hyperdrive.pipeline.distributed import run as dist_run
 from hyperdrive.pipeline.distributed.run import calibrate_store, calibrate_store_distributed, fit_mlr_distributed
 
 
-def run(path: Path, workers: int, tile_rows: int, tile_cols: int, modes: list[str]) -> None:
+def run(path: Path, workers: int, tile: tuple[int, int] | None, modes: list[str]) -> None:
     """The MLR fit in one process, then on a fresh local cluster per mode (start-up included)."""
     import os
 
@@ -49,12 +49,14 @@ def run(path: Path, workers: int, tile_rows: int, tile_cols: int, modes: list[st
     for mode in modes:
         kw = {"workers": workers} if mode == "processes" else {"threads": workers}
         t = time.perf_counter()
-        dist = fit_mlr_distributed(path, tile_rows=tile_rows, tile_cols=tile_cols, **kw)
+        sizes = {} if tile is None else {"tile_rows": tile[0], "tile_cols": tile[1]}
+        dist = fit_mlr_distributed(path, **sizes, **kw)
         t_dist = time.perf_counter() - t
         same = bool(np.array_equal(single.weights, dist.weights))
         label = f"Dask LocalCluster, {workers} {mode}"
         print(f"{label:36} {t_dist:9.1f} {t_single / t_dist:8.2f}×  (weights identical: {same})")
-    print(f"tiles {tile_rows}×{tile_cols} px; load average {os.getloadavg()[0]:.1f}")
+    shape = "64 rows × the cube's width (the default)" if tile is None else f"{tile[0]}×{tile[1]} px"
+    print(f"tiles {shape}; load average {os.getloadavg()[0]:.1f}")
 
 
 def crossover(root: Path, frames: list[int], workers: int, chunk: int, modes: list[str]) -> None:
@@ -109,7 +111,14 @@ def main() -> None:
     parser.add_argument(
         "--workers", type=int, default=2, help="local Dask worker processes (threads with --modes threads)"
     )
-    parser.add_argument("--tile", type=int, nargs=2, default=(64, 128), metavar=("ROWS", "COLS"), help="pixel tile")
+    parser.add_argument(
+        "--tile",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("ROWS", "COLS"),
+        help="pixel tile (default: 64 rows × the width)",
+    )
     parser.add_argument("--campaign", type=Path, help="keep/reuse the synthetic campaign here")
     parser.add_argument("--calibrate-frames", type=int, nargs="+", help="time calibrate-distributed at these sizes")
     parser.add_argument("--chunk", type=int, default=16, help="frames per calibration task")
@@ -128,10 +137,10 @@ def main() -> None:
             crossover(Path(tmp), args.calibrate_frames, args.workers, args.chunk, args.modes)
         return
     if args.campaign is not None:
-        run(paper_scale_campaign(args.campaign, args.samples), args.workers, *args.tile, args.modes)
+        run(paper_scale_campaign(args.campaign, args.samples), args.workers, args.tile, args.modes)
         return
     with tempfile.TemporaryDirectory() as tmp:
-        run(paper_scale_campaign(Path(tmp) / "bench.zarr", args.samples), args.workers, *args.tile, args.modes)
+        run(paper_scale_campaign(Path(tmp) / "bench.zarr", args.samples), args.workers, args.tile, args.modes)
 
 
 if __name__ == "__main__":

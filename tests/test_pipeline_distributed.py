@@ -286,6 +286,13 @@ def test_threaded_local_cluster_gives_the_single_process_results(tmp_path: Path,
     single = train_white_model(path, "mlr", seed=3, show_progress=False)
     fit = fit_mlr_distributed(path, seed=3, tile_rows=4, tile_cols=4, threads=3)
     np.testing.assert_array_equal(fit.to_arrays()["weights"], single.to_arrays()["weights"])
+    # the default tile: 64 rows (here, the whole cube) × the cube's width, one task
+    whole = fit_mlr_distributed(path, seed=3, threads=2)
+    from hyperdrive.io.campaign import open_campaign
+
+    assert whole.config["distributed_tiles"] == [64, open_campaign(path).cube_shape[1]]
+    assert whole.metrics["tiles"] == 1
+    np.testing.assert_array_equal(whole.to_arrays()["weights"], single.to_arrays()["weights"])
     model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
         tmp_path / "m.npz"
     )

@@ -44,7 +44,9 @@ def register(app: typer.Typer) -> None:
             None, "--threads", min=1, help="Start a local cluster of N threads in this process (starts in <1 s)."
         ),
         tile_rows: int = typer.Option(64, "--tile-rows", min=1, help="Pixel tile height per task [px]."),
-        tile_cols: int = typer.Option(128, "--tile-cols", min=1, help="Pixel tile width per task [px]."),
+        tile_cols: int | None = typer.Option(
+            None, "--tile-cols", min=1, help="Pixel tile width per task [px] (default: the cube's width)."
+        ),
         split: str = typer.Option("random", "--split", callback=_opt.SPLITS, help="{SPLITS}"),
         no_augment: bool = typer.Option(False, "--no-augment", help="Disable augmentation."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of split and augmentation."),

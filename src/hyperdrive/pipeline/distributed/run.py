@@ -48,9 +48,13 @@ __all__ = [
     "pixel_tiles",
 ]
 
-#: default pixel tile (rows, cols) of the distributed MLR fit [pixels]: one campaign-store chunk
-#: (``CampaignWriter`` writes 64 × 128 pixel chunks), so no task decompresses another's data
-DEFAULT_TILE = (64, 128)
+#: default pixel tile height of the distributed MLR fit [pixels]: one row of campaign-store chunks
+#: (``CampaignWriter`` writes 64 × 128 pixel chunks), so no task decompresses another's data; the
+#: default width is the whole cube. Every task pays a fixed cost (opening the campaign, the split and
+#: the tile correction of the features), which at 64 × 128 pixels (16 tasks for a full-size VNIR
+#: cube) made a 2-thread cluster slower than one process (0.87–0.92× at 200 samples) and whole-width
+#: tiles (4 tasks) faster (1.24–1.27×)
+DEFAULT_TILE_ROWS = 64
 #: default frames per calibration task [frames]
 DEFAULT_FRAME_CHUNK = 16
 #: data variable of the ``calibrate_store_distributed`` output
@@ -102,8 +106,8 @@ def fit_mlr_distributed(
     augment: bool = True,
     seed: int = 0,
     block: int | None = None,
-    tile_rows: int = DEFAULT_TILE[0],
-    tile_cols: int = DEFAULT_TILE[1],
+    tile_rows: int = DEFAULT_TILE_ROWS,
+    tile_cols: int | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
     threads: int | None = None,
@@ -121,7 +125,8 @@ def fit_mlr_distributed(
     block : int, optional
         Samples per streamed block (default: the MLR module's; must match a fit it is compared to).
     tile_rows, tile_cols : int
-        Pixel tile of one task [pixels].
+        Pixel tile of one task [pixels]; ``tile_cols`` None: the cube's whole width. Smaller tiles
+        make more tasks, for a cluster with more workers than ``rows / tile_rows``.
     workers, scheduler, threads :
         See :func:`dask_client`; ``client`` passes an existing client instead.
     out : str or Path, optional
@@ -144,6 +149,8 @@ def fit_mlr_distributed(
     pre = prepared.preprocessing
     blk = int(DEFAULT_BLOCK if block is None else block)
     rows, cols, _ = c.cube_shape
+    if tile_cols is None:
+        tile_cols = cols
     args = [
         (str(c.path), split, augment, seed, blk, rs, cs) for rs, cs in pixel_tiles((rows, cols), tile_rows, tile_cols)
     ]
