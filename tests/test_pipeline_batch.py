@@ -202,6 +202,33 @@ def test_envi_output(tmp_path, rng, models):
     assert rec.mask is not None
 
 
+def test_rerun_in_another_format_leaves_one_cube_per_frame(tmp_path, rng, models):
+    root, truth = _dataset(tmp_path, rng, models, n=1)
+    out = tmp_path / "out"
+    assert _run(root, out, models).done == 2
+    npz = out / "VNIR_REFLECTANCE" / "bagA_0.npz"
+    assert npz.is_file()
+    unrelated = out / "VNIR_REFLECTANCE" / "notes.txt"  # not a name a writer uses: kept
+    unrelated.write_text("mine")
+    summary = _run(root, out, models, format="envi")
+    assert summary.done == 2
+    assert not npz.exists()
+    assert not (out / "SWIR_REFLECTANCE" / "bagA_0.npz").exists()
+    assert unrelated.read_text() == "mine"
+    assert any("removed 2 cube files an earlier run wrote in another format" in w for w in summary.warnings)
+    np.testing.assert_allclose(
+        load_cube_envi(out / "VNIR_REFLECTANCE" / "bagA_0.hdr").cube, truth[("bagA_0", "vnir")], atol=REFL_ATOL
+    )
+    summary = _run(root, out, models, format="zarr")
+    assert (out / "VNIR_REFLECTANCE" / "bagA_0.zarr").is_dir()
+    assert not (out / "VNIR_REFLECTANCE" / "bagA_0.hdr").exists()
+    assert not (out / "VNIR_REFLECTANCE" / "bagA_0.img").exists()
+    again = _run(root, out, models, format="zarr")  # same format: every frame verified and skipped
+    assert again.skipped == 2
+    assert not any("another format" in w for w in again.warnings)
+    assert (out / "VNIR_REFLECTANCE" / "bagA_0.zarr").is_dir()
+
+
 def test_bag_run_pairs_and_records_assumption(tmp_path, rng, models):
     path = tmp_path / "drive.bag"
     truth = []

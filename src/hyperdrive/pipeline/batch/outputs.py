@@ -27,7 +27,14 @@ from hyperdrive.io.npzio import CubeRecord
 from hyperdrive.io.pairing import TopicHints
 from hyperdrive.io.rosbag import BAG_FORMATS, write_cube_bag
 
-__all__ = ["FORMATS", "output_files", "output_target", "reflectance_topic", "write_reflectance_bag"]
+__all__ = [
+    "FORMATS",
+    "output_files",
+    "output_target",
+    "reflectance_topic",
+    "remove_other_outputs",
+    "write_reflectance_bag",
+]
 
 
 def output_target(out_dir: Path, frame: str, camera: str) -> Path:
@@ -39,6 +46,28 @@ def output_files(out_dir: Path, frame: str, camera: str) -> set[Path]:
     """Every path a :data:`FORMATS` writer may write for one frame and camera (cube, ENVI image, mask, zarr store)."""
     target = output_target(out_dir, frame, camera)
     return cube_output_files(target.with_suffix(""))
+
+
+def remove_other_outputs(out_dir: Path, frame: str, camera: str, written: list[Path]) -> list[Path]:
+    """Remove what an earlier run wrote for this frame and camera that this write did not (another
+    ``--format``, or an ENVI mask this write did not need), so the folder holds one cube per frame.
+
+    Only the paths :func:`output_files` names for the frame are touched. Returns the removed paths
+    (a zarr store counts as one).
+    """
+    keep = {Path(p) for p in written}
+    removed = []
+    for path in sorted(output_files(out_dir, frame, camera)):
+        if path in keep or any(path in q.parents for q in keep):
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif os.path.lexists(path):
+            path.unlink()
+        else:
+            continue
+        removed.append(path)
+    return removed
 
 
 def _writer(name: str) -> Callable[[Path, CubeRecord], list[Path]]:

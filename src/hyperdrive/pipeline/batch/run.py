@@ -40,7 +40,13 @@ from hyperdrive.io.npzio import CubeRecord
 from hyperdrive.io.pairing import CameraItem
 from hyperdrive.io.rosbag import BAG_FORMATS
 from hyperdrive.pipeline.batch.manifest import MANIFEST_NAME, Manifest, RunSummary, mask_summary, sha256, verified
-from hyperdrive.pipeline.batch.outputs import FORMATS, output_files, output_target, write_reflectance_bag
+from hyperdrive.pipeline.batch.outputs import (
+    FORMATS,
+    output_files,
+    output_target,
+    remove_other_outputs,
+    write_reflectance_bag,
+)
 from hyperdrive.pipeline.batch.sources import SOURCES, detect_source
 
 __all__ = ["FORMATS", "MANIFEST_NAME", "SOURCES", "RunSummary", "calibrate_run", "detect_source"]
@@ -324,6 +330,7 @@ def calibrate_run(
     overrides = {"vnir": vnir_integration_time_ms, "swir": swir_integration_time_ms}
     counts = {"done": 0, "skipped": 0, "dropped": 0, "failed": 0}
     bag_cubes: int | None = None
+    replaced = 0  # files of another format an earlier run left for the frames this run writes
     source = SOURCES[kind](
         input_path,
         cube=cube,
@@ -387,6 +394,7 @@ def calibrate_run(
                     dark_scaling,
                 )
                 files = FORMATS[format](output_target(out, item.frame, item.camera), record)
+                replaced += len(remove_other_outputs(out, item.frame, item.camera, files))
             except DiskFullError:
                 raise
             except HyperdriveError as exc:
@@ -403,6 +411,10 @@ def calibrate_run(
             manifest.save(summary())
     warnings.extend(source.warnings)
     warnings.extend(_drop_unverified(manifest, out, checked))
+    if replaced:
+        warnings.append(
+            f"removed {replaced} cube files an earlier run wrote in another format for the frames of this run"
+        )
     if bag_out is not None:
         bag_cubes, bag_warnings = write_reflectance_bag(
             bag_out, manifest.data, out, format=bag_format, hints=topic_hints
