@@ -120,10 +120,10 @@ def _prefetch_codegen(typingctx: Any, arr: Any, o: Any) -> Any:
 
 
 #: ``prefetchw(arr, o)``: fetch the cache line of ``arr[o]`` for writing (a hint: never faults)
-_prefetchw = intrinsic(_prefetch_codegen)
+_prefetchw: Any = intrinsic(_prefetch_codegen)
 #: ``transpose8(scr, so, out, offs)``: the 8 columns × 8 bands at ``scr[so : so+64]`` (column-major,
 #: ``[8c + k]``) written as 8 columns of band ``k`` at ``out[offs[k] : offs[k]+8]``
-_transpose8 = intrinsic(_transpose_codegen)
+_transpose8: Any = intrinsic(_transpose_codegen)
 
 #: ``lerp8(src, i, sx, sy, ax, ay, dst, o)``: bands ``src[i : i+8]`` of the 2×2 support (the right
 #: neighbour ``sx`` and the lower one ``sy`` floats further on) interpolated into ``dst[o : o+8]``;
@@ -135,11 +135,13 @@ _lerp8_nan = intrinsic(_lerp_codegen(8, True))
 _lerp4_nan = intrinsic(_lerp_codegen(4, True))
 
 
-_JIT = {"nogil": True, "cache": True, "error_model": "numpy", "boundscheck": False}
+_jit = njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+#: the same, inlined into the caller (numba IR), so constant arguments specialise the body
+_jit_inline = njit(inline="always", nogil=True, cache=True, error_model="numpy", boundscheck=False)
 
 
-@njit(**_JIT)
-def _fix_nan(src: Any, i: int, nbp: int, rs: int, wx: Any, wy: Any, scr: Any, o8: int, o4: int, blk8: int,
+@_jit
+def _fix_nan(src: Any, i: Any, nbp: int, rs: int, wx: Any, wy: Any, scr: Any, o8: int, o4: int, blk8: int,
              nb: int) -> None:  # fmt: skip  # pragma: no cover - compiled
     """Recompute the NaN results of one pixel as the interpolated finite values over the finite weight."""
     n8 = nbp // 8
@@ -170,7 +172,7 @@ def _fix_nan(src: Any, i: int, nbp: int, rs: int, wx: Any, wy: Any, scr: Any, o8
         scr[j] = num / w if w >= np.float32(0.5) else np.float32(np.nan)
 
 
-@njit(inline="always", **_JIT)
+@_jit_inline
 def _lerp_block(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int, n: int, scr: Any, blk8: int,
                 nb: int, n8: int, has4: bool, check_nan: bool, out: Any, pf: Any,
                 pf_lines: int) -> None:  # fmt: skip  # pragma: no cover - compiled
@@ -208,7 +210,7 @@ def _lerp_block(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int
                 _lerp4(src, i + 8 * n8, nbp, rs, wx, wy, scr, o4)
 
 
-@njit(inline="always", **_JIT)
+@_jit_inline
 def _lerp_groups(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int, n: int, scr: Any, blk8: int,
                  nb: int, n8: int, has4: bool, check_nan: bool, out: Any, pf: Any,
                  pf_lines: int) -> None:  # fmt: skip  # pragma: no cover - compiled
@@ -219,7 +221,7 @@ def _lerp_groups(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: in
         _lerp_block(src, nbp, rs, idx, ax, ay, p0, n, scr, blk8, nb, n8, has4, False, out, pf, pf_lines)
 
 
-@njit(inline="always", **_JIT)
+@_jit_inline
 def _lerp_any(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int, n: int, scr: Any, blk8: int,
               nb: int, check_nan: bool, out: Any, pf: Any,
               pf_lines: int) -> None:  # fmt: skip  # pragma: no cover - compiled
@@ -236,7 +238,7 @@ def _lerp_any(src: Any, nbp: int, rs: int, idx: Any, ax: Any, ay: Any, p0: int, 
         )
 
 
-@njit(**_JIT)
+@_jit
 def _store_block(scr: Any, blk8: int, nbp: int, n: int, dest: Any, out: Any, npix: int,
                  at: int) -> None:  # fmt: skip  # pragma: no cover - compiled
     """Transpose the ``n`` columns of ``scr`` (layout of :func:`_lerp_block`) into the band planes of ``out``
@@ -272,7 +274,7 @@ def _store_block(scr: Any, blk8: int, nbp: int, n: int, dest: Any, out: Any, npi
                 q[c] = s[4 * c + k]
 
 
-@njit(**_JIT)
+@_jit
 def warp_bilinear_rows(
     src: Any,
     nbp: int,
