@@ -305,3 +305,21 @@ def test_split_above_is_the_same_with_and_without_the_kernels(nbins: int, rng: n
             except ValueError:  # NumPy cannot make that many finite bins over a few ulps; hyperdrive can
                 continue
             assert got_t == float(np.float32(reference))
+
+
+@pytest.mark.skipif(not _kernels.numba_enabled(), reason="numba is not installed (or HYPERDRIVE_NUMBA=0)")
+def test_index_range_takes_min_and_max_over_the_values_in_bounds(rng: np.random.Generator) -> None:
+    fn = _kernels.kernel("index_range")
+    assert fn is not None
+    v = rng.uniform(-1.3, 1.3, 10_001).astype(np.float32)
+    v[::7] = np.nan
+    v[3], v[11], v[13] = np.inf, -np.inf, -0.0
+    v[17], v[19] = np.float32(-1e-40), np.float32(1e-40)  # subnormals of both signs
+    for lo_b, hi_b in ((-1.0, 1.0), (-1e-30, 1e-30), (0.5, 0.5), (2.0, 3.0), (-1.3, -1.2)):
+        inside = v[(v >= np.float32(lo_b)) & (v <= np.float32(hi_b))]
+        lo, hi, n = fn(v, np.float32(lo_b), np.float32(hi_b))
+        assert n == inside.size
+        if inside.size:
+            assert (lo, hi) == (inside.min(), inside.max())
+    ends = np.array([np.nan, -1.0, 1.0, np.nan], np.float32)
+    assert fn(ends, np.float32(-1), np.float32(1)) == (-1.0, 1.0, 2)
