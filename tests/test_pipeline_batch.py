@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -227,6 +228,26 @@ def test_rerun_in_another_format_leaves_one_cube_per_frame(tmp_path, rng, models
     assert again.skipped == 2
     assert not any("another format" in w for w in again.warnings)
     assert (out / "VNIR_REFLECTANCE" / "bagA_0.zarr").is_dir()
+
+
+def test_an_earlier_format_that_cannot_be_removed_is_reported_and_left(tmp_path, rng, models, monkeypatch):
+    root, _ = _dataset(tmp_path, rng, models, n=1)
+    out = tmp_path / "out"
+    _run(root, out, models)
+    npz = out / "VNIR_REFLECTANCE" / "bagA_0.npz"
+    real_unlink = Path.unlink
+
+    def refuse(self, *a, **kw):
+        if self == npz:
+            raise PermissionError(13, "Permission denied")
+        return real_unlink(self, *a, **kw)
+
+    monkeypatch.setattr(Path, "unlink", refuse)
+    summary = _run(root, out, models, format="npy")
+    assert summary.done == 2
+    assert npz.is_file()
+    assert any(str(npz) in w and "could not be removed (Permission denied)" in w for w in summary.warnings)
+    assert any("removed 1 cube files" in w for w in summary.warnings)  # the SWIR one
 
 
 def test_bag_run_pairs_and_records_assumption(tmp_path, rng, models):

@@ -10,8 +10,9 @@ one 8- or 4-lane vector operation per eight or four bands), writes one output ro
 cache-resident scratch in groups of eight bands and transposes it into the output band planes
 (8×8 register transposes: eight columns of eight bands per step), so each output value is written
 once and no temporary cube is made. While a row computes, its output cache lines are fetched for
-writing, so the stores that follow find them in the cache instead of waiting on memory. Band counts that are not a
-multiple of four are padded with zero bands in a per-thread copy of the source.
+writing, so the stores that follow find them in the cache instead of waiting on memory. Band
+counts that are not a multiple of four are padded with zero bands in a per-thread copy of the
+source.
 
 NaN sources keep the semantics of the OpenCV path (:mod:`hyperdrive.registration.tiles`): an
 output value with a NaN in its 2×2 support is the interpolated finite values over the interpolated

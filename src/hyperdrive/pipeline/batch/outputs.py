@@ -48,26 +48,29 @@ def output_files(out_dir: Path, frame: str, camera: str) -> set[Path]:
     return cube_output_files(target.with_suffix(""))
 
 
-def remove_other_outputs(out_dir: Path, frame: str, camera: str, written: list[Path]) -> list[Path]:
+def remove_other_outputs(out_dir: Path, frame: str, camera: str, written: list[Path]) -> tuple[list[Path], list[str]]:
     """Remove what an earlier run wrote for this frame and camera that this write did not (another
     ``--format``, or an ENVI mask this write did not need), so the folder holds one cube per frame.
 
     Only the paths :func:`output_files` names for the frame are touched. Returns the removed paths
-    (a zarr store counts as one).
+    (a zarr store counts as one) and one line per path that could not be removed (it is left).
     """
     keep = {Path(p) for p in written}
-    removed = []
+    removed: list[Path] = []
+    failed: list[str] = []
     for path in sorted(output_files(out_dir, frame, camera)):
-        if path in keep or any(path in q.parents for q in keep):
+        if path in keep or any(path in q.parents for q in keep) or not os.path.lexists(path):
             continue
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path)
-        elif os.path.lexists(path):
-            path.unlink()
-        else:
+        try:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+        except OSError as exc:
+            failed.append(f"{path}: an earlier run's cube in another format could not be removed ({exc.strerror})")
             continue
         removed.append(path)
-    return removed
+    return removed, failed
 
 
 def _writer(name: str) -> Callable[[Path, CubeRecord], list[Path]]:

@@ -394,7 +394,9 @@ def calibrate_run(
                     dark_scaling,
                 )
                 files = FORMATS[format](output_target(out, item.frame, item.camera), record)
-                replaced += len(remove_other_outputs(out, item.frame, item.camera, files))
+                gone, stuck = remove_other_outputs(out, item.frame, item.camera, files)
+                replaced += len(gone)
+                warnings.extend(stuck)
             except DiskFullError:
                 raise
             except HyperdriveError as exc:
