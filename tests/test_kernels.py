@@ -277,10 +277,17 @@ def _index_maps(rng: np.random.Generator) -> list[np.ndarray]:
 
 
 @pytest.mark.parametrize("nbins", [256, 7, 300])
-def test_split_above_is_the_same_with_and_without_the_kernels(nbins: int, rng: np.random.Generator) -> None:
+# 1 << 19: the default (these maps run in one pass); 2: every map's range and histogram on two threads
+@pytest.mark.parametrize("split_min", [1 << 19, 2])
+def test_split_above_is_the_same_with_and_without_the_kernels(
+    nbins: int, split_min: int, rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from skimage.filters import threshold_otsu
 
+    from hyperdrive.terrain import segmentation
     from hyperdrive.terrain.segmentation import split_above
+
+    monkeypatch.setattr(segmentation, "_SPLIT_MIN_VALUES", split_min)
 
     for values in _index_maps(rng):
         got_t, got_m = split_above(values, nbins=nbins)
@@ -323,3 +330,18 @@ def test_index_range_takes_min_and_max_over_the_values_in_bounds(rng: np.random.
             assert (lo, hi) == (inside.min(), inside.max())
     ends = np.array([np.nan, -1.0, 1.0, np.nan], np.float32)
     assert fn(ends, np.float32(-1), np.float32(1)) == (-1.0, 1.0, 2)
+
+
+@pytest.mark.skipif(not _kernels.numba_enabled(), reason="numba is not installed (or HYPERDRIVE_NUMBA=0)")
+@pytest.mark.parametrize("halves", [([0.0, 0.5], [-0.0, 0.25]), ([-0.0, -0.5], [0.0, -0.25]), ([0.5, 0.7], [0.7, 0.1])])
+def test_the_range_of_two_halves_is_the_range_of_one_pass(halves: tuple, monkeypatch: pytest.MonkeyPatch) -> None:
+    from hyperdrive.terrain import segmentation
+
+    fn = _kernels.kernel("index_range")
+    flat = np.array(halves[0] + halves[1], np.float32)
+    bounds = (np.float32(-1), np.float32(1))
+    one = fn(flat, *bounds)
+    monkeypatch.setattr(segmentation, "_SPLIT_MIN_VALUES", 2)
+    two = segmentation._index_range(fn, flat, bounds)
+    assert two == one
+    assert [np.signbit(x) for x in two[:2]] == [np.signbit(x) for x in one[:2]]  # -0.0 below +0.0, as one pass

@@ -6,7 +6,10 @@ calibrated (reflectance) and uncalibrated (counts) cubes, so the two can be comp
 
 from __future__ import annotations
 
+import os
+import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -65,6 +68,45 @@ def split_above(index: ArrayLike, *, nbins: int = 256) -> tuple[float | None, ND
         return threshold, values > np.float32(threshold)
 
 
+#: maps of at least this many values run their range and histogram passes as two halves on two
+#: threads (the kernels release the GIL; extremes and counts combine exactly): a registered
+#: 1012×1666 map is 1.7 M values, about 5 ms of one core
+_SPLIT_MIN_VALUES = 1 << 19
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _on_halves(fn: Callable[..., Any], flat: NDArray[np.float32], *args: Any) -> list[Any]:
+    """``fn(part, *args)`` for the two halves of ``flat`` on two threads; ``[fn(flat, *args)]`` for a small
+    map or a one-core machine. Arrays among ``args`` that ``fn`` adds into are the caller's to split."""
+    global _POOL
+    if flat.size < _SPLIT_MIN_VALUES or (os.cpu_count() or 1) < 2:
+        return [fn(flat, *args)]
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(2, thread_name_prefix="hyperdrive-otsu")
+    half = flat.size // 2
+    return list(_POOL.map(lambda part: fn(part, *args), (flat[:half], flat[half:])))
+
+
+def _index_range(
+    rng_fn: Callable[..., Any], flat: NDArray[np.float32], bounds: tuple[Any, Any]
+) -> tuple[Any, Any, int]:
+    """The ``index_range`` kernel's ``(min, max, count)`` over ``flat``, the halves combined as one pass
+    would (a tie of ``-0.0`` and ``+0.0`` resolved as the kernel's bit order does)."""
+    parts = [p for p in _on_halves(rng_fn, flat, *bounds) if p[2] > 0]
+    if not parts:
+        return np.float32(np.inf), np.float32(-np.inf), 0
+    lo, hi, n = parts[0]
+    for p_lo, p_hi, p_n in parts[1:]:
+        if p_lo < lo or (p_lo == lo and np.signbit(p_lo)):
+            lo = p_lo
+        if p_hi > hi or (p_hi == hi and not np.signbit(p_hi)):
+            hi = p_hi
+        n += p_n
+    return lo, hi, n
+
+
 def _split_above_fused(values: NDArray[np.float32], nbins: int) -> tuple[float | None, NDArray[np.bool_]] | None:
     """:func:`split_above` in three passes with the numba kernels (range, histogram, mask), the same
     threshold and mask; None without the kernels, for non-contiguous maps and for ``nbins < 2``."""
@@ -75,7 +117,7 @@ def _split_above_fused(values: NDArray[np.float32], nbins: int) -> tuple[float |
         return None
     flat = values.reshape(-1)
     bounds = np.float32(INDEX_RANGE[0]), np.float32(INDEX_RANGE[1])
-    lo, hi, n = rng_fn(flat, *bounds)
+    lo, hi, n = _index_range(rng_fn, flat, bounds)
     if n == 0:
         return None, np.zeros(values.shape, dtype=bool)
     lo, hi = np.float32(lo), np.float32(hi)
@@ -87,8 +129,14 @@ def _split_above_fused(values: NDArray[np.float32], nbins: int) -> tuple[float |
         centres = (edges[:-1] + edges[1:]) / np.float32(2.0)
         lower, upper = edges[:-1].copy(), edges[1:].copy()
         upper[-1] = np.inf
-        counts = np.zeros(nbins, dtype=np.float64)
-        hist_fn(flat, *bounds, lo, np.float32(float(nbins) / float(hi - lo)), lower, upper, counts)
+        scale = np.float32(float(nbins) / float(hi - lo))
+
+        def histogram(part: NDArray[np.float32]) -> NDArray[np.float64]:
+            counts = np.zeros(nbins, dtype=np.float64)
+            hist_fn(part, *bounds, lo, scale, lower, upper, counts)
+            return counts
+
+        counts = np.sum(_on_halves(histogram, flat), axis=0)  # whole counts: exact in any order
         threshold = float(np.float32(threshold_otsu(hist=(counts, centres))))
     with np.errstate(invalid="ignore"):
         return threshold, np.asarray(values > np.float32(threshold))
