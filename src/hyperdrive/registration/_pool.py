@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -18,6 +19,7 @@ class ChunkPool:
     def __init__(self, threads: int) -> None:
         self.threads = max(1, int(threads))
         self._pool: ThreadPoolExecutor | None = None
+        self._pid = os.getpid()
         self._lock = threading.Lock()
 
     def run(self, job: Callable[[Any], None], chunks: Sequence[Any], *, whole: Any = None) -> None:
@@ -26,7 +28,9 @@ class ChunkPool:
             job(whole if whole is not None else chunks[0])
             return
         with self._lock:
-            if self._pool is None:
+            if self._pool is None or self._pid != os.getpid():
+                # a forked child inherits the executor without its threads: a new one, or map() would hang
                 self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="hyperdrive-warp")
+                self._pid = os.getpid()
         for _ in self._pool.map(job, chunks):
             pass

@@ -72,7 +72,7 @@ def split_above(index: ArrayLike, *, nbins: int = 256) -> tuple[float | None, ND
 #: threads (the kernels release the GIL; extremes and counts combine exactly): a registered
 #: 1012×1666 map is 1.7 M values, about 5 ms of one core
 _SPLIT_MIN_VALUES = 1 << 19
-_POOL: ThreadPoolExecutor | None = None
+_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (the pid that made it, the pool)
 _POOL_LOCK = threading.Lock()
 
 
@@ -83,10 +83,11 @@ def _on_halves(fn: Callable[..., Any], flat: NDArray[np.float32], *args: Any) ->
     if flat.size < _SPLIT_MIN_VALUES or (os.cpu_count() or 1) < 2:
         return [fn(flat, *args)]
     with _POOL_LOCK:
-        if _POOL is None:
-            _POOL = ThreadPoolExecutor(2, thread_name_prefix="hyperdrive-otsu")
+        if _POOL is None or _POOL[0] != os.getpid():  # a forked child inherits the pool without its threads
+            _POOL = (os.getpid(), ThreadPoolExecutor(2, thread_name_prefix="hyperdrive-otsu"))
+        pool = _POOL[1]
     half = flat.size // 2
-    return list(_POOL.map(lambda part: fn(part, *args), (flat[:half], flat[half:])))
+    return list(pool.map(lambda part: fn(part, *args), (flat[:half], flat[half:])))
 
 
 def _index_range(
