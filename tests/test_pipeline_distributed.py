@@ -106,6 +106,13 @@ def test_calibrate_store_by_frame_identical(client, tmp_path: Path, rng) -> None
     np.testing.assert_array_equal(_reflectance(fixed), _reflectance(ref_fixed))
 
 
+def _mlr_file(campaign: Path, out: Path) -> Path:
+    """An MLR model of the whole campaign (no split, no augmentation), saved to ``out``."""
+    from hyperdrive.calibration.models import train_white_model
+
+    return train_white_model(campaign, "mlr", split="none", augment=False, show_progress=False).save(out)
+
+
 def _reflectance(path: Path) -> np.ndarray:
     import xarray as xr
 
@@ -117,13 +124,10 @@ def _reflectance(path: Path) -> np.ndarray:
 def test_calibrate_store_writes_a_labelled_consolidated_dataset(tmp_path: Path, rng) -> None:
     import xarray as xr
 
-    from hyperdrive.calibration.models import train_white_model
     from hyperdrive.pipeline.batch.manifest import sha256
 
     path = _campaign(tmp_path / "c.zarr", rng, n=7)
-    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
-        tmp_path / "m.npz"
-    )
+    model_path = _mlr_file(path, tmp_path / "m.npz")
     out = calibrate_store(model_path, path, tmp_path / "r.zarr", chunk=3)
     with xr.open_zarr(out) as ds:
         refl = ds["reflectance"]
@@ -146,13 +150,10 @@ def test_calibrate_store_writes_a_labelled_consolidated_dataset(tmp_path: Path, 
 
 @pytest.mark.extra("dask")
 def test_failed_calibrate_store_leaves_nothing_and_a_retry_works(tmp_path: Path, rng, monkeypatch) -> None:
-    from hyperdrive.calibration.models import train_white_model
     from hyperdrive.pipeline.distributed import run as distributed
 
     path = _campaign(tmp_path / "c.zarr", rng, n=7)
-    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
-        tmp_path / "m.npz"
-    )
+    model_path = _mlr_file(path, tmp_path / "m.npz")
     real = distributed._calibrate_chunk
 
     def fail_second(model: str, store: str, out: str, start: int, stop: int, dark_scaling: str) -> int:
@@ -171,7 +172,6 @@ def test_failed_calibrate_store_leaves_nothing_and_a_retry_works(tmp_path: Path,
 
 
 def test_calibrate_store_refuses_another_cameras_model(tmp_path: Path, rng) -> None:
-    from hyperdrive.calibration.models import train_white_model
 
     path = _campaign(tmp_path / "c.zarr", rng, n=7)
     other = tmp_path / "other.zarr"
@@ -181,9 +181,7 @@ def test_calibrate_store_refuses_another_cameras_model(tmp_path: Path, rng) -> N
     with xr.open_zarr(other) as ds:
         ds.attrs["camera"] = "swir"
         ds.load().to_zarr(tmp_path / "swir.zarr", consolidated=False)
-    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
-        tmp_path / "m.npz"
-    )
+    model_path = _mlr_file(path, tmp_path / "m.npz")
     with pytest.raises(InputError, match=r"does not fit .*swir camera"):
         calibrate_store(model_path, tmp_path / "swir.zarr", tmp_path / "r.zarr")
     assert not (tmp_path / "r.zarr").exists()
@@ -248,9 +246,7 @@ def test_a_process_loads_the_model_file_once_for_all_its_chunks_and_again_when_i
     from hyperdrive.pipeline.distributed import run
 
     path = _campaign(tmp_path / "c.zarr", rng, n=9)
-    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
-        tmp_path / "m.npz"
-    )
+    model_path = _mlr_file(path, tmp_path / "m.npz")
     ref = calibrate_store(model_path, path, tmp_path / "ref.zarr", chunk=9)
     loads: list[str] = []
     real = models.load_white_model
@@ -293,9 +289,7 @@ def test_threaded_local_cluster_gives_the_single_process_results(tmp_path: Path,
     assert whole.config["distributed_tiles"] == [64, open_campaign(path).cube_shape[1]]
     assert whole.metrics["tiles"] == 1
     np.testing.assert_array_equal(whole.to_arrays()["weights"], single.to_arrays()["weights"])
-    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
-        tmp_path / "m.npz"
-    )
+    model_path = _mlr_file(path, tmp_path / "m.npz")
     ref = calibrate_store(model_path, path, tmp_path / "ref.zarr", chunk=20)
     loads: list[str] = []
     task_threads: set[int] = set()
@@ -323,13 +317,10 @@ def test_threaded_local_cluster_gives_the_single_process_results(tmp_path: Path,
 
 @pytest.mark.extra("dask")
 def test_cli_calibrate_distributed_on_local_threads(tmp_path: Path, rng) -> None:
-    from hyperdrive.calibration.models import train_white_model
     from hyperdrive.cli import run
 
     path = _campaign(tmp_path / "c.zarr", rng, n=12)
-    model_path = train_white_model(path, "mlr", split="none", augment=False, show_progress=False).save(
-        tmp_path / "m.npz"
-    )
+    model_path = _mlr_file(path, tmp_path / "m.npz")
     ref = calibrate_store(model_path, path, tmp_path / "ref.zarr", chunk=12)
     out = tmp_path / "refl"
     argv = ["calibrate-distributed", str(model_path), str(path), "--out", str(out), "--threads", "2", "--chunk", "5"]

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive._kernels import kernel
-from hyperdrive.registration._pool import ChunkPool
+from hyperdrive._pool import ChunkPool
 
 __all__ = ["FUSED_MIN_BANDS", "BilinearTable", "FusedEngine", "bilinear_table", "uses_fused", "warp_reference"]
 

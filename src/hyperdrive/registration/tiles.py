@@ -38,8 +38,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hyperdrive._kernels import kernel
+from hyperdrive._pool import ChunkPool
 from hyperdrive.errors import ConfigurationError
-from hyperdrive.registration._pool import ChunkPool
 
 __all__ = ["DEFAULT_TILE_ROWS", "WARP_METHODS", "CameraWarp", "TileEngine"]
 

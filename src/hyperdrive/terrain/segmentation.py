@@ -7,9 +7,7 @@ calibrated (reflectance) and uncalibrated (counts) cubes, so the two can be comp
 from __future__ import annotations
 
 import os
-import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hyperdrive._kernels import kernel
+from hyperdrive._pool import ChunkPool
 from hyperdrive.errors import ConfigurationError, InputError
 from hyperdrive.terrain.indices import ndvi
 
@@ -72,22 +71,16 @@ def split_above(index: ArrayLike, *, nbins: int = 256) -> tuple[float | None, ND
 #: threads (the kernels release the GIL; extremes and counts combine exactly): a registered
 #: 1012×1666 map is 1.7 M values, about 5 ms of one core
 _SPLIT_MIN_VALUES = 1 << 19
-_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (the pid that made it, the pool)
-_POOL_LOCK = threading.Lock()
+_HALVES = ChunkPool(2 if (os.cpu_count() or 1) >= 2 else 1, name="hyperdrive-otsu")
 
 
 def _on_halves(fn: Callable[..., Any], flat: NDArray[np.float32], *args: Any) -> list[Any]:
     """``fn(part, *args)`` for the two halves of ``flat`` on two threads; ``[fn(flat, *args)]`` for a small
     map or a one-core machine. Arrays among ``args`` that ``fn`` adds into are the caller's to split."""
-    global _POOL
-    if flat.size < _SPLIT_MIN_VALUES or (os.cpu_count() or 1) < 2:
+    if flat.size < _SPLIT_MIN_VALUES or _HALVES.threads == 1:
         return [fn(flat, *args)]
-    with _POOL_LOCK:
-        if _POOL is None or _POOL[0] != os.getpid():  # a forked child inherits the pool without its threads
-            _POOL = (os.getpid(), ThreadPoolExecutor(2, thread_name_prefix="hyperdrive-otsu"))
-        pool = _POOL[1]
     half = flat.size // 2
-    return list(pool.map(lambda part: fn(part, *args), (flat[:half], flat[half:])))
+    return _HALVES.map(lambda part: fn(part, *args), (flat[:half], flat[half:]))
 
 
 def _index_range(
